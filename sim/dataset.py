@@ -1,0 +1,70 @@
+"""Play demonstrations as stored on disk (.npz): one continuous stream of toggles.
+
+Arrays (N = steps, D = state dimension, A = 9 joint-velocity actions):
+  observations (N, D) float32   state observation before the action (no goal in it)
+  actions      (N, A) float32
+  rewards      (N,)   float32   the sim's reward for the segment's target goal (appendix reward)
+  next_observations (N, D) float32
+  states       (N,)   int64     discretized goal state of next_observations
+  segment      (N,)   int64     index of the toggle (demonstration) the step belongs to
+Per segment (S = attempted toggles):
+  seg_start, seg_end (S,) int64  step range [start, end)
+  seg_from, seg_target (S,) int64 goal state at the start, goal state the toggle aims for
+  seg_success  (S,)   bool      the target was reached (a changepoint was marked at seg_end - 1)
+Changepoints (C): changepoint_step (C,) int64 and changepoint_state (C,) int64 — the step at which
+the demonstrator marked a goal state as reached and which one; the first entry (step -1) is the
+start state. Failed toggles have no changepoint.
+Metadata: elements (k,) str, goal_encoding str, source str ("scripted" | "minari" | "d3rl").
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, fields
+from pathlib import Path
+
+import numpy as np
+
+
+@dataclass
+class Demonstrations:
+    observations: np.ndarray
+    actions: np.ndarray
+    rewards: np.ndarray
+    next_observations: np.ndarray
+    states: np.ndarray
+    segment: np.ndarray
+    seg_start: np.ndarray
+    seg_end: np.ndarray
+    seg_from: np.ndarray
+    seg_target: np.ndarray
+    seg_success: np.ndarray
+    changepoint_step: np.ndarray
+    changepoint_state: np.ndarray
+    elements: tuple[str, ...]
+    source: str = "scripted"
+
+    def __len__(self) -> int:
+        return int(self.actions.shape[0])
+
+    @property
+    def goal_sequence(self) -> list[int]:
+        """The changepoint labels in order: the goal states the play visited."""
+        return [int(s) for s in self.changepoint_state]
+
+    def save(self, path: str | Path) -> Path:
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        arrays = {f.name: getattr(self, f.name) for f in fields(self)}
+        arrays["elements"] = np.array(self.elements)
+        arrays["source"] = np.array(self.source)
+        tmp = path.with_suffix(".tmp.npz")
+        np.savez_compressed(tmp, **arrays)
+        tmp.replace(path)
+        return path
+
+    @classmethod
+    def load(cls, path: str | Path) -> "Demonstrations":
+        with np.load(path, allow_pickle=False) as z:
+            kw = {f.name: z[f.name] for f in fields(cls) if f.name not in ("elements", "source")}
+            kw["elements"] = tuple(str(e) for e in z["elements"])
+            kw["source"] = str(z["source"])
+        return cls(**kw)
