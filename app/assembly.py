@@ -1,0 +1,90 @@
+"""Build a practice run from its `RunConfig`: the one place where sim and core meet.
+
+The CLI (`dbap practice`), the server's job runner and the reproduction suites all call
+`build_loop`, so a run means the same thing whichever door it came through.
+"""
+from __future__ import annotations
+
+from collections.abc import Callable
+from pathlib import Path
+
+from pydantic import ValidationError
+
+from core.agents.awac import AWAC
+from core.agents.bc import BC
+from core.config import RunConfig
+from core.graph import TaskGraph
+from core.practice import PracticeLoop
+from core.presets import PRESETS, Preset
+from core.relabel import relabel_demonstrations
+from core.replay import ReplayBuffer
+from core.selection import make_planner, make_selector
+from sim.dataset import Demonstrations
+from sim.demos import generate_demos, load_demonstrations
+from sim.env import make_env
+
+Progress = Callable[[str, int, int], None]
+DEFAULT_CACHE = Path("var/cache")
+
+
+def config_errors(error: ValidationError) -> str:
+    """A pydantic error as one line per field, for CLI and API messages."""
+    return "; ".join(f"{'.'.join(str(p) for p in e['loc']) or 'config'}: {e['msg']}" for e in error.errors())
+
+
+def demonstrations(config: RunConfig, preset: Preset, cache_dir: Path | None = None,
+                   on_progress: Progress | None = None) -> Demonstrations:
+    """The run's demos: the user's file when `dataset` is set, else the scripted demonstrator's
+    play, generated once per (elements, seed, size) and cached."""
+    if config.dataset:
+        demos = load_demonstrations(config.dataset, elements=tuple(config.elements))
+        if tuple(demos.elements) != tuple(config.elements):
+            raise ValueError(f"dataset {config.dataset} holds elements {list(demos.elements)}, "
+                             f"not the run's {config.elements}")
+        return demos
+    cache = (cache_dir or DEFAULT_CACHE) / f"demos-{'-'.join(config.elements)}-seed{config.seed}-n{preset.demo_toggles}.npz"
+    if cache.exists():
+        return Demonstrations.load(cache)
+    done = 0
+
+    def progress(n: int) -> None:  # generate_demos reports toggles one at a time, tqdm-style
+        nonlocal done
+        done += n
+        if on_progress:
+            on_progress("demos", done, preset.demo_toggles)
+
+    demos = generate_demos(tuple(config.elements), preset.demo_toggles, config.seed, progress=progress)
+    demos.save(cache)
+    return demos
+
+
+def build_loop(config: RunConfig, work_dir: Path, reset_gate, cache_dir: Path | None = None,
+               on_progress: Progress | None = None, resume_from: Path | None = None) -> PracticeLoop:
+    """Everything a run needs, wired: env, demos → task graph and relabelled replay, agent,
+    selector and planner for the config's method, and the reset gate. With `resume_from`, the
+    loop continues from that checkpoint (core.checkpoint.CheckpointError if it is unreadable)."""
+    preset = PRESETS[config.preset]
+    env = make_env(config.elements, goal_encoding=config.goal_encoding, seed=config.seed)
+    task_space = env.task_space
+    demos = demonstrations(config, preset, cache_dir, on_progress)
+    graph = TaskGraph.from_demos(demos, task_space.n_goals)
+    goal_sequence = demos.goal_sequence
+    selector = make_selector(config.selector, graph, goal_sequence, task_space.n_goals, config.seed)
+    planner = make_planner(config.selector, graph, goal_sequence, task_space.n_goals, config.seed)
+
+    obs_dim = task_space.dim + task_space.goal_dim
+    act_dim = env.action_space.shape[0]
+    imitation = config.low_level == "bc"
+    agent = BC(obs_dim, act_dim, preset.bc) if imitation else AWAC(obs_dim, act_dim, preset.awac)
+    replay = ReplayBuffer(obs_dim, act_dim, capacity=preset.replay_capacity)
+    if config.pretrain:
+        # AWAC keeps the demonstrations in its buffer; BC copies only what succeeded.
+        replay.add(**relabel_demonstrations(demos, task_space.encode_goal, keep_failed=not imitation))
+
+    loop = PracticeLoop(env, agent, replay, graph, selector, planner, reset_gate, preset.practice_settings(config),
+                        work_dir=Path(work_dir),
+                        eval_env_factory=lambda: make_env(config.elements, goal_encoding=config.goal_encoding,
+                                                          seed=config.seed + 1))
+    if resume_from is not None:
+        loop.restore(resume_from)
+    return loop

@@ -1,0 +1,115 @@
+"""`dbap practice` and `dbap evaluate`: the engine end to end, headless (issue 3)."""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Annotated
+
+import typer
+from pydantic import ValidationError
+from tqdm import tqdm
+
+from app.assembly import build_loop, config_errors
+from core.checkpoint import CheckpointError, latest_checkpoint
+from core.config import RunConfig
+from core.events import Checkpointed, EpisodeEnded, Evaluated, Finished, Pretrained, ResetDone
+from core.practice import ImmediateResetGate
+
+ElementsOpt = Annotated[str, typer.Option(help="comma-separated elements, e.g. slider,cabinet")]
+
+
+def _config(**fields) -> RunConfig:
+    try:
+        return RunConfig(**fields)
+    except ValidationError as e:
+        raise typer.BadParameter(config_errors(e)) from None
+
+
+def practice(
+    elements: ElementsOpt = "slider,cabinet",
+    reset_every: Annotated[int, typer.Option(help="episodes between human resets")] = 10,
+    episodes: Annotated[int, typer.Option(help="practice episodes")] = 200,
+    seed: int = 0,
+    preset: Annotated[str, typer.Option(help="smoke | quick | paper")] = "quick",
+    selector: Annotated[str, typer.Option(help="graph_search | random | bc | reset_controller")] = "graph_search",
+    dataset: Annotated[Path | None, typer.Option(help="demo file (.npz, Minari or D4RL); default: scripted")] = None,
+    out: Annotated[Path, typer.Option(help="run directory")] = Path("runs/practice"),
+    json_out: Annotated[bool, typer.Option("--json", help="print the summary as the last line")] = False,
+) -> None:
+    """Pretrain on demonstrations, then practice autonomously with a reset every N episodes."""
+    config = _config(elements=[e.strip() for e in elements.split(",") if e.strip()], reset_every=reset_every,
+                     episodes=episodes, seed=seed, preset=preset, selector=selector,
+                     dataset=str(dataset) if dataset else None, auto_reset=True)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "config.json").write_text(config.model_dump_json(indent=2))
+    loop = build_loop(config, out, ImmediateResetGate(), on_progress=_progress_printer())
+    bar = tqdm(total=config.episodes, desc="practice", unit="ep")
+    success = float("nan")
+    with open(out / "metrics.jsonl", "w") as metrics, open(out / "evaluations.jsonl", "w") as evaluations:
+        for event in loop.run():
+            if isinstance(event, Pretrained):
+                tqdm.write(f"pretrained: {event.updates} updates in {event.wall_s:.0f}s")
+            elif isinstance(event, EpisodeEnded):
+                metrics.write(json.dumps(_episode_row(event)) + "\n")
+                metrics.flush()
+                bar.update(1)
+                bar.set_postfix(success=f"{success:.2f}", entropy=f"{event.entropy:.2f}", resets=event.human_resets)
+            elif isinstance(event, Evaluated):
+                success = event.success_rate
+                evaluations.write(json.dumps(event.to_dict()) + "\n")
+                evaluations.flush()
+                tqdm.write(f"episode {event.episode}: long-horizon success {event.success_rate:.2f}, "
+                           f"path length {event.path_length:.2f}")
+            elif isinstance(event, Finished):
+                (out / "summary.json").write_text(json.dumps(event.summary, indent=2))
+                bar.close()
+                if json_out:
+                    print(json.dumps(event.summary))
+
+
+def _episode_row(e: EpisodeEnded) -> dict:
+    return {"episode": e.episode, "commanded_goal": e.commanded_goal, "start_state": e.start_state,
+            "end_state": e.end_state, "reached": e.reached, "return": e.ret, "steps": e.steps,
+            "entropy": e.entropy, "human_resets": e.human_resets}
+
+
+def _progress_printer():
+    bars: dict[str, tqdm] = {}
+
+    def on_progress(stage: str, done: int, total: int) -> None:
+        bar = bars.setdefault(stage, tqdm(total=total, desc=stage, leave=False))
+        bar.update(done - bar.n)
+        if done >= total:
+            bar.close()
+
+    return on_progress
+
+
+def evaluate(
+    run: Annotated[Path, typer.Option(help="run directory written by `dbap practice`")],
+    json_out: Annotated[bool, typer.Option("--json", help="print the result as JSON")] = False,
+) -> None:
+    """Re-evaluate a run's latest checkpoint on the long-horizon tasks."""
+    config_file = run / "config.json"
+    if not config_file.exists():
+        raise typer.BadParameter(f"{run} has no config.json; is it a `dbap practice` run directory?", param_hint="--run")
+    checkpoint = latest_checkpoint(run / "checkpoints")
+    if checkpoint is None:
+        raise typer.BadParameter(f"{run} has no checkpoint", param_hint="--run")
+    config = RunConfig.model_validate_json(config_file.read_text())
+    try:
+        loop = build_loop(config, run, ImmediateResetGate(), resume_from=checkpoint)
+    except CheckpointError as e:
+        raise typer.BadParameter(str(e), param_hint="--run") from None
+    result = loop.evaluate()
+    if json_out:
+        print(json.dumps(result.to_dict()))
+    else:
+        for t in result.tasks:
+            print(f"{t.start} -> {t.goal}: {'ok ' if t.success else 'FAIL'} path {t.path} ({t.path_length} sub-goals)")
+        print(f"success rate {result.success_rate:.2f}, mean path length {result.path_length:.2f}")
+
+
+def register(app: typer.Typer) -> None:
+    app.command()(practice)
+    app.command()(evaluate)

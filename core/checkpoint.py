@@ -1,0 +1,67 @@
+"""Checkpoints of a practice run: everything needed to continue after a crash.
+
+Layout: <dir>/ep_000050/{agent.pt, replay.npz, state.json}, and <dir>/latest naming the newest one.
+Each checkpoint is written into a temporary directory that is renamed into place, and `latest` is
+replaced atomically, so a kill at any moment leaves the previous checkpoint intact.
+"""
+from __future__ import annotations
+
+import json
+import os
+import shutil
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import torch
+
+if TYPE_CHECKING:
+    from core.replay import ReplayBuffer
+
+KEEP = 2  # checkpoints kept on disk; older ones are deleted (the replay buffer is large)
+
+
+class CheckpointError(RuntimeError):
+    """A checkpoint is missing or unreadable; the run's history is untouched."""
+
+
+def _write_atomic(path: Path, text: str) -> None:
+    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    tmp.write_text(text)
+    os.replace(tmp, path)
+
+
+def save_checkpoint(root: Path, name: str, agent_state: dict, replay: "ReplayBuffer", state: dict) -> Path:
+    """Write one checkpoint directory `root/name` atomically and point `latest` at it."""
+    root.mkdir(parents=True, exist_ok=True)
+    final = root / name
+    tmp = root / f".{name}.tmp-{os.getpid()}"
+    shutil.rmtree(tmp, ignore_errors=True)
+    tmp.mkdir()
+    torch.save(agent_state, tmp / "agent.pt")
+    replay.save(tmp / "replay.npz")
+    (tmp / "state.json").write_text(json.dumps(state))
+    shutil.rmtree(final, ignore_errors=True)
+    os.replace(tmp, final)
+    _write_atomic(root / "latest", final.name)
+    for old in sorted(p for p in root.glob("ep_*") if p.is_dir())[:-KEEP]:
+        shutil.rmtree(old, ignore_errors=True)
+    return final
+
+
+def latest_checkpoint(root: Path) -> Path | None:
+    pointer = root / "latest"
+    if not pointer.exists():
+        return None
+    path = root / pointer.read_text().strip()
+    return path if path.is_dir() else None
+
+
+def read_checkpoint(path: Path, replay: "ReplayBuffer") -> tuple[dict, dict]:
+    """(agent state dict, loop state) of a checkpoint; fills `replay` in place."""
+    try:
+        state = json.loads((path / "state.json").read_text())
+        agent_state = torch.load(path / "agent.pt", weights_only=False)
+        replay.load(path / "replay.npz")
+    except Exception as e:  # a corrupt file can fail in many ways (zip, pickle, json, shapes)
+        raise CheckpointError(f"cannot restore checkpoint {path}: {e}") from e
+    return agent_state, state

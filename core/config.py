@@ -1,0 +1,49 @@
+"""One config object describes a practice run end to end. The CLI, the REST API and the reproduction
+suites all build a `RunConfig`; it is validated at the door (pydantic) and stored with the run."""
+from __future__ import annotations
+
+from typing import Literal
+
+from pydantic import BaseModel, ConfigDict, Field, field_validator
+
+ELEMENTS = ("slider", "cabinet", "knob", "microwave", "light")
+PresetName = Literal["smoke", "quick", "paper"]
+SelectorName = Literal["graph_search", "random", "bc", "reset_controller"]
+
+
+class RunConfig(BaseModel):
+    """A practice run as the operator asks for it (issue 4's JSON shape, plus the paper's switches)."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    elements: list[str] = Field(default_factory=lambda: ["slider", "cabinet"], min_length=1, max_length=5,
+                                description="articulated elements; goal id bit i = elements[i]")
+    reset_every: int = Field(10, ge=1, le=10_000, description="episodes between human resets (the paper's n)")
+    episodes: int = Field(200, ge=1, le=100_000, description="practice episodes after pretraining")
+    seed: int = Field(0, ge=0, le=2**31 - 1)
+    preset: PresetName = "quick"
+    selector: SelectorName = Field("graph_search", description="high-level practice policy")
+    auto_reset: bool = Field(False, description="acknowledge resets automatically (unattended simulation)")
+    dataset: str | None = Field(None, max_length=4096, description="demo file; None = scripted demonstrator")
+    pretrain: bool = Field(True, description="bootstrap the low level with offline AWAC on the demos")
+    low_level: Literal["awac", "bc"] = Field("awac", description="bc = imitation low level, no practice updates")
+    goal_encoding: Literal["onehot", "vector"] = "onehot"
+    practice: bool = Field(True, description="False: pretrain and evaluate only, no practice episodes "
+                                             "(the paper's offline-RL and imitation rows)")
+    relabel_window: int = Field(1, ge=1, le=64, description="demo goal relabelling for the low level: 1 = the "
+                                "changepoint each segment ends in; W > 1 = every goal state first reached within "
+                                "the next W changepoints (relay policy learning's full relabelling)")
+
+    @field_validator("elements")
+    @classmethod
+    def _known_unique(cls, v: list[str]) -> list[str]:
+        unknown = [e for e in v if e not in ELEMENTS]
+        if unknown:
+            raise ValueError(f"unknown element(s) {unknown}; choose from {list(ELEMENTS)}")
+        if len(set(v)) != len(v):
+            raise ValueError("elements must not repeat")
+        return v
+
+    @property
+    def n_goals(self) -> int:
+        return 2 ** len(self.elements)

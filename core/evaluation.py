@@ -1,0 +1,114 @@
+"""Long-horizon evaluation, the paper's protocol (Experimental Evaluation, "Evaluation metrics").
+
+For every goal state s, the sim is put in s and the inverted goal (every element flipped) is
+commanded. The high level (a Planner) proposes a sub-goal path; one sub-goal is commanded per
+episode of at most T steps, and the plan is recomputed from the goal state actually reached, for at
+most `max_high_level_steps` sub-goals (appendix: 6). Path length = sub-goals commanded, so a failed
+task counts the full budget — that is how the paper's no-pretraining row reads 6.0.
+"""
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from core.events import TaskResult
+from core.graph import Unreachable
+from core.interfaces import Planner, PracticeEnv
+
+Act = Callable[[np.ndarray], np.ndarray]
+
+
+def policy_input(obs: dict[str, np.ndarray]) -> np.ndarray:
+    """What every network sees: the state with the commanded goal's encoding appended."""
+    return np.concatenate([obs["observation"], obs["desired_goal"]]).astype(np.float32)
+
+
+@dataclass
+class Rollout:
+    """One episode toward one commanded goal."""
+
+    observations: np.ndarray
+    actions: np.ndarray
+    rewards: np.ndarray
+    next_observations: np.ndarray
+    dones: np.ndarray
+    reached: bool
+    end_state: int
+    last_obs: dict[str, np.ndarray]
+
+    @property
+    def steps(self) -> int:
+        return int(self.actions.shape[0])
+
+    @property
+    def ret(self) -> float:
+        return float(self.rewards.sum())
+
+
+def rollout(env: PracticeEnv, obs: dict[str, np.ndarray], goal: int, act: Act, max_steps: int,
+            stop_on_reach: bool) -> Rollout:
+    """Command `goal` and run the low level for at most `max_steps` steps.
+
+    `done` is 1 only at the step the commanded goal is reached: reaching it is a terminal success
+    for the goal-conditioned value function, running out of steps is a time limit, not a terminal.
+    """
+    env.set_goal(goal)
+    obs = {**obs, "desired_goal": env.task_space.encode_goal(goal)}
+    xs, acts, rews, nxs, dones = [], [], [], [], []
+    reached = False
+    info: dict = {}
+    for _ in range(max_steps):
+        x = policy_input(obs)
+        a = act(x)
+        obs, r, _, _, info = env.step(a)
+        reached = bool(info["reached"])
+        xs.append(x)
+        acts.append(a)
+        rews.append(r)
+        nxs.append(policy_input(obs))
+        dones.append(float(reached))
+        if reached and stop_on_reach:
+            break
+    return Rollout(np.asarray(xs, np.float32), np.asarray(acts, np.float32), np.asarray(rews, np.float32),
+                   np.asarray(nxs, np.float32), np.asarray(dones, np.float32), reached,
+                   int(info.get("state", env.task_space.discretize(obs["observation"]))), obs)
+
+
+def inverted(goal: int, n_goals: int) -> int:
+    """The goal state with every element flipped."""
+    return goal ^ (n_goals - 1)
+
+
+def run_task(env: PracticeEnv, act: Act, planner: Planner, start: int, goal: int, max_steps: int,
+             max_high_level_steps: int) -> TaskResult:
+    """Reach `goal` from the goal state `start` by chaining sub-goals, re-planning after each."""
+    obs, _ = env.reset_to(start)
+    state, path, subgoals = start, [start], []
+    while state != goal and len(subgoals) < max_high_level_steps:
+        try:
+            sub = planner.plan(state, goal)[0]
+        except Unreachable:
+            break
+        subgoals.append(sub)
+        ep = rollout(env, obs, sub, act, max_steps, stop_on_reach=True)
+        obs, state = ep.last_obs, ep.end_state
+        path.append(state)
+    success = state == goal
+    return TaskResult(start=start, goal=goal, success=success, path=path, subgoals=subgoals,
+                      path_length=len(subgoals) if success else max_high_level_steps)
+
+
+def evaluate_long_horizon(env: PracticeEnv, act: Act, planner: Planner, max_steps: int,
+                          max_high_level_steps: int) -> list[TaskResult]:
+    """Every goal state → its inverted goal: the paper's 2^k long-horizon tasks."""
+    n = env.task_space.n_goals
+    return [run_task(env, act, planner, s, inverted(s, n), max_steps, max_high_level_steps) for s in range(n)]
+
+
+def summarize(tasks: list[TaskResult]) -> tuple[float, float]:
+    """(success rate, mean path length) over tasks."""
+    if not tasks:
+        return 0.0, 0.0
+    return (float(np.mean([t.success for t in tasks])), float(np.mean([t.path_length for t in tasks])))

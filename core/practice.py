@@ -1,0 +1,247 @@
+"""Autonomous practicing, Algorithm 2 of the paper ("Overview of DBAP"), as a generator of events.
+
+    pretrain π(a | s, g) with AWAC on the relabelled demonstrations
+    ρ = 0
+    per episode: g ← selector.next_goal(s, ρ); roll π toward g for ≤ T steps; add the data to the
+                 replay buffer; update AWAC; ρ[goal state reached] += 1
+                 every `reset_every` episodes a human reset (ResetDue → ResetGate.wait → env.reset)
+                 every `eval_every` episodes the long-horizon evaluation, every `checkpoint_every` a checkpoint
+
+The loop owns no I/O beyond its checkpoints: whoever iterates `run()` decides what to do with the
+events (the CLI writes JSONL, the server stores them in SQLite). The selector, the planner and the
+reset gate are passed in, so the loop does not know which baseline it runs.
+"""
+from __future__ import annotations
+
+import copy
+import threading
+import time
+from collections.abc import Callable, Iterator
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from core.checkpoint import read_checkpoint, save_checkpoint
+from core.density import entropy_bits
+from core.evaluation import evaluate_long_horizon, rollout, run_task, summarize
+from core.events import (Checkpointed, EpisodeEnded, Evaluated, Event, Finished, Pretrained, ResetDone,
+                         ResetDue, TaskResult)
+from core.graph import TaskGraph
+from core.interfaces import GoalSelector, Planner, PracticeEnv, ResetGate
+from core.replay import ReplayBuffer
+from core.selection import NoReachableGoal
+
+
+@dataclass
+class PracticeSettings:
+    """The loop's knobs. Defaults follow the paper's appendix where it gives one."""
+
+    episodes: int = 200  # practice episodes after pretraining
+    reset_every: int = 10  # the paper's n: one human reset every n episodes
+    max_episode_steps: int = 200  # T, the appendix "Path Length"
+    # End an episode as soon as the commanded goal is reached (default on): the next goal is chosen
+    # from where the robot is, instead of letting the policy drift away from a reached goal for the
+    # rest of T steps; the reached step is the terminal the critic learns from.
+    stop_on_reach: bool = True
+    pretrain_steps: int = 30_000  # offline AWAC updates on the demonstrations
+    batch_size: int = 1024
+    updates_per_step: float = 1.0  # gradient updates per environment step during practice
+    practice_updates: bool = True  # False: the low level is frozen (offline-only baselines)
+    eval_every: int = 50  # episodes between long-horizon evaluations (0: only at the end)
+    checkpoint_every: int = 50  # episodes between checkpoints (0: only at the end)
+    max_high_level_steps: int = 6  # appendix "Max High Level Steps"
+    seed: int = 0
+
+
+class PracticeLoop:
+    """One practice run: an env, a goal-conditioned agent with its replay buffer, a task graph, a
+    practice-goal selector, a test-time planner and a reset gate."""
+
+    def __init__(self, env: PracticeEnv, agent: Any, replay: ReplayBuffer, graph: TaskGraph,
+                 selector: GoalSelector, planner: Planner, reset_gate: ResetGate, settings: PracticeSettings,
+                 work_dir: Path, eval_env_factory: Callable[[], PracticeEnv]) -> None:
+        self.env, self.agent, self.replay, self.graph = env, agent, replay, graph
+        self.selector, self.planner, self.reset_gate, self.settings = selector, planner, reset_gate, settings
+        self.work_dir = Path(work_dir)
+        self.task_space = env.task_space
+        self._eval_env_factory = eval_env_factory
+        self._eval_env: PracticeEnv | None = None
+        self._eval_lock = threading.Lock()
+        self._agent_lock = threading.Lock()
+        self._stop = threading.Event()
+        self.rng = np.random.default_rng(settings.seed)
+        self.density = np.zeros(self.task_space.n_goals, dtype=np.int64)
+        self.episode = 0
+        self.human_resets = 0
+        self.episodes_since_reset = 0
+        self.env_steps = 0
+        self.updates = 0
+        self.pretrained = False
+        self.commanded_goal: int | None = None
+        self.last_evaluation: tuple[float, float] | None = None
+        self._obs, _ = env.reset(seed=settings.seed)
+        self.current_state = self.task_space.discretize(self._obs["observation"])
+        self._started = time.monotonic()
+
+    # -- the loop -------------------------------------------------------------------------------
+    def run(self) -> Iterator[Event]:
+        s = self.settings
+        if not self.pretrained:
+            yield self._pretrain()
+        while self.episode < s.episodes and not self._stop.is_set():
+            if self.episodes_since_reset >= s.reset_every:
+                if not (yield from self._human_reset()):
+                    break
+            try:
+                goal = self.selector.next_goal(self.current_state, self.density)
+            except NoReachableGoal:  # stuck where the graph leads nowhere: only a human can help
+                if not (yield from self._human_reset()):
+                    break
+                continue
+            yield self._practice_episode(goal)
+            if s.eval_every and self.episode % s.eval_every == 0:
+                yield self.evaluate()
+            if s.checkpoint_every and self.episode % s.checkpoint_every == 0:
+                yield self.checkpoint()
+        if self.last_evaluation is None or (s.eval_every and self.episode % s.eval_every):
+            yield self.evaluate()
+        yield self.checkpoint()
+        yield Finished(self.summary())
+
+    def _pretrain(self) -> Pretrained:
+        t0 = time.monotonic()
+        losses: dict[str, float] = {}
+        for _ in range(self.settings.pretrain_steps):
+            losses = self._update()
+        self.pretrained = True
+        return Pretrained(updates=self.settings.pretrain_steps, losses=losses, wall_s=time.monotonic() - t0)
+
+    def _practice_episode(self, goal: int) -> EpisodeEnded:
+        s = self.settings
+        start = self.current_state
+        self.commanded_goal = goal
+        ep = rollout(self.env, self._obs, goal, self._explore, s.max_episode_steps, s.stop_on_reach)
+        self.replay.add(ep.observations, ep.actions, ep.rewards, ep.next_observations, ep.dones)
+        self.env_steps += ep.steps
+        if s.practice_updates:
+            for _ in range(int(round(ep.steps * s.updates_per_step))):
+                self._update()
+        self._obs, self.current_state = ep.last_obs, ep.end_state
+        self.density[ep.end_state] += 1
+        if ep.end_state != start:
+            self.graph.add_practice_transition(start, ep.end_state)
+        self.episode += 1
+        self.episodes_since_reset += 1
+        return EpisodeEnded(episode=self.episode, commanded_goal=goal, start_state=start, end_state=ep.end_state,
+                            reached=ep.reached, ret=ep.ret, steps=ep.steps, entropy=self.entropy,
+                            density=self.density.tolist(), human_resets=self.human_resets,
+                            env_steps=self.env_steps, updates=self.updates, wall_s=self.wall_s)
+
+    def _human_reset(self) -> Iterator[Event]:
+        """Ask for a reset through the gate; returns (via StopIteration) whether it happened."""
+        request = ResetDue(episode=self.episode, episodes_since_last=self.episodes_since_reset)
+        yield request
+        if not self.reset_gate.wait(request) or self._stop.is_set():
+            return False
+        self._obs, _ = self.env.reset()
+        self.current_state = self.task_space.discretize(self._obs["observation"])
+        self.human_resets += 1
+        self.episodes_since_reset = 0
+        yield ResetDone(episode=self.episode, human_resets=self.human_resets)
+        return True
+
+    def _update(self) -> dict[str, float]:
+        batch = self.replay.sample(self.settings.batch_size, self.rng)
+        with self._agent_lock:
+            losses = self.agent.update(batch)
+        self.updates += 1
+        return losses
+
+    def _explore(self, x: np.ndarray) -> np.ndarray:
+        with self._agent_lock:
+            return self.agent.act(x, deterministic=False)
+
+    # -- evaluation ------------------------------------------------------------------------------
+    def _policy_snapshot(self) -> Callable[[np.ndarray], np.ndarray]:
+        """A frozen copy of the current policy, so evaluation can run beside practice."""
+        with self._agent_lock:
+            agent = copy.deepcopy(self.agent)
+        return lambda x: agent.act(x, deterministic=True)
+
+    def _evaluation_env(self) -> PracticeEnv:
+        if self._eval_env is None:
+            self._eval_env = self._eval_env_factory()
+        return self._eval_env
+
+    def evaluate(self) -> Evaluated:
+        """The paper's long-horizon protocol over all 2^k inverted-goal tasks, on a separate env."""
+        act = self._policy_snapshot()
+        with self._eval_lock:
+            tasks = evaluate_long_horizon(self._evaluation_env(), act, self.planner, self.settings.max_episode_steps,
+                                          self.settings.max_high_level_steps)
+        self.last_evaluation = summarize(tasks)
+        return Evaluated(episode=self.episode, success_rate=self.last_evaluation[0],
+                         path_length=self.last_evaluation[1], tasks=tasks)
+
+    def long_horizon(self, start: int, goal: int) -> TaskResult:
+        """One long-horizon query with the current policy (thread-safe; does not disturb practice)."""
+        n = self.task_space.n_goals
+        if not (0 <= start < n and 0 <= goal < n):
+            raise ValueError(f"goal states are 0..{n - 1}")
+        act = self._policy_snapshot()
+        with self._eval_lock:
+            return run_task(self._evaluation_env(), act, self.planner, start, goal, self.settings.max_episode_steps,
+                            self.settings.max_high_level_steps)
+
+    # -- control and state ----------------------------------------------------------------------
+    def request_stop(self) -> None:
+        self._stop.set()
+
+    @property
+    def entropy(self) -> float:
+        return entropy_bits(self.density)
+
+    @property
+    def wall_s(self) -> float:
+        return time.monotonic() - self._started
+
+    def summary(self) -> dict[str, Any]:
+        success, path_length = self.last_evaluation or (0.0, 0.0)
+        return {"success_rate": success, "path_length": path_length, "human_resets": self.human_resets,
+                "episodes": self.episode, "env_steps": self.env_steps, "updates": self.updates,
+                "final_entropy": self.entropy, "wall_s": self.wall_s, "settings": asdict(self.settings)}
+
+    _COUNTERS = ("episode", "human_resets", "episodes_since_reset", "env_steps", "updates", "pretrained",
+                 "current_state", "commanded_goal")
+
+    def checkpoint(self) -> Checkpointed:
+        state = {k: getattr(self, k) for k in self._COUNTERS}
+        state.update(density=self.density.tolist(), graph=self.graph.to_dict(), last_evaluation=self.last_evaluation,
+                     rng=self.rng.bit_generator.state)
+        with self._agent_lock:
+            agent_state = self.agent.state_dict()
+        path = save_checkpoint(self.work_dir / "checkpoints", f"ep_{self.episode:06d}", agent_state, self.replay, state)
+        return Checkpointed(episode=self.episode, path=str(path))
+
+    def restore(self, path: Path) -> None:
+        """Continue from a checkpoint written by `checkpoint()`: policy, critic, optimizers, replay
+        buffer, density, counters and practice edges. In simulation the elements are put back in the
+        checkpoint's goal state (arm at home), as a robot would simply be where it was."""
+        agent_state, state = read_checkpoint(Path(path), self.replay)
+        self.agent.load_state_dict(agent_state)
+        for key in self._COUNTERS:
+            setattr(self, key, state[key])
+        self.density = np.asarray(state["density"], dtype=np.int64)
+        self.graph.load_counts(state["graph"])
+        self.last_evaluation = tuple(state["last_evaluation"]) if state["last_evaluation"] else None
+        self.rng.bit_generator.state = state["rng"]
+        self._obs, _ = self.env.reset_to(self.current_state)
+
+
+class ImmediateResetGate:
+    """The headless gate: the simulator is reset at once (the CLI and unattended runs)."""
+
+    def wait(self, request: ResetDue) -> bool:
+        return True

@@ -1,0 +1,48 @@
+"""Named presets: how big and how long a run is. `paper` is the appendix table unchanged; `quick`
+shows real learning on a 2-core laptop CPU in well under 30 minutes; `smoke` wires everything in
+seconds (tests). Presets are named instances, not copies of code."""
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+
+from core.agents.awac import AWACConfig
+from core.agents.bc import BCConfig
+from core.config import RunConfig
+from core.practice import PracticeSettings
+
+
+@dataclass(frozen=True)
+class Preset:
+    name: str
+    awac: AWACConfig = field(default_factory=AWACConfig)
+    bc: BCConfig = field(default_factory=BCConfig)
+    demo_toggles: int = 500  # scripted play demonstrations (the paper: ~500)
+    pretrain_steps: int = 30_000  # offline AWAC updates (appendix)
+    bc_steps: int = 30_000  # behaviour-cloning steps (appendix)
+    batch_size: int = 1024  # appendix "RL Batch Size"
+    updates_per_step: float = 1.0  # gradient updates per environment step while practicing
+    eval_every: int = 50  # episodes between long-horizon evaluations
+    checkpoint_every: int = 50  # episodes between checkpoints
+    max_episode_steps: int = 200  # T, appendix "Path Length"
+    max_high_level_steps: int = 6  # appendix
+    replay_capacity: int = 500_000  # appendix
+
+    def practice_settings(self, config: RunConfig) -> PracticeSettings:
+        imitation = config.low_level == "bc"
+        return PracticeSettings(
+            episodes=config.episodes, reset_every=config.reset_every, max_episode_steps=self.max_episode_steps,
+            pretrain_steps=(self.bc_steps if imitation else self.pretrain_steps) if config.pretrain else 0,
+            batch_size=self.batch_size, updates_per_step=self.updates_per_step, practice_updates=not imitation,
+            eval_every=self.eval_every, checkpoint_every=self.checkpoint_every,
+            max_high_level_steps=self.max_high_level_steps, seed=config.seed)
+
+
+PAPER = Preset("paper")
+QUICK = replace(PAPER, name="quick", awac=AWACConfig(critic_hidden=(256, 256)), bc=BCConfig(), demo_toggles=300,
+                pretrain_steps=3_000, bc_steps=3_000, batch_size=256, updates_per_step=0.25, eval_every=50,
+                checkpoint_every=50)
+SMOKE = replace(PAPER, name="smoke", awac=AWACConfig(actor_hidden=(32, 32), critic_hidden=(32, 32)),
+                bc=BCConfig(hidden=(32, 32)), demo_toggles=8, pretrain_steps=50, bc_steps=50, batch_size=64,
+                updates_per_step=0.05, eval_every=0, checkpoint_every=0, max_high_level_steps=3,
+                replay_capacity=50_000)
+PRESETS: dict[str, Preset] = {p.name: p for p in (SMOKE, QUICK, PAPER)}

@@ -1,0 +1,126 @@
+"""The practice loop end to end on the real kitchen (smoke preset): events, cadence of human
+resets, files written by `dbap practice`, checkpoint and resume."""
+from __future__ import annotations
+
+import json
+import shutil
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from app.assembly import build_loop
+from app.cli import app
+from core.checkpoint import CheckpointError, latest_checkpoint
+from core.config import RunConfig
+from core.events import EpisodeEnded, Evaluated, Finished, Pretrained, ResetDone, ResetDue
+from core.practice import ImmediateResetGate
+
+
+@pytest.fixture(scope="module")
+def cache_dir(tmp_path_factory):
+    return tmp_path_factory.mktemp("cache")
+
+
+def smoke_config(**kw) -> RunConfig:
+    return RunConfig(**{"elements": ["slider"], "episodes": 5, "reset_every": 2, "preset": "smoke", **kw})
+
+
+@pytest.fixture(scope="module")
+def finished_run(tmp_path_factory, cache_dir):
+    """One 5-episode smoke run with a reset every 2 episodes, shared by the tests below."""
+    work = tmp_path_factory.mktemp("run")
+    config = smoke_config()
+    loop = build_loop(config, work, ImmediateResetGate(), cache_dir=cache_dir)
+    return config, work, loop, list(loop.run())
+
+
+def test_loop_yields_algorithm2_events_with_resets_every_n(finished_run):
+    _, _, _, events = finished_run
+    kinds = [type(e).__name__ for e in events]
+    assert kinds[0] == "Pretrained" and kinds[-1] == "Finished"
+    episodes = [e for e in events if isinstance(e, EpisodeEnded)]
+    assert [e.episode for e in episodes] == [1, 2, 3, 4, 5]
+    # a reset is requested after every 2nd episode, before the next one starts (not after the last)
+    dues = [e for e in events if isinstance(e, ResetDue)]
+    assert [d.episode for d in dues] == [2, 4] and all(d.episodes_since_last == 2 for d in dues)
+    assert [e.human_resets for e in events if isinstance(e, ResetDone)] == [1, 2]
+    assert episodes[-1].human_resets == 2
+    # ρ counts the goal state reached at the end of every episode
+    assert sum(episodes[-1].density) == 5
+    assert episodes[-1].density[episodes[-1].end_state] >= 1
+    evaluation = next(e for e in events if isinstance(e, Evaluated))
+    assert len(evaluation.tasks) == 2  # 2^1 inverted-goal tasks
+    assert all(t.goal == t.start ^ 1 for t in evaluation.tasks)
+    summary = events[-1].summary
+    assert summary["episodes"] == 5 and summary["human_resets"] == 2
+    assert summary["env_steps"] == sum(e.steps for e in episodes)
+
+
+def test_checkpoint_restores_counters_density_and_policy(finished_run, cache_dir):
+    config, work, loop, _ = finished_run
+    checkpoint = latest_checkpoint(work / "checkpoints")
+    assert checkpoint is not None and checkpoint.name == "ep_000005"
+    resumed = build_loop(config.model_copy(update={"episodes": 7}), work, ImmediateResetGate(),
+                         cache_dir=cache_dir, resume_from=checkpoint)
+    assert resumed.episode == 5 and resumed.pretrained and resumed.human_resets == 2
+    assert resumed.density.tolist() == loop.density.tolist()
+    assert len(resumed.replay) == len(loop.replay)
+    assert resumed.graph.to_dict() == loop.graph.to_dict()
+    x = np.zeros(resumed.task_space.dim + resumed.task_space.goal_dim, np.float32)
+    assert np.allclose(resumed.agent.act(x, deterministic=True), loop.agent.act(x, deterministic=True))
+    more = list(resumed.run())
+    assert not any(isinstance(e, Pretrained) for e in more)  # no second pretraining after a resume
+    # episode 5 came after the 2nd reset; episode 6 completes the next pair, so a 3rd reset precedes 7
+    assert [e.episode for e in more if isinstance(e, EpisodeEnded)] == [6, 7]
+    assert more[-1].summary["episodes"] == 7 and more[-1].summary["human_resets"] == 3
+
+
+def test_corrupt_checkpoint_is_a_clear_error(finished_run, cache_dir, tmp_path):
+    config, work, _, _ = finished_run
+    broken = tmp_path / "ep_broken"
+    shutil.copytree(latest_checkpoint(work / "checkpoints"), broken)
+    (broken / "agent.pt").write_bytes(b"not a checkpoint")
+    with pytest.raises(CheckpointError, match="cannot restore"):
+        build_loop(config, tmp_path, ImmediateResetGate(), cache_dir=cache_dir, resume_from=broken)
+
+
+class RefusingGate:
+    def wait(self, request) -> bool:
+        return False
+
+
+def test_a_refused_reset_ends_the_run(tmp_path, cache_dir):
+    loop = build_loop(smoke_config(episodes=6), tmp_path, RefusingGate(), cache_dir=cache_dir)
+    events = list(loop.run())
+    assert max(e.episode for e in events if isinstance(e, EpisodeEnded)) == 2
+    assert not any(isinstance(e, ResetDone) for e in events)
+    assert isinstance(events[-1], Finished)
+
+
+def test_dbap_practice_smoke_writes_files_that_parse(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    out = tmp_path / "run"
+    result = CliRunner().invoke(app, ["practice", "--elements", "slider", "--episodes", "4", "--reset-every", "2",
+                                      "--preset", "smoke", "--out", str(out), "--json"])
+    assert result.exit_code == 0, result.output
+    summary = json.loads(result.output.strip().splitlines()[-1])
+    for key in ("success_rate", "path_length", "human_resets", "episodes", "env_steps", "updates", "wall_s"):
+        assert key in summary
+    assert summary["episodes"] == 4 and summary["human_resets"] == 1
+    rows = [json.loads(line) for line in (out / "metrics.jsonl").read_text().splitlines()]
+    assert [r["episode"] for r in rows] == [1, 2, 3, 4]
+    assert set(rows[0]) == {"episode", "commanded_goal", "start_state", "end_state", "reached", "return", "steps",
+                            "entropy", "human_resets"}
+    evaluations = [json.loads(line) for line in (out / "evaluations.jsonl").read_text().splitlines()]
+    assert evaluations and 0.0 <= evaluations[-1]["success_rate"] <= 1.0
+    assert json.loads((out / "summary.json").read_text()) == summary
+    evaluated = CliRunner().invoke(app, ["evaluate", "--run", str(out), "--json"])
+    assert evaluated.exit_code == 0, evaluated.output
+    assert len(json.loads(evaluated.output.strip().splitlines()[-1])["tasks"]) == 2
+
+
+def test_dbap_practice_bad_flag_names_it(tmp_path):
+    result = CliRunner().invoke(app, ["practice", "--elements", "toaster", "--out", str(tmp_path)])
+    assert result.exit_code != 0
+    assert "toaster" in result.output and "Traceback" not in result.output
