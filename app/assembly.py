@@ -84,7 +84,8 @@ def build_loop(config: RunConfig, work_dir: Path, reset_gate, cache_dir: Path | 
     loop = PracticeLoop(env, agent, replay, graph, selector, planner, reset_gate, preset.practice_settings(config),
                         work_dir=Path(work_dir),
                         eval_env_factory=lambda: make_env(config.elements, goal_encoding=config.goal_encoding,
-                                                          seed=config.seed + 1))
+                                                          seed=config.seed + 1),
+                        on_progress=on_progress)
     if resume_from is not None:
         loop.restore(resume_from)
     return loop

@@ -61,12 +61,14 @@ class PracticeLoop:
 
     def __init__(self, env: PracticeEnv, agent: Any, replay: ReplayBuffer, graph: TaskGraph,
                  selector: GoalSelector, planner: Planner, reset_gate: ResetGate, settings: PracticeSettings,
-                 work_dir: Path, eval_env_factory: Callable[[], PracticeEnv]) -> None:
+                 work_dir: Path, eval_env_factory: Callable[[], PracticeEnv],
+                 on_progress: Callable[[str, int, int], None] | None = None) -> None:
         self.env, self.agent, self.replay, self.graph = env, agent, replay, graph
         self.selector, self.planner, self.reset_gate, self.settings = selector, planner, reset_gate, settings
         self.work_dir = Path(work_dir)
         self.task_space = env.task_space
         self._eval_env_factory = eval_env_factory
+        self._on_progress = on_progress  # ("pretrain", done, total) while pretraining, for progress bars
         self._eval_env: PracticeEnv | None = None
         self._eval_lock = threading.Lock()
         self._agent_lock = threading.Lock()
@@ -90,6 +92,8 @@ class PracticeLoop:
         s = self.settings
         if not self.pretrained:
             yield self._pretrain()
+            if s.eval_every:  # the "after pretraining" point of the learning curve
+                yield self.evaluate()
         while self.episode < s.episodes and not self._stop.is_set():
             if self.episodes_since_reset >= s.reset_every:
                 if not (yield from self._human_reset()):
@@ -113,8 +117,12 @@ class PracticeLoop:
     def _pretrain(self) -> Pretrained:
         t0 = time.monotonic()
         losses: dict[str, float] = {}
-        for _ in range(self.settings.pretrain_steps):
+        total = self.settings.pretrain_steps
+        every = max(1, total // 100)
+        for i in range(1, total + 1):
             losses = self._update()
+            if self._on_progress and (i % every == 0 or i == total):
+                self._on_progress("pretrain", i, total)
         self.pretrained = True
         return Pretrained(updates=self.settings.pretrain_steps, losses=losses, wall_s=time.monotonic() - t0)
 

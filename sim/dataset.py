@@ -14,7 +14,7 @@ Per segment (S = attempted toggles):
 Changepoints (C): changepoint_step (C,) int64 and changepoint_state (C,) int64 — the step at which
 the demonstrator marked a goal state as reached and which one; the first entry (step -1) is the
 start state. Failed toggles have no changepoint.
-Metadata: elements (k,) str, goal_encoding str, source str ("scripted" | "minari" | "d3rl").
+Metadata: elements (k,) str, goal_encoding str, source str ("scripted" | "minari" | "d4rl").
 """
 from __future__ import annotations
 

@@ -77,7 +77,9 @@ def _progress_printer():
     bars: dict[str, tqdm] = {}
 
     def on_progress(stage: str, done: int, total: int) -> None:
-        bar = bars.setdefault(stage, tqdm(total=total, desc=stage, leave=False))
+        if stage not in bars:
+            bars[stage] = tqdm(total=total, desc=stage, leave=False)
+        bar = bars[stage]
         bar.update(done - bar.n)
         if done >= total:
             bar.close()

@@ -1,0 +1,58 @@
+"""Dependencies of the API routes, as `Annotated` aliases (FastAPI full-stack template style).
+
+`OperatorDep` guards every route that changes state: today it names the operator "operator"; issue 7's
+token check (`Authorization: Bearer …`, tokens from `dbap token create`) replaces its body and
+returns the token's name, which the reset record shows as "acknowledged by"."""
+from __future__ import annotations
+
+from collections.abc import Iterator
+from typing import Annotated
+
+from fastapi import Depends, Path, Request
+from sqlalchemy.orm import Session
+
+from app.bus import EventBus
+from app.config import Settings
+from app.jobs import JobRunner, RunNotFound
+from storage import runs as run_store
+from storage.models import Run
+
+ID_MAX = 2**62  # beyond SQLite's integer range a lookup would fail instead of answering 404
+
+
+def get_session(request: Request) -> Iterator[Session]:
+    with request.app.state.sessions() as session:
+        yield session
+
+
+def get_runner(request: Request) -> JobRunner:
+    return request.app.state.runner
+
+
+def get_bus(request: Request) -> EventBus:
+    return request.app.state.bus
+
+
+def get_settings(request: Request) -> Settings:
+    return request.app.state.settings
+
+
+def stored_run(session: Session, run_id: int) -> Run:
+    """The run's row, or RunNotFound (answered 404)."""
+    run = run_store.get_run(session, run_id)
+    if run is None:
+        raise RunNotFound(f"run {run_id} does not exist")
+    return run
+
+
+def require_operator() -> str:
+    """Who is asking for a change of state (the name recorded with it)."""
+    return "operator"
+
+
+SessionDep = Annotated[Session, Depends(get_session)]
+RunnerDep = Annotated[JobRunner, Depends(get_runner)]
+BusDep = Annotated[EventBus, Depends(get_bus)]
+SettingsDep = Annotated[Settings, Depends(get_settings)]
+OperatorDep = Annotated[str, Depends(require_operator)]
+RunId = Annotated[int, Path(ge=1, le=ID_MAX, description="run id")]

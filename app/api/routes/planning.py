@@ -1,0 +1,70 @@
+"""Test-time planning on a run's task graph (paper, "Task Sequencing via Graph Search"): the sub-goal
+path now, and a long-horizon query executed in simulation with the run's current policy."""
+from __future__ import annotations
+
+from typing import Annotated
+
+import numpy as np
+from fastapi import APIRouter, HTTPException, Path, status
+from sqlalchemy.orm import Session
+
+from app.api.deps import ID_MAX, OperatorDep, RunId, RunnerDep, SessionDep, stored_run
+from app.api.schemas import GoalQuery, LongHorizonJobPublic, Message, PlanPublic
+from core.config import RunConfig
+from core.graph import TaskGraph, Unreachable
+from storage import records
+from storage.models import Run
+
+router = APIRouter(prefix="/runs", tags=["planning"],
+                   responses={404: {"model": Message}, 409: {"model": Message}, 422: {"model": Message}})
+
+
+def _checked(run: Run, query: GoalQuery) -> None:
+    """Goal ids must name goal states of this run's elements."""
+    n_goals = RunConfig.model_validate(run.config).n_goals
+    for name in ("start", "goal"):
+        if getattr(query, name) >= n_goals:
+            raise HTTPException(422, f"{name}: goal state {getattr(query, name)} is out of range; "
+                                     f"run {run.id} has goal states 0..{n_goals - 1}")
+
+
+def _planner_graph(session: Session, run: Run) -> TaskGraph:
+    """The graph the run's planner uses now: its stored edges marked in_graph (a path depends only on
+    which edges exist, so this plans exactly as the live loop's TaskGraph does)."""
+    if run.goal_labels is None:
+        raise HTTPException(409, f"run {run.id} has no task graph yet: it is still preparing its demonstrations")
+    n_goals = RunConfig.model_validate(run.config).n_goals
+    adjacency = np.zeros((n_goals, n_goals), dtype=np.int64)
+    for edge in records.graph_edges(session, run.id):
+        adjacency[edge.source, edge.target] = edge.in_graph
+    return TaskGraph.from_dict({"n_goals": n_goals, "demo_counts": adjacency.tolist()})
+
+
+@router.post("/{run_id}/plan", response_model=PlanPublic)
+def plan(run_id: RunId, query: GoalQuery, session: SessionDep) -> PlanPublic:
+    """The shortest sub-goal sequence from `start` to `goal` (start excluded, goal included)."""
+    run = stored_run(session, run_id)
+    _checked(run, query)
+    try:
+        subgoals = _planner_graph(session, run).plan(query.start, query.goal)
+    except Unreachable as e:
+        raise HTTPException(409, f"{e} of run {run_id}") from None
+    return PlanPublic(start=query.start, goal=query.goal, subgoals=subgoals, path_length=len(subgoals))
+
+
+@router.post("/{run_id}/long-horizon", status_code=status.HTTP_202_ACCEPTED, response_model=LongHorizonJobPublic)
+def start_long_horizon(run_id: RunId, query: GoalQuery, session: SessionDep, runner: RunnerDep,
+                       _: OperatorDep) -> LongHorizonJobPublic:
+    """Run the task in simulation with the run's current policy, as a job: poll its URL for the outcome."""
+    run = stored_run(session, run_id)
+    _checked(run, query)
+    return runner.long_horizon(run_id, query.start, query.goal)
+
+
+@router.get("/{run_id}/long-horizon/{job_id}", response_model=LongHorizonJobPublic)
+def get_long_horizon(run_id: RunId, job_id: Annotated[int, Path(ge=1, le=ID_MAX)],
+                     runner: RunnerDep) -> LongHorizonJobPublic:
+    job = runner.get_long_horizon(run_id, job_id)
+    if job is None:
+        raise HTTPException(404, f"run {run_id} has no long-horizon query {job_id}")
+    return job

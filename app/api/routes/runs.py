@@ -1,0 +1,107 @@
+"""Runs: start, history, control, and what each run recorded (episodes, task graph, density, evaluations)."""
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Annotated
+
+from fastapi import APIRouter, HTTPException, Query, Response, status
+
+from app.api.deps import OperatorDep, RunId, RunnerDep, SessionDep, stored_run
+from app.api.schemas import (DensityPublic, EpisodePublic, EvaluationPublic, GraphEdgePublic, GraphNode, GraphPublic,
+                             Message, Page, RunPublic, RunStatus)
+from app.jobs import run_public
+from core.config import RunConfig
+from storage import records
+from storage import runs as run_store
+
+router = APIRouter(prefix="/runs", tags=["runs"], responses={404: {"model": Message}})
+
+Offset = Annotated[int, Query(ge=0, le=2**31)]
+Limit = Annotated[int, Query(ge=1, le=1000)]
+
+
+@router.post("", status_code=status.HTTP_201_CREATED, response_model=RunPublic,
+             responses={422: {"description": "invalid run configuration"}})
+def start_run(config: RunConfig, runner: RunnerDep, _: OperatorDep) -> RunPublic:
+    """Queue a practice run; it starts training as soon as a training slot is free."""
+    if config.dataset is not None and not Path(config.dataset).is_file():
+        raise HTTPException(422, f"dataset: no file {config.dataset!r} on the server")
+    return runner.submit(config)
+
+
+@router.get("", response_model=Page[RunPublic])
+def list_runs(session: SessionDep, offset: Offset = 0, limit: Limit = 50,
+              status: RunStatus | None = None) -> Page[RunPublic]:
+    """Run history, newest first."""
+    rows, total = run_store.list_runs(session, offset=offset, limit=limit, status=status)
+    return Page(items=[run_public(session, run) for run in rows], total=total)
+
+
+@router.get("/{run_id}", response_model=RunPublic)
+def get_run(run_id: RunId, session: SessionDep) -> RunPublic:
+    return run_public(session, stored_run(session, run_id))
+
+
+@router.post("/{run_id}/pause", response_model=RunPublic, responses={409: {"model": Message}})
+def pause_run(run_id: RunId, runner: RunnerDep, _: OperatorDep) -> RunPublic:
+    """No new episode starts until resume (the current one finishes)."""
+    return runner.pause(run_id)
+
+
+@router.post("/{run_id}/resume", response_model=RunPublic, responses={409: {"model": Message}})
+def resume_run(run_id: RunId, runner: RunnerDep, _: OperatorDep) -> RunPublic:
+    """Continue a paused run, or queue an interrupted one to continue from its last checkpoint."""
+    return runner.resume(run_id)
+
+
+@router.post("/{run_id}/stop", response_model=RunPublic, responses={409: {"model": Message}})
+def stop_run(run_id: RunId, runner: RunnerDep, _: OperatorDep) -> RunPublic:
+    """End the run at the next episode boundary (status `stopped` then; `stop_requested` until)."""
+    return runner.stop(run_id)
+
+
+@router.delete("/{run_id}", status_code=status.HTTP_204_NO_CONTENT, response_class=Response,
+               responses={409: {"model": Message}})
+def delete_run(run_id: RunId, runner: RunnerDep, _: OperatorDep) -> Response:
+    """Delete a finished, stopped, failed or interrupted run with its history and checkpoints."""
+    runner.delete(run_id)
+    return Response(status_code=status.HTTP_204_NO_CONTENT)
+
+
+@router.get("/{run_id}/episodes", response_model=Page[EpisodePublic])
+def list_episodes(run_id: RunId, session: SessionDep, offset: Offset = 0, limit: Limit = 100) -> Page[EpisodePublic]:
+    """Practice episodes in order (episode 1 first)."""
+    stored_run(session, run_id)
+    rows, total = records.list_episodes(session, run_id, offset=offset, limit=limit)
+    return Page(items=[EpisodePublic.model_validate(e) for e in rows], total=total)
+
+
+@router.get("/{run_id}/graph", response_model=GraphPublic)
+def get_graph(run_id: RunId, session: SessionDep) -> GraphPublic:
+    """The task graph: one node per goal state, every counted transition with its counts."""
+    run = stored_run(session, run_id)
+    n_goals = RunConfig.model_validate(run.config).n_goals
+    labels = run.goal_labels or [None] * n_goals
+    return GraphPublic(n_goals=n_goals, nodes=[GraphNode(id=g, label=labels[g]) for g in range(n_goals)],
+                       edges=[GraphEdgePublic.model_validate(e) for e in records.graph_edges(session, run_id)],
+                       current_state=run.current_state, commanded_goal=run.commanded_goal)
+
+
+@router.get("/{run_id}/density", response_model=DensityPublic)
+def get_density(run_id: RunId, session: SessionDep) -> DensityPublic:
+    """The practice goal density's entropy after every episode, its maximum, and the latest density."""
+    run = stored_run(session, run_id)
+    n_goals = RunConfig.model_validate(run.config).n_goals
+    curve = records.entropy_curve(session, run_id)
+    return DensityPublic(n_goals=n_goals, max_entropy=math.log2(n_goals), episodes=[i for i, _ in curve],
+                         entropy=[h for _, h in curve], density=records.latest_density(session, run_id))
+
+
+@router.get("/{run_id}/evaluations", response_model=Page[EvaluationPublic])
+def list_evaluations(run_id: RunId, session: SessionDep, offset: Offset = 0,
+                     limit: Limit = 100) -> Page[EvaluationPublic]:
+    """Long-horizon evaluations over all inverted-goal tasks, in practice order."""
+    stored_run(session, run_id)
+    rows, total = records.list_evaluations(session, run_id, offset=offset, limit=limit)
+    return Page(items=[EvaluationPublic.model_validate(e) for e in rows], total=total)

@@ -1,0 +1,172 @@
+"""What the REST API takes in (XCreate / XRequest) and gives out (XPublic). Field names here are the
+contract the browser UI, viser views and scripts rely on (issue 4)."""
+from __future__ import annotations
+
+from datetime import datetime
+from typing import Generic, Literal, TypeVar
+
+from pydantic import BaseModel, ConfigDict, Field
+
+from core.config import RunConfig
+
+T = TypeVar("T")
+
+RunStatus = Literal["queued", "running", "waiting_for_reset", "paused", "stopped", "finished", "failed", "interrupted"]
+ResetStatus = Literal["pending", "acknowledged", "cancelled"]
+JobStatus = Literal["queued", "running", "done", "failed"]
+
+
+class Page(BaseModel, Generic[T]):
+    """One page of a list: `items` from `offset`, and how many there are in all."""
+
+    items: list[T]
+    total: int
+
+
+class Public(BaseModel):
+    model_config = ConfigDict(from_attributes=True)
+
+
+class Progress(BaseModel):
+    phase: str  # "demos" (scripted demonstrations) or "pretrain" (offline AWAC)
+    done: int
+    total: int
+
+
+class ResetPublic(Public):
+    id: int
+    run_id: int
+    number: int = Field(description="the run's n-th reset (1 = first)")
+    status: ResetStatus = Field(description="cancelled: the run stopped before anyone acknowledged it")
+    episode: int = Field(description="practice episodes done when the reset was asked for")
+    episodes_since_last: int
+    requested_at: datetime
+    acknowledged_at: datetime | None
+    acknowledged_by: str | None = Field(description='operator name, or "auto" for auto_reset runs')
+
+
+class RunPublic(Public):
+    id: int
+    status: RunStatus
+    config: RunConfig
+    episodes: int = Field(description="practice episodes done")
+    human_resets: int
+    created_at: datetime
+    started_at: datetime | None
+    finished_at: datetime | None
+    current_state: int | None = Field(description="goal state the world is in now")
+    commanded_goal: int | None = Field(description="goal of the latest practice episode")
+    success_rate: float | None = Field(description="latest long-horizon evaluation's success rate")
+    path_length: float | None = Field(description="latest evaluation's mean sub-goals commanded")
+    stop_requested: bool
+    error: str | None
+    progress: Progress | None = Field(description="demo generation / pretraining progress while the run prepares")
+    pending_reset: ResetPublic | None = None
+
+
+class EpisodePublic(Public):
+    index: int = Field(description="1-based practice episode number")
+    commanded_goal: int
+    start_state: int
+    end_state: int
+    reached: bool
+    ret: float
+    steps: int
+    entropy: float = Field(description="bits, of the goal density after this episode")
+    human_resets: int
+    env_steps: int
+    updates: int
+    wall_s: float
+    created_at: datetime
+
+
+class GraphNode(BaseModel):
+    id: int
+    label: str | None = Field(description="element states, e.g. 'slider open · cabinet closed' (null until built)")
+
+
+class GraphEdgePublic(Public):
+    source: int
+    target: int
+    demo_count: int
+    practice_count: int
+    in_graph: bool = Field(description="whether the planner uses this edge")
+
+
+class GraphPublic(BaseModel):
+    n_goals: int
+    nodes: list[GraphNode]
+    edges: list[GraphEdgePublic]
+    current_state: int | None
+    commanded_goal: int | None
+
+
+class DensityPublic(BaseModel):
+    """The entropy curve of the practice goal density (paper, Fig. on entropy over practice)."""
+
+    n_goals: int
+    max_entropy: float = Field(description="log2(n_goals): the uniform density's entropy")
+    episodes: list[int]
+    entropy: list[float] = Field(description="bits after each episode in `episodes`")
+    density: list[int] | None = Field(description="visit counts per goal state after the latest episode")
+
+
+class TaskResultPublic(Public):
+    start: int
+    goal: int
+    success: bool
+    path: list[int] = Field(description="goal states visited, start first")
+    subgoals: list[int] = Field(description="sub-goals commanded, in order")
+    path_length: int
+
+
+class EvaluationPublic(Public):
+    episode: int
+    success_rate: float
+    path_length: float
+    created_at: datetime
+    tasks: list[TaskResultPublic]
+
+
+class GoalQuery(BaseModel):
+    """A start and a goal state of the run (ids 0 .. 2**len(elements) - 1; checked per run)."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    start: int = Field(ge=0, le=31)
+    goal: int = Field(ge=0, le=31)
+
+
+class PlanPublic(BaseModel):
+    start: int
+    goal: int
+    subgoals: list[int] = Field(description="sub-goals to command, start excluded, goal included")
+    path_length: int
+
+
+class LongHorizonJobPublic(Public):
+    id: int
+    run_id: int
+    start: int
+    goal: int
+    status: JobStatus
+    success: bool | None
+    subgoals: list[int] | None
+    path: list[int] | None
+    path_length: int | None
+    error: str | None
+    created_at: datetime
+    finished_at: datetime | None
+
+
+class Message(BaseModel):
+    """Every 404 and 409 (and, with `errors`, every 422) answers with a readable `detail`."""
+
+    detail: str
+
+
+class ServerInfo(BaseModel):
+    version: str
+    viser: bool = Field(description="whether the viser 3D view runs beside the API")
+    viser_port: int = Field(description="the port viser really bound (it moves on when the asked one is taken)")
+    max_concurrent_runs: int

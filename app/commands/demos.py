@@ -1,0 +1,54 @@
+"""`dbap demos`: generate scripted play demonstrations (sim/demos.py) and print their success table."""
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+
+import typer
+from tqdm import tqdm
+
+from sim.demos import format_success_table, generate_demos, success_table, transition_counts
+from sim.elements import parse_elements
+
+
+def _elements(value: str) -> str:
+    try:
+        parse_elements(value)
+    except ValueError as err:
+        raise typer.BadParameter(str(err), param_hint="--elements") from None
+    return value
+
+
+def demos(
+    elements: str = typer.Option("slider,cabinet", "--elements", callback=_elements,
+                                 help="Comma-separated elements; their order fixes the goal-state bits."),
+    episodes: int = typer.Option(500, "--episodes", help="Attempted toggles (demonstrations) to record."),
+    seed: int = typer.Option(0, "--seed", help="Seed of the random walk, the noise and the human reset."),
+    out: Path = typer.Option(Path("data/demos-2.npz"), "--out", help="Where to write the .npz."),
+    as_json: bool = typer.Option(False, "--json", help="Print a JSON summary as the last line."),
+) -> None:
+    """Scripted play: a random walk over goal states toggling one element at a time (paper §IV-A)."""
+    if episodes < 1:
+        raise typer.BadParameter(f"must be >= 1, got {episodes}", param_hint="--episodes")
+    if out.suffix != ".npz":
+        raise typer.BadParameter(f"must end in .npz, got {out}", param_hint="--out")
+    start = time.perf_counter()
+    with tqdm(total=episodes, desc="toggles", unit="toggle") as bar:
+        try:
+            data = generate_demos(elements, episodes, seed=seed, progress=bar.update)
+        except ValueError as err:
+            raise typer.BadParameter(str(err), param_hint="--elements") from None
+    wall = time.perf_counter() - start
+    data.save(out)
+    typer.echo(format_success_table(success_table(data)))
+    rate = float(data.seg_success.mean())
+    typer.echo(f"{len(data.seg_start)} toggles, success {rate:.1%}, {len(data)} steps, {wall:.0f} s → {out}")
+    if as_json:
+        typer.echo(json.dumps({"toggles": int(len(data.seg_start)), "toggle_success_rate": rate,
+                               "transitions": transition_counts(data), "steps": len(data),
+                               "wall_s": round(wall, 2)}))
+
+
+def register(app: typer.Typer) -> None:
+    app.command("demos")(demos)

@@ -1,0 +1,36 @@
+"""`dbap serve`: the supervisor (REST API, live events, browser UI) on uvicorn (issue 4)."""
+from __future__ import annotations
+
+from typing import Annotated
+
+import typer
+import uvicorn
+from pydantic import ValidationError
+
+from app.config import Settings
+from app.main import create_app, validation_message
+
+SHUTDOWN_GRACE_S = 5  # open event streams get this long to close before the server stops anyway
+
+
+def serve(
+    host: Annotated[str | None, typer.Option(help="bind address [default: 127.0.0.1, env DBAP_HOST]")] = None,
+    port: Annotated[int | None, typer.Option(help="HTTP port [default: 8000, env DBAP_PORT]")] = None,
+    db: Annotated[str | None, typer.Option(help="database URL [default: sqlite:///var/dbap.sqlite, env DBAP_DB_URL]")] = None,
+    viser_port: Annotated[int | None, typer.Option(help="viser 3D view port [default: 8080, env DBAP_VISER_PORT]")] = None,
+    viser: Annotated[bool | None, typer.Option("--viser/--no-viser", help="start the viser 3D view [default: on]")] = None,
+) -> None:
+    """Start the supervisor; open the printed URL in a browser."""
+    flags = {"host": host, "port": port, "db_url": db, "viser_port": viser_port, "viser": viser}
+    try:
+        settings = Settings(**{k: v for k, v in flags.items() if v is not None})
+    except ValidationError as e:
+        raise typer.BadParameter(validation_message(e.errors())) from None
+    shown_host = "localhost" if settings.host in ("127.0.0.1", "0.0.0.0", "::") else settings.host
+    typer.echo(f"dbap supervisor: http://{shown_host}:{settings.port}/  (API docs: /docs, database: {settings.db_url})")
+    uvicorn.run(create_app(settings), host=settings.host, port=settings.port,
+                timeout_graceful_shutdown=SHUTDOWN_GRACE_S, log_level="info")
+
+
+def register(app: typer.Typer) -> None:
+    app.command()(serve)

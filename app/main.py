@@ -1,0 +1,116 @@
+"""The supervisor app: REST API under /api, the live event stream, and the browser UI at /.
+
+`create_app` builds everything from `Settings`; its lifespan brings the database schema up to date
+(Alembic), recovers runs a dead process left behind (shown `interrupted`), and owns the JobRunner
+whose worker threads train the runs."""
+from __future__ import annotations
+
+import logging
+from collections.abc import AsyncIterator
+from contextlib import asynccontextmanager
+from typing import Any
+
+from fastapi import FastAPI, Request
+from fastapi.concurrency import run_in_threadpool
+from fastapi.exceptions import RequestValidationError
+from fastapi.responses import JSONResponse
+from fastapi.staticfiles import StaticFiles
+
+from app.api.routes import events, info, planning, resets, runs
+from app.bus import EventBus
+from app.config import Settings
+from app.jobs import JobRunner, RunConflict, RunNotFound
+from app.viz import PracticeViewer
+from storage.db import make_engine, make_session_factory, upgrade
+
+log = logging.getLogger(__name__)
+
+
+def validation_message(errors: list[dict[str, Any]]) -> str:
+    """Pydantic's errors as one readable line: 'elements: Value error, unknown element(s) ...'."""
+    parts = []
+    for err in errors:
+        loc = [str(p) for p in err.get("loc", ()) if p != "body"]
+        parts.append(f"{'.'.join(loc)}: {err['msg']}" if loc else err["msg"])
+    return "; ".join(parts)
+
+
+def _install_error_handlers(app: FastAPI) -> None:
+    @app.exception_handler(RunNotFound)
+    async def not_found(_: Request, exc: RunNotFound) -> JSONResponse:
+        return JSONResponse({"detail": str(exc)}, status_code=404)
+
+    @app.exception_handler(RunConflict)
+    async def conflict(_: Request, exc: RunConflict) -> JSONResponse:
+        return JSONResponse({"detail": str(exc)}, status_code=409)
+
+    @app.exception_handler(RequestValidationError)
+    async def invalid(_: Request, exc: RequestValidationError) -> JSONResponse:
+        errors = [{k: err[k] for k in ("loc", "msg", "type") if k in err} for err in exc.errors()]
+        return JSONResponse({"detail": validation_message(errors), "errors": errors}, status_code=422)
+
+
+def _document_validation_errors(app: FastAPI) -> None:
+    """The OpenAPI schema states the 422 body the handler above sends: a `detail` string, plus the
+    per-field `errors` list (so schema-driven clients and fuzzers see what they get)."""
+    default_openapi = app.openapi
+
+    def openapi() -> dict[str, Any]:
+        if app.openapi_schema is None:
+            schema = default_openapi()
+            schemas = schema.get("components", {}).get("schemas", {})
+            if "HTTPValidationError" in schemas:
+                schemas["HTTPValidationError"] = {
+                    "title": "HTTPValidationError", "type": "object", "required": ["detail"],
+                    "properties": {"detail": {"type": "string", "title": "Detail"},
+                                   "errors": {"type": "array", "items": {"$ref": "#/components/schemas/ValidationError"}}}}
+            app.openapi_schema = schema
+        return app.openapi_schema
+
+    app.openapi = openapi
+
+
+def _start_viewer(settings: Settings) -> PracticeViewer | None:
+    """The viser 3D view of live runs (issue 5), in this process, unless --no-viser."""
+    if not settings.viser:
+        return None
+    viewer = PracticeViewer(port=settings.viser_port, host=settings.host)
+    viewer.start()
+    log.info("viser 3D view at %s", viewer.url)
+    return viewer
+
+
+def create_app(settings: Settings | None = None) -> FastAPI:
+    settings = settings or Settings()
+
+    @asynccontextmanager
+    async def lifespan(app: FastAPI) -> AsyncIterator[None]:
+        engine = make_engine(settings.db_url)
+        upgrade(engine)
+        sessions = make_session_factory(engine)
+        bus = EventBus()
+        viewer = _start_viewer(settings)
+        runner = JobRunner(settings, sessions, bus, observers=[viewer] if viewer else [])
+        app.state.settings, app.state.sessions, app.state.bus, app.state.runner = settings, sessions, bus, runner
+        app.state.viewer = viewer
+        interrupted = runner.start()
+        if interrupted:
+            log.warning("runs %s were active when the server last stopped; they are now interrupted", interrupted)
+        yield
+        bus.close()
+        await run_in_threadpool(runner.shutdown)
+        if viewer is not None:
+            viewer.stop()
+        engine.dispose()
+
+    app = FastAPI(title="dbap supervisor", version="0.1.0", lifespan=lifespan,
+                  description="Practice runs (DBAP), their history, and the operator's resets.")
+    for module in (runs, resets, planning, events, info):
+        app.include_router(module.router, prefix="/api")
+    _install_error_handlers(app)
+    _document_validation_errors(app)
+    if settings.web_dir.is_dir():
+        app.mount("/", StaticFiles(directory=settings.web_dir, html=True), name="web")
+    else:
+        log.warning("no web UI at %s: serving the API only", settings.web_dir)
+    return app

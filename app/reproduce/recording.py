@@ -1,0 +1,110 @@
+"""A suite's practice runs go into the same tables as the server's runs (storage/), so they appear in
+the run history beside runs started from the UI: the run with its config, every episode, reset,
+evaluation, graph edge and checkpoint, written as the loop's events arrive (storage.records is
+idempotent on its natural keys, as for the server's job runner).
+
+A unit's result is then read back from the database, whether it ran just now or in an earlier
+invocation, so a resumed suite and a fresh one compute their figures from the same rows.
+"""
+from __future__ import annotations
+
+from typing import Any
+
+from sqlalchemy.orm import Session, sessionmaker
+
+from core.events import Checkpointed, EpisodeEnded, Evaluated, Event, Finished, Pretrained, ResetDone, ResetDue
+from storage import records, resets
+from storage import runs as run_store
+from storage.models import ACTIVE_STATUSES, utcnow
+
+SUITE_USER = "reproduce"  # who acknowledges a suite run's resets (the simulator resets itself)
+ALL = 10**9  # page size that takes every row
+
+
+class RecordingResetGate:
+    """core.interfaces.ResetGate for unattended suite runs: the reset is recorded as requested and
+    acknowledged at once by `SUITE_USER`, as an `auto_reset` run of the server records it."""
+
+    def __init__(self, sessions: sessionmaker[Session], run_id: int) -> None:
+        self._sessions, self._run_id = sessions, run_id
+        self.done = 0
+
+    def wait(self, request: ResetDue) -> bool:
+        with self._sessions.begin() as s:
+            reset = resets.request_reset(s, self._run_id, self.done + 1, request.episode, request.episodes_since_last)
+            resets.acknowledge(s, self._run_id, reset.id, SUITE_USER)
+        self.done += 1
+        return True
+
+
+def start_run(sessions: sessionmaker[Session], config: dict[str, Any], work_root) -> tuple[int, str]:
+    """A new run row, already running (no queue: the suite's worker owns it); returns (id, work_dir)."""
+    with sessions.begin() as s:
+        run = run_store.create_run(s, config)
+        run.work_dir = str(work_root / str(run.id))
+        run_store.transition(s, run.id, "running", ("queued",), started_at=utcnow())
+        return run.id, run.work_dir
+
+
+def record_built(sessions: sessionmaker[Session], run_id: int, loop: Any) -> None:
+    space = loop.task_space
+    with sessions.begin() as s:
+        run_store.update_run(s, run_id, current_state=int(loop.current_state),
+                             goal_labels=[space.label(g) for g in range(space.n_goals)])
+        records.set_graph_edges(s, run_id, loop.graph.edges())
+
+
+def record_event(sessions: sessionmaker[Session], run_id: int, loop: Any, event: Event) -> None:
+    """Store one loop event in the tables the server's job runner fills."""
+    data = event.to_dict()
+    data.pop("type")
+    with sessions.begin() as s:
+        if isinstance(event, EpisodeEnded):
+            records.record_episode(s, run_id, data)
+            records.set_graph_edges(s, run_id, loop.graph.edges())
+            run_store.update_run(s, run_id, episodes=event.episode, human_resets=event.human_resets,
+                                 current_state=event.end_state, commanded_goal=event.commanded_goal)
+        elif isinstance(event, ResetDone):
+            run_store.update_run(s, run_id, human_resets=event.human_resets, current_state=int(loop.current_state))
+        elif isinstance(event, Evaluated):
+            records.record_evaluation(s, run_id, event.episode, event.success_rate, event.path_length, data["tasks"])
+            run_store.update_run(s, run_id, success_rate=event.success_rate, path_length=event.path_length)
+        elif isinstance(event, Checkpointed):
+            records.record_checkpoint(s, run_id, event.episode, event.path)
+        elif isinstance(event, Pretrained):
+            run_store.update_run(s, run_id, pretrain={k: data[k] for k in ("updates", "losses", "wall_s")})
+        elif isinstance(event, Finished):
+            run_store.update_run(s, run_id, summary=data["summary"])
+
+
+def end_run(sessions: sessionmaker[Session], run_id: int, error: str | None = None) -> None:
+    with sessions.begin() as s:
+        run_store.transition(s, run_id, "failed" if error else "finished", ACTIVE_STATUSES, finished_at=utcnow(),
+                             error=error)
+
+
+def finished_run_id(session: Session, config: dict[str, Any]) -> int | None:
+    """The oldest finished run with exactly this config (a unit done before), or None."""
+    finished, _ = run_store.list_runs(session, offset=0, limit=ALL, status="finished")
+    matches = [r.id for r in finished if r.config == config and r.summary]
+    return min(matches) if matches else None
+
+
+def run_result(session: Session, run_id: int) -> dict[str, Any]:
+    """A finished run's figures for SUITE.json (the last evaluation, the loop's summary) and its
+    curves over training (every evaluation; entropy and resets after every episode)."""
+    run = run_store.get_run(session, run_id)
+    evaluations, _ = records.list_evaluations(session, run_id, offset=0, limit=ALL)
+    episodes, _ = records.list_episodes(session, run_id, offset=0, limit=ALL)
+    if not evaluations or not run.summary:
+        raise ValueError(f"run {run_id} has no evaluation or summary: it did not finish")
+    last = evaluations[-1]
+    metrics = {"success_rate": last.success_rate, "path_length": last.path_length,
+               "human_resets": float(run.summary["human_resets"])}
+    if run.summary["episodes"]:  # entropy of the practice density; an offline method practiced nothing
+        metrics["final_entropy"] = float(run.summary["final_entropy"])
+    curves = {"evaluations": [[e.episode, e.success_rate, e.path_length] for e in evaluations],
+              "entropy": [round(e.entropy, 6) for e in episodes],
+              "human_resets": [e.human_resets for e in episodes]}
+    return {"run_id": run_id, "metrics": metrics, "curves": curves, "wall_s": float(run.summary["wall_s"]),
+            "summary": {k: v for k, v in run.summary.items() if k != "wall_s"}}

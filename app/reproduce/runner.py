@@ -1,0 +1,181 @@
+"""`run_suite`: plan a suite's units, skip those already finished, run the rest serially, in worker
+processes or as Ray tasks, and write results/SUITE.json, SUITE.md and the plots.
+
+Resume: every finished unit leaves results/SUITE/units/UNIT.json, and every practice unit is also a
+finished run in the database; a unit found in either is not run again. A unit file is written by the
+driver as soon as its unit finishes, so an interrupted suite loses at most the units in flight.
+
+Same results whichever way they ran: each unit is seeded, runs alone in its process or task with one
+torch thread, and SUITE.json holds only seeded figures (no wall-clock times), so `--workers 1`,
+`--workers N` and `--ray` write identical files.
+"""
+from __future__ import annotations
+
+import json
+import multiprocessing
+import time
+from collections.abc import Callable, Iterator
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import asdict, dataclass, replace
+from pathlib import Path
+from typing import Any
+
+from tqdm import tqdm
+
+from app.reproduce.report import aggregate, write_markdown
+from app.reproduce.plots import write_plots
+from app.reproduce.sizes import SIZES
+from app.reproduce.suites import SUITES, Unit, units
+from app.reproduce.units import UnitContext, execute_unit, prepare_demos, unit_config
+
+
+class ReproduceError(ValueError):
+    """A request the runner cannot carry out; `param` names the CLI argument it is about."""
+
+    def __init__(self, message: str, param: str) -> None:
+        super().__init__(message)
+        self.param = param
+
+
+@dataclass
+class SuiteOutcome:
+    json_path: Path
+    markdown_path: Path
+    plots: list[Path]
+    ran: list[str]  # unit keys run by this invocation
+    skipped: list[str]  # unit keys found finished
+    wall_s: float
+
+
+Task = tuple[Callable[..., Any], tuple[Any, ...]]
+
+
+def run_suite(name: str, *, seeds: list[int], preset: str, out: Path, ctx: UnitContext, workers: int = 1,
+              ray_address: str | None = None, methods: list[str] | None = None, progress: bool = True) -> SuiteOutcome:
+    """Run (or resume) a suite; `methods` restricts it to some of its methods (SUITE.json then holds
+    only those)."""
+    if name not in SUITES:
+        raise ReproduceError(f"unknown suite {name!r}; choose from {sorted(SUITES)}", "SUITE")
+    suite = SUITES[name]
+    if methods is not None:
+        unknown = [m for m in methods if m not in suite.methods]
+        if unknown or not methods:
+            raise ReproduceError(f"suite {name} has no method(s) {unknown}; choose from {list(suite.methods)}", "--methods")
+        suite = replace(suite, methods=tuple(m for m in suite.methods if m in methods))
+    if preset not in SIZES:
+        raise ReproduceError(f"unknown preset {preset!r}; choose from {sorted(SIZES)}", "--preset")
+    if workers < 1:
+        raise ReproduceError(f"workers must be at least 1, got {workers}", "--workers")
+    if not seeds:
+        raise ReproduceError("at least one seed is needed", "--seeds")
+    t0 = time.monotonic()
+    unit_dir = out / name / "units"
+    unit_dir.mkdir(parents=True, exist_ok=True)
+    planned = units(suite, seeds, preset)
+    if suite.kind == "practice":
+        _prepare_database(ctx)
+    results: dict[str, dict[str, Any]] = {}
+    for unit in planned:
+        found = _finished(unit, unit_dir, ctx)
+        if found is not None:
+            results[unit.key] = found
+    todo = [u for u in planned if u.key not in results]
+    skipped = [u.key for u in planned if u.key in results]
+    if suite.kind == "practice" and todo:
+        configs = {tuple(c.elements) + (c.seed,): c for c in (unit_config(u) for u in todo)}
+        for _ in _dispatch([(prepare_demos, (c, ctx)) for c in configs.values()], workers, ray_address):
+            pass
+    bar = tqdm(total=len(todo), desc=f"{name} units", unit="unit", disable=not progress)
+    for unit, result in _dispatch([(execute_unit, (u, ctx)) for u in todo], workers, ray_address):
+        results[unit.key] = _write_unit(unit_dir, unit, result)
+        bar.update(1)
+    bar.close()
+    document = aggregate(suite, seeds, preset, [results[u.key] for u in planned])
+    json_path = out / f"{name}.json"
+    json_path.write_text(json.dumps(document, indent=2) + "\n")
+    plots = write_plots(suite, [results[u.key] for u in planned], out)
+    wall = time.monotonic() - t0
+    md_path = write_markdown(suite, document, [results[u.key] for u in planned], out, plots, wall_s=wall,
+                             ran=len(todo), workers=workers, ray_address=ray_address)
+    return SuiteOutcome(json_path, md_path, plots, [u.key for u in todo], skipped, wall)
+
+
+def _finished(unit: Unit, unit_dir: Path, ctx: UnitContext) -> dict[str, Any] | None:
+    """A unit's stored result: its unit file, or (practice) a finished run with its config in the DB."""
+    path = unit_dir / f"{unit.key}.json"
+    if path.exists():
+        try:
+            stored = json.loads(path.read_text())
+        except json.JSONDecodeError:
+            return None  # a file cut short by a crash: run the unit again
+        if stored.get("unit") == asdict(unit):
+            return stored
+        return None
+    if unit.kind != "practice":
+        return None
+    from app.reproduce import recording
+    from storage.db import make_engine, make_session_factory
+
+    engine = make_engine(ctx.db_url)
+    try:
+        with make_session_factory(engine)() as s:
+            run_id = recording.finished_run_id(s, unit_config(unit).model_dump(mode="json"))
+            if run_id is None:
+                return None
+            return _write_unit(unit_dir, unit, recording.run_result(s, run_id))
+    finally:
+        engine.dispose()
+
+
+def _write_unit(unit_dir: Path, unit: Unit, result: dict[str, Any]) -> dict[str, Any]:
+    stored = {"unit": asdict(unit), "method_key": unit.method_key, **result}
+    path = unit_dir / f"{unit.key}.json"
+    tmp = path.with_suffix(".tmp")
+    tmp.write_text(json.dumps(stored) + "\n")
+    tmp.replace(path)
+    return json.loads(path.read_text())  # exactly what a resumed invocation reads back
+
+
+def _prepare_database(ctx: UnitContext) -> None:
+    """Create the database or bring its schema to the latest migration, once, before any unit is
+    looked up in it or a worker writes to it (as the server does at start-up)."""
+    from storage.db import make_engine, upgrade
+
+    engine = make_engine(ctx.db_url)
+    upgrade(engine)
+    engine.dispose()
+
+
+def _dispatch(tasks: list[Task], workers: int, ray_address: str | None) -> Iterator[tuple[Any, Any]]:
+    """Run tasks, yielding (first argument, result) as each finishes; the first failure is raised."""
+    if not tasks:
+        return
+    if ray_address is not None:
+        yield from _dispatch_ray(tasks, ray_address)
+    elif workers == 1:
+        for fn, args in tasks:
+            yield args[0], fn(*args)
+    else:
+        context = multiprocessing.get_context("spawn")  # fork would copy torch's threads and MuJoCo state
+        with ProcessPoolExecutor(max_workers=workers, mp_context=context) as pool:
+            futures = {pool.submit(fn, *args): args[0] for fn, args in tasks}
+            for future in as_completed(futures):
+                yield futures[future], future.result()
+
+
+def _dispatch_ray(tasks: list[Task], address: str) -> Iterator[tuple[Any, Any]]:
+    try:
+        import ray
+    except ImportError:
+        raise ReproduceError("--ray needs Ray, the optional extra: pip install 'dbap[ray]'", "--ray") from None
+    if not ray.is_initialized():
+        try:
+            ray.init(address=address)
+        except (ConnectionError, RuntimeError, ValueError) as e:
+            raise ReproduceError(f"--ray {address}: cannot connect to a Ray cluster ({e})", "--ray") from None
+    remote = {fn: ray.remote(num_cpus=1)(fn) for fn in {fn for fn, _ in tasks}}  # one CPU, one torch thread
+    pending = {remote[fn].remote(*args): args[0] for fn, args in tasks}
+    while pending:
+        done, _ = ray.wait(list(pending), num_returns=1)
+        for ref in done:
+            yield pending.pop(ref), ray.get(ref)

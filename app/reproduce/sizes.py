@@ -1,0 +1,26 @@
+"""How long each suite runs per preset. Network sizes, pretraining steps, batch, demo count and the
+evaluation cadence come from the run preset (core.presets: `paper` = the appendix table); the suite
+adds what the paper leaves to the experiment: practice episodes per unit and the idealized sizes.
+
+The paper gives no episode count for its simulated runs; the real robot practiced for 25 hours with a
+reset every 50 episodes, "once an hour", i.e. about 1,250 episodes — that is `paper` for real3.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class SuiteSizes:
+    episodes: dict[str, int]  # practice episodes per unit, by suite
+    chain_steps: int  # chain MDP practice steps (the paper's figure spans about 1,000)
+    ideal_toggles: int  # random toggles of cyclic play per seed (core.ideal)
+    ideal_repeats: int  # evaluations of each inverted-goal task (the BC planner samples)
+
+
+SIZES: dict[str, SuiteSizes] = {
+    "smoke": SuiteSizes({"sim2": 2, "real3": 2, "resets": 2}, chain_steps=200, ideal_toggles=60, ideal_repeats=3),
+    "quick": SuiteSizes({"sim2": 100, "real3": 100, "resets": 100}, chain_steps=1000, ideal_toggles=200, ideal_repeats=20),
+    "paper": SuiteSizes({"sim2": 1000, "real3": 1250, "resets": 1000}, chain_steps=1000, ideal_toggles=200,
+                        ideal_repeats=20),
+}

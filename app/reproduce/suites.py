@@ -1,0 +1,134 @@
+"""The paper's experiments as suites of independent units (issue 6). A unit is one (method, setting,
+seed) run; a suite is its methods × settings × seeds. Names of suites and methods are the contract
+of `results/SUITE.json`.
+
+Practice suites map every method onto `RunConfig` switches, so a baseline is the same practice loop
+(Algorithm 2) with another selector, low level or pretraining, exactly as the appendix ("Baseline
+Details") describes them. The idealized suites (chain, ideal) and the data figure (demos) need no
+low level and run core's experiments directly.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+SIM2_ELEMENTS = ("slider", "cabinet")
+REAL3_ELEMENTS = ("slider", "cabinet", "knob")
+DEMO_ELEMENTS = {2: SIM2_ELEMENTS, 3: REAL3_ELEMENTS}
+RELAY_WINDOW = 6  # changepoints: the BC high level's window (core.highlevel_bc.DEFAULT_WINDOW)
+
+Kind = Literal["practice", "chain", "ideal", "demos"]
+
+# RunConfig switches per method (paper, Experimental Evaluation i-vi, and the real-world table).
+PRACTICE_METHODS: dict[str, dict[str, Any]] = {
+    "dbap": {},  # AWAC-pretrained low level + graph-search practicing (Algorithms 1-2)
+    "no_pretrain": {"pretrain": False},  # (i) low level from scratch, graph search from the demos
+    "random": {"selector": "random"},  # (ii) random high level, practice and test time
+    "bc_task_selection": {"selector": "bc"},  # (iii) relabelled-BC high level
+    "reset_controller": {"selector": "reset_controller"},  # (iv) random goal / return to goal 0
+    "imitation": {"low_level": "bc", "selector": "bc", "practice": False},  # (v) evaluated offline
+    "relay": {"low_level": "bc", "selector": "bc", "practice": False, "relabel_window": RELAY_WINDOW},  # (vi)
+    "offline_rl": {"practice": False},  # real-world table: AWAC pretrained, no practice
+}
+
+METHOD_DESCRIPTIONS = {
+    "dbap": "AWAC-pretrained low level, graph-search practicing and planning (DBAP)",
+    "no_pretrain": "(i) low level from scratch, graph search high level",
+    "random": "(ii) pretrained low level, random high level",
+    "bc_task_selection": "(iii) pretrained low level, BC task selection",
+    "reset_controller": "(iv) pretrained low level, reset controller",
+    "imitation": "(v) BC low level, BC high level, evaluated offline",
+    "relay": "(vi) relay policy learning, fully relabelled (BC low and high level, offline)",
+    "offline_rl": "AWAC pretrained only, no practice",
+    "graph_search": "graph search (Algorithm 1 / shortest paths), perfect low level",
+    "random_walk": "random walk on tasks, perfect low level",
+    "bc": "relabelled-BC high level (sampled), perfect low level",
+    "demos": "scripted play demonstrations",
+}
+
+
+@dataclass(frozen=True)
+class Setting:
+    """One experimental condition of a suite (e.g. reset every 20, or 3 elements)."""
+
+    label: str  # "" for a suite with a single setting; else appended to the method key
+    params: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class Suite:
+    name: str
+    kind: Kind
+    methods: tuple[str, ...]
+    settings: tuple[Setting, ...]
+    description: str
+    paper: dict[str, str] = field(default_factory=dict)  # method key -> the paper's figure
+    paper_note: str = ""
+
+
+def _practice(name: str, methods: tuple[str, ...], elements: tuple[str, ...], resets: tuple[int, ...],
+              description: str, paper: dict[str, str], note: str) -> Suite:
+    settings = tuple(Setting("" if len(resets) == 1 else f"reset{n}", {"elements": list(elements), "reset_every": n})
+                     for n in resets)
+    return Suite(name, "practice", methods, settings, description, paper, note)
+
+
+SUITES: dict[str, Suite] = {s.name: s for s in (
+    _practice("sim2", ("dbap", "no_pretrain", "random", "bc_task_selection", "reset_controller", "imitation", "relay"),
+              SIM2_ELEMENTS, (10,), "simulated 2-element kitchen (slider, cabinet), a human reset every 10 episodes",
+              {"dbap": "≈ 0.5 → 0.9 success over training"},
+              "Paper (sim figure, 3 seeds): DBAP rises from about 50% to 90% success; the baselines succeed "
+              "occasionally and take longer paths. The optimal path length for the inverted tasks is 2."),
+    _practice("real3", ("dbap", "offline_rl", "imitation", "no_pretrain"), REAL3_ELEMENTS, (50,),
+              "3-element kitchen (slider, cabinet, knob), a human reset every 50 episodes (the real-world table)",
+              {"dbap": "0.95 ± 0.05 / 3.37 ± 0.3", "offline_rl": "0.83 ± 0.058 / 3.5 ± 0.17",
+               "imitation": "0.62 ± 0.0 / 4.3 ± 0.15", "no_pretrain": "0.0 ± 0.0 / 6.0 ± 0.0"},
+              "Paper column: success rate / path length on the real robot (8 inverted-goal tasks; optimum 3)."),
+    _practice("resets", ("dbap",), SIM2_ELEMENTS, (10, 20, 50), "DBAP on sim2 with a human reset every 10, 20, 50 episodes",
+              {"dbap_reset50": "0.96 success (appendix)"},
+              "Paper: no significant degradation from 10 to 20 episodes per reset; the appendix reports 96% "
+              "success with a reset every 50."),
+    Suite("chain", "chain", ("graph_search", "random_walk"), (Setting("", {"n_states": 32}),),
+          "32-state chain MDP, perfect low level: entropy (bits) of the visitation density",
+          {"graph_search": "much higher than the random walk's", "random_walk": "—"},
+          "Paper (chain-MDP figure): graph search keeps the density near uniform; the maximum is log2 32 = 5 bits."),
+    Suite("ideal", "ideal", ("graph_search", "bc"), (Setting("2el", {"n_elements": 2}), Setting("3el", {"n_elements": 3})),
+          "BC vs graph-search high level with a perfect low level on cyclic play (random toggles)",
+          {"bc_2el": "longer paths than graph search", "bc_3el": "longer paths than graph search"},
+          "Paper (BC-vs-graph figure): the BC high level's path length is significantly higher. "
+          "The optimum is k sub-goals for k elements."),
+    Suite("demos", "demos", ("demos",), (Setting("2el", {"n_elements": 2}), Setting("3el", {"n_elements": 3})),
+          "demonstrated transitions between goal states (the paper's data heatmaps)", {},
+          "final_entropy here is the entropy (bits) of the goal states the demos visit (their changepoints): "
+          "coverage of the 2^k goal states, max k bits."),
+)}
+
+
+@dataclass(frozen=True)
+class Unit:
+    """One independent run of a suite; `key` names its file in results/SUITE/units/."""
+
+    suite: str
+    kind: Kind
+    method: str
+    setting: Setting
+    seed: int
+    preset: str
+
+    @property
+    def method_key(self) -> str:
+        """The METHOD key of SUITE.json: the method, with the setting for multi-setting suites."""
+        return f"{self.method}_{self.setting.label}" if self.setting.label else self.method
+
+    @property
+    def key(self) -> str:
+        return f"{self.preset}-{self.method_key}-seed{self.seed}"
+
+
+def units(suite: Suite, seeds: list[int], preset: str) -> list[Unit]:
+    """Every unit of the suite, in a fixed order (setting, method, seed)."""
+    return [Unit(suite.name, suite.kind, m, s, seed, preset) for s in suite.settings for m in suite.methods for seed in seeds]
+
+
+def method_keys(suite: Suite) -> list[str]:
+    return [Unit(suite.name, suite.kind, m, s, 0, "").method_key for s in suite.settings for m in suite.methods]

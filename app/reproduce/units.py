@@ -1,0 +1,135 @@
+"""Running one unit of a suite. `execute_unit` is what a worker process or a Ray task calls: it takes
+only picklable arguments, holds torch to one thread (results must not depend on how many units run
+side by side), and returns a JSON-safe dict.
+
+Practice units build their loop with `app.assembly.build_loop`, exactly as `dbap practice` and the
+server do, and record it in the database (app.reproduce.recording). Right after pretraining the
+policy is evaluated once (episode 0), so the curves start where the paper's do (DBAP from about 50%)
+— the loop itself evaluates every `eval_every` episodes and at the end.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from app.reproduce.sizes import SIZES
+from app.reproduce.suites import DEMO_ELEMENTS, PRACTICE_METHODS, Unit
+from core.chain import practice_chain
+from core.config import RunConfig
+from core.density import entropy_bits
+from core.ideal import evaluate_ideal, ideal_planner, toggle_play
+
+
+@dataclass(frozen=True)
+class UnitContext:
+    """Where a unit's side effects go; the same for every unit of an invocation."""
+
+    db_url: str
+    runs_dir: Path  # run work dirs (checkpoints), as the server's data_dir/runs
+    demo_cache: Path  # generated demos, shared with the server (data_dir/demos)
+
+
+def unit_config(unit: Unit) -> RunConfig:
+    """The RunConfig of a practice or demos unit: the suite's setting plus the method's switches."""
+    params = dict(unit.setting.params)
+    if "n_elements" in params:
+        params = {"elements": list(DEMO_ELEMENTS[params.pop("n_elements")])}
+    episodes = SIZES[unit.preset].episodes.get(unit.suite, 1)
+    return RunConfig(**params, **PRACTICE_METHODS.get(unit.method, {}), episodes=episodes, seed=unit.seed,
+                     preset=unit.preset, auto_reset=True)
+
+
+def _one_torch_thread() -> None:
+    """Units that train or simulate hold torch to one thread: the same floating-point sums whether
+    one unit runs or many side by side (the idealized units do not import torch at all)."""
+    import torch
+
+    torch.set_num_threads(1)
+
+
+def execute_unit(unit: Unit, ctx: UnitContext) -> dict[str, Any]:
+    t0 = time.monotonic()
+    runner = {"practice": _practice_unit, "chain": _chain_unit, "ideal": _ideal_unit, "demos": _demos_unit}[unit.kind]
+    result = runner(unit, ctx)
+    result.setdefault("wall_s", time.monotonic() - t0)
+    return result
+
+
+def prepare_demos(config: RunConfig, ctx: UnitContext) -> str:
+    """Generate (or find cached) the demos a config needs, before units that share them start
+    side by side and would otherwise each generate the same file."""
+    from app.assembly import demonstrations
+    from core.presets import PRESETS
+
+    _one_torch_thread()
+    demonstrations(config, PRESETS[config.preset], ctx.demo_cache)
+    return "-".join(config.elements)
+
+
+def _practice_unit(unit: Unit, ctx: UnitContext) -> dict[str, Any]:
+    from app.assembly import build_loop
+    from app.reproduce import recording
+    from core.events import Pretrained
+    from storage.db import make_engine, make_session_factory
+
+    _one_torch_thread()
+    config = unit_config(unit)
+    engine = make_engine(ctx.db_url)
+    sessions = make_session_factory(engine)
+    run_id, work_dir = recording.start_run(sessions, config.model_dump(mode="json"), ctx.runs_dir)
+    try:
+        loop = build_loop(config, Path(work_dir), recording.RecordingResetGate(sessions, run_id),
+                          cache_dir=ctx.demo_cache)
+        recording.record_built(sessions, run_id, loop)
+        # episode 0 = after pretraining; skipped where the loop's own final evaluation would then be
+        # skipped (no periodic evaluations) and where it evaluates at episode 0 anyway (no practice)
+        evaluate_first = config.practice and loop.settings.eval_every > 0 and loop.settings.episodes > 0
+        for event in loop.run():
+            recording.record_event(sessions, run_id, loop, event)
+            if isinstance(event, Pretrained) and evaluate_first:
+                recording.record_event(sessions, run_id, loop, loop.evaluate())
+    except BaseException as e:
+        recording.end_run(sessions, run_id, error=f"{type(e).__name__}: {e}")
+        raise
+    recording.end_run(sessions, run_id)
+    with sessions() as s:
+        result = recording.run_result(s, run_id)
+    engine.dispose()
+    return result
+
+
+def _chain_unit(unit: Unit, ctx: UnitContext) -> dict[str, Any]:
+    curve = practice_chain(unit.method, n_states=unit.setting.params["n_states"], steps=SIZES[unit.preset].chain_steps,
+                           seed=unit.seed)
+    return {"metrics": {"final_entropy": float(curve[-1])}, "curves": {"entropy": np.round(curve, 6).tolist()}}
+
+
+def _ideal_unit(unit: Unit, ctx: UnitContext) -> dict[str, Any]:
+    from core.highlevel_bc import DEFAULT_WINDOW
+
+    sizes, k = SIZES[unit.preset], unit.setting.params["n_elements"]
+    play = toggle_play(k, sizes.ideal_toggles, unit.seed)
+    planner = ideal_planner(unit.method, play, 2 ** k, unit.seed, DEFAULT_WINDOW)
+    success, length = evaluate_ideal(planner, 2 ** k, repeats=sizes.ideal_repeats)
+    return {"metrics": {"success_rate": success, "path_length": length}, "curves": {}}
+
+
+def _demos_unit(unit: Unit, ctx: UnitContext) -> dict[str, Any]:
+    from app.assembly import demonstrations
+    from core.graph import TaskGraph
+    from core.presets import PRESETS
+
+    _one_torch_thread()
+    config = unit_config(unit)
+    demos = demonstrations(config, PRESETS[config.preset], ctx.demo_cache)
+    n_goals = config.n_goals
+    counts = TaskGraph.from_demos(demos, n_goals).counts_matrix("demo")
+    visits = np.bincount(np.asarray(demos.goal_sequence, np.int64), minlength=n_goals)
+    return {"metrics": {"final_entropy": entropy_bits(visits)},
+            "curves": {"counts": counts.tolist(), "visits": visits.tolist(), "elements": list(demos.elements),
+                       "toggles": int(len(demos.seg_success)), "toggle_success": float(np.mean(demos.seg_success)),
+                       "steps": len(demos)}}

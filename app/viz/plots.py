@@ -1,0 +1,69 @@
+"""Practice curves in viser's GUI (uPlot): the entropy of the goal density with its maximum,
+long-horizon success over evaluations, human resets over episodes.
+
+The entropy is what the paper's PracticeGoalSelect drives up (Algorithm 1: command the goal that
+maximises the entropy of the practice density ρ); its ceiling is log2(2^k) = k bits, reached when
+every goal state is visited equally often, so the curve is drawn against that line.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import viser
+import viser.uplot as uplot
+
+_X_SCALE = {"x": uplot.Scale(time=False, auto=True)}
+
+
+@dataclass
+class CurveData:
+    """One run's series, appended to as events arrive (plain lists: cheap in the practice thread)."""
+
+    n_goals: int
+    entropy_episode: list[int] = field(default_factory=list)
+    entropy_bits: list[float] = field(default_factory=list)
+    eval_episode: list[int] = field(default_factory=list)
+    success_rate: list[float] = field(default_factory=list)
+    reset_episode: list[int] = field(default_factory=list)
+    human_resets: list[int] = field(default_factory=list)
+
+    @property
+    def max_entropy(self) -> float:
+        return float(np.log2(self.n_goals))
+
+
+def _arrays(*series: list[float]) -> tuple[np.ndarray, ...]:
+    return tuple(np.asarray(s, dtype=np.float64) for s in series)
+
+
+class PracticeCurves:
+    """Three uPlot charts in a GUI folder; `show(curves)` swaps in a run's data."""
+
+    def __init__(self, gui: viser.GuiApi) -> None:
+        empty = np.zeros(0)
+        with gui.add_folder("Practice curves"):
+            self.entropy = gui.add_uplot(
+                (empty, empty, empty),
+                (uplot.Series(label="episode"),
+                 uplot.Series(label="entropy of ρ (bits)", stroke="#e0572c", width=2),
+                 uplot.Series(label="max log2(2^k)", stroke="#888888", width=1, dash=(6, 4))),
+                title="Goal-density entropy", scales={**_X_SCALE, "y": uplot.Scale(range=(0.0, 1.0))},
+                legend=uplot.Legend(show=True), aspect=1.6)
+            self.success = gui.add_uplot(
+                (empty, empty),
+                (uplot.Series(label="episode"),
+                 uplot.Series(label="success rate", stroke="#2c8ae0", width=2, points={"show": True, "size": 6})),
+                title="Long-horizon success", scales={**_X_SCALE, "y": uplot.Scale(range=(0.0, 1.0))},
+                legend=uplot.Legend(show=True), aspect=1.6)
+            self.resets = gui.add_uplot(
+                (empty, empty),
+                (uplot.Series(label="episode"), uplot.Series(label="human resets", stroke="#3fa34d", width=2)),
+                title="Human resets", scales=_X_SCALE, legend=uplot.Legend(show=True), aspect=1.6)
+
+    def show(self, curves: CurveData) -> None:
+        top = curves.max_entropy
+        self.entropy.scales = {**_X_SCALE, "y": uplot.Scale(range=(0.0, max(top, 1e-6) * 1.05))}
+        self.entropy.data = _arrays(curves.entropy_episode, curves.entropy_bits, [top] * len(curves.entropy_bits))
+        self.success.data = _arrays(curves.eval_episode, curves.success_rate)
+        self.resets.data = _arrays(curves.reset_episode, curves.human_resets)

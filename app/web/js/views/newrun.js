@@ -1,0 +1,130 @@
+// The "new run" form: a RunConfig (core/config.py) as a form. The server validates; its 422
+// messages are shown beside the field they name.
+import { api } from "../api.js";
+import { h } from "../dom.js";
+
+const ELEMENTS = ["slider", "cabinet", "knob", "microwave", "light"];
+const PRESETS = {
+  smoke: "smoke — seconds, for checking the plumbing",
+  quick: "quick — minutes on a laptop",
+  paper: "paper — the paper's network and batch sizes",
+};
+const SELECTORS = {
+  graph_search: "graph search (DBAP, max-entropy practice)",
+  random: "random goals",
+  bc: "BC task selection",
+  reset_controller: "reset controller",
+};
+
+function field(name, label, control, hint) {
+  return h("div", { class: "field", "data-field": name },
+    h("label", { for: `f-${name}` }, label), control,
+    hint && h("p", { class: "hint" }, hint),
+    h("p", { class: "field-error", testid: `error-${name}`, hidden: true }));
+}
+
+function select(name, options, value) {
+  return h("select", { id: `f-${name}`, name, testid: `input-${name}` },
+    Object.entries(options).map(([v, text]) => h("option", { value: v, selected: v === value }, text)));
+}
+
+function numberInput(name, value, min, max) {
+  return h("input", { id: `f-${name}`, name, type: "number", value, min, max, step: 1, inputmode: "numeric", testid: `input-${name}` });
+}
+
+export function mountNewRun(root) {
+  const elementBoxes = ELEMENTS.map((e, i) => h("label", { class: "check" },
+    h("input", { type: "checkbox", name: "elements", value: e, checked: i < 2, testid: `element-${e}` }), e));
+  const form = h("form", { class: "card form", testid: "new-run-form", novalidate: true },
+    h("div", { class: "form-error", testid: "form-error", hidden: true }),
+    h("div", { class: "field", "data-field": "elements" },
+      h("span", { class: "label" }, "Elements"),
+      h("div", { class: "checks", id: "f-elements" }, elementBoxes),
+      h("p", { class: "hint" }, "Articulated parts of the kitchen to practise with; n elements give 2ⁿ goal states."),
+      h("p", { class: "field-error", testid: "error-elements", hidden: true })),
+    h("div", { class: "grid-3" },
+      field("reset_every", "Reset every", numberInput("reset_every", 10, 1, 10000), "Episodes between human resets (the paper's n)."),
+      field("episodes", "Episodes", numberInput("episodes", 200, 1, 100000), "Practice episodes after pretraining."),
+      field("seed", "Seed", numberInput("seed", 0, 0, 2 ** 31 - 1), "Demonstrations, networks and environment noise.")),
+    h("div", { class: "grid-2" },
+      field("preset", "Preset", select("preset", PRESETS, "quick")),
+      field("selector", "Practice goal selector", select("selector", SELECTORS, "graph_search"))),
+    field("dataset", "Demonstrations file (optional)",
+      h("input", { id: "f-dataset", name: "dataset", type: "text", placeholder: "leave empty to generate them with the scripted demonstrator", testid: "input-dataset" })),
+    h("label", { class: "check toggle", "data-field": "auto_reset" },
+      h("input", { type: "checkbox", name: "auto_reset", testid: "input-auto_reset" }),
+      h("span", {}, h("strong", {}, "Acknowledge resets automatically"),
+        h("span", { class: "hint" }, " — for unattended simulation runs; each one is still recorded."))),
+    h("p", { class: "summary", testid: "resets-estimate" }),
+    h("div", { class: "form-actions" },
+      h("a", { class: "btn", href: "#/runs" }, "Cancel"),
+      h("button", { class: "btn btn-primary", type: "submit", testid: "start-run" }, "Start run")));
+
+  const estimate = form.querySelector('[data-testid="resets-estimate"]');
+  const updateEstimate = () => {
+    const { episodes, reset_every: every, auto_reset: auto } = readConfig(form);
+    const resets = every > 0 ? Math.floor(episodes / every) : 0;
+    estimate.textContent = Number.isFinite(resets) && resets >= 0
+      ? `About ${resets} reset${resets === 1 ? "" : "s"} ${auto ? "acknowledged automatically" : "for you to do"} over ${episodes} episodes.`
+      : "";
+  };
+  form.addEventListener("input", updateEstimate);
+  updateEstimate();
+  form.addEventListener("submit", (event) => {
+    event.preventDefault();
+    submit(form);
+  });
+
+  root.replaceChildren(
+    h("div", { class: "page-head" },
+      h("div", {}, h("a", { class: "crumb", href: "#/runs" }, "← Runs"), h("h1", {}, "New practice run"),
+        h("p", { class: "subtitle" }, "Pretrain on demonstrations, then practise autonomously, asking for a human reset every few episodes."))),
+    form);
+  form.querySelector('input[name="reset_every"]').focus();
+  return {};
+}
+
+function readConfig(form) {
+  const data = new FormData(form);
+  const int = (name) => (data.get(name) === "" ? null : Number(data.get(name)));
+  return {
+    elements: data.getAll("elements"),
+    reset_every: int("reset_every"),
+    episodes: int("episodes"),
+    seed: int("seed"),
+    preset: data.get("preset"),
+    selector: data.get("selector"),
+    auto_reset: data.get("auto_reset") === "on",
+    dataset: data.get("dataset").trim() || null,
+  };
+}
+
+function showErrors(form, errors) {
+  for (const el of form.querySelectorAll(".field-error, .form-error")) {
+    el.hidden = true;
+    el.textContent = "";
+  }
+  for (const el of form.querySelectorAll(".invalid")) el.classList.remove("invalid");
+  for (const { field, message } of errors) {
+    const slot = field && form.querySelector(`[data-testid="error-${field}"]`);
+    const target = slot ?? form.querySelector('[data-testid="form-error"]');
+    target.textContent = target.textContent ? `${target.textContent} ${message}` : field && !slot ? `${field}: ${message}` : message;
+    target.hidden = false;
+    slot?.closest("[data-field]")?.classList.add("invalid");
+  }
+  form.querySelector(".invalid input, .invalid select")?.focus();
+}
+
+async function submit(form) {
+  const button = form.querySelector('[type="submit"]');
+  button.disabled = true;
+  button.textContent = "Starting…";
+  try {
+    const run = await api("/runs", { method: "POST", body: readConfig(form) });
+    location.hash = `#/runs/${run.id}`;
+  } catch (error) {
+    showErrors(form, error.fieldErrors);
+    button.disabled = false;
+    button.textContent = "Start run";
+  }
+}

@@ -1,0 +1,79 @@
+// The runs list: the history of practice runs, newest first, filterable by status.
+import { api, query } from "../api.js";
+import { h, swap } from "../dom.js";
+import { STATUSES, percent, statusPill, when } from "../format.js";
+import { throttle } from "../live.js";
+
+const PAGE = 20;
+const RUN_EVENTS = new Set(["run_status", "episode_ended", "reset_due", "reset_acknowledged", "evaluation", "run_deleted", "poll"]);
+
+function row(run) {
+  const cfg = run.config;
+  const open = () => (location.hash = `#/runs/${run.id}`);
+  return h("tr", { class: "clickable", testid: "run-row", "data-run-id": run.id, onclick: open },
+    h("td", { class: "num" }, h("a", { href: `#/runs/${run.id}`, onclick: (e) => e.stopPropagation() }, `#${run.id}`)),
+    h("td", {}, statusPill(run.status)),
+    h("td", {}, h("span", { class: "elements" }, cfg.elements.join(" · "))),
+    h("td", { class: "muted" }, `${cfg.preset} · ${cfg.selector.replaceAll("_", " ")}`),
+    h("td", { class: "num" }, h("span", { testid: "run-episodes" }, run.episodes), h("span", { class: "muted" }, ` / ${cfg.episodes}`)),
+    h("td", { class: "num", testid: "run-resets" }, run.human_resets),
+    h("td", { class: "num" }, percent(run.success_rate)),
+    h("td", { class: "muted" }, when(run.created_at)));
+}
+
+function emptyState(status) {
+  return h("div", { class: "empty", testid: "runs-empty" },
+    h("div", { class: "empty-art", "aria-hidden": "true" }, "◇"),
+    status
+      ? h("p", {}, `No run is ${status.replaceAll("_", " ")}.`)
+      : [h("h2", {}, "No practice runs yet"),
+        h("p", {}, "Start a run: dbap pretrains on demonstrations, then practices on its own and calls you for a reset every few episodes."),
+        h("a", { class: "btn btn-primary", href: "#/new" }, "Start your first run")]);
+}
+
+export function mountRuns(root) {
+  const state = { status: "", offset: 0 };
+  const filter = h("select", { testid: "status-filter", "aria-label": "filter by status",
+    onchange: () => { state.status = filter.value; state.offset = 0; load(); } },
+  h("option", { value: "" }, "All statuses"),
+  STATUSES.map((st) => h("option", { value: st }, st.replaceAll("_", " "))));
+  const body = h("div", { class: "card table-card" }, h("div", { class: "loading" }, "Loading runs…"));
+  root.replaceChildren(
+    h("div", { class: "page-head" },
+      h("div", {}, h("h1", {}, "Practice runs"), h("p", { class: "subtitle" }, "Every run this server has kept, newest first.")),
+      h("div", { class: "head-actions" }, filter, h("a", { class: "btn btn-primary", href: "#/new", testid: "new-run-link" }, "New run"))),
+    body);
+
+  async function load() {
+    let page;
+    try {
+      page = await api(`/runs${query({ status: state.status, limit: PAGE, offset: state.offset })}`);
+    } catch (error) {
+      swap(body, { error: error.message }, () => h("div", { class: "error-box" }, error.message));
+      return;
+    }
+    if (page.items.length === 0 && state.offset > 0) {
+      state.offset = Math.max(0, state.offset - PAGE);
+      return load();
+    }
+    swap(body, { ...page, ...state }, () => page.items.length === 0 ? emptyState(state.status) : h("div", {},
+      h("div", { class: "table-scroll" }, h("table", { testid: "runs-table" },
+        h("thead", {}, h("tr", {}, ["Run", "Status", "Elements", "Preset · selector", "Episodes", "Human resets", "Success", "Started"]
+          .map((t) => h("th", {}, t)))),
+        h("tbody", {}, page.items.map(row)))),
+      pager(page.total)));
+  }
+
+  function pager(total) {
+    const last = Math.min(total, state.offset + PAGE);
+    const go = (offset) => () => { state.offset = offset; load(); };
+    return h("div", { class: "pager", testid: "pager" },
+      h("span", { class: "muted" }, `${state.offset + 1}–${last} of ${total}`),
+      h("button", { class: "btn btn-small", type: "button", disabled: state.offset === 0, onclick: go(Math.max(0, state.offset - PAGE)) }, "← Newer"),
+      h("button", { class: "btn btn-small", type: "button", disabled: last >= total, onclick: go(state.offset + PAGE), testid: "next-page" }, "Older →"));
+  }
+
+  load();
+  const soon = throttle(load, 1000);
+  return { onEvent: (event) => RUN_EVENTS.has(event.type) && soon() };
+}

@@ -1,0 +1,72 @@
+"""Goal-conditioned behaviour cloning, the paper's imitation baseline (appendix table: (256, 256),
+30,000 training steps): maximum likelihood of the demonstrated action under the same Gaussian policy
+AWAC uses, i.e. AWAC's actor update with every advantage weight equal to 1 and no critic.
+
+The paper gives only the sizes and steps; learning rate, weight decay and σ bounds are AWAC's so the
+two low levels differ only in the weighting.
+"""
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import numpy as np
+import torch
+
+from core.agents.common import act_with, adam, check_shape, require
+from core.agents.networks import GaussianActor
+
+
+@dataclass
+class BCConfig:
+    hidden: tuple[int, ...] = (256, 256)  # policy MLP, ReLU (appendix)
+    lr: float = 3e-4  # as AWAC's policy
+    weight_decay: float = 1e-4  # as AWAC's policy
+    std_min: float = 1e-5  # standard deviation lower bound, as AWAC's policy
+    std_max: float = 1.0
+
+    def __post_init__(self) -> None:
+        self.hidden = tuple(self.hidden)
+        require(self, {"lr": self.lr > 0, "weight_decay": self.weight_decay >= 0,
+                       "std_min": 0 < self.std_min < self.std_max,
+                       "hidden": all(h >= 1 for h in self.hidden)})
+
+
+class BC:
+    """Same interface as AWAC: update(batch) -> losses, act(obs, deterministic), state_dict()."""
+
+    def __init__(self, obs_dim: int, act_dim: int, config: BCConfig | None = None) -> None:
+        self.obs_dim, self.act_dim = obs_dim, act_dim
+        self.config = c = config or BCConfig()
+        self.actor = GaussianActor(obs_dim, act_dim, c.hidden, c.std_min, c.std_max)
+        self.optim = adam(self.actor.parameters(), c.lr, c.weight_decay)
+        self.updates = 0
+
+    def update(self, batch: dict[str, torch.Tensor]) -> dict[str, float]:
+        """One step of -mean log π(a | s, g); only obs and action of the batch are used."""
+        log_prob = self.actor.log_prob(batch["obs"], batch["action"])
+        loss = -log_prob.mean()
+        self.optim.zero_grad(set_to_none=True)
+        loss.backward()
+        self.optim.step()
+        self.updates += 1
+        return {"bc_loss": loss.item()}
+
+    def act(self, obs: np.ndarray, deterministic: bool = False) -> np.ndarray:
+        """Actions in [-1, 1] for one observation (obs_dim,) or a batch (N, obs_dim)."""
+        return act_with(self.actor, obs, deterministic)
+
+    def state_dict(self) -> dict:
+        return {"kind": "bc", "obs_dim": self.obs_dim, "act_dim": self.act_dim, "config": asdict(self.config),
+                "actor": self.actor.state_dict(), "optim": self.optim.state_dict(), "updates": self.updates}
+
+    def load_state_dict(self, state: dict) -> None:
+        check_shape(state, "bc", self.obs_dim, self.act_dim)
+        self.actor.load_state_dict(state["actor"])
+        self.optim.load_state_dict(state["optim"])
+        self.updates = int(state["updates"])
+
+    @classmethod
+    def from_state_dict(cls, state: dict) -> "BC":
+        agent = cls(state["obs_dim"], state["act_dim"], BCConfig(**state["config"]))
+        agent.load_state_dict(state)
+        return agent

@@ -1,0 +1,42 @@
+"""Pieces AWAC and BC share: the optimizer, numpy-side acting, checkpoint checks."""
+from __future__ import annotations
+
+from collections.abc import Iterable
+
+import numpy as np
+import torch
+
+from core.agents.networks import GaussianActor
+
+
+def adam(params: Iterable[torch.nn.Parameter], lr: float, weight_decay: float = 0.0) -> torch.optim.Adam:
+    """Adam with the fused kernel (one pass over all parameters per step, CPU-capable since torch 2.4).
+    weight_decay is coupled L2 as in torch.optim.Adam, which is what rlkit's AWAC used."""
+    return torch.optim.Adam(params, lr=lr, weight_decay=weight_decay, fused=True)
+
+
+@torch.inference_mode()
+def act_with(actor: GaussianActor, obs: np.ndarray, deterministic: bool) -> np.ndarray:
+    """Shared by AWAC and BC: numpy in, numpy out, batched or single."""
+    x = torch.as_tensor(np.asarray(obs, dtype=np.float32))
+    single = x.ndim == 1
+    x = x.unsqueeze(0) if single else x
+    if x.ndim != 2 or x.shape[1] != actor.obs_dim:
+        raise ValueError(f"obs must have shape (obs_dim,) or (N, obs_dim) with obs_dim={actor.obs_dim}; "
+                         f"got {tuple(np.shape(obs))}")
+    a = actor.mode(x) if deterministic else actor.sample(x)
+    return (a[0] if single else a).numpy()
+
+
+def require(config: object, checks: dict[str, bool]) -> None:
+    """Validate a config at the door: name every field whose check failed."""
+    bad = [name for name, ok in checks.items() if not ok]
+    if bad:
+        raise ValueError(f"invalid {type(config).__name__} field(s) {bad}: {config}")
+
+
+def check_shape(state: dict, kind: str, obs_dim: int, act_dim: int) -> None:
+    """A checkpoint of another agent kind or size gives a clear error instead of a tensor-size mismatch."""
+    got = (state.get("kind"), state.get("obs_dim"), state.get("act_dim"))
+    if got != (kind, obs_dim, act_dim):
+        raise ValueError(f"checkpoint holds kind/obs_dim/act_dim {got}, this agent is {(kind, obs_dim, act_dim)}")

@@ -1,0 +1,98 @@
+"""The two function approximators of the low level (paper, appendix table): a Gaussian policy and an
+ensemble of Q networks, both plain ReLU MLPs on concat(state, goal encoding).
+
+The goal is part of the input vector: the caller builds obs = concat(state, encode_goal(g)), where the
+encoding is a one-hot goal id (the paper's simulation) or the goal's observation vector (its hardware).
+The networks only see `obs_dim`, so they do not know which encoding is in use.
+"""
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import torch
+from torch import nn
+
+
+def mlp(in_dim: int, hidden: Sequence[int], out_dim: int) -> nn.Sequential:
+    """Linear-ReLU stack with a linear head."""
+    layers: list[nn.Module] = []
+    for h in hidden:
+        layers += [nn.Linear(in_dim, h), nn.ReLU()]
+        in_dim = h
+    layers.append(nn.Linear(in_dim, out_dim))
+    return nn.Sequential(*layers)
+
+
+class GaussianActor(nn.Module):
+    """π(a | s, g) = N(tanh(μ(s, g)), σ²), σ a learned state-independent vector with a lower bound.
+
+    Bounds: actions live in [-1, 1] (9-D kitchen joint velocities). The mean is tanh-squashed so it is
+    always a valid action, and samples are clipped to [-1, 1] in `sample`. The density itself is an
+    unsquashed Gaussian, so the log-likelihood of a demonstrated action at the bound (|a| = 1) stays
+    finite — a tanh-transformed distribution would need atanh(±1) = ∞ there. A state-independent σ is
+    what rlkit's AWAC ("values" std architecture), CORL and d3rlpy use; the appendix's "standard
+    deviation lower bound 1e-5" is the lower clamp.
+    """
+
+    def __init__(self, obs_dim: int, act_dim: int, hidden: Sequence[int], std_min: float, std_max: float) -> None:
+        super().__init__()
+        self.obs_dim = obs_dim
+        self.mean_net = mlp(obs_dim, hidden, act_dim)
+        self.log_std = nn.Parameter(torch.zeros(act_dim))
+        self.log_std_min, self.log_std_max = math.log(std_min), math.log(std_max)
+
+    def forward(self, obs: torch.Tensor) -> torch.distributions.Normal:
+        mean = torch.tanh(self.mean_net(obs))
+        std = self.log_std.clamp(self.log_std_min, self.log_std_max).exp()
+        return torch.distributions.Normal(mean, std.expand_as(mean), validate_args=False)  # built here, valid
+
+    def log_prob(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        """log π(a | s, g), summed over action dimensions: shape (B,)."""
+        return self(obs).log_prob(action).sum(-1)
+
+    def sample(self, obs: torch.Tensor) -> torch.Tensor:
+        return self(obs).sample().clamp(-1.0, 1.0)
+
+    def mode(self, obs: torch.Tensor) -> torch.Tensor:
+        return torch.tanh(self.mean_net(obs))
+
+
+class EnsembleLinear(nn.Module):
+    """E independent linear layers evaluated in one batched matmul: (E, B, in) -> (E, B, out).
+
+    Initialised like nn.Linear (uniform ±1/sqrt(in)) so an ensemble member starts where a separate
+    nn.Linear would."""
+
+    def __init__(self, in_dim: int, out_dim: int, ensemble: int) -> None:
+        super().__init__()
+        bound = 1.0 / math.sqrt(in_dim)
+        self.weight = nn.Parameter(torch.empty(ensemble, in_dim, out_dim).uniform_(-bound, bound))
+        self.bias = nn.Parameter(torch.empty(ensemble, 1, out_dim).uniform_(-bound, bound))
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return torch.baddbmm(self.bias, x, self.weight)
+
+
+class EnsembleQ(nn.Module):
+    """E Q networks Q_e(s, g, a) as one module, so both critics of AWAC (twin Q, min for targets and
+    advantages) cost one batched matmul per layer instead of E separate forward passes.
+
+    Activations stay (E, B, h) and contiguous from the first layer on (the shared input is broadcast
+    against the stacked first-layer weights), so no layer pays for a transpose copy."""
+
+    def __init__(self, obs_dim: int, act_dim: int, hidden: Sequence[int], ensemble: int = 2) -> None:
+        super().__init__()
+        if not hidden:
+            raise ValueError("EnsembleQ needs at least one hidden layer")
+        dims = [obs_dim + act_dim, *hidden, 1]
+        self.layers = nn.ModuleList(EnsembleLinear(i, o, ensemble) for i, o in zip(dims[:-1], dims[1:]))
+
+    def forward(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        """Q values of every member: shape (E, B)."""
+        first, *rest = self.layers
+        z = torch.matmul(torch.cat([obs, action], dim=-1), first.weight) + first.bias
+        for layer in rest:
+            # In place is safe: the add/baddbmm that made z need their inputs for backward, not z.
+            z = layer(torch.relu_(z))
+        return z.squeeze(-1)

@@ -1,0 +1,162 @@
+"""High-level practice policies: which goal to command next (core.interfaces.GoalSelector).
+
+`GraphSearchSelector` is the paper's PracticeGoalSelect (Algorithm 1); the others are the paper's
+baselines (appendix, "Baseline Details"): random, reset controller and BC task selection (in
+core.highlevel_bc). The practice loop calls `next_goal(current_state, density)` and never knows which
+one it runs; `make_selector` / `make_planner` build them by name.
+"""
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import TypeVar, get_args
+
+import numpy as np
+
+from core.config import SelectorName
+from core.density import check_density, entropy_bits
+from core.graph import TaskGraph
+from core.highlevel_bc import MAX_HIGH_LEVEL_STEPS, BCTaskSelector, unroll
+from core.interfaces import GoalSelector, Planner
+
+SELECTOR_NAMES: tuple[str, ...] = get_args(SelectorName)
+T = TypeVar("T")
+TIE_TOLERANCE = 1e-12  # entropies equal up to float rounding (the same counts summed in another order)
+
+
+class NoReachableGoal(Exception):
+    """The task graph leads nowhere from `state` (no demonstrated transition out of it): practice
+    cannot continue without a human, so the practice loop asks for a reset."""
+
+    def __init__(self, state: int) -> None:
+        self.state = state
+        super().__init__(f"no goal state is reachable from goal state {state} in the task graph")
+
+
+class GraphSearchSelector:
+    """PracticeGoalSelect (Algorithm 1), with the paper's gaps closed as follows.
+
+    - ρ (`density`) counts the goal states visited during practice: the practice loop adds one count
+      for the goal state reached at the end of every episode.
+    - Candidates: every goal state other than the current one that the task graph reaches (the
+      paper's loop starts at s_g^1, skipping s_g^0; we do not). Unreachable candidates are skipped;
+      when none is reachable, `NoReachableGoal` is raised and the loop asks for a human reset.
+    - τ = the graph's shortest path to the candidate (unit weights; the graph's deterministic
+      tie rule picks one path among equals); ρ' = ρ + one count for every goal state on τ after the
+      current one (the sub-goals and the candidate itself).
+    - The candidate whose ρ' has the highest entropy wins; ties (within float rounding) are broken by
+      a uniform choice among the tied candidates with the selector's seeded generator, which is used
+      for nothing else. The first step of the winner's path is commanded (receding horizon).
+    """
+
+    def __init__(self, graph: TaskGraph, seed: int = 0) -> None:
+        self.graph = graph
+        self.rng = np.random.default_rng(seed)
+        self.last_target: int | None = None  # the candidate goal the last command heads for (for the UI)
+
+    def scores(self, current_state: int, density: np.ndarray) -> dict[int, float]:
+        """H(ρ') in bits for every reachable candidate goal."""
+        rho = check_density(density, self.graph.n_goals)
+        candidates = self.graph.reachable_from(current_state)
+        visits = np.zeros((len(candidates), self.graph.n_goals))
+        for row, goal in zip(visits, candidates):
+            row[self.graph.path(current_state, goal)[1:]] = 1.0  # shortest paths never repeat a state
+        return dict(zip(candidates, np.atleast_1d(entropy_bits(rho + visits)).tolist()))
+
+    def next_goal(self, current_state: int, density: np.ndarray) -> int:
+        scores = self.scores(current_state, density)
+        if not scores:
+            raise NoReachableGoal(current_state)
+        best = max(scores.values())
+        tied = [g for g, h in scores.items() if h >= best - TIE_TOLERANCE]
+        self.last_target = tied[0] if len(tied) == 1 else int(self.rng.choice(tied))
+        return self.graph.path(current_state, self.last_target)[1]
+
+
+class RandomSelector:
+    """The random high level (appendix, "Pretrained low-level, random high level controller"): a
+    goal state uniformly among those other than the current one, at practice and at test time (as a
+    Planner it commands random goals until the goal is hit or `max_steps` are spent). It ignores the
+    task graph, as the baseline does."""
+
+    def __init__(self, n_goals: int, seed: int = 0, *, max_steps: int = MAX_HIGH_LEVEL_STEPS) -> None:
+        if n_goals < 2:
+            raise ValueError(f"random selection needs at least 2 goal states, got {n_goals}")
+        self.n_goals, self.max_steps = n_goals, max_steps
+        self.rng = np.random.default_rng(seed)
+
+    def _other(self, state: int) -> int:
+        if not 0 <= state < self.n_goals:
+            raise ValueError(f"goal state {state} is out of range: goal ids are 0..{self.n_goals - 1}")
+        g = int(self.rng.integers(self.n_goals - 1))
+        return g + (g >= state)  # uniform over the n - 1 goals that are not `state`
+
+    def next_goal(self, current_state: int, density: np.ndarray) -> int:
+        check_density(density, self.n_goals)
+        return self._other(current_state)
+
+    def plan(self, start: int, goal: int) -> list[int]:
+        return unroll(start, goal, self._other, self.max_steps)
+
+
+class ResetControllerSelector:
+    """The reset-controller baseline (appendix): alternate a random goal and a return to the fixed
+    start state `home` (goal 0, every element closed). A return is skipped when the agent is already
+    home — commanding the state it is in would practice nothing — and the next random goal follows."""
+
+    def __init__(self, n_goals: int, seed: int = 0, *, home: int = 0) -> None:
+        if not 0 <= home < n_goals:
+            raise ValueError(f"home {home} is out of range: goal ids are 0..{n_goals - 1}")
+        self.home = home
+        self.random = RandomSelector(n_goals, seed)
+        self._return_next = False
+
+    def next_goal(self, current_state: int, density: np.ndarray) -> int:
+        goal = self.random.next_goal(current_state, density)  # drawn (and validated) on every call
+        if self._return_next and current_state != self.home:
+            self._return_next = False
+            return self.home
+        self._return_next = True
+        return goal
+
+
+def make_selector(name: str, graph: TaskGraph | None = None, demos_goal_sequence: Sequence[int] | None = None,
+                  n_goals: int | None = None, seed: int = 0) -> GoalSelector:
+    """The practice selector called `name` (core.config.SelectorName). `graph` is needed by
+    graph_search, `demos_goal_sequence` by bc; `n_goals` defaults to the graph's."""
+    n = _n_goals(name, graph, n_goals)
+    if name == "graph_search":
+        return GraphSearchSelector(_need(graph, name, "graph"), seed)
+    if name == "random":
+        return RandomSelector(n, seed)
+    if name == "bc":
+        return BCTaskSelector(_need(demos_goal_sequence, name, "demos_goal_sequence"), n, seed)
+    return ResetControllerSelector(n, seed)
+
+
+def make_planner(name: str, graph: TaskGraph | None = None, demos_goal_sequence: Sequence[int] | None = None,
+                 n_goals: int | None = None, seed: int = 0) -> Planner:
+    """The test-time high level that goes with practice selector `name`: the task graph's shortest
+    paths for graph_search, q's samples for bc, random goals for random and for reset_controller
+    (the paper: "In this case, the high-level policy is a random controller")."""
+    n = _n_goals(name, graph, n_goals)
+    if name == "graph_search":
+        return _need(graph, name, "graph")
+    if name == "bc":
+        return BCTaskSelector(_need(demos_goal_sequence, name, "demos_goal_sequence"), n, seed)
+    return RandomSelector(n, seed)
+
+
+def _n_goals(name: str, graph: TaskGraph | None, n_goals: int | None) -> int:
+    if name not in SELECTOR_NAMES:
+        raise ValueError(f"unknown selector {name!r}; choose from {list(SELECTOR_NAMES)}")
+    if n_goals is None:
+        return _need(graph, name, "graph or n_goals").n_goals
+    if graph is not None and graph.n_goals != n_goals:
+        raise ValueError(f"n_goals={n_goals} disagrees with the task graph's {graph.n_goals} goal states")
+    return n_goals
+
+
+def _need(value: T | None, name: str, what: str) -> T:
+    if value is None:
+        raise ValueError(f"selector {name!r} needs {what}")
+    return value

@@ -1,0 +1,266 @@
+"""Scripted stand-in for the paper's teleoperated play demonstrator (paper §IV-A: ~500 "play"
+demonstrations, one toggle after another).
+
+One toggle = transit to a pre-grasp pose in front of the element's handle → approach → close the
+fingers → drive the handle along its own path (slide, hinge arc, knob rotation) to the target θ →
+open the fingers → back off. The hand is steered by damped-least-squares differential IK
+(λ = 0.05) on the `end_effector` site, position and orientation, with a null-space pull to the home
+posture. The IK integrates its own commanded joint position q_cmd and emits the kitchen action that
+makes the position target equal q_cmd: a = (q_cmd − q_observed) / (2·dt) (see sim/env.py); the
+integration supplies the gravity compensation the kitchen's controller lacks. A little Gaussian
+action noise makes every demonstration different.
+
+The handle path is followed closed-loop: each tick the hand is sent to where the handle would be at
+θ_now + (a step toward the target), with the hand turned with the handle's body, computed by the
+model's own kinematics on a scratch MjData (so the hinge arc and the knob's rotation need no
+hand-written geometry).
+
+Physical constraint (measured, issue 2): with the right door open past ≈1.1 rad its handle sits in
+front of the slide handle, and reaching the slider pushes the door shut. `allowed_toggles` therefore
+never toggles the slider while the cabinet is open; the task graph lacks those edges.
+"""
+from __future__ import annotations
+
+from collections.abc import Iterator
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+
+from sim.env import KitchenPracticeEnv
+from sim.scene import HOME_ARM
+from sim.task_space import KitchenTaskSpace
+
+
+@dataclass(frozen=True)
+class DemonstratorConfig:
+    damping: float = 0.05  # λ of the damped least squares
+    max_speed: float = 0.6  # m/s, hand translation limit in transit
+    rot_gain: float = 0.5  # fraction of the orientation error corrected per tick
+    null_gain: float = 0.05  # pull toward the home posture in the null space
+    action_noise: float = 0.03  # std of the Gaussian noise added to every action (action units)
+    pregrasp: float = 0.11  # m, distance in front of the handle before the approach
+    retreat: float = 0.18  # m, back-off distance after release
+    max_toggle_steps: int = 200  # the practice episode limit T: a toggle must fit in it
+
+
+@dataclass(frozen=True)
+class Grasp:
+    """How the hand takes a handle: it approaches from `outward` (world frame, from the robot's
+    side) and closes its fingers across x. With `turn` the hand turns with the handle's body (the
+    knob is turned by the wrist); without it the hand keeps its home orientation, so the finger
+    pads push the handle across x instead of dragging it by friction — a door grasp that turns with
+    the door pulls along the fingers and slips (measured), one that keeps its orientation pushes the
+    bar sideways, which opens and closes the door along its arc."""
+
+    rate: float  # θ units/s the handle is driven at
+    outward: tuple[float, float, float] = (0.0, -1.0, 0.0)
+    turn: bool = False
+    depth: float = 0.015  # m the end-effector site stays out from the handle axis when grasping
+    sweep: float = 0.0  # m the hand also moves along the handle's last x-travel while backing off
+    overshoot: float = 0.0  # θ units driven past the open value (the knob's coupled burner springs back)
+
+
+# The cabinet bar is taken deep, against the finger roots, so the last push that shuts the door
+# (almost straight into the cabinet) is made by the hand, not by pad friction.
+# Backing off the cabinet also sweeps the way the bar last moved, so a fingertip still touching it
+# pushes the door further (against its stop) instead of pulling it back.
+GRASPS: dict[str, Grasp] = {
+    "slider": Grasp(rate=0.25),
+    "cabinet": Grasp(rate=0.9, depth=-0.008, sweep=0.06),
+    "knob": Grasp(rate=0.8, turn=True, overshoot=0.06),
+}
+
+
+def repair_toggles(task_space: KitchenTaskSpace, state: np.ndarray) -> list[int]:
+    """Elements left between their goal values (by a failed toggle): play toggles one of these next,
+    as a person would tidy up, since no goal state can be reached while one is astray."""
+    return [int(i) for i in np.flatnonzero(~task_space.element_reached(state, task_space.discretize(state)))]
+
+
+def allowed_toggles(elements: tuple[str, ...], state: int) -> list[int]:
+    """Indices of the elements the demonstrator toggles from goal state `state`: all, except the
+    slider while the cabinet door is open (the door blocks the slide handle)."""
+    allowed = list(range(len(elements)))
+    if "slider" in elements and "cabinet" in elements and (state >> elements.index("cabinet")) & 1:
+        allowed.remove(elements.index("slider"))
+    return allowed
+
+
+class ScriptedDemonstrator:
+    """Yields kitchen actions for one toggle at a time; reads the privileged simulator state of
+    `env` (a scripted expert, as a teleoperator sees the scene)."""
+
+    def __init__(self, env: KitchenPracticeEnv, rng: np.random.Generator,
+                 config: DemonstratorConfig = DemonstratorConfig()) -> None:
+        self.env = env
+        self.cfg = config
+        self.rng = rng
+        self.m = env.model
+        self.scratch = mujoco.MjData(self.m)
+        self.ee = self.m.site("end_effector").id
+        self.home_rot = env.scene.home_rotation
+        self.q_cmd = env.data.qpos[:7].copy()
+        self.holding: str | None = None  # element whose handle is currently grasped
+        self._travel_x = 0.0  # sign of the held handle's last x-travel
+        self._jacp = np.zeros((3, self.m.nv))
+        self._jacr = np.zeros((3, self.m.nv))
+
+    # --- kinematics on the scratch data ------------------------------------------------------------
+    def _kin(self, qpos: np.ndarray) -> None:
+        self.scratch.qpos[:] = qpos
+        mujoco.mj_kinematics(self.m, self.scratch)
+
+    def handle_frame(self, element: int, theta: float) -> tuple[np.ndarray, np.ndarray]:
+        """Handle position and the handle body's rotation (relative to θ = closed) at `theta`."""
+        spec = self.env.task_space.element_specs[element]
+        qpos = self.env.data.qpos.copy()
+        body = self.m.body(spec.handle_body).id
+        qpos[spec.qpos] = spec.closed
+        self._kin(qpos)
+        r0 = self.scratch.xmat[body].reshape(3, 3).copy()
+        qpos[spec.qpos] = theta
+        self._kin(qpos)
+        pos = self.scratch.site_xpos[self.m.site(spec.handle_site).id].copy()
+        return pos, self.scratch.xmat[body].reshape(3, 3) @ r0.T
+
+    def grasp_pose(self, element: int, theta: float, standoff: float) -> tuple[np.ndarray, np.ndarray]:
+        """End-effector target `standoff` m out in front of the handle (see Grasp)."""
+        grasp = GRASPS[self.env.task_space.elements[element]]
+        pos, rot = self.handle_frame(element, theta)
+        if not grasp.turn:
+            rot = np.eye(3)
+        return pos + standoff * (rot @ np.array(grasp.outward)), rot @ self.home_rot
+
+    # --- control -----------------------------------------------------------------------------------
+    def _action(self, target_pos: np.ndarray, target_rot: np.ndarray, grip: float, max_step: float) -> np.ndarray:
+        """One DLS-IK tick toward the target pose; `grip` +1 opens, -1 closes the fingers."""
+        d = self.env.data
+        self._kin(d.qpos)
+        mujoco.mj_comPos(self.m, self.scratch)
+        x = self.scratch.site_xpos[self.ee]
+        rot = self.scratch.site_xmat[self.ee].reshape(3, 3)
+        err_p = target_pos - x
+        norm = np.linalg.norm(err_p)
+        if norm > max_step:
+            err_p *= max_step / norm
+        err_r = self.cfg.rot_gain * _rotation_vector(target_rot @ rot.T)
+        mujoco.mj_jacSite(self.m, self.scratch, self._jacp, self._jacr, self.ee)
+        jac = np.vstack([self._jacp[:, :7], self._jacr[:, :7]])
+        jjt = jac @ jac.T + self.cfg.damping ** 2 * np.eye(6)
+        pinv = jac.T @ np.linalg.inv(jjt)
+        dq = pinv @ np.concatenate([err_p, err_r])
+        dq += (np.eye(7) - pinv @ jac) @ (self.cfg.null_gain * (HOME_ARM[:7] - d.qpos[:7]))
+        q = d.qpos[:7]
+        self.q_cmd = q + np.clip(self.q_cmd + dq - q, -0.15, 0.15)  # integrate, bounded wind-up
+        return self._emit(grip)
+
+    def _emit(self, grip: float) -> np.ndarray:
+        """The kitchen action whose position target is q_cmd (sim/env.py), plus action noise."""
+        a = np.empty(9)
+        a[:7] = (self.q_cmd - self.env.observed_qpos[:7]) / (2.0 * self.env.dt)
+        a[7:] = grip
+        a += self.cfg.action_noise * self.rng.standard_normal(9)
+        return np.clip(a, -1.0, 1.0).astype(np.float32)
+
+    def _move(self, pose_fn, grip: float, tol: float, max_ticks: int, max_step: float | None = None) -> Iterator[np.ndarray]:
+        """Track pose_fn() until the end effector is within tol of it (or max_ticks pass)."""
+        step = max_step if max_step is not None else self.cfg.max_speed * self.env.dt
+        for _ in range(max_ticks):
+            pos, rot = pose_fn()
+            if np.linalg.norm(self.env.data.site_xpos[self.ee] - pos) < tol:
+                return
+            yield self._action(pos, rot, grip, step)
+
+    def _hold(self, pose: tuple[np.ndarray, np.ndarray], grip: float, ticks: int) -> Iterator[np.ndarray]:
+        for _ in range(ticks):
+            yield self._action(*pose, grip, self.cfg.max_speed * self.env.dt)
+
+    def release(self) -> Iterator[np.ndarray]:
+        """Let go of the held handle and back off in front of it."""
+        if self.holding is None:
+            return
+        i = self.env.task_space.elements.index(self.holding)
+        spec = self.env.task_space.element_specs[i]
+        theta = float(self.env.data.qpos[spec.qpos])
+        # Drop the wind-up built while pushing the handle, or the hand keeps pushing after letting go.
+        q = self.env.data.qpos[:7]
+        self.q_cmd = q + np.clip(self.q_cmd - q, -0.02, 0.02)
+        grasp = lambda: self.grasp_pose(i, theta, GRASPS[spec.name].depth)  # noqa: E731
+        yield from self._hold(grasp(), 1.0, 4)
+        # Centre the open fingers on the handle before backing off: the inward-curved fingertips
+        # hook a handle that sits off-centre and drag it back (measured on the cabinet bar).
+        yield from self._move(grasp, 1.0, 0.004, 6, max_step=0.1 * self.env.dt)
+        self.holding = None
+        pos, rot = self.grasp_pose(i, theta, self.cfg.retreat)
+        pos = pos + np.array([GRASPS[spec.name].sweep * self._travel_x, 0.0, 0.0])
+        yield from self._move(lambda: (pos, rot), 1.0, 0.03, 25, max_step=0.3 * self.env.dt)
+
+    def solve_ik(self, pos: np.ndarray, rot: np.ndarray, iters: int = 150) -> np.ndarray:
+        """Arm joint positions reaching the pose, by DLS iterations from the home posture on the
+        scratch data (no dynamics): transits go there in joint space, so the arm never wanders
+        onto a flipped IK branch on the way."""
+        qpos = self.env.data.qpos.copy()
+        q = HOME_ARM[:7].copy()
+        lo, hi = self.m.jnt_range[:7, 0], self.m.jnt_range[:7, 1]
+        for _ in range(iters):
+            qpos[:7] = q
+            self._kin(qpos)
+            mujoco.mj_comPos(self.m, self.scratch)
+            err = np.concatenate([pos - self.scratch.site_xpos[self.ee],
+                                  _rotation_vector(rot @ self.scratch.site_xmat[self.ee].reshape(3, 3).T)])
+            if np.linalg.norm(err) < 1e-3:
+                break
+            mujoco.mj_jacSite(self.m, self.scratch, self._jacp, self._jacr, self.ee)
+            jac = np.vstack([self._jacp[:, :7], self._jacr[:, :7]])
+            pinv = jac.T @ np.linalg.inv(jac @ jac.T + self.cfg.damping ** 2 * np.eye(6))
+            dq = pinv @ err + (np.eye(7) - pinv @ jac) @ (0.1 * (HOME_ARM[:7] - q))
+            q = np.clip(q + np.clip(dq, -0.2, 0.2), lo + 0.02, hi - 0.02)
+        return q
+
+    def joint_move(self, q_goal: np.ndarray, tol: float = 0.05, max_ticks: int = 45) -> Iterator[np.ndarray]:
+        """Joint-space move (fingers open) until every arm joint is within tol of q_goal."""
+        d = self.env.data
+        for _ in range(max_ticks):
+            if np.abs(d.qpos[:7] - q_goal).max() < tol:
+                return
+            self.q_cmd = self.q_cmd + np.clip(q_goal - self.q_cmd, -0.1, 0.1)
+            self.q_cmd = d.qpos[:7] + np.clip(self.q_cmd - d.qpos[:7], -0.15, 0.15)
+            yield self._emit(1.0)
+
+    def toggle(self, element: int, target_bit: int) -> Iterator[np.ndarray]:
+        """Actions that move `element` to its open (1) or closed (0) value, then let go."""
+        cfg = self.cfg
+        spec = self.env.task_space.element_specs[element]
+        target = spec.value(target_bit) + target_bit * GRASPS[spec.name].overshoot * np.sign(spec.open - spec.closed)
+        theta = lambda: float(self.env.data.qpos[spec.qpos])  # noqa: E731
+        yield from self.release()
+        th0 = theta()
+        depth = GRASPS[spec.name].depth
+        # Transit: back through the home posture, in joint space to a posture well in front of the
+        # handle (so the hand never sweeps across the open cabinet door), then head-on to the handle.
+        yield from self.joint_move(HOME_ARM[:7], tol=0.25)
+        yield from self.joint_move(self.solve_ik(*self.grasp_pose(element, th0, cfg.pregrasp + 0.12)), tol=0.08)
+        yield from self._move(lambda: self.grasp_pose(element, th0, cfg.pregrasp), 1.0, 0.03, 25)
+        yield from self._move(lambda: self.grasp_pose(element, th0, depth), 1.0, 0.008, 30,
+                              max_step=0.3 * self.env.dt)
+        yield from self._hold(self.grasp_pose(element, th0, depth), -1.0, 4)
+        self.holding = spec.name
+        lead = GRASPS[spec.name].rate * self.env.dt
+        for _ in range(80):
+            gap = target - theta()
+            if abs(gap) < 0.02 * spec.span:
+                break
+            pose = self.grasp_pose(element, theta() + np.clip(gap, -lead, lead), depth)
+            self._travel_x = float(np.sign(pose[0][0] - self.env.data.site_xpos[self.ee][0]))
+            yield self._action(*pose, -1.0, cfg.max_speed * self.env.dt)
+        yield from self.release()
+
+
+def _rotation_vector(rot: np.ndarray) -> np.ndarray:
+    """Axis·angle of a rotation matrix (the orientation error fed to the IK)."""
+    cos = np.clip((np.trace(rot) - 1.0) / 2.0, -1.0, 1.0)
+    angle = np.arccos(cos)
+    axis = np.array([rot[2, 1] - rot[1, 2], rot[0, 2] - rot[2, 0], rot[1, 0] - rot[0, 1]])
+    s = np.sin(angle)
+    return axis * (0.5 * angle / s) if s > 1e-6 else 0.5 * axis

@@ -1,0 +1,247 @@
+"""Play demonstrations: generation by the scripted demonstrator, the per-toggle success table, and
+loading (our .npz, or a Minari / D4RL kitchen dataset a user has on disk).
+
+Play (paper §IV-A) is one continuous reset-free stream: a random walk over goal states, one element
+toggled at a time, cycles and detours included. Each attempted toggle is one segment; the segment
+ends at the step the target goal state is first reached (the changepoint, labelled with that goal
+state) or, for a failed toggle, after the episode limit T (no changepoint, seg_success False). The
+demonstrator's hand-off (letting go, backing off) after a changepoint opens the next segment.
+"""
+from __future__ import annotations
+
+import itertools
+from collections.abc import Callable, Iterator
+from pathlib import Path
+
+import mujoco
+import numpy as np
+
+from sim.dataset import Demonstrations
+from sim.demonstrator import GRASPS, DemonstratorConfig, ScriptedDemonstrator, allowed_toggles, repair_toggles
+from sim.env import make_env
+from sim.layout import ROBOT_QVEL
+from sim.scene import KitchenScene
+from sim.task_space import KitchenTaskSpace
+
+
+def generate_demos(
+    elements: str | tuple[str, ...] | list[str],
+    toggles: int,
+    seed: int = 0,
+    progress: Callable[[int], None] | None = None,
+    config: DemonstratorConfig = DemonstratorConfig(),
+) -> Demonstrations:
+    """`toggles` attempted toggles of scripted play from a human reset. `progress(1)` is called
+    after each toggle (e.g. tqdm's update)."""
+    if toggles < 1:
+        raise ValueError(f"toggles must be >= 1, not {toggles}")
+    env = make_env(elements, seed=seed)
+    ts = env.task_space
+    missing = [e for e in ts.elements if e not in GRASPS]
+    if missing:
+        raise ValueError(f"the scripted demonstrator has no toggle for {', '.join(missing)}; "
+                         f"it handles {', '.join(GRASPS)}")
+    rng = np.random.default_rng(seed)
+    demonstrator = ScriptedDemonstrator(env, rng, config)
+    rec = _Recorder(ts)
+    current = ts.discretize(env.state)
+    rec.changepoints.append((-1, current))
+    stream: Iterator[np.ndarray] = iter(())  # actions still owed by the previous toggle (its hand-off)
+    for _ in range(toggles):
+        allowed = allowed_toggles(ts.elements, current)
+        astray = [i for i in repair_toggles(ts, env.state) if i in allowed]
+        element = int(rng.choice(astray or allowed))
+        target = current ^ (1 << element)
+        stream = itertools.chain(stream, demonstrator.toggle(element, ts.bit(target, element)))
+        start, success = len(rec.actions), False
+        for action in stream:  # lazy: the demonstrator reads the live simulator state
+            state = env.state
+            env.step(action)
+            rec.step(state, action, env.state, target, current)
+            if ts.reached(env.state, target):
+                success = True
+                break
+            if len(rec.actions) - start >= config.max_toggle_steps:
+                stream = iter(())  # give up on this toggle; the next one starts by letting go
+                break
+        rec.segment(start, current, target, success)
+        current = target if success else ts.discretize(env.state)
+        if progress is not None:
+            progress(1)
+    return rec.finish(source="scripted")
+
+
+class _Recorder:
+    """Accumulates the arrays of a Demonstrations stream."""
+
+    def __init__(self, ts: KitchenTaskSpace) -> None:
+        self.ts = ts
+        self.obs: list[np.ndarray] = []
+        self.actions: list[np.ndarray] = []
+        self.next_obs: list[np.ndarray] = []
+        self.rewards: list[float] = []
+        self.segments: list[tuple[int, int, int, int, bool]] = []  # start, end, from, target, success
+        self.changepoints: list[tuple[int, int]] = []
+
+    def step(self, state: np.ndarray, action: np.ndarray, next_state: np.ndarray, target: int, start: int) -> None:
+        self.obs.append(state)
+        self.actions.append(np.asarray(action, dtype=np.float32))
+        self.next_obs.append(next_state)
+        self.rewards.append(self.ts.reward(next_state, target, start))
+
+    def segment(self, start: int, from_state: int, target: int, success: bool) -> None:
+        end = len(self.actions)
+        self.segments.append((start, end, from_state, target, success))
+        if success:
+            self.changepoints.append((end - 1, target))
+
+    def finish(self, source: str) -> Demonstrations:
+        seg = np.array(self.segments, dtype=np.int64).reshape(-1, 5)
+        next_obs = np.array(self.next_obs, dtype=np.float32).reshape(-1, self.ts.dim)
+        segment = np.zeros(len(self.actions), dtype=np.int64)
+        for i, (s, e, *_rest) in enumerate(seg):
+            segment[s:e] = i
+        cps = np.array(self.changepoints, dtype=np.int64).reshape(-1, 2)
+        return Demonstrations(
+            observations=np.array(self.obs, dtype=np.float32).reshape(-1, self.ts.dim),
+            actions=np.array(self.actions, dtype=np.float32).reshape(-1, 9),
+            rewards=np.array(self.rewards, dtype=np.float32),
+            next_observations=next_obs,
+            states=np.array([self.ts.discretize(s) for s in next_obs], dtype=np.int64),
+            segment=segment,
+            seg_start=seg[:, 0].copy(), seg_end=seg[:, 1].copy(),
+            seg_from=seg[:, 2].copy(), seg_target=seg[:, 3].copy(),
+            seg_success=seg[:, 4].astype(bool),
+            changepoint_step=cps[:, 0].copy(), changepoint_state=cps[:, 1].copy(),
+            elements=self.ts.elements, source=source,
+        )
+
+
+# --- the success table --------------------------------------------------------------------------
+def success_table(demos: Demonstrations) -> list[dict]:
+    """Per attempted toggle (from goal state → target): attempts, successes, rate, and the element
+    and direction it toggles. The issue's acceptance: every row ≥ 95%."""
+    rows = []
+    pairs = sorted({(int(f), int(t)) for f, t in zip(demos.seg_from, demos.seg_target)})
+    for f, t in pairs:
+        mask = (demos.seg_from == f) & (demos.seg_target == t)
+        changed = [i for i in range(len(demos.elements)) if ((f ^ t) >> i) & 1]
+        what = " + ".join(f"{demos.elements[i]} {'open' if (t >> i) & 1 else 'close'}" for i in changed) or "stay"
+        n, ok = int(mask.sum()), int(demos.seg_success[mask].sum())
+        rows.append({"from": f, "to": t, "toggle": what, "attempts": n, "successes": ok, "rate": ok / n})
+    return rows
+
+
+def format_success_table(rows: list[dict]) -> str:
+    lines = [f"{'from':>4} → {'to':<3} {'toggle':<18} {'ok/tries':>9} {'rate':>6}"]
+    lines += [f"{r['from']:>4} → {r['to']:<3} {r['toggle']:<18} {r['successes']:>4}/{r['attempts']:<4} {r['rate']:>6.1%}"
+              for r in rows]
+    return "\n".join(lines)
+
+
+def transition_counts(demos: Demonstrations) -> dict[str, int]:
+    """Successful toggles i→j (the task graph's A(i, j) counts)."""
+    counts: dict[str, int] = {}
+    for f, t, ok in zip(demos.seg_from, demos.seg_target, demos.seg_success):
+        if ok:
+            key = f"{int(f)}->{int(t)}"
+            counts[key] = counts.get(key, 0) + 1
+    return dict(sorted(counts.items()))
+
+
+# --- loading --------------------------------------------------------------------------------------
+def load_demonstrations(path: str | Path, elements: str | tuple[str, ...] | list[str] | None = None,
+                        epsilon: float = 0.15) -> Demonstrations:
+    """Read play data from disk: our .npz (Demonstrations.save), a Minari kitchen dataset
+    (a directory holding data/main_data.hdf5, or that file), or a D4RL kitchen hdf5
+    (top-level observations/actions/...). Kitchen datasets are mapped to our state layout for
+    `elements` (default: the npz's own, or slider,cabinet) and labelled by discretizing the
+    element positions: a changepoint wherever the goal state changes to one that is reached."""
+    path = Path(path)
+    if not path.exists():
+        raise FileNotFoundError(f"no demonstrations at {path}")
+    if path.suffix == ".npz":
+        demos = Demonstrations.load(path)
+        if elements is not None and tuple(KitchenTaskSpace(elements).elements) != demos.elements:
+            raise ValueError(f"{path} holds elements {','.join(demos.elements)}, not {elements}")
+        return demos
+    ts = KitchenTaskSpace(elements or "slider,cabinet", epsilon=epsilon)
+    episodes, source = _read_kitchen_hdf5(path)
+    return _label_episodes(ts, episodes, source)
+
+
+def _read_kitchen_hdf5(path: Path) -> tuple[list[tuple[np.ndarray, np.ndarray]], str]:
+    """[(qpos (T+1, 30), actions (T, 9))] per episode, from Minari (59-D obs) or D4RL (60-D obs)."""
+    import h5py
+
+    if path.is_dir():
+        path = path / "data" / "main_data.hdf5"
+    with h5py.File(path, "r") as f:
+        if "observations" in f and "actions" in f:  # D4RL: one flat stream split by terminals/timeouts
+            obs = np.asarray(f["observations"])
+            actions = np.asarray(f["actions"])
+            ends = np.zeros(len(actions), dtype=bool)
+            for key in ("terminals", "timeouts"):
+                if key in f:
+                    ends |= np.asarray(f[key]).astype(bool)
+            ends[-1] = True
+            qpos = _qpos_from_obs(obs)
+            episodes, start = [], 0
+            for end in np.flatnonzero(ends) + 1:
+                # D4RL stores no next observation; the episode's last transition is dropped.
+                if end - start >= 2:
+                    episodes.append((qpos[start:end], actions[start:end - 1]))
+                start = end
+            return episodes, "d4rl"
+        episodes = []
+        for name in sorted((k for k in f if k.startswith("episode_")), key=lambda k: int(k.split("_")[1])):
+            ep = f[name]
+            obs = ep["observations"]
+            obs = np.asarray(obs["observation"] if isinstance(obs, h5py.Group) else obs)
+            episodes.append((_qpos_from_obs(obs), np.asarray(ep["actions"])))
+        if not episodes:
+            raise ValueError(f"{path} is neither a Minari dataset (episode_* groups) nor D4RL (observations/actions)")
+        return episodes, "minari"
+
+
+def _qpos_from_obs(obs: np.ndarray) -> np.ndarray:
+    """Full kitchen qpos (30) from a kitchen observation: FrankaKitchen-v1 / Minari 59-D
+    (robot qpos 9, robot qvel 9, object qpos 21, object qvel 20) or D4RL 60-D
+    (robot qpos 9, object qpos 21, goal 30)."""
+    if obs.shape[1] == 59:
+        return np.concatenate([obs[:, :9], obs[:, 18:39]], axis=1)
+    if obs.shape[1] == 60:
+        return obs[:, :30].copy()
+    raise ValueError(f"kitchen observations must be 59-D (Minari) or 60-D (D4RL), not {obs.shape[1]}-D")
+
+
+def _label_episodes(ts: KitchenTaskSpace, episodes: list[tuple[np.ndarray, np.ndarray]], source: str) -> Demonstrations:
+    scene = KitchenScene(ts.element_specs)
+    rec = _Recorder(ts)
+    dt = scene.model.opt.timestep * 40
+    for qpos, actions in episodes:
+        states = np.empty((len(qpos), ts.dim))
+        for t, q in enumerate(qpos):
+            scene.data.qpos[:] = q
+            mujoco.mj_kinematics(scene.model, scene.data)
+            states[t] = scene.observe(q[:9])
+        # Joint velocities by finite difference (D4RL stores none; Minari's are noisy anyway).
+        states[1:, ROBOT_QVEL] = np.diff(qpos[:, :9], axis=0) / dt
+        labels = [ts.discretize(s) for s in states]
+        current = labels[0]
+        rec.changepoints.append((len(rec.actions) - 1, current))
+        start = len(rec.actions)
+        for t in range(len(actions)):
+            nxt = labels[t + 1]
+            target = nxt if nxt != current and ts.reached(states[t + 1], nxt) else current
+            rec.step(states[t], actions[t], states[t + 1], current, current)
+            if target != current:
+                rec.segment(start, current, target, True)
+                current, start = target, len(rec.actions)
+        if len(rec.actions) > start:  # an unfinished stretch: no goal state reached in it
+            rec.segment(start, current, current, False)
+    demos = rec.finish(source=source)
+    # A segment's target is known only at its end: reward every step for it afterwards.
+    for s, e, f, t in zip(demos.seg_start, demos.seg_end, demos.seg_from, demos.seg_target):
+        demos.rewards[s:e] = [ts.reward(x, int(t), int(f)) for x in demos.next_observations[s:e]]
+    return demos

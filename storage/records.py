@@ -1,0 +1,91 @@
+"""What a practice run leaves behind, written as its events arrive and read back for the API:
+episodes (with the goal density after each), task-graph edges, evaluations and checkpoints.
+
+Writes are idempotent on their natural keys (run, episode index / edge / evaluation episode), so a
+run resumed from a checkpoint that replays an episode already recorded stores it once (issue 7)."""
+from __future__ import annotations
+
+from collections.abc import Iterable, Mapping
+from typing import Any
+
+from sqlalchemy import func, select
+from sqlalchemy.orm import Session
+
+from storage.models import Checkpoint, Episode, Evaluation, EvaluationTask, GraphEdge
+
+_EPISODE_FIELDS = ("commanded_goal", "start_state", "end_state", "reached", "ret", "steps", "entropy", "density",
+                   "human_resets", "env_steps", "updates", "wall_s")
+_TASK_FIELDS = ("start", "goal", "success", "path", "subgoals", "path_length")
+
+
+def record_episode(session: Session, run_id: int, episode: Mapping[str, Any]) -> bool:
+    """Store one EpisodeEnded (its `episode` field is the index); False if it was already stored."""
+    index = int(episode["episode"])
+    if session.scalar(select(Episode.id).where(Episode.run_id == run_id, Episode.index == index)) is not None:
+        return False
+    session.add(Episode(run_id=run_id, index=index, **{k: episode[k] for k in _EPISODE_FIELDS}))
+    return True
+
+
+def set_graph_edges(session: Session, run_id: int, edges: Iterable[Mapping[str, Any]]) -> None:
+    """Bring the stored task graph up to the loop's counts (core.graph.TaskGraph.edges())."""
+    stored = {(e.source, e.target): e for e in session.scalars(select(GraphEdge).where(GraphEdge.run_id == run_id))}
+    for edge in edges:
+        row = stored.get((edge["source"], edge["target"]))
+        if row is None:
+            row = GraphEdge(run_id=run_id, source=edge["source"], target=edge["target"])
+            session.add(row)
+        row.demo_count, row.practice_count = edge["demo_count"], edge["practice_count"]
+        row.in_graph = edge["in_graph"]
+
+
+def graph_edges(session: Session, run_id: int) -> list[GraphEdge]:
+    return list(session.scalars(select(GraphEdge).where(GraphEdge.run_id == run_id)
+                                .order_by(GraphEdge.source, GraphEdge.target)))
+
+
+def record_evaluation(session: Session, run_id: int, episode: int, success_rate: float, path_length: float,
+                      tasks: Iterable[Mapping[str, Any]]) -> Evaluation | None:
+    """Store one Evaluated event with its per-task results; None if that episode's was stored."""
+    if session.scalar(select(Evaluation.id).where(Evaluation.run_id == run_id, Evaluation.episode == episode)):
+        return None
+    evaluation = Evaluation(run_id=run_id, episode=episode, success_rate=success_rate, path_length=path_length,
+                            tasks=[EvaluationTask(**{k: t[k] for k in _TASK_FIELDS}) for t in tasks])
+    session.add(evaluation)
+    session.flush()
+    return evaluation
+
+
+def record_checkpoint(session: Session, run_id: int, episode: int, path: str) -> None:
+    """Remember where the checkpoint of `episode` went (the final one may rewrite that episode's)."""
+    row = session.scalars(select(Checkpoint).where(Checkpoint.run_id == run_id, Checkpoint.episode == episode)).first()
+    if row is None:
+        session.add(Checkpoint(run_id=run_id, episode=episode, path=path))
+    else:
+        row.path = path
+
+
+def _page(session: Session, query: Any, order: Any, offset: int, limit: int) -> tuple[list[Any], int]:
+    total = session.scalar(select(func.count()).select_from(query.subquery())) or 0
+    return list(session.scalars(query.order_by(order).offset(offset).limit(limit))), total
+
+
+def list_episodes(session: Session, run_id: int, *, offset: int, limit: int) -> tuple[list[Episode], int]:
+    """In practice order (episode 1 first)."""
+    return _page(session, select(Episode).where(Episode.run_id == run_id), Episode.index, offset, limit)
+
+
+def list_evaluations(session: Session, run_id: int, *, offset: int, limit: int) -> tuple[list[Evaluation], int]:
+    """In practice order, each with its tasks."""
+    return _page(session, select(Evaluation).where(Evaluation.run_id == run_id), Evaluation.episode, offset, limit)
+
+
+def entropy_curve(session: Session, run_id: int) -> list[tuple[int, float]]:
+    """(episode index, entropy in bits of the density after it) for every stored episode."""
+    return [(i, h) for i, h in session.execute(select(Episode.index, Episode.entropy)
+                                               .where(Episode.run_id == run_id).order_by(Episode.index))]
+
+
+def latest_density(session: Session, run_id: int) -> list[int] | None:
+    return session.scalar(select(Episode.density).where(Episode.run_id == run_id)
+                          .order_by(Episode.index.desc()).limit(1))

@@ -1,0 +1,68 @@
+"""Queries on human resets (paper, Algorithm 2: a reset every `reset_every` episodes).
+
+The acknowledgement is a single conditional UPDATE (`WHERE status = 'pending'`): of two concurrent
+acks exactly one changes a row, so a reset can never be acknowledged twice."""
+from __future__ import annotations
+
+from enum import Enum
+
+from sqlalchemy import func, select, update
+from sqlalchemy.orm import Session
+
+from storage.models import Reset, Run, utcnow
+
+
+class AckResult(Enum):
+    ACKNOWLEDGED = "acknowledged"
+    NOT_FOUND = "not_found"
+    NOT_PENDING = "not_pending"
+
+
+def request_reset(session: Session, run_id: int, number: int, episode: int, episodes_since_last: int) -> Reset:
+    """The run's `number`-th reset: created pending, or the existing row if a run resumed from a
+    checkpoint asks for a reset it had already asked for (never a second record)."""
+    existing = session.scalars(select(Reset).where(Reset.run_id == run_id, Reset.number == number)).first()
+    if existing is not None:
+        return existing
+    reset = Reset(run_id=run_id, number=number, status="pending", episode=episode,
+                  episodes_since_last=episodes_since_last)
+    session.add(reset)
+    session.flush()
+    return reset
+
+
+def acknowledge(session: Session, run_id: int, reset_id: int, by: str) -> AckResult:
+    """Mark a pending reset done by `by`; a run waiting for it goes back to `running`."""
+    changed = session.execute(
+        update(Reset).where(Reset.id == reset_id, Reset.run_id == run_id, Reset.status == "pending")
+        .values(status="acknowledged", acknowledged_at=utcnow(), acknowledged_by=by)
+        .execution_options(synchronize_session=False)).rowcount
+    if changed == 1:
+        session.execute(update(Run).where(Run.id == run_id, Run.status == "waiting_for_reset").values(status="running")
+                        .execution_options(synchronize_session=False))
+        return AckResult.ACKNOWLEDGED
+    exists = session.scalar(select(func.count()).where(Reset.id == reset_id, Reset.run_id == run_id))
+    return AckResult.NOT_PENDING if exists else AckResult.NOT_FOUND
+
+
+def cancel_pending(session: Session, run_id: int) -> int:
+    """A stopped run will never use its pending reset: mark it cancelled so no banner asks for it."""
+    return session.execute(update(Reset).where(Reset.run_id == run_id, Reset.status == "pending")
+                           .values(status="cancelled").execution_options(synchronize_session=False)).rowcount
+
+
+def get_reset(session: Session, reset_id: int) -> Reset | None:
+    return session.get(Reset, reset_id)
+
+
+def list_resets(session: Session, *, offset: int, limit: int, status: str | None = None,
+                run_id: int | None = None) -> tuple[list[Reset], int]:
+    """Newest first, optionally only one status and/or one run."""
+    query = select(Reset)
+    if status is not None:
+        query = query.where(Reset.status == status)
+    if run_id is not None:
+        query = query.where(Reset.run_id == run_id)
+    total = session.scalar(select(func.count()).select_from(query.subquery())) or 0
+    rows = session.scalars(query.order_by(Reset.id.desc()).offset(offset).limit(limit)).all()
+    return list(rows), total

@@ -1,0 +1,161 @@
+"""The low-level learners: AWAC (critic learns, weights cannot overflow, paper sizes, checkpoints) and BC."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from core.agents import AWAC, BC, AWACConfig, BCConfig, agent_from_state_dict
+from core.agents.awac import advantage_weights
+
+OBS, ACT = 6, 3
+
+
+@pytest.fixture(autouse=True)
+def one_thread():
+    """Tiny networks run fastest single-threaded, and the CI box is shared."""
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)
+
+
+TINY = AWACConfig(actor_hidden=(32, 32), critic_hidden=(32, 32))
+
+
+def fixed_batch(n: int = 256, seed: int = 0, reward_scale: float = 1.0) -> dict[str, torch.Tensor]:
+    g = torch.Generator().manual_seed(seed)
+    obs = torch.randn(n, OBS, generator=g)
+    return {
+        "obs": obs,
+        "action": torch.rand(n, ACT, generator=g) * 2 - 1,
+        "reward": reward_scale * -obs[:, :2].norm(dim=1),  # a smooth function of the state
+        "next_obs": obs + 0.1 * torch.randn(n, OBS, generator=g),
+        "done": (torch.rand(n, generator=g) < 0.1).float(),
+    }
+
+
+def td_loss(agent: AWAC, batch: dict[str, torch.Tensor]) -> float:
+    torch.manual_seed(123)  # same next-action noise for every evaluation
+    with torch.no_grad():
+        return agent.critic_loss(batch)[0].item()
+
+
+def test_one_update_lowers_the_critic_loss() -> None:
+    torch.manual_seed(0)
+    agent, batch = AWAC(OBS, ACT, TINY), fixed_batch()
+    before = td_loss(agent, batch)
+    agent.update(batch)
+    assert td_loss(agent, batch) < before
+
+
+def test_repeated_updates_fit_the_td_target() -> None:
+    torch.manual_seed(0)
+    agent, batch = AWAC(OBS, ACT, AWACConfig(actor_hidden=(32, 32), critic_hidden=(64, 64), critic_lr=1e-3)), fixed_batch()
+    first = td_loss(agent, batch)
+    losses = [agent.update(batch)["critic_loss"] for _ in range(300)]
+    assert all(np.isfinite(losses))
+    assert td_loss(agent, batch) < 0.2 * first, (first, losses[-5:])
+
+
+def test_paper_defaults_have_the_appendix_sizes() -> None:
+    c = AWACConfig()
+    assert (c.actor_hidden, c.critic_hidden, c.n_critics) == ((256, 256), (512, 512), 2)
+    assert (c.actor_lr, c.critic_lr, c.gamma, c.tau, c.beta, c.reward_scale, c.std_min) == \
+        (3e-4, 3e-4, 0.99, 5e-3, 30.0, 1.0, 1e-5)
+    agent = AWAC(63, 9)
+    linears = [m for m in agent.actor.mean_net if isinstance(m, torch.nn.Linear)]
+    assert [tuple(m.weight.shape) for m in linears] == [(256, 63), (256, 256), (9, 256)]
+    assert [tuple(layer.weight.shape) for layer in agent.critic.layers] == [(2, 72, 512), (2, 512, 512), (2, 512, 1)]
+    assert agent.actor_optim.param_groups[0]["weight_decay"] == 1e-4
+    assert agent.critic_optim.param_groups[0]["weight_decay"] == 0.0
+    for t, s in zip(agent.critic_target.parameters(), agent.critic.parameters()):
+        assert torch.equal(t, s) and not t.requires_grad
+    assert BCConfig().hidden == (256, 256)
+
+
+def test_the_two_critics_are_independent_networks() -> None:
+    torch.manual_seed(0)
+    agent = AWAC(OBS, ACT, TINY)
+    batch = fixed_batch(8)
+    q = agent.critic(batch["obs"], batch["action"])
+    assert q.shape == (2, 8) and not torch.allclose(q[0], q[1])
+
+
+def test_advantage_weights_do_not_overflow() -> None:
+    adv = torch.tensor([1e30, 1e6, 0.0, -1e6, -1e30])
+    assert torch.isinf(torch.exp(adv / 30)).any()  # the naive weight would
+    w = advantage_weights(adv, beta=30.0)
+    assert torch.isfinite(w).all()
+    assert w.sum().item() == pytest.approx(len(adv))
+    assert int(w.argmax()) == 0 and w[-1] == 0
+
+
+def test_update_stays_finite_with_huge_rewards() -> None:
+    torch.manual_seed(0)
+    agent = AWAC(OBS, ACT, TINY)
+    stats = [agent.update(fixed_batch(reward_scale=1e6, seed=s)) for s in range(5)]
+    assert all(np.isfinite(v) for st in stats for v in st.values())
+
+
+def test_act_is_bounded_for_single_and_batched_obs() -> None:
+    torch.manual_seed(0)
+    agent = AWAC(OBS, ACT, TINY)
+    single = agent.act(np.zeros(OBS), deterministic=True)
+    batch = agent.act(np.random.default_rng(0).normal(size=(50, OBS)) * 100, deterministic=False)
+    assert single.shape == (ACT,) and batch.shape == (50, ACT) and batch.dtype == np.float32
+    assert np.abs(batch).max() <= 1.0
+    np.testing.assert_array_equal(single, agent.act(np.zeros(OBS), deterministic=True))
+    with pytest.raises(ValueError, match="obs_dim=6"):
+        agent.act(np.zeros(OBS + 1), deterministic=True)
+
+
+def test_checkpoint_roundtrip_resumes_training_exactly(tmp_path) -> None:
+    torch.manual_seed(0)
+    agent, batch = AWAC(OBS, ACT, TINY), fixed_batch()
+    for _ in range(3):
+        agent.update(batch)
+    torch.save(agent.state_dict(), tmp_path / "agent.pt")
+    restored = agent_from_state_dict(torch.load(tmp_path / "agent.pt", weights_only=False))
+    assert isinstance(restored, AWAC) and restored.updates == 3
+    torch.manual_seed(7)
+    a = agent.update(batch)
+    torch.manual_seed(7)
+    b = restored.update(batch)
+    assert a == b  # same weights, targets and Adam moments give the same step
+    for p, q in zip(agent.critic_target.parameters(), restored.critic_target.parameters()):
+        assert torch.equal(p, q)
+    with pytest.raises(ValueError, match="kind"):
+        BC(OBS, ACT).load_state_dict(agent.state_dict())
+
+
+def test_invalid_config_names_the_field() -> None:
+    with pytest.raises(ValueError, match="beta"):
+        AWACConfig(beta=0)
+    with pytest.raises(ValueError, match="std_min"):
+        BCConfig(std_min=2.0)
+
+
+def goal_batch(n: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """obs = concat(state, one-hot of 2 goals); the expert's action is +0.5·state for goal 0 and
+    -0.5·state for goal 1, so a policy that ignores the goal cannot fit it."""
+    state = rng.uniform(-1, 1, (n, ACT)).astype(np.float32)
+    goal = rng.integers(0, 2, n)
+    obs = np.concatenate([state, np.eye(2, dtype=np.float32)[goal]], axis=1)
+    return obs, (np.where(goal[:, None] == 0, 0.5, -0.5) * state).astype(np.float32)
+
+
+def test_bc_fits_a_goal_conditioned_mapping() -> None:
+    torch.manual_seed(0)
+    rng = np.random.default_rng(0)
+    agent = BC(ACT + 2, ACT, BCConfig(hidden=(64, 64), lr=3e-3))
+    for _ in range(400):
+        obs, action = goal_batch(256, rng)
+        agent.update({"obs": torch.from_numpy(obs), "action": torch.from_numpy(action)})
+    obs, action = goal_batch(500, rng)
+    mse = float(np.mean((agent.act(obs, deterministic=True) - action) ** 2))
+    swapped = obs.copy()
+    swapped[:, ACT:] = swapped[:, ACT:][:, ::-1]
+    mse_wrong_goal = float(np.mean((agent.act(swapped, deterministic=True) - action) ** 2))
+    assert mse < 0.005, mse
+    assert mse_wrong_goal > 10 * mse  # it uses the goal

@@ -1,0 +1,157 @@
+"""The REST API with FastAPI's TestClient against a real SQLite file and real small practice runs
+(smoke preset, one element): episodes stored, a reset pending until acknowledged, 409 on a second
+ack, validation and not-found answers, history pagination and filters, delete rules, planning and
+long-horizon queries."""
+from __future__ import annotations
+
+import time
+
+import pytest
+from fastapi.testclient import TestClient
+
+from app.main import create_app
+from tests.api_support import SMOKE_RUN, demo_cache_dir, settings_for, wait_for
+
+
+@pytest.fixture
+def client(tmp_path, tmp_path_factory):
+    with TestClient(create_app(settings_for(tmp_path, demo_cache_dir(tmp_path_factory)))) as c:
+        yield c
+
+
+def _run(client: TestClient, run_id: int) -> dict:
+    response = client.get(f"/api/runs/{run_id}")
+    assert response.status_code == 200, response.text
+    return response.json()
+
+
+def _pending(client: TestClient, run_id: int) -> list[dict]:
+    page = client.get("/api/resets", params={"status": "pending", "run_id": run_id}).json()
+    return page["items"]
+
+
+def test_run_waits_for_reset_until_acknowledged(client):
+    response = client.post("/api/runs", json=SMOKE_RUN)
+    assert response.status_code == 201, response.text
+    run = response.json()
+    assert run["status"] in ("queued", "running") and run["config"]["elements"] == ["slider"]
+    run_id = run["id"]
+
+    reset = wait_for(lambda: _pending(client, run_id), "the first reset to become pending")[0]
+    assert reset["run_id"] == run_id and reset["status"] == "pending" and reset["acknowledged_at"] is None
+    assert reset["episode"] == 2 and reset["episodes_since_last"] == 2 and reset["number"] == 1
+    run = _run(client, run_id)
+    assert run["status"] == "waiting_for_reset" and run["pending_reset"]["id"] == reset["id"]
+    episodes = client.get(f"/api/runs/{run_id}/episodes").json()
+    assert episodes["total"] == 2 and [e["index"] for e in episodes["items"]] == [1, 2]
+    time.sleep(1.0)  # the run really waits: no episode without the operator
+    assert _run(client, run_id)["episodes"] == 2
+    assert client.delete(f"/api/runs/{run_id}").status_code == 409  # not while it waits
+
+    ack = client.post(f"/api/runs/{run_id}/resets/{reset['id']}/ack")
+    assert ack.status_code == 200, ack.text
+    assert ack.json()["status"] == "acknowledged" and ack.json()["acknowledged_by"] == "operator"
+    again = client.post(f"/api/runs/{run_id}/resets/{reset['id']}/ack")
+    assert again.status_code == 409 and "already acknowledged" in again.json()["detail"]
+
+    run = wait_for(lambda: (r := _run(client, run_id))["status"] == "finished" and r, "the run to finish", 120)
+    assert run["episodes"] == 4 and run["human_resets"] == 1 and run["pending_reset"] is None
+    assert run["started_at"] and run["finished_at"] and run["success_rate"] is not None
+    assert _pending(client, run_id) == []
+    all_resets = client.get("/api/resets", params={"run_id": run_id}).json()
+    assert all_resets["total"] == 1 and all_resets["items"][0]["acknowledged_at"]
+
+    episodes = client.get(f"/api/runs/{run_id}/episodes", params={"offset": 1, "limit": 2}).json()
+    assert episodes["total"] == 4 and [e["index"] for e in episodes["items"]] == [2, 3]
+    density = client.get(f"/api/runs/{run_id}/density").json()
+    assert density["episodes"] == [1, 2, 3, 4] and len(density["entropy"]) == 4
+    assert density["max_entropy"] == 1.0 and sum(density["density"]) == 4
+    assert all(0.0 <= h <= 1.0 for h in density["entropy"])
+    graph = client.get(f"/api/runs/{run_id}/graph").json()
+    assert [n["id"] for n in graph["nodes"]] == [0, 1] and all(n["label"] for n in graph["nodes"])
+    assert {(e["source"], e["target"]) for e in graph["edges"] if e["demo_count"]} == {(0, 1), (1, 0)}
+    assert graph["current_state"] == run["current_state"] and graph["commanded_goal"] == run["commanded_goal"]
+    evaluations = client.get(f"/api/runs/{run_id}/evaluations").json()
+    assert evaluations["total"] == 1 and evaluations["items"][0]["episode"] == 4
+    assert {(t["start"], t["goal"]) for t in evaluations["items"][0]["tasks"]} == {(0, 1), (1, 0)}
+
+    plan = client.post(f"/api/runs/{run_id}/plan", json={"start": 0, "goal": 1})
+    assert plan.status_code == 200 and plan.json()["subgoals"] == [1] and plan.json()["path_length"] == 1
+    assert client.post(f"/api/runs/{run_id}/plan", json={"start": 1, "goal": 1}).json()["subgoals"] == []
+    out_of_range = client.post(f"/api/runs/{run_id}/plan", json={"start": 0, "goal": 2})
+    assert out_of_range.status_code == 422 and "0..1" in out_of_range.json()["detail"]
+
+    job = client.post(f"/api/runs/{run_id}/long-horizon", json={"start": 1, "goal": 0})
+    assert job.status_code == 202, job.text
+    url = f"/api/runs/{run_id}/long-horizon/{job.json()['id']}"
+    done = wait_for(lambda: (j := client.get(url).json())["status"] in ("done", "failed") and j,
+                    "the long-horizon query", 120)
+    assert done["status"] == "done", done["error"]
+    assert isinstance(done["success"], bool) and done["path"][0] == 1 and done["subgoals"][-1] == 0
+    assert done["path_length"] == len(done["subgoals"]) and done["finished_at"]
+    assert client.get(f"/api/runs/{run_id}/long-horizon/999").status_code == 404
+
+    assert client.delete(f"/api/runs/{run_id}").status_code == 204
+    assert client.get(f"/api/runs/{run_id}").status_code == 404
+    assert client.get("/api/resets", params={"run_id": run_id}).json()["total"] == 0
+
+
+def test_bad_input_and_unknown_ids(client):
+    bad = client.post("/api/runs", json={**SMOKE_RUN, "elements": ["spoon"]})
+    assert bad.status_code == 422 and "unknown element" in bad.json()["detail"]
+    assert bad.json()["errors"][0]["loc"] == ["body", "elements"]
+    for body, word in (({**SMOKE_RUN, "reset_every": 0}, "reset_every"), ({**SMOKE_RUN, "colour": "red"}, "colour"),
+                       ({**SMOKE_RUN, "dataset": "/no/such/demos.npz"}, "dataset")):
+        response = client.post("/api/runs", json=body)
+        assert response.status_code == 422 and word in response.json()["detail"], response.text
+    assert client.get("/api/runs").json() == {"items": [], "total": 0}  # nothing was started
+    for method, url in (("GET", "/api/runs/42"), ("GET", "/api/runs/42/episodes"), ("GET", "/api/runs/42/graph"),
+                        ("GET", "/api/runs/42/density"), ("GET", "/api/runs/42/evaluations"),
+                        ("POST", "/api/runs/42/pause"), ("POST", "/api/runs/42/stop"), ("DELETE", "/api/runs/42"),
+                        ("POST", "/api/runs/42/resets/1/ack")):
+        response = client.request(method, url)
+        assert response.status_code == 404 and "42" in response.json()["detail"], (method, url, response.text)
+    assert client.post("/api/runs/42/plan", json={"start": 0, "goal": 1}).status_code == 404
+    assert client.get("/api/runs", params={"status": "sleeping"}).status_code == 422
+    assert client.get("/api/runs", params={"limit": 0}).status_code == 422
+    assert client.get("/api/runs/0").status_code == 422
+    assert client.get("/api/info").json()["viser"] is False
+
+
+def test_queue_history_pause_stop_and_delete(client):
+    """One run trains (max_concurrent_runs=1), the others queue; history pages and filters; a run
+    paused while it waits for a reset stays put after the ack until resumed."""
+    long_run = {**SMOKE_RUN, "episodes": 500}
+    ids = [client.post("/api/runs", json=long_run).json()["id"] for _ in range(3)]
+    running = wait_for(lambda: client.get("/api/runs", params={"status": "running"}).json()["items"], "a running run")
+    assert [r["id"] for r in running] == [ids[0]]
+    queued = client.get("/api/runs", params={"status": "queued"}).json()
+    assert queued["total"] == 2 and [r["id"] for r in queued["items"]] == [ids[2], ids[1]]  # newest first
+    first_page = client.get("/api/runs", params={"limit": 2}).json()
+    second_page = client.get("/api/runs", params={"limit": 2, "offset": 2}).json()
+    assert first_page["total"] == second_page["total"] == 3
+    assert [r["id"] for r in first_page["items"] + second_page["items"]] == ids[::-1]
+    assert client.post(f"/api/runs/{ids[1]}/pause").status_code == 409  # queued: nothing to pause
+
+    reset = wait_for(lambda: _pending(client, ids[0]), "the first reset")[0]
+    paused = client.post(f"/api/runs/{ids[0]}/pause").json()
+    assert paused["status"] == "paused" and paused["pending_reset"]["id"] == reset["id"]
+    assert client.post(f"/api/runs/{ids[0]}/resets/{reset['id']}/ack").status_code == 200
+    time.sleep(2.0)  # acknowledged, but paused: the reset happens and no episode starts
+    run = _run(client, ids[0])
+    assert run["status"] == "paused" and run["episodes"] == 2 and run["human_resets"] == 1
+    assert client.post(f"/api/runs/{ids[0]}/resume").json()["status"] == "running"
+    wait_for(lambda: _run(client, ids[0])["episodes"] > 2, "the resumed run to practice", 120)
+
+    stopped = client.post(f"/api/runs/{ids[2]}/stop").json()
+    assert stopped["status"] == "stopped"  # a queued run stops at once
+    assert client.post(f"/api/runs/{ids[2]}/stop").status_code == 409
+    assert client.post(f"/api/runs/{ids[2]}/resume").status_code == 409
+    assert client.post(f"/api/runs/{ids[0]}/stop").json()["stop_requested"] is True
+    wait_for(lambda: _run(client, ids[0])["status"] == "stopped", "the training run to stop", 120)
+    assert _pending(client, ids[0]) == []  # a reset it asked for meanwhile is cancelled, not left pending
+    wait_for(lambda: _run(client, ids[1])["status"] == "running", "the queued run to take the free slot", 60)
+    assert client.delete(f"/api/runs/{ids[1]}").status_code == 409
+    client.post(f"/api/runs/{ids[1]}/stop")
+    assert client.delete(f"/api/runs/{ids[2]}").status_code == 204
+    assert client.get("/api/runs").json()["total"] == 2

@@ -1,0 +1,242 @@
+"""`dbap reproduce` (issue 6): the idealized suites assert the paper's qualitative claims, every other
+suite runs in smoke form through the real practice loop and a real SQLite file, and the outputs are
+the same whichever way the units ran (in process, worker processes, Ray) and however often resumed."""
+from __future__ import annotations
+
+import json
+import sys
+
+import pytest
+from sqlalchemy import select
+from typer.testing import CliRunner
+
+from app.reproduce import SUITES, ReproduceError, UnitContext, run_suite
+from core.density import max_entropy_bits
+
+METRICS = {"success_rate", "path_length", "human_resets", "final_entropy"}
+
+
+@pytest.fixture(scope="module")
+def ctx(tmp_path_factory) -> UnitContext:
+    root = tmp_path_factory.mktemp("reproduce")
+    return UnitContext(db_url=f"sqlite:///{root / 'dbap.sqlite'}", runs_dir=root / "runs", demo_cache=root / "demos")
+
+
+def check_shape(document: dict, suite: str, preset: str, seeds: list[int]) -> None:
+    assert set(document) == {"suite", "preset", "seeds", "methods"}
+    assert (document["suite"], document["preset"], document["seeds"]) == (suite, preset, seeds)
+    assert document["methods"]
+    for metrics in document["methods"].values():
+        assert metrics and set(metrics) <= METRICS
+        for summary in metrics.values():
+            assert set(summary) == {"mean", "std", "per_seed"} and len(summary["per_seed"]) == len(seeds)
+            assert summary["mean"] == pytest.approx(sum(summary["per_seed"]) / len(seeds))
+
+
+def test_chain_graph_search_entropy_beats_the_random_walk(tmp_path, ctx):
+    outcome = run_suite("chain", seeds=[0, 1, 2], preset="smoke", out=tmp_path, ctx=ctx, progress=False)
+    document = json.loads(outcome.json_path.read_text())
+    check_shape(document, "chain", "smoke", [0, 1, 2])
+    graph, walk = (document["methods"][m]["final_entropy"]["per_seed"] for m in ("graph_search", "random_walk"))
+    assert all(g > w for g, w in zip(graph, walk))  # the paper's chain-MDP figure
+    assert all(g <= max_entropy_bits(32) + 1e-9 for g in graph)
+    assert "graph_search" in outcome.markdown_path.read_text()
+    assert [p.name for p in outcome.plots] == ["chain_entropy.png"] and outcome.plots[0].read_bytes()[:4] == b"\x89PNG"
+
+
+def test_ideal_graph_search_paths_are_no_longer_than_bc(tmp_path, ctx):
+    outcome = run_suite("ideal", seeds=[0, 1, 2], preset="quick", out=tmp_path, ctx=ctx, progress=False)
+    document = json.loads(outcome.json_path.read_text())
+    check_shape(document, "ideal", "quick", [0, 1, 2])
+    methods = document["methods"]
+    for k in (2, 3):
+        graph, bc = methods[f"graph_search_{k}el"]["path_length"], methods[f"bc_{k}el"]["path_length"]
+        assert all(g <= b for g, b in zip(graph["per_seed"], bc["per_seed"]))  # the BC-vs-graph ablation
+        assert graph["mean"] == pytest.approx(k)  # shortest paths on the k-cube
+        assert methods[f"graph_search_{k}el"]["success_rate"]["mean"] == 1.0
+    assert bc["mean"] > graph["mean"]  # with 3 elements BC's cycles show
+
+
+def test_resume_skips_finished_units_and_reruns_a_missing_one(tmp_path, ctx):
+    first = run_suite("chain", seeds=[0, 1], preset="smoke", out=tmp_path, ctx=ctx, progress=False)
+    document = first.json_path.read_text()
+    assert len(first.ran) == 4 and not first.skipped
+    again = run_suite("chain", seeds=[0, 1], preset="smoke", out=tmp_path, ctx=ctx, progress=False)
+    assert not again.ran and len(again.skipped) == 4 and again.json_path.read_text() == document
+    (tmp_path / "chain" / "units" / "smoke-random_walk-seed1.json").unlink()
+    third = run_suite("chain", seeds=[0, 1], preset="smoke", out=tmp_path, ctx=ctx, progress=False)
+    assert third.ran == ["smoke-random_walk-seed1"] and third.json_path.read_text() == document
+
+
+def test_two_worker_processes_give_the_same_json_as_one(tmp_path, ctx):
+    serial = run_suite("chain", seeds=[0, 1], preset="smoke", out=tmp_path / "serial", ctx=ctx, progress=False)
+    parallel = run_suite("chain", seeds=[0, 1], preset="smoke", out=tmp_path / "parallel", ctx=ctx, workers=2,
+                         progress=False)
+    assert parallel.json_path.read_text() == serial.json_path.read_text()
+
+
+def test_ray_tasks_give_the_same_json(tmp_path, ctx):
+    ray = pytest.importorskip("ray")  # the optional extra `ray`
+    serial = run_suite("ideal", seeds=[0, 1], preset="smoke", out=tmp_path / "serial", ctx=ctx, progress=False)
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+    try:
+        remote = run_suite("ideal", seeds=[0, 1], preset="smoke", out=tmp_path / "ray", ctx=ctx, ray_address="auto",
+                           progress=False)
+    finally:
+        ray.shutdown()
+    assert remote.json_path.read_text() == serial.json_path.read_text()
+
+
+def test_missing_ray_is_a_clear_error(tmp_path, ctx, monkeypatch):
+    monkeypatch.setitem(sys.modules, "ray", None)  # as if the extra were not installed
+    with pytest.raises(ReproduceError, match=r"pip install 'dbap\[ray\]'"):
+        run_suite("chain", seeds=[0], preset="smoke", out=tmp_path, ctx=ctx, ray_address="auto", progress=False)
+
+
+@pytest.mark.parametrize("args, flag", [(["nope"], "SUITE"), (["chain", "--preset", "huge"], "--preset"),
+                                        (["sim2", "--methods", "dbap,magic"], "--methods"),
+                                        (["chain", "--workers", "2", "--ray", "auto"], "--ray")])
+def test_cli_rejects_bad_input_naming_the_flag(tmp_path, args, flag):
+    from app.cli import app
+
+    result = CliRunner().invoke(app, ["reproduce", *args, "--out", str(tmp_path), "--db", f"sqlite:///{tmp_path}/x.db"])
+    assert result.exit_code == 2 and flag in result.output and "Traceback" not in result.output
+
+
+def test_cli_runs_a_suite(tmp_path):
+    from app.cli import app
+
+    result = CliRunner().invoke(app, ["reproduce", "ideal", "--seeds", "1", "--preset", "smoke", "--out", str(tmp_path),
+                                      "--db", f"sqlite:///{tmp_path}/x.db"])
+    assert result.exit_code == 0, result.output
+    check_shape(json.loads((tmp_path / "ideal.json").read_text()), "ideal", "smoke", [0])
+    assert (tmp_path / "ideal.md").exists() and (tmp_path / "ideal_path_length.png").exists()
+
+
+# -- the practice suites, smoke form: the real loop, the real kitchen, the real database ---------------
+
+def stored_runs(ctx: UnitContext) -> list:
+    from storage.db import make_engine, make_session_factory, upgrade
+    from storage.models import Run
+
+    engine = make_engine(ctx.db_url)
+    upgrade(engine)
+    with make_session_factory(engine)() as s:
+        runs = list(s.scalars(select(Run).order_by(Run.id)))
+    engine.dispose()
+    return runs
+
+
+# Each smoke unit costs ~10 s on this CPU (mostly the evaluation's failed 200-step sub-goals), so the
+# smoke form runs the methods that wire the loop differently; the selector-only baselines (random, BC
+# task selection, reset controller) differ from dbap only by `make_selector`, tested in test_selection.
+SMOKE_METHODS = {"sim2": ["dbap", "no_pretrain", "imitation", "relay"], "real3": ["offline_rl"], "resets": None}
+
+
+@pytest.mark.parametrize("suite", ["sim2", "real3", "resets"])
+def test_practice_suite_smoke_runs_through_the_loop_and_storage(tmp_path, ctx, suite):
+    before = len(stored_runs(ctx))
+    methods = SMOKE_METHODS[suite]
+    outcome = run_suite(suite, seeds=[0], preset="smoke", out=tmp_path, ctx=ctx, workers=2, methods=methods,
+                        progress=False)
+    document = json.loads(outcome.json_path.read_text())
+    check_shape(document, suite, "smoke", [0])
+    spec = SUITES[suite]
+    assert len(document["methods"]) == len(methods or spec.methods) * len(spec.settings)
+    runs = stored_runs(ctx)[before:]
+    assert len(runs) == len(outcome.ran) and all(r.status == "finished" for r in runs)
+    for run in runs:
+        expected = run.config["episodes"] if run.config["practice"] else 0
+        assert run.summary["episodes"] == expected  # offline methods practice nothing
+        assert run.episodes == expected
+    for metrics in document["methods"].values():
+        assert 0.0 <= metrics["success_rate"]["mean"] <= 1.0
+        assert 0.0 <= metrics["path_length"]["mean"] <= 6.0
+    assert {p.name for p in outcome.plots} == {f"{suite}_training.png", f"{suite}_summary.png"}
+    # resume from the database: without its unit file a finished unit is read back, not run again
+    unit_file = next((tmp_path / suite / "units").glob("*.json"))
+    unit_file.unlink()
+    again = run_suite(suite, seeds=[0], preset="smoke", out=tmp_path, ctx=ctx, methods=methods, progress=False)
+    assert not again.ran and again.json_path.read_text() == outcome.json_path.read_text()
+    assert len(stored_runs(ctx)) == before + len(outcome.ran)
+
+
+def test_relay_low_level_is_trained_on_fully_relabelled_goals(tmp_path, ctx):
+    """The relay unit's replay holds more (transition, goal) rows than imitation's: every transition
+    carries the goal states reached within the next changepoints, not only its own."""
+    from app.assembly import build_loop
+    from app.reproduce.suites import SUITES as suites, Unit
+    from app.reproduce.units import unit_config
+    from core.practice import ImmediateResetGate
+
+    setting = suites["sim2"].settings[0]
+    sizes = {}
+    for method in ("imitation", "relay"):
+        config = unit_config(Unit("sim2", "practice", method, setting, 0, "smoke"))
+        sizes[method] = len(build_loop(config, tmp_path / method, ImmediateResetGate(), cache_dir=ctx.demo_cache).replay)
+    assert sizes["relay"] > sizes["imitation"] > 0
+
+
+def test_demos_suite_counts_demonstrated_transitions(tmp_path, ctx):
+    outcome = run_suite("demos", seeds=[0], preset="smoke", out=tmp_path, ctx=ctx, progress=False)
+    document = json.loads(outcome.json_path.read_text())
+    check_shape(document, "demos", "smoke", [0])
+    for k in (2, 3):
+        unit = json.loads((tmp_path / "demos" / "units" / f"smoke-demos_{k}el-seed0.json").read_text())
+        counts = unit["curves"]["counts"]
+        assert len(counts) == 2 ** k and all(len(row) == 2 ** k for row in counts)
+        assert all(counts[i][i] == 0 for i in range(2 ** k))  # a toggle changes the goal state
+        for i, row in enumerate(counts):  # the demonstrator toggles one element at a time
+            assert all(bin(i ^ j).count("1") == 1 for j, c in enumerate(row) if c)
+        assert 0 < document["methods"][f"demos_{k}el"]["final_entropy"]["mean"] <= k
+    assert [p.name for p in outcome.plots] == ["demos_heatmap.png"]
+
+
+# -- relay policy learning's full relabelling (core.relay) ------------------------------------------
+
+def toy_play():
+    """Five toggles over slider/cabinet: 0→1, a failed 1→0, 1→3, 3→1, 1→0 (goal ids, 12 steps)."""
+    import numpy as np
+
+    from sim.dataset import Demonstrations
+    from sim.task_space import KitchenTaskSpace
+
+    space = KitchenTaskSpace(("slider", "cabinet"))
+    seg_start, seg_end = np.array([0, 3, 5, 8, 10]), np.array([3, 5, 8, 10, 12])
+    n, rng = 12, np.random.default_rng(0)
+    demos = Demonstrations(
+        observations=rng.normal(size=(n, space.dim)).astype(np.float32), actions=np.zeros((n, 9), np.float32),
+        rewards=np.zeros(n, np.float32), next_observations=rng.normal(size=(n, space.dim)).astype(np.float32),
+        states=np.zeros(n, np.int64), segment=np.repeat(np.arange(5), seg_end - seg_start),
+        seg_start=seg_start, seg_end=seg_end, seg_from=np.array([0, 1, 1, 3, 1]), seg_target=np.array([1, 0, 3, 1, 0]),
+        seg_success=np.array([True, False, True, True, True]), changepoint_step=np.array([-1, 2, 7, 9, 11]),
+        changepoint_state=np.array([0, 1, 3, 1, 0]), elements=("slider", "cabinet"))
+    return demos, space
+
+
+def test_relay_labels_every_goal_first_reached_within_the_window():
+    from core.relay import relay_labels
+
+    demos, _ = toy_play()
+    assert relay_labels(demos, 1) == [[(1, 2)], [(3, 7)], [(3, 7)], [(1, 9)], [(0, 11)]]
+    # window 2: the start state is skipped (seg 1, 2 would return to 1); a goal reached twice counts once
+    assert relay_labels(demos, 2) == [[(1, 2), (3, 7)], [(3, 7)], [(3, 7)], [(1, 9), (0, 11)], [(0, 11)]]
+    assert relay_labels(demos, 3)[0] == [(1, 2), (3, 7)]
+    with pytest.raises(ValueError):
+        relay_labels(demos, 0)
+
+
+def test_relabel_relay_rows_goals_done_and_rewards():
+    import numpy as np
+
+    from core.relay import relabel_relay
+
+    demos, space = toy_play()
+    out = relabel_relay(demos, space, 2)
+    assert out["obs"].shape == (17, space.dim + space.n_goals)  # 3·2 + 2 + 3 + 2·2 + 2 (transition, goal) rows
+    goals = out["obs"][:, space.dim:].argmax(axis=1)
+    assert goals[:6].tolist() == [1, 1, 1, 3, 3, 3]  # segment 0 labelled with goal 1, then goal 3
+    assert out["done"].sum() == 4 and out["done"][2] == 1 and out["done"][5] == 0  # done only at first arrival
+    expected = [space.reward(demos.next_observations[t], 3, 0) for t in range(3)]
+    assert np.allclose(out["reward"][3:6], expected) and (out["reward"] <= 0).all()
+    assert np.array_equal(out["obs"][:3, :space.dim], demos.observations[:3])

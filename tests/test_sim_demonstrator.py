@@ -1,0 +1,45 @@
+"""The scripted demonstrator toggles each default element open and closed from a few start states."""
+import numpy as np
+import pytest
+
+from sim.demonstrator import ScriptedDemonstrator, allowed_toggles
+from sim.env import make_env
+
+
+def run_toggle(env, demonstrator, element, target):
+    """Step the demonstrator's toggle; True once the target goal state is reached."""
+    for steps, action in enumerate(demonstrator.toggle(element, (target >> element) & 1), start=1):
+        env.step(action)
+        if env.task_space.reached(env.state, target):
+            return steps
+        if steps >= 200:
+            break
+    return None
+
+
+@pytest.mark.parametrize("start", [0b00, 0b10])
+def test_open_and_close_each_element(start):
+    env = make_env("slider,cabinet", seed=start)
+    env.reset_to(start)
+    demonstrator = ScriptedDemonstrator(env, np.random.default_rng(start))
+    state = start
+    for element in allowed_toggles(env.task_space.elements, start):
+        for _ in range(2):  # toggle, then toggle back
+            target = state ^ (1 << element)
+            steps = run_toggle(env, demonstrator, element, target)
+            assert steps is not None and steps <= 200, f"{state}->{target} failed"
+            state = target
+
+
+def test_knob_turn_and_back():
+    env = make_env("slider,cabinet,knob", seed=5)
+    env.reset_to(0b010)  # cabinet open: the knob is reached under the open door
+    demonstrator = ScriptedDemonstrator(env, np.random.default_rng(5))
+    assert run_toggle(env, demonstrator, 2, 0b110)
+    assert run_toggle(env, demonstrator, 2, 0b010)
+
+
+def test_slider_not_toggled_while_cabinet_open():
+    assert allowed_toggles(("slider", "cabinet"), 0b10) == [1]
+    assert allowed_toggles(("slider", "cabinet", "knob"), 0b011) == [1, 2]
+    assert allowed_toggles(("slider", "cabinet"), 0b01) == [0, 1]

@@ -1,0 +1,108 @@
+"""`dbap demos` end to end, and the Minari / D4RL loader on small files written in their formats."""
+import json
+
+import h5py
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from app.cli import app
+from sim.demos import load_demonstrations
+from sim.env import make_env
+from sim.scene import INIT_QPOS
+
+runner = CliRunner()
+
+
+def test_demos_command_writes_a_consistent_file(tmp_path):
+    out = tmp_path / "d.npz"
+    result = runner.invoke(app, ["demos", "--elements", "slider,cabinet", "--episodes", "3", "--seed", "4",
+                                 "--out", str(out), "--json"])
+    assert result.exit_code == 0, result.output
+    summary = json.loads(result.output.strip().splitlines()[-1])
+    d = load_demonstrations(out)
+    n, s = len(d), len(d.seg_start)
+    assert summary["toggles"] == s == 3 and summary["steps"] == n
+    assert d.observations.shape == d.next_observations.shape == (n, 32) and d.actions.shape == (n, 9)
+    assert d.rewards.shape == d.states.shape == d.segment.shape == (n,)
+    assert d.seg_start[0] == 0 and (d.seg_start[1:] == d.seg_end[:-1]).all() and d.seg_end[-1] == n
+    assert np.allclose(d.observations[1:], d.next_observations[:-1])  # one continuous stream
+    # changepoints: start state first, then one per successful toggle, labelled with the state reached
+    assert d.changepoint_step[0] == -1 and len(d.changepoint_step) == 1 + d.seg_success.sum()
+    ok = d.seg_success
+    assert (d.changepoint_step[1:] == d.seg_end[ok] - 1).all()
+    assert (d.changepoint_state[1:] == d.seg_target[ok]).all()
+    assert (d.states[d.changepoint_step[1:]] == d.changepoint_state[1:]).all()
+    assert (d.seg_target != d.seg_from).all() and (d.rewards <= 0).all()
+    assert summary["toggle_success_rate"] == pytest.approx(ok.mean())
+
+
+@pytest.mark.parametrize("flags, name", [(["--elements", "slider,oven"], "--elements"),
+                                         (["--episodes", "0"], "--episodes")])
+def test_demos_command_bad_flags(tmp_path, flags, name):
+    result = runner.invoke(app, ["demos", *flags, "--out", str(tmp_path / "x.npz")])
+    assert result.exit_code == 2 and name in result.output and "Traceback" not in result.output
+
+
+def synthetic_kitchen_qpos():
+    """A kitchen run in qpos: slider opened over 20 steps, then cabinet opened over 20 steps."""
+    qpos = np.repeat(INIT_QPOS[None], 61, axis=0)
+    qpos[5:25, 19] = np.linspace(0, 0.37, 20)
+    qpos[25:, 19] = 0.37
+    qpos[30:50, 21] = np.linspace(0, 1.45, 20)
+    qpos[50:, 21] = 1.45
+    qpos[:, 0] += np.linspace(0, 0.3, 61)  # the arm moves too
+    return qpos
+
+
+def check_labels(d):
+    assert d.elements == ("slider", "cabinet") and d.observations.shape == (60, 32)
+    assert d.goal_sequence == [0, 1, 3]
+    assert (d.seg_from[:2] == [0, 1]).all() and (d.seg_target[:2] == [1, 3]).all() and d.seg_success[:2].all()
+    # the slider is within ε (5.55 cm) of open at step 22 (θ = 0.332 → next obs index 23)
+    assert d.changepoint_step[1] == 21
+    assert np.allclose(d.observations[:, 0], synthetic_kitchen_qpos()[:60, 0])
+    assert np.allclose(d.observations[:, 24], synthetic_kitchen_qpos()[:60, 19])
+
+
+def test_minari_loader(tmp_path):
+    qpos = synthetic_kitchen_qpos()
+    obs = np.zeros((61, 59))
+    obs[:, :9], obs[:, 18:39] = qpos[:, :9], qpos[:, 9:]
+    path = tmp_path / "kitchen-mixed" / "data"
+    path.mkdir(parents=True)
+    with h5py.File(path / "main_data.hdf5", "w") as f:
+        ep = f.create_group("episode_0")
+        ep.create_group("observations").create_dataset("observation", data=obs)
+        ep.create_dataset("actions", data=np.zeros((60, 9)))
+    d = load_demonstrations(tmp_path / "kitchen-mixed", elements="slider,cabinet")
+    assert d.source == "minari"
+    check_labels(d)
+
+
+def test_d4rl_loader(tmp_path):
+    qpos = synthetic_kitchen_qpos()
+    obs = np.zeros((61, 60))
+    obs[:, :30] = qpos
+    with h5py.File(tmp_path / "kitchen.hdf5", "w") as f:
+        f["observations"] = obs
+        f["actions"] = np.zeros((61, 9))
+        f["terminals"] = np.zeros(61, dtype=bool)
+    d = load_demonstrations(tmp_path / "kitchen.hdf5", elements="slider,cabinet")
+    assert d.source == "d4rl"
+    check_labels(d)
+
+
+def test_loader_state_layout_matches_env(tmp_path):
+    """A loaded kitchen state equals the env's own observation of the same qpos (up to obs noise)."""
+    env = make_env("slider,cabinet", seed=0)
+    env.reset_to(3)
+    q = env.data.qpos.copy()
+    obs = np.zeros((2, 60))
+    obs[:, :30] = q
+    with h5py.File(tmp_path / "k.hdf5", "w") as f:
+        f["observations"], f["actions"] = obs, np.zeros((2, 9))
+    d = load_demonstrations(tmp_path / "k.hdf5", elements="slider,cabinet")
+    mask = np.ones(32, bool)
+    mask[9:18] = False  # velocities: finite differences vs simulator
+    assert np.allclose(d.observations[0][mask], env.state[mask], atol=3e-3)

@@ -1,0 +1,213 @@
+"""The viser views (issue 5) with the real kitchen env, the real task graph and a real viser server;
+the browser test drives /usr/bin/chromium headless, offline."""
+from __future__ import annotations
+
+import io
+import logging
+import threading
+import time
+from types import SimpleNamespace
+
+import mujoco
+import numpy as np
+import pytest
+from PIL import Image
+
+from app.viz import PracticeViewer
+from app.viz.scene import HIGHLIGHT_RGB, geom_rgba
+from core.density import entropy_bits
+from core.events import EpisodeEnded, Evaluated, ResetDone
+from core.graph import TaskGraph
+from sim.elements import ELEMENTS
+from sim.env import make_env
+
+pytestmark = pytest.mark.timeout(120)
+
+
+def _loop_like(elements: str) -> SimpleNamespace:
+    """What the viewer reads of a PracticeLoop: env (MuJoCo model/data), graph, task space, states."""
+    env = make_env(elements)
+    k = len(env.task_space.elements)
+    graph = TaskGraph.from_goal_sequence([0, 1, 0, 2, 0] if k == 2 else [0, 1, 3, 7, 3, 1, 0], 2 ** k)
+    return SimpleNamespace(env=env, graph=graph, task_space=env.task_space, current_state=0, commanded_goal=None)
+
+
+def _wait(viewer: PracticeViewer, condition, timeout: float = 10.0) -> None:
+    """Let the update thread draw at least two frames after `condition` holds (or fail)."""
+    deadline = time.monotonic() + timeout
+    while not condition():
+        assert time.monotonic() < deadline, "viewer did not get there in time"
+        time.sleep(0.02)
+    frames = viewer.frames
+    while viewer.frames < frames + 2:
+        assert time.monotonic() < deadline, "update thread stalled"
+        time.sleep(0.02)
+
+
+@pytest.fixture
+def viewer():
+    v = PracticeViewer(port=0, rate_hz=30)
+    v.start()
+    yield v
+    v.stop()
+
+
+@pytest.fixture
+def watched(viewer):
+    loop = _loop_like("slider,cabinet")
+    viewer.watch("r1", loop)
+    _wait(viewer, lambda: viewer.kitchen is not None)
+    return viewer, loop
+
+
+def _scene_names(viewer: PracticeViewer) -> set[str]:
+    return {name for name, h in viewer.server.scene._handle_from_node_name.items() if not h._impl.removed}
+
+
+def test_server_on_free_port_and_one_node_per_visual_geom_and_goal_state(watched):
+    viewer, loop = watched
+    model = loop.env.model
+    visual = [g for g in range(model.ngeom) if model.geom_group[g] in (0, 1, 2)]
+    assert viewer.port > 0 and viewer.port != 8080
+    assert len(visual) == 118  # gymnasium-robotics 1.4.2 kitchen: floor, Franka and kitchen visuals
+    names = _scene_names(viewer)
+    assert {f"/kitchen/geom_{g}" for g in visual} <= names
+    assert not any(n.startswith("/kitchen/geom_") and int(n.rsplit("_", 1)[1]) not in visual for n in names)
+    assert sorted(n for n in names if n.startswith("/graph/states/")) == sorted(f"/graph/states/state_{g}" for g in range(4))
+    assert [lab.text for lab in viewer.graph.labels] == [f"{g}: {loop.task_space.label(g)}" for g in range(4)]
+    assert viewer.graph.labels[1].text == "1: slider open · cabinet closed"
+
+
+def test_pose_update_moves_the_slider_door_and_nothing_static(watched):
+    viewer, loop = watched
+    model, data = loop.env.model, loop.env.data
+    door = next(s for s in viewer.kitchen.element_slots["slider"])
+    counter = next(s for s, g in enumerate(viewer.kitchen.geom_ids)
+                   if model.body(model.geom_bodyid[g]).name == "counters")
+    before_door = viewer.kitchen.nodes[door].position.copy()
+    before_counter = viewer.kitchen.nodes[counter].position.copy()
+    data.qpos[ELEMENTS["slider"].qpos] = 0.3
+    mujoco.mj_forward(model, data)
+    expected = np.array(data.geom_xpos[viewer.kitchen.geom_ids[door]])
+    _wait(viewer, lambda: True)
+    after = viewer.kitchen.nodes[door].position
+    assert np.linalg.norm(after - before_door) == pytest.approx(0.3, abs=0.01)  # the slide moves along one axis
+    np.testing.assert_allclose(after, expected, atol=1e-6)
+    np.testing.assert_array_equal(viewer.kitchen.nodes[counter].position, before_counter)
+
+
+def test_commanded_goal_highlights_its_target_element_with_a_ghost(watched):
+    viewer, loop = watched
+    kitchen = viewer.kitchen
+    loop.commanded_goal = 1  # slider open, from state 0: the slider is the target
+    _wait(viewer, lambda: True)
+    slider, cabinet = kitchen.element_slots["slider"], kitchen.element_slots["cabinet"]
+    assert all(tuple(kitchen.nodes[s].color) == HIGHLIGHT_RGB for s in slider)
+    base = [tuple(int(c) for c in np.round(255 * geom_rgba(loop.env.model, int(kitchen.geom_ids[s]))[:3])) for s in cabinet]
+    assert [tuple(kitchen.nodes[s].color) for s in cabinet] == base
+    assert len(kitchen._ghost_nodes) == len(slider)
+    ghost_shift = kitchen._ghost_nodes[0].position - kitchen.nodes[slider[0]].position
+    assert np.linalg.norm(ghost_shift) == pytest.approx(ELEMENTS["slider"].open, abs=0.01)  # drawn at θ_open
+    assert tuple(viewer.graph.nodes[1].color) == HIGHLIGHT_RGB
+    loop.commanded_goal, loop.current_state = 2, 2  # reached: nothing left to move
+    _wait(viewer, lambda: True)
+    assert all(tuple(kitchen.nodes[s].color) != HIGHLIGHT_RGB for s in slider + cabinet)
+    assert kitchen._ghost_nodes == []
+
+
+def test_events_feed_curves_graph_and_path(watched):
+    viewer, loop = watched
+    density = [0, 0, 0, 0]
+    for episode, (start, end) in enumerate([(0, 1), (1, 3), (3, 2), (2, 0)], start=1):
+        loop.graph.add_practice_transition(start, end)
+        density[end] += 1
+        viewer.on_event("r1", EpisodeEnded(episode, end, start, end, True, -3.0, 80, entropy_bits(density),
+                                           list(density), episode // 3, 80 * episode, 80 * episode, 1.0))
+    viewer.on_event("r1", ResetDone(4, 2))
+    viewer.on_event("r1", Evaluated(4, 0.5, 2.0).to_dict())  # dicts (replayed from storage) work too
+    viewer.show_path("r1", [0, 1, 3])
+    _wait(viewer, lambda: True)
+    episodes, entropy, ceiling = viewer.curves.entropy.data
+    np.testing.assert_array_equal(episodes, [1, 2, 3, 4])
+    assert entropy[-1] == pytest.approx(2.0) and set(ceiling) == {2.0}  # log2(2^2)
+    np.testing.assert_array_equal(viewer.curves.success.data[1], [0.5])
+    np.testing.assert_array_equal(viewer.curves.resets.data[1], [0, 0, 1, 1, 2])
+    arrows = [h for n, h in viewer.server.scene._handle_from_node_name.items()
+              if n.startswith("/graph/edges/") and not h._impl.removed]
+    assert sum(len(h.points) for h in arrows) == len(loop.graph.edges()) == 6
+    assert viewer.graph._path_node is not None and len(viewer.graph._path_node.points) == 2
+    assert "entropy 2.00 / 2 bits" in viewer._status.content
+
+
+def test_run_picker_switches_the_shown_run(watched):
+    viewer, _ = watched
+    viewer.watch("r2", _loop_like("slider,cabinet,knob"))
+    assert viewer._picker.options == ("r1", "r2") and viewer.shown == "r1"
+    viewer._picker.value = "r2"  # what a click in the GUI does
+    _wait(viewer, lambda: viewer.graph is not None and len(viewer.graph.nodes) == 8)
+    assert viewer.shown == "r2"
+    assert "knob" in viewer.kitchen.element_slots
+    with pytest.raises(KeyError, match="not watched"):
+        viewer.select("nope")
+    with pytest.raises(ValueError, match="goal states 0..7"):
+        viewer.show_path("r2", [0, 8])
+    viewer.forget("r2")
+    _wait(viewer, lambda: viewer.graph is not None and len(viewer.graph.nodes) == 4)
+    assert viewer.shown == "r1"
+
+
+def test_update_thread_survives_a_practice_thread_stepping_the_sim(watched, caplog):
+    viewer, loop = watched
+    viewer.rate_hz = 60.0
+    stop, steps = threading.Event(), [0]
+
+    def practice() -> None:
+        rng = np.random.default_rng(0)
+        while not stop.is_set():
+            loop.env.step(rng.uniform(-1, 1, 9))
+            steps[0] += 1
+
+    with caplog.at_level(logging.ERROR, logger="app.viz.viewer"):
+        worker = threading.Thread(target=practice)
+        worker.start()
+        frames = viewer.frames
+        time.sleep(1.5)
+        stop.set()
+        worker.join()
+    assert steps[0] > 20 and viewer.frames > frames + 20
+    assert not [r for r in caplog.records if "frame failed" in r.getMessage()]
+
+
+def test_runs_watched_before_start_are_in_the_picker():
+    viewer = PracticeViewer(port=0)
+    viewer.watch("early", _loop_like("slider,cabinet"))
+    viewer.start()
+    try:
+        assert viewer._picker.options == ("early",) and viewer._picker.value == "early"
+        _wait(viewer, lambda: viewer.kitchen is not None)
+    finally:
+        viewer.stop()
+
+
+def test_bad_settings_are_refused():
+    with pytest.raises(ValueError, match="rate_hz"):
+        PracticeViewer(rate_hz=0)
+    with pytest.raises(RuntimeError, match="not started"):
+        PracticeViewer().port
+
+
+def _scene_colours(png: bytes) -> int:
+    """Distinct colours in the 3D canvas, clear of the GUI panel: an empty viser scene gives 1 here
+    (measured: plain white once the software-rendering notice is dismissed), the kitchen thousands."""
+    pixels = np.asarray(Image.open(io.BytesIO(png)).convert("RGB"))[200:700, 300:900]
+    return len(np.unique(pixels.reshape(-1, 3), axis=0))
+
+
+def test_headless_chromium_renders_the_kitchen_offline(watched):
+    from app.viz.snapshot import capture
+
+    viewer, _ = watched
+    shot = capture(viewer.url, settle_s=1.0, ready=lambda png: _scene_colours(png) > 2000, timeout_s=60.0)
+    assert shot.blocked == []  # nothing asked for a host other than the viser server
+    assert shot.requested and all(viewer.url in u for u in shot.requested)
+    assert _scene_colours(shot.png) > 2000
