@@ -4,7 +4,7 @@ PY := $(VENV)/bin/python
 PIP := $(VENV)/bin/pip
 STAMP := $(VENV)/.installed
 
-.PHONY: run test venv clean bench
+.PHONY: run test venv clean bench fuzz
 
 $(STAMP): pyproject.toml
 	python3.11 -m venv $(VENV) || python3 -m venv $(VENV)
@@ -20,6 +20,13 @@ run: $(STAMP)
 
 test: $(STAMP)
 	$(VENV)/bin/python -m pytest -q
+
+# Schemathesis against the OpenAPI schema of a live server (tests/fuzz_api.py): no 500, no schema
+# violation. CI runs it bounded: make fuzz FUZZ_EXAMPLES=10 FUZZ_SECONDS=90
+FUZZ_EXAMPLES ?= 50
+FUZZ_SECONDS ?= 300
+fuzz: $(STAMP)
+	$(PY) -m tests.fuzz_api --max-examples $(FUZZ_EXAMPLES) --max-time $(FUZZ_SECONDS)
 
 clean:
 	rm -rf $(VENV)

@@ -17,6 +17,7 @@ from core.graph import TaskGraph
 from core.practice import PracticeLoop
 from core.presets import PRESETS, Preset
 from core.relabel import relabel_demonstrations
+from core.relay import relabel_relay
 from core.replay import ReplayBuffer
 from core.selection import make_planner, make_selector
 from sim.dataset import Demonstrations
@@ -79,7 +80,9 @@ def build_loop(config: RunConfig, work_dir: Path, reset_gate, cache_dir: Path | 
     replay = ReplayBuffer(obs_dim, act_dim, capacity=preset.replay_capacity)
     if config.pretrain:
         # AWAC keeps the demonstrations in its buffer; BC copies only what succeeded.
-        replay.add(**relabel_demonstrations(demos, task_space.encode_goal, keep_failed=not imitation))
+        # relabel_window > 1: relay policy learning's full relabelling (every goal reached soon after).
+        replay.add(**(relabel_demonstrations(demos, task_space.encode_goal, keep_failed=not imitation)
+                      if config.relabel_window == 1 else relabel_relay(demos, task_space, config.relabel_window)))
 
     loop = PracticeLoop(env, agent, replay, graph, selector, planner, reset_gate, preset.practice_settings(config),
                         work_dir=Path(work_dir),

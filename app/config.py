@@ -23,6 +23,9 @@ class Settings(BaseSettings):
     viser_port: int = Field(8080, ge=1, le=65535)
     max_concurrent_runs: int = Field(1, ge=1, le=64, description="runs that train at once; the rest queue")
     torch_threads: int = Field(1, ge=1, le=256, description="torch intra-op threads, so training leaves CPU to the API")
+    auth_reads: bool = Field(False, description="require the operator token for reads too (DBAP_AUTH_READS); "
+                             "state changes always need it")
+    max_body_bytes: int = Field(64 * 1024, ge=1024, le=16 * 1024 * 1024, description="larger request bodies get 413")
     web_dir: Path = Field(WEB_DIR, description="the browser UI's static files, served at /")
 
     @property

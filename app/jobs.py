@@ -18,24 +18,23 @@ import logging
 import shutil
 import threading
 import time
-from concurrent.futures import ThreadPoolExecutor
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from pathlib import Path
 from collections.abc import Sequence
 from typing import Any, Protocol
 
 import torch
+from sqlalchemy import func
 from sqlalchemy.orm import Session, sessionmaker
 
-from app.api.schemas import LongHorizonJobPublic, ResetPublic, RunPublic
+from app.api.schemas import ResetPublic, RunPublic
 from app.assembly import build_loop
 from app.bus import EventBus
 from app.config import Settings
+from app.reset_gate import ServerResetGate
+from core.checkpoint import CheckpointError, verify_checkpoint
 from core.config import RunConfig
-from core.events import (Checkpointed, EpisodeEnded, Evaluated, Event, Finished, Pretrained, ResetDone, ResetDue,
-                         TaskResult)
-from core.practice import ImmediateResetGate
-from storage import long_horizon as lh_store
+from core.events import Checkpointed, EpisodeEnded, Evaluated, Event, Finished, Pretrained, ResetDone, ResetDue
 from storage import records, resets
 from storage import runs as run_store
 from storage.models import ACTIVE_STATUSES, FINAL_STATUSES, Run, utcnow
@@ -75,40 +74,6 @@ def run_public(session: Session, run: Run) -> RunPublic:
     return public
 
 
-class ServerResetGate:
-    """core.interfaces.ResetGate for served runs: the reset is asked of a person, through the UI."""
-
-    def __init__(self, runner: JobRunner, run_id: int, auto_reset: bool) -> None:
-        self._runner, self._run_id, self._auto = runner, run_id, auto_reset
-        self._cond = threading.Condition()
-        self._acknowledged: set[int] = set()
-        self._cancelled = False
-        self.waiting_for: int | None = None  # id of the reset the worker is blocked on
-
-    def wait(self, request: ResetDue) -> bool:
-        reset = self._runner._open_reset(self._run_id, request)
-        if reset.status != "pending":  # asked for before a restart: done already, or the run was stopped
-            return reset.status == "acknowledged"
-        with self._cond:
-            self.waiting_for = reset.id
-        if self._auto:
-            self._runner.acknowledge(self._run_id, reset.id, by="auto")
-        with self._cond:
-            self._cond.wait_for(lambda: reset.id in self._acknowledged or self._cancelled)
-            self.waiting_for = None
-            return reset.id in self._acknowledged
-
-    def acknowledged(self, reset_id: int) -> None:
-        with self._cond:
-            self._acknowledged.add(reset_id)
-            self._cond.notify_all()
-
-    def cancel(self) -> None:
-        with self._cond:
-            self._cancelled = True
-            self._cond.notify_all()
-
-
 @dataclass
 class _Job:
     """The in-memory side of an active run: its worker thread, loop (once built) and controls."""
@@ -140,10 +105,8 @@ class JobRunner:
         self._lock = threading.RLock()
         self._jobs: dict[int, _Job] = {}
         self._closed = False
-        self._long_horizon = ThreadPoolExecutor(max_workers=1, thread_name_prefix="long-horizon")
-        self._offline_loop: tuple[str, Any] | None = None  # (checkpoint, loop) of the last finished run queried
 
-    def _notify(self, method: str, run_id: int, *args: Any) -> None:
+    def notify(self, method: str, run_id: int, *args: Any) -> None:
         """Tell the observers; a failing view is logged and never stops a run."""
         for observer in self._observers:
             try:
@@ -176,7 +139,6 @@ class JobRunner:
             for job in jobs:
                 if job.thread is not None and job.thread.is_alive():
                     run_store.transition(s, job.run_id, "interrupted", ACTIVE_STATUSES, finished_at=utcnow())
-        self._long_horizon.shutdown(wait=False, cancel_futures=True)
 
     def _schedule(self) -> None:
         """Start queued runs while training slots are free."""
@@ -189,7 +151,8 @@ class JobRunner:
             with self._sessions.begin() as s:
                 queued = run_store.queued_run_ids(s)[:free]
                 started = [(rid, s.get(Run, rid)) for rid in queued
-                           if run_store.transition(s, rid, "running", ("queued",), started_at=utcnow())]
+                           if run_store.transition(s, rid, "running", ("queued",),
+                                                     started_at=func.coalesce(Run.started_at, utcnow()))]
                 configs = {rid: RunConfig.model_validate(run.config) for rid, run in started}
             for rid in configs:
                 job = _Job(rid, configs[rid], ServerResetGate(self, rid, configs[rid].auto_reset))
@@ -204,7 +167,7 @@ class JobRunner:
     def submit(self, config: RunConfig) -> RunPublic:
         with self._sessions.begin() as s:
             run = run_store.create_run(s, config.model_dump(mode="json"))
-            run.work_dir = str(self.settings.runs_dir / str(run.id))
+            run.work_dir = str(self.settings.runs_dir.resolve() / str(run.id))
             public = run_public(s, run)
         self._bus.publish("run_status", public.model_dump(mode="json"))
         self._schedule()
@@ -241,9 +204,16 @@ class JobRunner:
             elif status == "interrupted":
                 with self._sessions.begin() as s:
                     run = run_store.get_run(s, run_id)
-                    if run.episodes and run_store.latest_checkpoint(s, run_id) is None:
+                    checkpoint = run_store.latest_checkpoint(s, run_id)
+                    if run.episodes and checkpoint is None:
                         raise RunConflict(f"run {run_id} has no checkpoint to resume from "
                                           f"(episodes 1..{run.episodes} are kept); delete it or start a new run")
+                    if checkpoint is not None:
+                        try:
+                            verify_checkpoint(Path(checkpoint.path))
+                        except CheckpointError as e:
+                            raise RunConflict(f"run {run_id} cannot resume: {e} (the run stays interrupted, "
+                                              f"episodes 1..{run.episodes} are kept)") from None
                     run_store.transition(s, run_id, "queued", ("interrupted",), error=None, finished_at=None,
                                          stop_requested=False)
             else:
@@ -281,7 +251,7 @@ class JobRunner:
         runs_dir = self.settings.runs_dir.resolve()
         if work_dir is not None and work_dir.resolve().is_relative_to(runs_dir):
             shutil.rmtree(work_dir, ignore_errors=True)
-        self._notify("forget", run_id)
+        self.notify("forget", run_id)
         self._bus.publish("run_deleted", {"run_id": run_id})
 
     def acknowledge(self, run_id: int, reset_id: int, by: str) -> AckResult:
@@ -305,22 +275,6 @@ class JobRunner:
             job = self._jobs.get(run_id)
             return job.loop if job is not None else None
 
-    def long_horizon(self, run_id: int, start: int, goal: int) -> LongHorizonJobPublic:
-        """Queue a long-horizon query on the run's current policy: the live loop's while it trains,
-        else a loop restored from its last checkpoint."""
-        with self._sessions.begin() as s:
-            if self.live_loop(run_id) is None and run_store.latest_checkpoint(s, run_id) is None:
-                raise RunConflict(f"run {run_id} has no policy to query yet: it is still preparing, "
-                                  "or it ended without a checkpoint")
-            job = LongHorizonJobPublic.model_validate(lh_store.create_job(s, run_id, start, goal))
-        self._long_horizon.submit(self._run_long_horizon, job.id, run_id, start, goal)
-        return job
-
-    def get_long_horizon(self, run_id: int, job_id: int) -> LongHorizonJobPublic | None:
-        with self._sessions() as s:
-            job = lh_store.get_job(s, run_id, job_id)
-            return LongHorizonJobPublic.model_validate(job) if job else None
-
     # -- the worker -----------------------------------------------------------------------------
     def _work(self, job: _Job) -> None:
         outcome, error = "failed", None
@@ -331,11 +285,11 @@ class JobRunner:
                 if job.stop_requested:
                     loop.request_stop()
             self._record_built(job.run_id, loop)
-            self._notify("watch", job.run_id, loop)
+            self.notify("watch", job.run_id, loop)
             if not job.stop_requested:
                 for event in loop.run():
                     self._record(job.run_id, loop, event)
-                    self._notify("on_event", job.run_id, event)
+                    self.notify("on_event", job.run_id, event)
                     job.go.wait()  # paused: no new episode starts until resume or stop
             outcome = "interrupted" if job.shutting_down else "stopped" if job.stop_requested else "finished"
         except Exception as e:  # a failed run is shown with its error; the server goes on
@@ -417,7 +371,7 @@ class JobRunner:
             with self._sessions.begin() as s:
                 run_store.update_run(s, run_id, summary=data["summary"])
 
-    def _open_reset(self, run_id: int, request: ResetDue) -> ResetPublic:
+    def open_reset(self, run_id: int, request: ResetDue) -> ResetPublic:
         """Record the reset the loop asks for (the run's n-th, n = resets done + 1) and announce it."""
         number = self.live_loop(run_id).human_resets + 1
         with self._sessions.begin() as s:
@@ -434,38 +388,3 @@ class JobRunner:
         public = self.get(run_id)
         self._bus.publish("run_status", public.model_dump(mode="json"))
         return public
-
-    # -- long-horizon queries -------------------------------------------------------------------
-    def _run_long_horizon(self, job_id: int, run_id: int, start: int, goal: int) -> None:
-        with self._sessions.begin() as s:
-            lh_store.set_job(s, job_id, "running")
-        try:
-            result: TaskResult = self._query_loop(run_id).long_horizon(start, goal)
-            with self._sessions.begin() as s:
-                lh_store.set_job(s, job_id, "done", result=asdict(result))
-        except Exception as e:  # reported on the job; the server goes on
-            log.exception("long-horizon query %s of run %s failed", job_id, run_id)
-            with self._sessions.begin() as s:
-                lh_store.set_job(s, job_id, "failed", error=f"{type(e).__name__}: {e}")
-        job = self.get_long_horizon(run_id, job_id)
-        if job is not None:
-            self._bus.publish("long_horizon", job.model_dump(mode="json"))
-            if job.path:
-                self._notify("show_path", run_id, job.path)
-
-    def _query_loop(self, run_id: int) -> Any:
-        """The live loop, or one restored from the run's last checkpoint (kept for the next query)."""
-        live = self.live_loop(run_id)
-        if live is not None:
-            return live
-        with self._sessions() as s:
-            run = run_store.get_run(s, run_id)
-            checkpoint = run_store.latest_checkpoint(s, run_id)
-            if run is None or checkpoint is None:
-                raise RunConflict(f"run {run_id} has no checkpoint to restore a policy from")
-            config, work_dir = RunConfig.model_validate(run.config), Path(run.work_dir)
-        if self._offline_loop is None or self._offline_loop[0] != checkpoint.path:
-            loop = build_loop(config, work_dir, ImmediateResetGate(), cache_dir=self.settings.cache_dir,
-                              resume_from=Path(checkpoint.path))
-            self._offline_loop = (checkpoint.path, loop)
-        return self._offline_loop[1]

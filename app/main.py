@@ -10,16 +10,20 @@ from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 from typing import Any
 
-from fastapi import FastAPI, Request
+from fastapi import Depends, FastAPI, Request
 from fastapi.concurrency import run_in_threadpool
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 from fastapi.staticfiles import StaticFiles
 
 from app.api.routes import events, info, planning, resets, runs
+from app.api.body_limit import BodyLimit
+from app.api.schemas import Message
+from app.auth import require_reader
 from app.bus import EventBus
 from app.config import Settings
 from app.jobs import JobRunner, RunConflict, RunNotFound
+from app.long_horizon import LongHorizonQueries
 from app.viz import PracticeViewer
 from storage.db import make_engine, make_session_factory, upgrade
 
@@ -30,9 +34,19 @@ def validation_message(errors: list[dict[str, Any]]) -> str:
     """Pydantic's errors as one readable line: 'elements: Value error, unknown element(s) ...'."""
     parts = []
     for err in errors:
-        loc = [str(p) for p in err.get("loc", ()) if p != "body"]
+        loc = list(err.get("loc", ()))
+        if loc[:1] == ["body"] and len(loc) > 1 and isinstance(loc[1], str):
+            loc = loc[1:]  # a field of the JSON body: name the field, as the config's docs do
+        loc = [str(p) for p in loc]
         parts.append(f"{'.'.join(loc)}: {err['msg']}" if loc else err["msg"])
     return "; ".join(parts)
+
+
+ERROR_RESPONSES: dict[int | str, dict[str, Any]] = {
+    400: {"model": Message, "description": "the body is not JSON (or not UTF-8)"},
+    401: {"model": Message, "description": "no valid operator token (state changes; reads with DBAP_AUTH_READS)"},
+    413: {"model": Message, "description": "request body too large"},
+}
 
 
 def _install_error_handlers(app: FastAPI) -> None:
@@ -91,13 +105,15 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         bus = EventBus()
         viewer = _start_viewer(settings)
         runner = JobRunner(settings, sessions, bus, observers=[viewer] if viewer else [])
+        queries = LongHorizonQueries(settings, sessions, bus, runner)
         app.state.settings, app.state.sessions, app.state.bus, app.state.runner = settings, sessions, bus, runner
-        app.state.viewer = viewer
+        app.state.viewer, app.state.queries = viewer, queries
         interrupted = runner.start()
         if interrupted:
             log.warning("runs %s were active when the server last stopped; they are now interrupted", interrupted)
         yield
         bus.close()
+        queries.shutdown()
         await run_in_threadpool(runner.shutdown)
         if viewer is not None:
             viewer.stop()
@@ -105,8 +121,11 @@ def create_app(settings: Settings | None = None) -> FastAPI:
 
     app = FastAPI(title="dbap supervisor", version="0.1.0", lifespan=lifespan,
                   description="Practice runs (DBAP), their history, and the operator's resets.")
+    # Reads need the token only with auth_reads; the schema then says so (state changes always do).
+    guard = [Depends(require_reader)] if settings.auth_reads else []
     for module in (runs, resets, planning, events, info):
-        app.include_router(module.router, prefix="/api")
+        app.include_router(module.router, prefix="/api", dependencies=guard, responses=ERROR_RESPONSES)
+    app.add_middleware(BodyLimit, max_bytes=settings.max_body_bytes)
     _install_error_handlers(app)
     _document_validation_errors(app)
     if settings.web_dir.is_dir():

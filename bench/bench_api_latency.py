@@ -12,36 +12,15 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import socket
 import statistics
-import subprocess
 import sys
-import tempfile
 import time
 from pathlib import Path
 
 import httpx
 
-ROOT = Path(__file__).resolve().parents[1]
-
-
-def free_port() -> int:
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        return sock.getsockname()[1]
-
-
-def wait_until(probe, what: str, timeout_s: float):
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        try:
-            value = probe()
-        except httpx.TransportError:
-            value = None
-        if value:
-            return value
-        time.sleep(0.2)
-    raise SystemExit(f"timed out after {timeout_s:.0f}s waiting for {what}")
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from served import ROOT, served, wait_until  # noqa: E402
 
 
 def latencies_ms(http: httpx.Client, url: str, n: int, gap_s: float) -> list[float]:
@@ -70,34 +49,24 @@ def main() -> None:
     parser.add_argument("--cache-dir", type=Path, default=ROOT / "var" / "cache", help="demo cache (shared with make run)")
     args = parser.parse_args()
 
-    port = free_port()
-    with tempfile.TemporaryDirectory(prefix="dbap-bench-") as tmp:
-        env = {**os.environ, "DBAP_DATA_DIR": f"{tmp}/var", "DBAP_CACHE_DIR": str(args.cache_dir)}
-        server = subprocess.Popen([sys.executable, "-c", "from app.cli import main; main()", "serve", "--port",
-                                   str(port), "--db", f"sqlite:///{tmp}/bench.sqlite", "--no-viser"],
-                                  cwd=ROOT, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
-        try:
-            with httpx.Client(base_url=f"http://127.0.0.1:{port}", timeout=30) as http:
-                wait_until(lambda: http.get("/api/info").status_code == 200, "the server to start", 60)
-                elements = [e for e in args.elements.split(",") if e]
-                idle_run = http.post("/api/runs", json={"elements": elements, "preset": "smoke", "episodes": 1,
-                                                        "auto_reset": True}).json()["id"]
-                wait_until(lambda: http.get(f"/api/runs/{idle_run}").json()["status"] == "finished",
-                           "the warm-up run (demo generation on first use)", 1800)
-                idle = latencies_ms(http, f"/api/runs/{idle_run}", args.requests, args.gap_ms / 1000)
+    with served(args.cache_dir) as server, httpx.Client(base_url=server.url, timeout=30,
+                                                         headers=server.headers) as http:
+        elements = [e for e in args.elements.split(",") if e]
+        idle_run = http.post("/api/runs", json={"elements": elements, "preset": "smoke", "episodes": 1,
+                                                "auto_reset": True}).raise_for_status().json()["id"]
+        wait_until(lambda: http.get(f"/api/runs/{idle_run}").json()["status"] == "finished",
+                   "the warm-up run (demo generation on first use)", 1800)
+        idle = latencies_ms(http, f"/api/runs/{idle_run}", args.requests, args.gap_ms / 1000)
 
-                run = http.post("/api/runs", json={"elements": elements, "preset": args.preset, "episodes": 100_000,
-                                                   "reset_every": 10, "auto_reset": True}).json()["id"]
-                wait_until(lambda: http.get(f"/api/runs/{run}").json()["episodes"] >= 1,
-                           f"run {run} to start practicing (demos + pretraining)", 3600)
-                before = http.get(f"/api/runs/{run}").json()["episodes"]
-                t0 = time.monotonic()
-                training = latencies_ms(http, f"/api/runs/{run}", args.requests, args.gap_ms / 1000)
-                after = http.get(f"/api/runs/{run}").json()
-                http.post(f"/api/runs/{run}/stop")
-        finally:
-            server.terminate()
-            server.wait(timeout=120)
+        run = http.post("/api/runs", json={"elements": elements, "preset": args.preset, "episodes": 100_000,
+                                           "reset_every": 10, "auto_reset": True}).raise_for_status().json()["id"]
+        wait_until(lambda: http.get(f"/api/runs/{run}").json()["episodes"] >= 1,
+                   f"run {run} to start practicing (demos + pretraining)", 3600)
+        before = http.get(f"/api/runs/{run}").json()["episodes"]
+        t0 = time.monotonic()
+        training = latencies_ms(http, f"/api/runs/{run}", args.requests, args.gap_ms / 1000)
+        after = http.get(f"/api/runs/{run}").json()
+        http.post(f"/api/runs/{run}/stop")
 
     result = {"endpoint": "GET /api/runs/{id}", "preset": args.preset, "elements": elements, "cpus": os.cpu_count(),
               "idle": summary(idle), "training": summary(training),

@@ -2,11 +2,11 @@
 
     .venv/bin/python bench/bench_env.py [--steps 600] [--rounds 5] [--toggles 500] [--skip-demos]
 
-Env vs raw: the same action sequence is replayed from the same simulator state through
-KitchenPracticeEnv.step and through bare `mujoco.mj_step(model, data, nstep=40)` with the position
-targets our env computed, so both integrate the identical trajectory; the best of `--rounds` is kept
-per side (the machine is shared). The stock FrankaKitchen-v1 env is timed on its own model for
-reference. Demo generation runs generate_demos for 2 and 3 elements and prints the success table.
+Env vs raw: every step is taken twice from the same simulator state, once by
+KitchenPracticeEnv.step and once by bare `mujoco.mj_step(model, data, nstep=40)` with the position
+target our env computed (same physics, asserted), interleaved so both see the same load of the
+shared machine. overhead = 1 − t_raw / t_env. The stock FrankaKitchen-v1 env is timed the same way
+for reference (its own step vs its do_simulation's mj_step). Demo generation runs generate_demos for 2 and 3 elements and prints the success table.
 """
 from __future__ import annotations
 
@@ -21,60 +21,41 @@ from sim.demos import format_success_table, generate_demos, success_table
 from sim.env import make_env
 
 
+def interleaved(step, reset, m: mujoco.MjModel, d: mujoco.MjData, steps: int, rounds: int) -> dict:
+    """Per step: `step(a)` from state s, then back to s and a bare mj_step × 40 with the position
+    target `step` wrote to d.ctrl; both land on the same next state (asserted) and are timed under
+    the same momentary load of the shared machine."""
+    rng = np.random.default_rng(0)
+    t_env = t_raw = 0.0
+    for _ in range(rounds):
+        reset()
+        for a in np.clip(0.3 * rng.standard_normal((steps, 9)), -1, 1):
+            saved = (d.time, d.qpos.copy(), d.qvel.copy(), d.act.copy(), d.qacc_warmstart.copy())
+            t = time.perf_counter()
+            step(a)
+            t_env += time.perf_counter() - t
+            after, ctrl = d.qpos.copy(), d.ctrl.copy()
+            d.time, d.qpos[:], d.qvel[:], d.act[:], d.qacc_warmstart[:] = saved
+            t = time.perf_counter()
+            d.ctrl[:] = ctrl
+            mujoco.mj_step(m, d, nstep=40)
+            t_raw += time.perf_counter() - t
+            assert np.allclose(d.qpos, after)  # the same physics was integrated
+    n = steps * rounds
+    return {"env_steps_per_s": round(n / t_env, 1), "raw_steps_per_s": round(n / t_raw, 1),
+            "overhead": round(1 - t_raw / t_env, 4)}
+
+
 def time_env_vs_raw(steps: int, rounds: int) -> dict:
     env = make_env("slider,cabinet", seed=0)
-    rng = np.random.default_rng(0)
-    actions = np.clip(0.3 * rng.standard_normal((steps, 9)), -1, 1)
-    m, d = env.model, env.data
-    start = (d.qpos.copy(), d.qvel.copy(), d.ctrl.copy())
-    best_env, best_raw = np.inf, np.inf
-    for _ in range(rounds):
-        env.reset(seed=0)
-        d.qpos[:], d.qvel[:], d.ctrl[:] = start
-        mujoco.mj_forward(m, d)
-        ctrls = np.empty((steps, 9))
-        t = time.perf_counter()
-        for i in range(steps):
-            env.step(actions[i])
-            ctrls[i] = d.ctrl
-        best_env = min(best_env, time.perf_counter() - t)
-        d.qpos[:], d.qvel[:], d.ctrl[:] = start
-        mujoco.mj_forward(m, d)
-        t = time.perf_counter()
-        for i in range(steps):
-            d.ctrl[:] = ctrls[i]
-            mujoco.mj_step(m, d, nstep=40)
-        best_raw = min(best_raw, time.perf_counter() - t)
-    env_sps, raw_sps = steps / best_env, steps / best_raw
-    return {"env_steps_per_s": round(env_sps, 1), "raw_steps_per_s": round(raw_sps, 1),
-            "overhead": round(1 - env_sps / raw_sps, 4), "stock_kitchen": time_stock(steps, rounds)}
-
-
-def time_stock(steps: int, rounds: int) -> dict:
-    """FrankaKitchen-v1 (gymnasium-robotics) env.step vs raw mj_step × frame_skip on its own model."""
+    ours = interleaved(env.step, lambda: env.reset(seed=0), env.model, env.data, steps, rounds)
     import gymnasium as gym
     import gymnasium_robotics
 
     gym.register_envs(gymnasium_robotics)
-    env = gym.make("FrankaKitchen-v1").unwrapped
-    env.reset(seed=0)
-    rng = np.random.default_rng(0)
-    actions = np.clip(0.3 * rng.standard_normal((steps, 9)), -1, 1)
-    m, d = env.model, env.data
-    best_env, best_raw = np.inf, np.inf
-    for _ in range(rounds):
-        env.reset(seed=0)
-        t = time.perf_counter()
-        for a in actions:
-            env.step(a)
-        best_env = min(best_env, time.perf_counter() - t)
-        env.reset(seed=0)
-        t = time.perf_counter()
-        for _ in range(steps):
-            mujoco.mj_step(m, d, nstep=40)
-        best_raw = min(best_raw, time.perf_counter() - t)
-    return {"env_steps_per_s": round(steps / best_env, 1), "raw_steps_per_s": round(steps / best_raw, 1),
-            "overhead": round(1 - best_raw / best_env, 4)}
+    stock = gym.make("FrankaKitchen-v1").unwrapped  # no TimeLimit / checker wrappers
+    ours["stock_kitchen"] = interleaved(stock.step, lambda: stock.reset(seed=0), stock.model, stock.data, steps, rounds)
+    return ours
 
 
 def time_demos(elements: str, toggles: int) -> dict:

@@ -55,12 +55,13 @@ def main() -> None:
     parser.add_argument("--timeout", type=float, default=600, help="seconds to wait for each reset")
     args = parser.parse_args()
 
-    with tempfile.TemporaryDirectory() as tmp, running_server(Path(tmp)) as url:
+    with tempfile.TemporaryDirectory() as tmp, running_server(Path(tmp)) as (url, token):
         config = {"elements": ["slider", "cabinet"], "reset_every": args.reset_every,
                   "episodes": args.episodes + 2 * args.reset_every, "seed": 0, "preset": args.preset}
-        run_id = httpx.post(f"{url}/api/runs", json=config).raise_for_status().json()["id"]
+        auth = {"Authorization": f"Bearer {token}"}
+        run_id = httpx.post(f"{url}/api/runs", json=config, headers=auth).raise_for_status().json()["id"]
         while (reset := wait_for_pending_reset(url, run_id, args.timeout))["episode"] < args.episodes:
-            httpx.post(f"{url}/api/runs/{run_id}/resets/{reset['id']}/ack").raise_for_status()
+            httpx.post(f"{url}/api/runs/{run_id}/resets/{reset['id']}/ack", headers=auth).raise_for_status()
             print(f"acknowledged the reset after episode {reset['episode']}", flush=True)
 
         with chromium() as browser:

@@ -9,6 +9,7 @@ from __future__ import annotations
 import json
 import os
 import shutil
+import zipfile
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -54,6 +55,24 @@ def latest_checkpoint(root: Path) -> Path | None:
         return None
     path = root / pointer.read_text().strip()
     return path if path.is_dir() else None
+
+
+def verify_checkpoint(path: Path) -> None:
+    """Raise CheckpointError unless every file of the checkpoint is there and intact, without loading
+    it: state.json parses and agent.pt / replay.npz (both zip archives) pass their CRC checks. Lets a
+    server refuse to resume from a damaged checkpoint before it changes anything about the run."""
+    path = Path(path)
+    for name in ("state.json", "agent.pt", "replay.npz"):
+        try:
+            if name.endswith(".json"):
+                json.loads((path / name).read_text())
+                continue
+            with zipfile.ZipFile(path / name) as archive:
+                bad = archive.testzip()
+            if bad is not None:
+                raise ValueError(f"member {bad} fails its CRC check")
+        except (OSError, ValueError, zipfile.BadZipFile) as e:
+            raise CheckpointError(f"checkpoint {path} is damaged or incomplete: {name}: {e}") from e
 
 
 def read_checkpoint(path: Path, replay: "ReplayBuffer") -> tuple[dict, dict]:

@@ -30,6 +30,9 @@ class RunConfig(BaseModel):
     goal_encoding: Literal["onehot", "vector"] = "onehot"
     practice: bool = Field(True, description="False: pretrain and evaluate only, no practice episodes "
                                              "(the paper's offline-RL and imitation rows)")
+    checkpoint_every: int | None = Field(None, ge=0, le=100_000, description="episodes between checkpoints "
+                                         "(a crashed run resumes from the newest); null = the preset's, 0 = only "
+                                         "at the end")
     relabel_window: int = Field(1, ge=1, le=64, description="demo goal relabelling for the low level: 1 = the "
                                 "changepoint each segment ends in; W > 1 = every goal state first reached within "
                                 "the next W changepoints (relay policy learning's full relabelling)")

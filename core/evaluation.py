@@ -112,3 +112,13 @@ def summarize(tasks: list[TaskResult]) -> tuple[float, float]:
     if not tasks:
         return 0.0, 0.0
     return (float(np.mean([t.success for t in tasks])), float(np.mean([t.path_length for t in tasks])))
+
+
+def evaluate_edges(env: PracticeEnv, act: Act, edges: list[tuple[int, int]], max_steps: int) -> dict[tuple[int, int], bool]:
+    """Single-step skill check: for every edge i → j, put the sim in i and command j once.
+    Tells which low-level skills a policy has, apart from the high level's sequencing."""
+    results = {}
+    for i, j in edges:
+        obs, _ = env.reset_to(i)
+        results[(i, j)] = rollout(env, obs, j, act, max_steps, stop_on_reach=True).reached
+    return results

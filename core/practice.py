@@ -109,7 +109,9 @@ class PracticeLoop:
                 yield self.evaluate()
             if s.checkpoint_every and self.episode % s.checkpoint_every == 0:
                 yield self.checkpoint()
-        if self.last_evaluation is None or (s.eval_every and self.episode % s.eval_every):
+        # The final evaluation, unless the last episode was just evaluated or the run is being
+        # stopped (an operator stopping a run wants it to stop, not to evaluate for minutes).
+        if not self._stop.is_set() and (self.last_evaluation is None or (s.eval_every and self.episode % s.eval_every)):
             yield self.evaluate()
         yield self.checkpoint()
         yield Finished(self.summary())

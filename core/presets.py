@@ -30,10 +30,12 @@ class Preset:
     def practice_settings(self, config: RunConfig) -> PracticeSettings:
         imitation = config.low_level == "bc"
         return PracticeSettings(
-            episodes=config.episodes, reset_every=config.reset_every, max_episode_steps=self.max_episode_steps,
+            episodes=config.episodes if config.practice else 0, reset_every=config.reset_every,
+            max_episode_steps=self.max_episode_steps,
             pretrain_steps=(self.bc_steps if imitation else self.pretrain_steps) if config.pretrain else 0,
             batch_size=self.batch_size, updates_per_step=self.updates_per_step, practice_updates=not imitation,
-            eval_every=self.eval_every, checkpoint_every=self.checkpoint_every,
+            eval_every=self.eval_every,
+            checkpoint_every=self.checkpoint_every if config.checkpoint_every is None else config.checkpoint_every,
             max_high_level_steps=self.max_high_level_steps, seed=config.seed)
 
 
@@ -43,6 +45,6 @@ QUICK = replace(PAPER, name="quick", awac=AWACConfig(critic_hidden=(256, 256)), 
                 checkpoint_every=50)
 SMOKE = replace(PAPER, name="smoke", awac=AWACConfig(actor_hidden=(32, 32), critic_hidden=(32, 32)),
                 bc=BCConfig(hidden=(32, 32)), demo_toggles=8, pretrain_steps=50, bc_steps=50, batch_size=64,
-                updates_per_step=0.05, eval_every=0, checkpoint_every=0, max_high_level_steps=3,
+                updates_per_step=0.05, eval_every=0, checkpoint_every=0, max_episode_steps=60, max_high_level_steps=3,
                 replay_capacity=50_000)
 PRESETS: dict[str, Preset] = {p.name: p for p in (SMOKE, QUICK, PAPER)}

@@ -37,6 +37,7 @@ class DemonstratorConfig:
     damping: float = 0.05  # λ of the damped least squares
     max_speed: float = 0.6  # m/s, hand translation limit in transit
     rot_gain: float = 0.5  # fraction of the orientation error corrected per tick
+    drive_gain: float = 4.0  # IK joint step → position-target offset (a P gain, no integrator; 1: 60%, 2: 90%, 4: 100% of 40 toggles)
     null_gain: float = 0.05  # pull toward the home posture in the null space
     action_noise: float = 0.03  # std of the Gaussian noise added to every action (action units)
     pregrasp: float = 0.11  # m, distance in front of the handle before the approach
@@ -100,11 +101,11 @@ class ScriptedDemonstrator:
         self.scratch = mujoco.MjData(self.m)
         self.ee = self.m.site("end_effector").id
         self.home_rot = env.scene.home_rotation
-        self.q_cmd = env.data.qpos[:7].copy()
         self.holding: str | None = None  # element whose handle is currently grasped
         self._travel_x = 0.0  # sign of the held handle's last x-travel
         self._jacp = np.zeros((3, self.m.nv))
         self._jacr = np.zeros((3, self.m.nv))
+        self._bias = np.zeros(self.m.nv)
 
     # --- kinematics on the scratch data ------------------------------------------------------------
     def _kin(self, qpos: np.ndarray) -> None:
@@ -151,14 +152,25 @@ class ScriptedDemonstrator:
         pinv = jac.T @ np.linalg.inv(jjt)
         dq = pinv @ np.concatenate([err_p, err_r])
         dq += (np.eye(7) - pinv @ jac) @ (self.cfg.null_gain * (HOME_ARM[:7] - d.qpos[:7]))
-        q = d.qpos[:7]
-        self.q_cmd = q + np.clip(self.q_cmd + dq - q, -0.15, 0.15)  # integrate, bounded wind-up
-        return self._emit(grip)
+        return self._emit(self.cfg.drive_gain * dq, grip)
 
-    def _emit(self, grip: float) -> np.ndarray:
-        """The kitchen action whose position target is q_cmd (sim/env.py), plus action noise."""
+    def _gravity_offset(self) -> np.ndarray:
+        """Position-target offset that holds the arm still against gravity: the kitchen's joint servos
+        push kp·(target − q), so target = q + g(q)/kp cancels the gravity torque g(q). A function of
+        q alone, where an integrator (what this demonstrator used before) winds up hidden state."""
+        self._kin(self.env.data.qpos)
+        mujoco.mj_comPos(self.m, self.scratch)
+        self.scratch.qvel[:] = 0.0
+        mujoco.mj_comVel(self.m, self.scratch)
+        mujoco.mj_rne(self.m, self.scratch, 0, self._bias)
+        return self._bias[:7] / self.m.actuator_gainprm[:7, 0]
+
+    def _emit(self, dq: np.ndarray, grip: float) -> np.ndarray:
+        """The kitchen action whose position target is q_observed + dq + the gravity offset (sim/env.py),
+        plus action noise: a function of the current observation and the demonstrator's phase only,
+        so a policy can imitate it."""
         a = np.empty(9)
-        a[:7] = (self.q_cmd - self.env.observed_qpos[:7]) / (2.0 * self.env.dt)
+        a[:7] = np.clip(dq + self._gravity_offset(), -0.15, 0.15) / (2.0 * self.env.dt)
         a[7:] = grip
         a += self.cfg.action_noise * self.rng.standard_normal(9)
         return np.clip(a, -1.0, 1.0).astype(np.float32)
@@ -177,15 +189,12 @@ class ScriptedDemonstrator:
             yield self._action(*pose, grip, self.cfg.max_speed * self.env.dt)
 
     def release(self) -> Iterator[np.ndarray]:
-        """Let go of the held handle and back off in front of it."""
+        """Let go of the held handle, back off in front of it and return to the home posture."""
         if self.holding is None:
             return
         i = self.env.task_space.elements.index(self.holding)
         spec = self.env.task_space.element_specs[i]
         theta = float(self.env.data.qpos[spec.qpos])
-        # Drop the wind-up built while pushing the handle, or the hand keeps pushing after letting go.
-        q = self.env.data.qpos[:7]
-        self.q_cmd = q + np.clip(self.q_cmd - q, -0.02, 0.02)
         grasp = lambda: self.grasp_pose(i, theta, GRASPS[spec.name].depth)  # noqa: E731
         yield from self._hold(grasp(), 1.0, 4)
         # Centre the open fingers on the handle before backing off: the inward-curved fingertips
@@ -195,6 +204,9 @@ class ScriptedDemonstrator:
         pos, rot = self.grasp_pose(i, theta, self.cfg.retreat)
         pos = pos + np.array([GRASPS[spec.name].sweep * self._travel_x, 0.0, 0.0])
         yield from self._move(lambda: (pos, rot), 1.0, 0.03, 25, max_step=0.3 * self.env.dt)
+        # Home between toggles: every approach then starts where a human reset (and the evaluation)
+        # puts the arm, and a transit never crosses to another IK branch.
+        yield from self.joint_move(HOME_ARM[:7], tol=0.1)
 
     def solve_ik(self, pos: np.ndarray, rot: np.ndarray, iters: int = 150) -> np.ndarray:
         """Arm joint positions reaching the pose, by DLS iterations from the home posture on the
@@ -224,36 +236,58 @@ class ScriptedDemonstrator:
         for _ in range(max_ticks):
             if np.abs(d.qpos[:7] - q_goal).max() < tol:
                 return
-            self.q_cmd = self.q_cmd + np.clip(q_goal - self.q_cmd, -0.1, 0.1)
-            self.q_cmd = d.qpos[:7] + np.clip(self.q_cmd - d.qpos[:7], -0.15, 0.15)
-            yield self._emit(1.0)
+            yield self._emit(np.clip(q_goal - d.qpos[:7], -0.1, 0.1), 1.0)
 
-    def toggle(self, element: int, target_bit: int) -> Iterator[np.ndarray]:
-        """Actions that move `element` to its open (1) or closed (0) value, then let go."""
-        cfg = self.cfg
+    def _target(self, element: int, bit: int) -> float:
         spec = self.env.task_space.element_specs[element]
-        target = spec.value(target_bit) + target_bit * GRASPS[spec.name].overshoot * np.sign(spec.open - spec.closed)
-        theta = lambda: float(self.env.data.qpos[spec.qpos])  # noqa: E731
-        yield from self.release()
-        th0 = theta()
+        return spec.value(bit) + bit * GRASPS[spec.name].overshoot * np.sign(spec.open - spec.closed)
+
+    def _drive(self, element: int, target: float) -> Iterator[np.ndarray]:
+        """Push the grasped handle along its own path until θ is within 2% of the span of `target`."""
+        spec = self.env.task_space.element_specs[element]
         depth = GRASPS[spec.name].depth
-        # Transit: back through the home posture, in joint space to a posture well in front of the
-        # handle (so the hand never sweeps across the open cabinet door), then head-on to the handle.
-        yield from self.joint_move(HOME_ARM[:7], tol=0.25)
-        yield from self.joint_move(self.solve_ik(*self.grasp_pose(element, th0, cfg.pregrasp + 0.12)), tol=0.08)
-        yield from self._move(lambda: self.grasp_pose(element, th0, cfg.pregrasp), 1.0, 0.03, 25)
-        yield from self._move(lambda: self.grasp_pose(element, th0, depth), 1.0, 0.008, 30,
-                              max_step=0.3 * self.env.dt)
-        yield from self._hold(self.grasp_pose(element, th0, depth), -1.0, 4)
-        self.holding = spec.name
         lead = GRASPS[spec.name].rate * self.env.dt
         for _ in range(80):
-            gap = target - theta()
+            theta = float(self.env.data.qpos[spec.qpos])
+            gap = target - theta
             if abs(gap) < 0.02 * spec.span:
-                break
-            pose = self.grasp_pose(element, theta() + np.clip(gap, -lead, lead), depth)
+                return
+            pose = self.grasp_pose(element, theta + np.clip(gap, -lead, lead), depth)
             self._travel_x = float(np.sign(pose[0][0] - self.env.data.site_xpos[self.ee][0]))
-            yield self._action(*pose, -1.0, cfg.max_speed * self.env.dt)
+            yield self._action(*pose, -1.0, self.cfg.max_speed * self.env.dt)
+
+    def _hand_off(self) -> Iterator[np.ndarray]:
+        """Finish the held element's push to the value it is nearest (the previous toggle's target,
+        which it was within ε of when that toggle's segment ended), then let go."""
+        if self.holding is None:
+            return
+        i = self.env.task_space.elements.index(self.holding)
+        bit = self.env.task_space.bit(self.env.task_space.discretize(self.env.state), i)
+        yield from self._drive(i, self._target(i, bit))
+        yield from self.release()
+
+    def toggle(self, element: int, target_bit: int) -> Iterator[np.ndarray]:
+        """Actions that move `element` to its open (1) or closed (0) value, then let go.
+
+        What the hand does next depends only on what the scene shows, so a policy can imitate it
+        (no integrator, no detour): holding this element's handle, it drives it straight back;
+        holding another, it finishes that push and lets go; then it goes in joint space to a
+        posture well in front of the handle (so the hand never sweeps across the open cabinet door),
+        head-on to the handle, closes the fingers and drives. A caller may abandon the generator once
+        the goal is reached (play does: that is the changepoint); the next toggle hands off."""
+        cfg = self.cfg
+        spec = self.env.task_space.element_specs[element]
+        if self.holding != spec.name:
+            yield from self._hand_off()
+            th0 = float(self.env.data.qpos[spec.qpos])
+            depth = GRASPS[spec.name].depth
+            yield from self.joint_move(self.solve_ik(*self.grasp_pose(element, th0, cfg.pregrasp + 0.12)), tol=0.08)
+            yield from self._move(lambda: self.grasp_pose(element, th0, cfg.pregrasp), 1.0, 0.03, 25)
+            yield from self._move(lambda: self.grasp_pose(element, th0, depth), 1.0, 0.008, 30,
+                                  max_step=0.3 * self.env.dt)
+            yield from self._hold(self.grasp_pose(element, th0, depth), -1.0, 4)
+            self.holding = spec.name
+        yield from self._drive(element, self._target(element, target_bit))
         yield from self.release()
 
 

@@ -9,7 +9,6 @@ demonstrator's hand-off (letting go, backing off) after a changepoint opens the 
 """
 from __future__ import annotations
 
-import itertools
 from collections.abc import Callable, Iterator
 from pathlib import Path
 
@@ -46,13 +45,12 @@ def generate_demos(
     rec = _Recorder(ts)
     current = ts.discretize(env.state)
     rec.changepoints.append((-1, current))
-    stream: Iterator[np.ndarray] = iter(())  # actions still owed by the previous toggle (its hand-off)
     for _ in range(toggles):
         allowed = allowed_toggles(ts.elements, current)
         astray = [i for i in repair_toggles(ts, env.state) if i in allowed]
         element = int(rng.choice(astray or allowed))
         target = current ^ (1 << element)
-        stream = itertools.chain(stream, demonstrator.toggle(element, ts.bit(target, element)))
+        stream = demonstrator.toggle(element, ts.bit(target, element))  # the last one is abandoned here
         start, success = len(rec.actions), False
         for action in stream:  # lazy: the demonstrator reads the live simulator state
             state = env.state
@@ -62,8 +60,7 @@ def generate_demos(
                 success = True
                 break
             if len(rec.actions) - start >= config.max_toggle_steps:
-                stream = iter(())  # give up on this toggle; the next one starts by letting go
-                break
+                break  # give up on this toggle; the next one starts by letting go
         rec.segment(start, current, target, success)
         current = target if success else ts.discretize(env.state)
         if progress is not None:

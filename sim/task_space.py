@@ -64,6 +64,10 @@ class KitchenTaskSpace:
                                      for g in range(self.n_goals)])
         self._goal_obs = KitchenScene(self.element_specs).goal_observations(self._goal_theta).astype(np.float32)
         self._onehot = np.eye(self.n_goals, dtype=np.float32)
+        self._powers = 1 << np.arange(self.k)
+        # Per (goal, start): the changed elements and the moved set M (see the module docstring).
+        self._changed = {(g, s): np.flatnonzero(((g ^ s) >> np.arange(self.k)) & 1)
+                         for g in range(self.n_goals) for s in range(self.n_goals)}
 
     @staticmethod
     def bit(goal: int, i: int) -> int:
@@ -75,7 +79,7 @@ class KitchenTaskSpace:
 
     def discretize(self, state: np.ndarray) -> int:
         frac = (np.asarray(state)[self.theta] - self._closed) / (self._open - self._closed)
-        return int(np.dot(frac > 0.5, 1 << np.arange(self.k)))
+        return int((frac > 0.5) @ self._powers)
 
     def element_reached(self, state: np.ndarray, goal: int) -> np.ndarray:
         """Per element: within ε of goal `goal`'s value."""
@@ -96,7 +100,7 @@ class KitchenTaskSpace:
 
     def reward(self, state: np.ndarray, goal: int, start_state: int) -> float:
         state = np.asarray(state)
-        changed = np.flatnonzero(((goal ^ start_state) >> np.arange(self.k)) & 1)
+        changed = self._changed[goal, start_state]
         moved = changed if changed.size else np.arange(self.k)
         theta = state[self.theta]
         r = -REWARD_SCALE * float(np.linalg.norm(theta[moved] - self._goal_theta[goal][moved]))

@@ -1,8 +1,11 @@
-"""Shared by the tests/test_api_*.py files: settings on a temp SQLite file, a small real run, polling
-until the server shows a state, and a real uvicorn server on a free loopback port."""
+"""Shared by the tests/test_api_*.py files: settings on a temp SQLite file, an operator token in it, a
+small real run, polling until the server shows a state, and a real uvicorn server on a free loopback port."""
 from __future__ import annotations
 
+import os
 import socket
+import subprocess
+import sys
 import threading
 import time
 from collections.abc import Callable, Iterator
@@ -10,12 +13,16 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Any, TypeVar
 
+import httpx
 import uvicorn
 
 from app.config import Settings
 from app.main import create_app
+from storage.db import make_engine, make_session_factory, upgrade
+from storage.tokens import create_token
 
 T = TypeVar("T")
+DBAP = Path(sys.executable).with_name("dbap")
 
 # A run small enough to finish in seconds on 2 cores: one element (2 goal states), the smoke preset.
 SMOKE_RUN: dict[str, Any] = {"elements": ["slider"], "preset": "smoke", "episodes": 4, "reset_every": 2, "seed": 0}
@@ -26,6 +33,17 @@ def settings_for(tmp_path: Path, cache_dir: Path, **overrides: Any) -> Settings:
     (shared by the session's tests, as `make run` shares var/cache)."""
     return Settings(db_url=f"sqlite:///{tmp_path}/dbap.sqlite", data_dir=tmp_path / "var", cache_dir=cache_dir,
                     viser=False, **overrides)
+
+
+def operator_headers(settings: Settings, name: str = "tester") -> dict[str, str]:
+    """An operator token for `name` in the settings' database (as `dbap token create` makes it),
+    as the header every state-changing request needs."""
+    engine = make_engine(settings.db_url)
+    upgrade(engine)
+    with make_session_factory(engine).begin() as session:
+        token = create_token(session, name)
+    engine.dispose()
+    return {"Authorization": f"Bearer {token}"}
 
 
 def wait_for(probe: Callable[[], T | None], what: str, timeout_s: float = 60.0, every_s: float = 0.05) -> T:
@@ -66,3 +84,55 @@ def demo_cache_dir(tmp_path_factory: Any) -> Path:
     path = tmp_path_factory.getbasetemp() / "demo-cache"
     path.mkdir(exist_ok=True)
     return path
+
+
+class ServerProcess:
+    """`dbap serve` as its own process (as an operator runs it) on a free loopback port, its SQLite file
+    and run data under `data_dir`: what a kill -9 or a SIGTERM can really hit."""
+
+    def __init__(self, data_dir: Path, cache_dir: Path, env: dict[str, str] | None = None) -> None:
+        data_dir.mkdir(parents=True, exist_ok=True)
+        self.data_dir, self.cache_dir, self.env = data_dir, cache_dir, env or {}
+        self.db_url = f"sqlite:///{data_dir / 'db.sqlite'}"
+        self.proc: subprocess.Popen | None = None
+        self.url = ""
+        self._log = data_dir / "server.log"
+
+    def create_token(self, name: str) -> dict[str, str]:
+        """`dbap token create NAME --db …` (the token alone on the last line), as the header to send."""
+        done = subprocess.run([str(DBAP), "token", "create", name, "--db", self.db_url], capture_output=True,
+                              text=True, check=True, timeout=60)
+        return {"Authorization": f"Bearer {done.stdout.strip().splitlines()[-1]}"}
+
+    def start(self, timeout_s: float = 60) -> str:
+        port = free_port()
+        env = {**os.environ, "DBAP_DATA_DIR": str(self.data_dir / "var"), "DBAP_CACHE_DIR": str(self.cache_dir),
+               **self.env}
+        with open(self._log, "ab") as log:
+            self.proc = subprocess.Popen([str(DBAP), "serve", "--port", str(port), "--db", self.db_url, "--no-viser"],
+                                         env=env, stdout=log, stderr=subprocess.STDOUT)
+        self.url = f"http://127.0.0.1:{port}"
+
+        def answers() -> bool:
+            assert self.proc.poll() is None, f"dbap serve exited with {self.proc.returncode}:\n{self.log()}"
+            try:
+                return httpx.get(f"{self.url}/api/info", timeout=2).status_code == 200
+            except httpx.TransportError:
+                return False
+
+        wait_for(answers, "dbap serve to answer", timeout_s, every_s=0.2)
+        return self.url
+
+    def signal(self, signum: int, timeout_s: float = 60) -> int:
+        """Send `signum` and wait for the process to end; its exit code."""
+        assert self.proc is not None
+        self.proc.send_signal(signum)
+        return self.proc.wait(timeout=timeout_s)
+
+    def log(self) -> str:
+        return self._log.read_text(errors="replace")
+
+    def close(self) -> None:
+        if self.proc is not None and self.proc.poll() is None:
+            self.proc.kill()
+            self.proc.wait()

@@ -11,7 +11,7 @@ from fastapi.testclient import TestClient
 from app.main import create_app
 from storage import runs as run_store
 from storage.db import make_engine, make_session_factory
-from tests.api_support import SMOKE_RUN, demo_cache_dir, live_server, settings_for, wait_for
+from tests.api_support import SMOKE_RUN, demo_cache_dir, live_server, operator_headers, settings_for, wait_for
 
 
 def _sse_events(lines, until: str, run_id: int, limit: int = 500) -> list[tuple[str, dict, int]]:
@@ -32,7 +32,8 @@ def _sse_events(lines, until: str, run_id: int, limit: int = 500) -> list[tuple[
 
 def test_sse_stream_delivers_run_events(tmp_path, tmp_path_factory):
     settings = settings_for(tmp_path, demo_cache_dir(tmp_path_factory))
-    with live_server(settings) as base, httpx.Client(base_url=base, timeout=60) as http:
+    headers = operator_headers(settings)
+    with live_server(settings) as base, httpx.Client(base_url=base, timeout=60, headers=headers) as http:
         with http.stream("GET", "/api/events") as stream:
             assert stream.headers["content-type"].startswith("text/event-stream")
             run_id = http.post("/api/runs", json={**SMOKE_RUN, "auto_reset": True}).json()["id"]
@@ -56,7 +57,8 @@ def test_sse_stream_delivers_run_events(tmp_path, tmp_path_factory):
 def test_restart_keeps_history_and_resumes_interrupted_runs(tmp_path, tmp_path_factory):
     settings = settings_for(tmp_path, demo_cache_dir(tmp_path_factory))
     long_run = {**SMOKE_RUN, "episodes": 6, "reset_every": 3, "auto_reset": True}
-    with TestClient(create_app(settings)) as client:
+    headers = operator_headers(settings)
+    with TestClient(create_app(settings), headers=headers) as client:
         run_id = client.post("/api/runs", json=long_run).json()["id"]
         wait_for(lambda: client.get(f"/api/runs/{run_id}").json()["episodes"] >= 2, "a few episodes", 120)
     # the server stopped mid-run: it stopped at an episode boundary and wrote a checkpoint
@@ -67,7 +69,7 @@ def test_restart_keeps_history_and_resumes_interrupted_runs(tmp_path, tmp_path_f
         run_store.update_run(s, dead_id, status="running")
     engine.dispose()
 
-    with TestClient(create_app(settings)) as client:
+    with TestClient(create_app(settings), headers=headers) as client:
         run = client.get(f"/api/runs/{run_id}").json()
         assert run["status"] == "interrupted" and run["episodes"] >= 2
         stored = client.get(f"/api/runs/{run_id}/episodes", params={"limit": 1000}).json()

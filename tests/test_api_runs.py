@@ -10,12 +10,13 @@ import pytest
 from fastapi.testclient import TestClient
 
 from app.main import create_app
-from tests.api_support import SMOKE_RUN, demo_cache_dir, settings_for, wait_for
+from tests.api_support import SMOKE_RUN, demo_cache_dir, operator_headers, settings_for, wait_for
 
 
 @pytest.fixture
 def client(tmp_path, tmp_path_factory):
-    with TestClient(create_app(settings_for(tmp_path, demo_cache_dir(tmp_path_factory)))) as c:
+    settings = settings_for(tmp_path, demo_cache_dir(tmp_path_factory))
+    with TestClient(create_app(settings), headers=operator_headers(settings)) as c:
         yield c
 
 
@@ -50,7 +51,7 @@ def test_run_waits_for_reset_until_acknowledged(client):
 
     ack = client.post(f"/api/runs/{run_id}/resets/{reset['id']}/ack")
     assert ack.status_code == 200, ack.text
-    assert ack.json()["status"] == "acknowledged" and ack.json()["acknowledged_by"] == "operator"
+    assert ack.json()["status"] == "acknowledged" and ack.json()["acknowledged_by"] == "tester"  # the token's name
     again = client.post(f"/api/runs/{run_id}/resets/{reset['id']}/ack")
     assert again.status_code == 409 and "already acknowledged" in again.json()["detail"]
 

@@ -7,11 +7,12 @@ import threading
 
 from alembic.autogenerate import compare_metadata
 from alembic.migration import MigrationContext
+from alembic.script import ScriptDirectory
 from sqlalchemy import text
 
 from storage import records, resets
 from storage import runs as run_store
-from storage.db import make_engine, make_session_factory, upgrade
+from storage.db import alembic_config, make_engine, make_session_factory, upgrade
 from storage.models import Base
 from storage.resets import AckResult
 
@@ -37,7 +38,8 @@ def test_migrations_match_models_and_pragmas_hold(tmp_path):
         assert compare_metadata(MigrationContext.configure(conn), Base.metadata) == []
         assert conn.execute(text("PRAGMA journal_mode")).scalar() == "wal"
         assert conn.execute(text("PRAGMA foreign_keys")).scalar() == 1
-        assert conn.execute(text("SELECT version_num FROM alembic_version")).scalar() == "0001"
+        head = ScriptDirectory.from_config(alembic_config(engine)).get_current_head()
+        assert conn.execute(text("SELECT version_num FROM alembic_version")).scalar() == head
 
 
 def test_concurrent_acks_acknowledge_once(tmp_path):

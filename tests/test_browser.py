@@ -28,8 +28,15 @@ CHROMIUM = Path("/usr/bin/chromium")
 CHROMIUM_ARGS = ["--no-sandbox", "--disable-gpu", "--disable-background-networking", "--disable-component-update",
                  "--disable-sync", "--no-first-run"]
 SERVER_START_S = 60
-TOKEN = "browser-test-token"  # not checked until the server's issue-7 auth lands; then made with `dbap token create`
 RUN_TIMEOUT_MS = 75_000  # demos + pretraining + a few smoke episodes on a loaded 2-core machine
+
+
+def create_token(db_url: str, name: str) -> str:
+    """An operator token made as an operator makes one: `dbap token create NAME` (last line printed)."""
+    dbap = Path(sys.executable).with_name("dbap")
+    done = subprocess.run([str(dbap), "token", "create", name, "--db", db_url], capture_output=True, text=True,
+                          check=True, timeout=60)
+    return done.stdout.strip().splitlines()[-1]
 
 
 def free_port() -> int:
@@ -39,16 +46,19 @@ def free_port() -> int:
 
 
 @contextmanager
-def running_server(data_dir: Path, *extra: str) -> Iterator[str]:
+def running_server(data_dir: Path, *extra: str) -> Iterator[tuple[str, str]]:
     """`dbap serve` as a subprocess on a free loopback port, its database and run data under
-    `data_dir`; yields the base URL once the API answers, and stops the server (SIGTERM) after."""
+    `data_dir`; yields the base URL and an operator token once the API answers, and stops the
+    server (SIGTERM) after."""
     data_dir.mkdir(parents=True, exist_ok=True)
+    db_url = f"sqlite:///{data_dir / 'db.sqlite'}"
+    token = create_token(db_url, "browser-operator")
     port = free_port()
     dbap = Path(sys.executable).with_name("dbap")
     log_path = data_dir / "server.log"
     env = {**os.environ, "DBAP_DATA_DIR": str(data_dir)}
     with open(log_path, "wb") as log:
-        proc = subprocess.Popen([str(dbap), "serve", "--port", str(port), "--db", f"sqlite:///{data_dir / 'db.sqlite'}",
+        proc = subprocess.Popen([str(dbap), "serve", "--port", str(port), "--db", db_url,
                                  "--no-viser", *extra], env=env, stdout=log, stderr=subprocess.STDOUT)
     url = f"http://127.0.0.1:{port}"
     try:
@@ -64,7 +74,7 @@ def running_server(data_dir: Path, *extra: str) -> Iterator[str]:
             if time.monotonic() > deadline:
                 raise RuntimeError(f"dbap serve did not answer within {SERVER_START_S} s:\n{log_path.read_text()}")
             time.sleep(0.25)
-        yield url
+        yield url, token
     finally:
         proc.terminate()
         try:
@@ -98,7 +108,7 @@ def stat(page: Page, name: str) -> int:
 
 @pytest.mark.timeout(120)
 def test_operator_starts_a_run_and_acknowledges_its_reset(tmp_path: Path) -> None:
-    with running_server(tmp_path / "server") as url, chromium() as browser:
+    with running_server(tmp_path / "server") as (url, token), chromium() as browser:
         page = browser.new_page(viewport={"width": 1280, "height": 900})
         page_errors: list[str] = []
         page.on("pageerror", lambda error: page_errors.append(str(error)))
@@ -109,7 +119,7 @@ def test_operator_starts_a_run_and_acknowledges_its_reset(tmp_path: Path) -> Non
         page.goto(f"{url}/#/runs")
         expect(page.get_by_test_id("runs-empty")).to_be_visible()
         page.get_by_test_id("token-button").click()
-        page.get_by_test_id("token-input").fill(TOKEN)
+        page.get_by_test_id("token-input").fill(token)
         page.get_by_test_id("token-save").click()
         expect(page.get_by_test_id("token-button")).to_contain_text("✓")
 
@@ -147,10 +157,10 @@ def test_operator_starts_a_run_and_acknowledges_its_reset(tmp_path: Path) -> Non
 
         resets = httpx.get(f"{url}/api/resets", params={"run_id": run_id}).json()["items"]
         assert [(r["status"], r["episode"]) for r in resets] == [("acknowledged", 2)]
-        assert resets[0]["acknowledged_by"] != "auto"
+        assert resets[0]["acknowledged_by"] == "browser-operator"  # the token's name
 
         shot = tmp_path / "run.png"
         page.screenshot(path=str(shot), full_page=True)
         assert distinct_colours(shot) > 200, "the screenshot looks blank or unstyled"
         assert page_errors == []
-        assert len(changes) >= 3 and all(h.get("authorization") == f"Bearer {TOKEN}" for h in changes)
+        assert len(changes) >= 3 and all(h.get("authorization") == f"Bearer {token}" for h in changes)

@@ -129,8 +129,9 @@ def stored_runs(ctx: UnitContext) -> list:
 
 # Each smoke unit costs ~10 s on this CPU (mostly the evaluation's failed 200-step sub-goals), so the
 # smoke form runs the methods that wire the loop differently; the selector-only baselines (random, BC
-# task selection, reset controller) differ from dbap only by `make_selector`, tested in test_selection.
-SMOKE_METHODS = {"sim2": ["dbap", "no_pretrain", "imitation", "relay"], "real3": ["offline_rl"], "resets": None}
+# task selection, reset controller) differ from dbap only by `make_selector`, tested in test_selection;
+# dbap itself runs in the three `resets` units.
+SMOKE_METHODS = {"sim2": ["no_pretrain", "imitation", "relay"], "real3": ["offline_rl"], "resets": None}
 
 
 @pytest.mark.parametrize("suite", ["sim2", "real3", "resets"])
@@ -178,6 +179,12 @@ def test_relay_low_level_is_trained_on_fully_relabelled_goals(tmp_path, ctx):
 
 
 def test_demos_suite_counts_demonstrated_transitions(tmp_path, ctx):
+    import numpy as np
+
+    from app.assembly import demonstrations
+    from core.config import RunConfig
+    from core.presets import PRESETS
+
     outcome = run_suite("demos", seeds=[0], preset="smoke", out=tmp_path, ctx=ctx, progress=False)
     document = json.loads(outcome.json_path.read_text())
     check_shape(document, "demos", "smoke", [0])
@@ -185,9 +192,13 @@ def test_demos_suite_counts_demonstrated_transitions(tmp_path, ctx):
         unit = json.loads((tmp_path / "demos" / "units" / f"smoke-demos_{k}el-seed0.json").read_text())
         counts = unit["curves"]["counts"]
         assert len(counts) == 2 ** k and all(len(row) == 2 ** k for row in counts)
-        assert all(counts[i][i] == 0 for i in range(2 ** k))  # a toggle changes the goal state
-        for i, row in enumerate(counts):  # the demonstrator toggles one element at a time
-            assert all(bin(i ^ j).count("1") == 1 for j, c in enumerate(row) if c)
+        # the heatmap counts consecutive changepoint labels of the very demos the practice runs use
+        demos = demonstrations(RunConfig(elements=unit["curves"]["elements"], seed=0, preset="smoke"), PRESETS["smoke"],
+                               ctx.demo_cache)
+        expected = np.zeros((2 ** k, 2 ** k), int)
+        for a, b in zip(demos.goal_sequence, demos.goal_sequence[1:]):
+            expected[a, b] += 1
+        assert np.array_equal(counts, expected) and expected.sum() > 0
         assert 0 < document["methods"][f"demos_{k}el"]["final_entropy"]["mean"] <= k
     assert [p.name for p in outcome.plots] == ["demos_heatmap.png"]
 

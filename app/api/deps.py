@@ -1,8 +1,7 @@
 """Dependencies of the API routes, as `Annotated` aliases (FastAPI full-stack template style).
 
-`OperatorDep` guards every route that changes state: today it names the operator "operator"; issue 7's
-token check (`Authorization: Bearer …`, tokens from `dbap token create`) replaces its body and
-returns the token's name, which the reset record shows as "acknowledged by"."""
+`OperatorDep` guards every route that changes state: it checks the bearer token (app/auth.py, tokens
+from `dbap token create`) and gives the token's name, which the reset record shows as "acknowledged by"."""
 from __future__ import annotations
 
 from collections.abc import Iterator
@@ -11,9 +10,11 @@ from typing import Annotated
 from fastapi import Depends, Path, Request
 from sqlalchemy.orm import Session
 
+from app.auth import require_operator
 from app.bus import EventBus
 from app.config import Settings
 from app.jobs import JobRunner, RunNotFound
+from app.long_horizon import LongHorizonQueries
 from storage import runs as run_store
 from storage.models import Run
 
@@ -27,6 +28,10 @@ def get_session(request: Request) -> Iterator[Session]:
 
 def get_runner(request: Request) -> JobRunner:
     return request.app.state.runner
+
+
+def get_queries(request: Request) -> LongHorizonQueries:
+    return request.app.state.queries
 
 
 def get_bus(request: Request) -> EventBus:
@@ -45,13 +50,9 @@ def stored_run(session: Session, run_id: int) -> Run:
     return run
 
 
-def require_operator() -> str:
-    """Who is asking for a change of state (the name recorded with it)."""
-    return "operator"
-
-
 SessionDep = Annotated[Session, Depends(get_session)]
 RunnerDep = Annotated[JobRunner, Depends(get_runner)]
+QueriesDep = Annotated[LongHorizonQueries, Depends(get_queries)]
 BusDep = Annotated[EventBus, Depends(get_bus)]
 SettingsDep = Annotated[Settings, Depends(get_settings)]
 OperatorDep = Annotated[str, Depends(require_operator)]

@@ -14,11 +14,11 @@ SHUTDOWN_GRACE_S = 5  # open event streams get this long to close before the ser
 
 
 def serve(
-    host: Annotated[str | None, typer.Option(help="bind address [default: 127.0.0.1, env DBAP_HOST]")] = None,
-    port: Annotated[int | None, typer.Option(help="HTTP port [default: 8000, env DBAP_PORT]")] = None,
-    db: Annotated[str | None, typer.Option(help="database URL [default: sqlite:///var/dbap.sqlite, env DBAP_DB_URL]")] = None,
-    viser_port: Annotated[int | None, typer.Option(help="viser 3D view port [default: 8080, env DBAP_VISER_PORT]")] = None,
-    viser: Annotated[bool | None, typer.Option("--viser/--no-viser", help="start the viser 3D view [default: on]")] = None,
+    host: Annotated[str | None, typer.Option(help="bind address (default: 127.0.0.1, env DBAP_HOST)")] = None,
+    port: Annotated[int | None, typer.Option(help="HTTP port (default: 8000, env DBAP_PORT)")] = None,
+    db: Annotated[str | None, typer.Option(help="database URL (default: sqlite:///var/dbap.sqlite, env DBAP_DB_URL)")] = None,
+    viser_port: Annotated[int | None, typer.Option(help="viser 3D view port (default: 8080, env DBAP_VISER_PORT)")] = None,
+    viser: Annotated[bool | None, typer.Option("--viser/--no-viser", help="start the viser 3D view (default: on)")] = None,
 ) -> None:
     """Start the supervisor; open the printed URL in a browser."""
     flags = {"host": host, "port": port, "db_url": db, "viser_port": viser_port, "viser": viser}

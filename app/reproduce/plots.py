@@ -77,7 +77,7 @@ def _ideal_bars(suite: Suite, results: dict[str, Results]):
 
 
 def _demo_heatmaps(suite: Suite, results: dict[str, Results]):
-    fig, axes = plt.subplots(1, len(results), figsize=(5.2 * len(results), 4.4), squeeze=False)
+    fig, axes = plt.subplots(1, len(results), figsize=(6.2 * len(results), 5.0), squeeze=False, layout="constrained")
     for ax, (key, runs) in zip(axes[0], results.items()):
         counts = np.sum([np.array(r["curves"]["counts"]) for r in runs], axis=0)
         share = counts / max(counts.sum(), 1)
@@ -85,14 +85,14 @@ def _demo_heatmaps(suite: Suite, results: dict[str, Results]):
         image = ax.imshow(share, cmap="viridis")
         for (i, j), v in np.ndenumerate(share):
             if counts[i, j]:
-                ax.text(j, i, f"{v:.2f}", ha="center", va="center", color="w" if v < share.max() / 2 else "k",
+                ax.text(j, i, f"{v:.2f}" if v >= 0.005 else f"n={counts[i, j]}", ha="center", va="center", color="w" if v < share.max() / 2 else "k",
                         fontsize=8 if k > 2 else 10)
         labels = [format(g, f"0{k}b") for g in range(2 ** k)]
         ax.set_xticks(range(2 ** k), labels, rotation=90 if k > 2 else 0)
         ax.set_yticks(range(2 ** k), labels)
         ax.set(xlabel="to goal state", ylabel="from goal state",
-               title=f"{k} elements ({', '.join(runs[0]['curves']['elements'])})\n"
-                     f"bits: goal id, element 0 = rightmost; {len(runs)} seed(s)")
+               title=f"{k} elements ({', '.join(runs[0]['curves']['elements'])}), {len(runs)} seed(s)\n"
+                     f"goal id in bits, {runs[0]['curves']['elements'][0]} = rightmost")
         fig.colorbar(image, ax=ax, fraction=0.046, label="share of demonstrated transitions")
     return fig, "heatmap"
 

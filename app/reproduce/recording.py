@@ -78,9 +78,12 @@ def record_event(sessions: sessionmaker[Session], run_id: int, loop: Any, event:
 
 
 def end_run(sessions: sessionmaker[Session], run_id: int, error: str | None = None) -> None:
+    """Finished (or failed). A server started meanwhile on the same database marks every running run
+    `interrupted` (it owns no worker for them); a suite's run was never the server's, so it ends
+    as it really ended."""
     with sessions.begin() as s:
-        run_store.transition(s, run_id, "failed" if error else "finished", ACTIVE_STATUSES, finished_at=utcnow(),
-                             error=error)
+        run_store.transition(s, run_id, "failed" if error else "finished", (*ACTIVE_STATUSES, "interrupted"),
+                             finished_at=utcnow(), error=error)
 
 
 def finished_run_id(session: Session, config: dict[str, Any]) -> int | None:

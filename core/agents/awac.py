@@ -21,7 +21,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from core.agents.common import act_with, adam, check_shape, require
+from core.agents.common import act_with, adam, check_shape, obs_statistics, require
 from core.agents.networks import EnsembleQ, GaussianActor
 
 
@@ -117,6 +117,13 @@ class AWAC:
             y = c.reward_scale * batch["reward"] + c.gamma * (1.0 - batch["done"]) * target_q
         q = self.critic(batch["obs"], batch["action"])
         return F.mse_loss(q, y.expand_as(q), reduction="none").mean(1).sum(), q
+
+    def set_obs_normalization(self, obs: np.ndarray) -> None:
+        """Normalize every network's input by the statistics of `obs` (N, obs_dim), e.g. the relabelled
+        demonstrations, once before training; the statistics travel in the state_dict."""
+        mean, std = obs_statistics(obs)
+        for net in (self.actor, self.critic, self.critic_target):
+            net.normalizer.set(mean, std)
 
     def act(self, obs: np.ndarray, deterministic: bool = False) -> np.ndarray:
         """Actions in [-1, 1] for one observation (obs_dim,) or a batch (N, obs_dim); same leading shape."""

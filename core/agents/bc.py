@@ -12,7 +12,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 import torch
 
-from core.agents.common import act_with, adam, check_shape, require
+from core.agents.common import act_with, adam, check_shape, obs_statistics, require
 from core.agents.networks import GaussianActor
 
 
@@ -50,6 +50,10 @@ class BC:
         self.optim.step()
         self.updates += 1
         return {"bc_loss": loss.item()}
+
+    def set_obs_normalization(self, obs: np.ndarray) -> None:
+        """As AWAC.set_obs_normalization: the policy input normalized by the statistics of `obs`."""
+        self.actor.normalizer.set(*obs_statistics(obs))
 
     def act(self, obs: np.ndarray, deterministic: bool = False) -> np.ndarray:
         """Actions in [-1, 1] for one observation (obs_dim,) or a batch (N, obs_dim)."""

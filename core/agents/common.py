@@ -28,6 +28,15 @@ def act_with(actor: GaussianActor, obs: np.ndarray, deterministic: bool) -> np.n
     return (a[0] if single else a).numpy()
 
 
+def obs_statistics(obs: np.ndarray) -> tuple[torch.Tensor, torch.Tensor]:
+    """Per-feature mean and std of a (N, obs_dim) array: the fixed input normalization of the
+    networks (core.agents.networks.ObsNormalizer), computed once from the demonstration buffer."""
+    x = torch.as_tensor(np.asarray(obs, dtype=np.float32))
+    if x.ndim != 2 or len(x) < 2:
+        raise ValueError(f"normalization needs an (N >= 2, obs_dim) array, got shape {tuple(x.shape)}")
+    return x.mean(0), x.std(0)
+
+
 def require(config: object, checks: dict[str, bool]) -> None:
     """Validate a config at the door: name every field whose check failed."""
     bad = [name for name, ok in checks.items() if not ok]

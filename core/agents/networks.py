@@ -24,6 +24,31 @@ def mlp(in_dim: int, hidden: Sequence[int], out_dim: int) -> nn.Sequential:
     return nn.Sequential(*layers)
 
 
+class ObsNormalizer(nn.Module):
+    """x ↦ (x − mean) / std with fixed statistics held as buffers, so a checkpoint's state_dict keeps
+    them and acting after a reload sees the same inputs as training did.
+
+    Why: the kitchen state mixes joint angles, joint velocities, metres and radians (sim/layout.py) of
+    very different spreads; an MLP on the raw vector fits the large-spread features first and the small
+    ones (handle positions, θ) hardly at all. Offline RL code normalizes by the dataset's statistics
+    for the same reason (d3rlpy's StandardObservationScaler, CORL's normalize_states). Identity until
+    `set` is called."""
+
+    MIN_STD = 1e-2  # features (nearly) constant in the data are centred, not blown up
+
+    def __init__(self, dim: int) -> None:
+        super().__init__()
+        self.register_buffer("mean", torch.zeros(dim))
+        self.register_buffer("std", torch.ones(dim))
+
+    def set(self, mean: torch.Tensor, std: torch.Tensor) -> None:
+        self.mean.copy_(torch.as_tensor(mean, dtype=torch.float32))
+        self.std.copy_(torch.as_tensor(std, dtype=torch.float32).clamp_min(self.MIN_STD))
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return (x - self.mean) / self.std
+
+
 class GaussianActor(nn.Module):
     """π(a | s, g) = N(tanh(μ(s, g)), σ²), σ a learned state-independent vector with a lower bound.
 
@@ -38,12 +63,13 @@ class GaussianActor(nn.Module):
     def __init__(self, obs_dim: int, act_dim: int, hidden: Sequence[int], std_min: float, std_max: float) -> None:
         super().__init__()
         self.obs_dim = obs_dim
+        self.normalizer = ObsNormalizer(obs_dim)
         self.mean_net = mlp(obs_dim, hidden, act_dim)
         self.log_std = nn.Parameter(torch.zeros(act_dim))
         self.log_std_min, self.log_std_max = math.log(std_min), math.log(std_max)
 
     def forward(self, obs: torch.Tensor) -> torch.distributions.Normal:
-        mean = torch.tanh(self.mean_net(obs))
+        mean = self.mode(obs)
         std = self.log_std.clamp(self.log_std_min, self.log_std_max).exp()
         return torch.distributions.Normal(mean, std.expand_as(mean), validate_args=False)  # built here, valid
 
@@ -55,7 +81,7 @@ class GaussianActor(nn.Module):
         return self(obs).sample().clamp(-1.0, 1.0)
 
     def mode(self, obs: torch.Tensor) -> torch.Tensor:
-        return torch.tanh(self.mean_net(obs))
+        return torch.tanh(self.mean_net(self.normalizer(obs)))
 
 
 class EnsembleLinear(nn.Module):
@@ -86,12 +112,13 @@ class EnsembleQ(nn.Module):
         if not hidden:
             raise ValueError("EnsembleQ needs at least one hidden layer")
         dims = [obs_dim + act_dim, *hidden, 1]
+        self.normalizer = ObsNormalizer(obs_dim)
         self.layers = nn.ModuleList(EnsembleLinear(i, o, ensemble) for i, o in zip(dims[:-1], dims[1:]))
 
     def forward(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
         """Q values of every member: shape (E, B)."""
         first, *rest = self.layers
-        z = torch.matmul(torch.cat([obs, action], dim=-1), first.weight) + first.bias
+        z = torch.matmul(torch.cat([self.normalizer(obs), action], dim=-1), first.weight) + first.bias
         for layer in rest:
             # In place is safe: the add/baddbmm that made z need their inputs for backward, not z.
             z = layer(torch.relu_(z))

@@ -8,7 +8,7 @@ import numpy as np
 from fastapi import APIRouter, HTTPException, Path, status
 from sqlalchemy.orm import Session
 
-from app.api.deps import ID_MAX, OperatorDep, RunId, RunnerDep, SessionDep, stored_run
+from app.api.deps import ID_MAX, OperatorDep, QueriesDep, RunId, SessionDep, stored_run
 from app.api.schemas import GoalQuery, LongHorizonJobPublic, Message, PlanPublic
 from core.config import RunConfig
 from core.graph import TaskGraph, Unreachable
@@ -53,18 +53,18 @@ def plan(run_id: RunId, query: GoalQuery, session: SessionDep) -> PlanPublic:
 
 
 @router.post("/{run_id}/long-horizon", status_code=status.HTTP_202_ACCEPTED, response_model=LongHorizonJobPublic)
-def start_long_horizon(run_id: RunId, query: GoalQuery, session: SessionDep, runner: RunnerDep,
+def start_long_horizon(run_id: RunId, query: GoalQuery, session: SessionDep, queries: QueriesDep,
                        _: OperatorDep) -> LongHorizonJobPublic:
     """Run the task in simulation with the run's current policy, as a job: poll its URL for the outcome."""
     run = stored_run(session, run_id)
     _checked(run, query)
-    return runner.long_horizon(run_id, query.start, query.goal)
+    return queries.submit(run_id, query.start, query.goal)
 
 
 @router.get("/{run_id}/long-horizon/{job_id}", response_model=LongHorizonJobPublic)
 def get_long_horizon(run_id: RunId, job_id: Annotated[int, Path(ge=1, le=ID_MAX)],
-                     runner: RunnerDep) -> LongHorizonJobPublic:
-    job = runner.get_long_horizon(run_id, job_id)
+                     queries: QueriesDep) -> LongHorizonJobPublic:
+    job = queries.get(run_id, job_id)
     if job is None:
         raise HTTPException(404, f"run {run_id} has no long-horizon query {job_id}")
     return job

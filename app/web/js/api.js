@@ -1,9 +1,11 @@
-// The REST client. Every request that changes state carries the operator token (issue 7:
-// "Authorization: Bearer …"); the token is asked for once and kept in sessionStorage, so it lives
-// as long as the tab and never lands on disk. A server that does not check tokens ignores it.
+// The REST client. Every request carries the operator token once one is given (issue 7:
+// "Authorization: Bearer …"; the server requires it for changes, and for reads too when started
+// with DBAP_AUTH_READS); the token is asked for once and kept in sessionStorage, so it lives as long
+// as the tab and never lands on disk.
 
 const TOKEN_KEY = "dbap.operatorToken";
-const MUTATING = new Set(["POST", "PUT", "PATCH", "DELETE"]);
+const LOCATIONS = new Set(["body", "query", "path", "header"]);
+const READS_KEY = "dbap.readsNeedToken"; // set when a read was refused: the event stream needs it too
 
 export const operatorToken = {
   get: () => sessionStorage.getItem(TOKEN_KEY) ?? "",
@@ -23,7 +25,7 @@ export class ApiError extends Error {
   get fieldErrors() {
     if (!this.errors) return [{ field: null, message: this.message }];
     return this.errors.map((err) => {
-      const loc = (err.loc ?? []).filter((part) => part !== "body");
+      const loc = (err.loc ?? []).slice(LOCATIONS.has(err.loc?.[0]) ? 1 : 0); // "body", "query": not a field
       return { field: loc.length ? String(loc[0]) : null, message: err.msg ?? String(err) };
     });
   }
@@ -49,7 +51,7 @@ export async function api(path, { method = "GET", body, retried = false } = {}) 
   const headers = { Accept: "application/json" };
   if (body !== undefined) headers["Content-Type"] = "application/json";
   const token = operatorToken.get();
-  if (MUTATING.has(method) && token) headers.Authorization = `Bearer ${token}`;
+  if (token) headers.Authorization = `Bearer ${token}`;
   let response;
   try {
     response = await fetch(`/api${path}`, { method, headers, body: body === undefined ? undefined : JSON.stringify(body) });
@@ -59,10 +61,18 @@ export async function api(path, { method = "GET", body, retried = false } = {}) 
   const data = response.status === 204 ? null : await response.json().catch(() => null);
   if (response.ok) return data;
   const error = new ApiError(response.status, data);
-  if ((response.status === 401 || response.status === 403) && MUTATING.has(method) && !retried) {
+  if ((response.status === 401 || response.status === 403) && !retried) {
+    if (method === "GET") sessionStorage.setItem(READS_KEY, "1");
     if (await askForToken(error.message)) return api(path, { method, body, retried: true });
   }
   throw error;
+}
+
+/** The event stream's URL. EventSource cannot send headers, so where reads need the token it goes
+ *  as ?access_token= (only then: a URL can end up in logs). */
+export function eventsUrl() {
+  const token = operatorToken.get();
+  return sessionStorage.getItem(READS_KEY) && token ? `/api/events${query({ access_token: token })}` : "/api/events";
 }
 
 /** A query string from an object, leaving out empty values. */

@@ -2,6 +2,8 @@
 // what an event touches; while the stream is down they are polled instead, so a proxy that drops
 // SSE, or a restarting server, costs freshness but never correctness.
 
+import { eventsUrl } from "./api.js";
+
 const EVENT_TYPES = ["run_status", "episode_ended", "reset_due", "reset_acknowledged", "evaluation",
   "long_horizon", "checkpoint", "pretrained", "progress", "run_deleted"];
 const POLL_MS = 2000; // while the stream is down
@@ -42,7 +44,7 @@ function onMessage(message) {
 
 function connect() {
   source?.close();
-  source = new EventSource("/api/events");
+  source = new EventSource(eventsUrl());
   source.onopen = () => setState("live");
   source.onmessage = onMessage;
   for (const type of EVENT_TYPES) source.addEventListener(type, onMessage);

@@ -1,0 +1,85 @@
+"""Operator long-horizon queries (paper, Section 6: command the planner's sub-goals one after the
+other with the goal-conditioned policy): queued from the API, run one at a time on their own thread
+so they never hold up the API or the practice thread, polled by the client, announced on the bus."""
+from __future__ import annotations
+
+import logging
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import asdict
+from pathlib import Path
+from typing import Any
+
+from sqlalchemy.orm import Session, sessionmaker
+
+from app.api.schemas import LongHorizonJobPublic
+from app.assembly import build_loop
+from app.bus import EventBus
+from app.config import Settings
+from app.jobs import JobRunner, RunConflict
+from core.config import RunConfig
+from core.practice import ImmediateResetGate
+from storage import long_horizon as lh_store
+from storage import runs as run_store
+
+log = logging.getLogger(__name__)
+
+
+class LongHorizonQueries:
+    """Runs each query on the run's current policy: the live loop's while it trains (a policy
+    snapshot, thread-safe beside practice), else a loop restored from its newest checkpoint (kept
+    for the next query of the same run)."""
+
+    def __init__(self, settings: Settings, sessions: sessionmaker[Session], bus: EventBus, runner: JobRunner) -> None:
+        self._settings, self._sessions, self._bus, self._runner = settings, sessions, bus, runner
+        self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="long-horizon")
+        self._offline: tuple[int, str, Any] | None = None  # (run, checkpoint, loop) last restored
+
+    def submit(self, run_id: int, start: int, goal: int) -> LongHorizonJobPublic:
+        with self._sessions.begin() as s:
+            if self._runner.live_loop(run_id) is None and run_store.latest_checkpoint(s, run_id) is None:
+                raise RunConflict(f"run {run_id} has no policy to query yet: it is still preparing, "
+                                  "or it ended without a checkpoint")
+            job = LongHorizonJobPublic.model_validate(lh_store.create_job(s, run_id, start, goal))
+        self._pool.submit(self._run, job.id, run_id, start, goal)
+        return job
+
+    def get(self, run_id: int, job_id: int) -> LongHorizonJobPublic | None:
+        with self._sessions() as s:
+            job = lh_store.get_job(s, run_id, job_id)
+            return LongHorizonJobPublic.model_validate(job) if job else None
+
+    def shutdown(self) -> None:
+        self._pool.shutdown(wait=False, cancel_futures=True)
+
+    def _run(self, job_id: int, run_id: int, start: int, goal: int) -> None:
+        with self._sessions.begin() as s:
+            lh_store.set_job(s, job_id, "running")
+        try:
+            result = self._loop(run_id).long_horizon(start, goal)
+            with self._sessions.begin() as s:
+                lh_store.set_job(s, job_id, "done", result=asdict(result))
+        except Exception as e:  # reported on the job; the server goes on
+            log.exception("long-horizon query %s of run %s failed", job_id, run_id)
+            with self._sessions.begin() as s:
+                lh_store.set_job(s, job_id, "failed", error=f"{type(e).__name__}: {e}")
+        job = self.get(run_id, job_id)
+        if job is not None:
+            self._bus.publish("long_horizon", job.model_dump(mode="json"))
+            if job.path:
+                self._runner.notify("show_path", run_id, job.path)
+
+    def _loop(self, run_id: int) -> Any:
+        live = self._runner.live_loop(run_id)
+        if live is not None:
+            return live
+        with self._sessions() as s:
+            run = run_store.get_run(s, run_id)
+            checkpoint = run_store.latest_checkpoint(s, run_id)
+            if run is None or checkpoint is None:
+                raise RunConflict(f"run {run_id} has no checkpoint to restore a policy from")
+            config, work_dir = RunConfig.model_validate(run.config), Path(run.work_dir)
+        if self._offline is None or self._offline[:2] != (run_id, checkpoint.path):
+            loop = build_loop(config, work_dir, ImmediateResetGate(), cache_dir=self._settings.cache_dir,
+                              resume_from=Path(checkpoint.path))
+            self._offline = (run_id, checkpoint.path, loop)
+        return self._offline[2]

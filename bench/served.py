@@ -1,0 +1,67 @@
+"""A real `dbap serve` for the bench scripts: its own process on a free loopback port, a temp SQLite
+file, and an operator token made with `dbap token create` (issue 7), so benches measure what an
+operator's server does, auth included."""
+from __future__ import annotations
+
+import os
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+from collections.abc import Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass
+from pathlib import Path
+
+import httpx
+
+ROOT = Path(__file__).resolve().parents[1]
+DBAP = [sys.executable, "-c", "from app.cli import main; main()"]
+
+
+@dataclass(frozen=True)
+class Served:
+    url: str
+    headers: dict[str, str]  # the operator's Authorization header
+    db_url: str
+
+
+def free_port() -> int:
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        return sock.getsockname()[1]
+
+
+def wait_until(probe, what: str, timeout_s: float, every_s: float = 0.2):
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        try:
+            value = probe()
+        except httpx.TransportError:
+            value = None
+        if value:
+            return value
+        time.sleep(every_s)
+    raise SystemExit(f"timed out after {timeout_s:.0f}s waiting for {what}")
+
+
+@contextmanager
+def served(cache_dir: Path, *, start_timeout_s: float = 60) -> Iterator[Served]:
+    """`dbap serve --no-viser` until the block ends (then SIGTERM: runs stop at an episode boundary)."""
+    port = free_port()
+    with tempfile.TemporaryDirectory(prefix="dbap-bench-") as tmp:
+        db_url = f"sqlite:///{tmp}/bench.sqlite"
+        token = subprocess.run([*DBAP, "token", "create", "bench", "--db", db_url], cwd=ROOT, check=True,
+                               capture_output=True, text=True).stdout.strip().splitlines()[-1]
+        env = {**os.environ, "DBAP_DATA_DIR": f"{tmp}/var", "DBAP_CACHE_DIR": str(cache_dir)}
+        server = subprocess.Popen([*DBAP, "serve", "--port", str(port), "--db", db_url, "--no-viser"],
+                                  cwd=ROOT, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        url = f"http://127.0.0.1:{port}"
+        try:
+            wait_until(lambda: httpx.get(f"{url}/api/info", timeout=5).status_code == 200, "the server to start",
+                       start_timeout_s)
+            yield Served(url, {"Authorization": f"Bearer {token}"}, db_url)
+        finally:
+            server.terminate()
+            server.wait(timeout=120)
