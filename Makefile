@@ -22,7 +22,7 @@ test: $(STAMP)
 	$(VENV)/bin/python -m pytest -q
 
 # Schemathesis against the OpenAPI schema of a live server (tests/fuzz_api.py): no 500, no schema
-# violation. CI runs it bounded: make fuzz FUZZ_EXAMPLES=10 FUZZ_SECONDS=90
+# violation. CI runs it bounded: make fuzz FUZZ_EXAMPLES=10 FUZZ_SECONDS=75
 FUZZ_EXAMPLES ?= 50
 FUZZ_SECONDS ?= 300
 fuzz: $(STAMP)

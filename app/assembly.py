@@ -21,7 +21,7 @@ from core.relay import relabel_relay
 from core.replay import ReplayBuffer
 from core.selection import make_planner, make_selector
 from sim.dataset import Demonstrations
-from sim.demos import generate_demos, load_demonstrations
+from sim.demos import DEMONSTRATOR_VERSION, generate_demos, load_demonstrations
 from sim.env import make_env
 
 Progress = Callable[[str, int, int], None]
@@ -36,14 +36,15 @@ def config_errors(error: ValidationError) -> str:
 def demonstrations(config: RunConfig, preset: Preset, cache_dir: Path | None = None,
                    on_progress: Progress | None = None) -> Demonstrations:
     """The run's demos: the user's file when `dataset` is set, else the scripted demonstrator's
-    play, generated once per (elements, seed, size) and cached."""
+    play, generated once per (elements, seed, size, demonstrator version) and cached."""
     if config.dataset:
         demos = load_demonstrations(config.dataset, elements=tuple(config.elements))
         if tuple(demos.elements) != tuple(config.elements):
             raise ValueError(f"dataset {config.dataset} holds elements {list(demos.elements)}, "
                              f"not the run's {config.elements}")
         return demos
-    cache = (cache_dir or DEFAULT_CACHE) / f"demos-{'-'.join(config.elements)}-seed{config.seed}-n{preset.demo_toggles}.npz"
+    name = f"demos-{'-'.join(config.elements)}-seed{config.seed}-n{preset.demo_toggles}-v{DEMONSTRATOR_VERSION}.npz"
+    cache = (cache_dir or DEFAULT_CACHE) / name
     if cache.exists():
         return Demonstrations.load(cache)
     done = 0
@@ -78,11 +79,13 @@ def build_loop(config: RunConfig, work_dir: Path, reset_gate, cache_dir: Path | 
     imitation = config.low_level == "bc"
     agent = BC(obs_dim, act_dim, preset.bc) if imitation else AWAC(obs_dim, act_dim, preset.awac)
     replay = ReplayBuffer(obs_dim, act_dim, capacity=preset.replay_capacity)
+    # AWAC keeps the demonstrations in its buffer; BC copies only what succeeded.
+    # relabel_window > 1: relay policy learning's full relabelling (every goal reached soon after).
+    data = (relabel_demonstrations(demos, task_space.encode_goal, keep_failed=not imitation)
+            if config.relabel_window == 1 else relabel_relay(demos, task_space, config.relabel_window))
+    agent.set_obs_normalization(data["obs"])  # fixed input scaling from the demos (core.agents.networks)
     if config.pretrain:
-        # AWAC keeps the demonstrations in its buffer; BC copies only what succeeded.
-        # relabel_window > 1: relay policy learning's full relabelling (every goal reached soon after).
-        replay.add(**(relabel_demonstrations(demos, task_space.encode_goal, keep_failed=not imitation)
-                      if config.relabel_window == 1 else relabel_relay(demos, task_space, config.relabel_window)))
+        replay.add(**data)
 
     loop = PracticeLoop(env, agent, replay, graph, selector, planner, reset_gate, preset.practice_settings(config),
                         work_dir=Path(work_dir),

@@ -1,14 +1,19 @@
 """Scripted stand-in for the paper's teleoperated play demonstrator (paper §IV-A: ~500 "play"
 demonstrations, one toggle after another).
 
-One toggle = transit to a pre-grasp pose in front of the element's handle → approach → close the
-fingers → drive the handle along its own path (slide, hinge arc, knob rotation) to the target θ →
-open the fingers → back off. The hand is steered by damped-least-squares differential IK
-(λ = 0.05) on the `end_effector` site, position and orientation, with a null-space pull to the home
-posture. The IK integrates its own commanded joint position q_cmd and emits the kitchen action that
-makes the position target equal q_cmd: a = (q_cmd − q_observed) / (2·dt) (see sim/env.py); the
-integration supplies the gravity compensation the kitchen's controller lacks. A little Gaussian
-action noise makes every demonstration different.
+One toggle = hand off the previously held handle (finish its push, open the fingers, back off,
+return home) → joint-space transit to a posture in front of the element's handle → approach →
+close the fingers → drive the handle along its own path (slide, hinge arc, knob rotation) to the
+target θ. The hand is steered by damped-least-squares differential IK (λ = 0.05) on the
+`end_effector` site, position and orientation, with a null-space pull to the home posture.
+
+Imitable by design (what the low-level policy learns from this data): every action is a function of
+the current observation and of a phase that the scene shows (finger aperture, where the hand is
+relative to a handle, θ), never of a hidden integrator. The action sets the kitchen's position
+target to q + k·Δq_IK + g(q)/kp (sim/env.py: target = q_observed + 2·a·dt), a P step plus the
+gravity offset the position servos need to hold the arm still; k = `drive_gain`. Gaussian action
+noise (`action_noise`) perturbs every step, and since the demonstrator reacts to the state it lands
+in, the data also shows how to recover from small deviations (the DART idea, Laskey et al. 2017).
 
 The handle path is followed closed-loop: each tick the hand is sent to where the handle would be at
 θ_now + (a step toward the target), with the hand turned with the handle's body, computed by the
@@ -39,7 +44,8 @@ class DemonstratorConfig:
     rot_gain: float = 0.5  # fraction of the orientation error corrected per tick
     drive_gain: float = 4.0  # IK joint step → position-target offset (a P gain, no integrator; 1: 60%, 2: 90%, 4: 100% of 40 toggles)
     null_gain: float = 0.05  # pull toward the home posture in the null space
-    action_noise: float = 0.03  # std of the Gaussian noise added to every action (action units)
+    action_noise: float = 0.05  # std of the Gaussian noise on every action (action units); 0.1 cost 3-element success (93%)
+    transit_noise: float = 0.15  # the same during joint-space transits, where no contact is at stake: wider coverage
     pregrasp: float = 0.11  # m, distance in front of the handle before the approach
     retreat: float = 0.18  # m, back-off distance after release
     max_toggle_steps: int = 200  # the practice episode limit T: a toggle must fit in it
@@ -165,14 +171,14 @@ class ScriptedDemonstrator:
         mujoco.mj_rne(self.m, self.scratch, 0, self._bias)
         return self._bias[:7] / self.m.actuator_gainprm[:7, 0]
 
-    def _emit(self, dq: np.ndarray, grip: float) -> np.ndarray:
+    def _emit(self, dq: np.ndarray, grip: float, noise: float | None = None) -> np.ndarray:
         """The kitchen action whose position target is q_observed + dq + the gravity offset (sim/env.py),
         plus action noise: a function of the current observation and the demonstrator's phase only,
         so a policy can imitate it."""
         a = np.empty(9)
         a[:7] = np.clip(dq + self._gravity_offset(), -0.15, 0.15) / (2.0 * self.env.dt)
         a[7:] = grip
-        a += self.cfg.action_noise * self.rng.standard_normal(9)
+        a += (self.cfg.action_noise if noise is None else noise) * self.rng.standard_normal(9)
         return np.clip(a, -1.0, 1.0).astype(np.float32)
 
     def _move(self, pose_fn, grip: float, tol: float, max_ticks: int, max_step: float | None = None) -> Iterator[np.ndarray]:
@@ -236,7 +242,7 @@ class ScriptedDemonstrator:
         for _ in range(max_ticks):
             if np.abs(d.qpos[:7] - q_goal).max() < tol:
                 return
-            yield self._emit(np.clip(q_goal - d.qpos[:7], -0.1, 0.1), 1.0)
+            yield self._emit(np.clip(q_goal - d.qpos[:7], -0.1, 0.1), 1.0, self.cfg.transit_noise)
 
     def _target(self, element: int, bit: int) -> float:
         spec = self.env.task_space.element_specs[element]

@@ -22,6 +22,11 @@ from sim.layout import ROBOT_QVEL
 from sim.scene import KitchenScene
 from sim.task_space import KitchenTaskSpace
 
+# Bumped whenever the scripted demonstrator's behaviour changes, so cached play is regenerated.
+# 2: observation-only (Markov) actions, no integrator, home between toggles, action noise 0.05
+#    (0.15 in joint-space transits).
+DEMONSTRATOR_VERSION = 2
+
 
 def generate_demos(
     elements: str | tuple[str, ...] | list[str],

@@ -39,7 +39,7 @@ def main() -> int:
                        str(args.max_time), "--request-timeout", "30", "--workers", "1", "--no-shrink",
                        "--phases", "examples,coverage,fuzzing", "-H",
                        f"Authorization: {headers['Authorization']}", *EXCLUDE]
-            return subprocess.run(command, check=False).returncode
+            return subprocess.run(command, cwd=tmp, check=False).returncode  # its cache stays out of the repo
         finally:
             server.close()
             if "Traceback" in server.log():

@@ -159,3 +159,22 @@ def test_bc_fits_a_goal_conditioned_mapping() -> None:
     mse_wrong_goal = float(np.mean((agent.act(swapped, deterministic=True) - action) ** 2))
     assert mse < 0.005, mse
     assert mse_wrong_goal > 10 * mse  # it uses the goal
+
+
+@pytest.mark.parametrize("kind", ["awac", "bc"])
+def test_input_normalization_is_applied_and_kept_in_checkpoints(kind: str) -> None:
+    """Features of very different scales reach the networks standardized, and a reloaded agent acts
+    exactly as the saved one (the statistics travel in the state_dict)."""
+    torch.manual_seed(0)
+    rng = np.random.default_rng(0)
+    obs = (rng.standard_normal((500, OBS)) * [100.0, 0.05, 1.0, 5.0, 0.1, 1.0] + [3.0, -1.0, 0.0, 50.0, 0.0, 2.0])
+    agent = AWAC(OBS, ACT, TINY) if kind == "awac" else BC(OBS, ACT, BCConfig(hidden=(32, 32)))
+    agent.set_obs_normalization(obs)
+    z = agent.actor.normalizer(torch.as_tensor(obs, dtype=torch.float32))
+    assert torch.allclose(z.mean(0), torch.zeros(OBS), atol=1e-3) and torch.allclose(z.std(0), torch.ones(OBS), atol=1e-3)
+    acts = agent.act(obs[:8], deterministic=True)
+    clone = agent_from_state_dict(agent.state_dict())
+    assert np.array_equal(clone.act(obs[:8], deterministic=True), acts)
+    if kind == "awac":
+        assert torch.equal(clone.critic.normalizer.std, agent.actor.normalizer.std)
+        assert torch.equal(clone.critic_target.normalizer.mean, agent.actor.normalizer.mean)

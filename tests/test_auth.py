@@ -33,6 +33,8 @@ def test_token_cli_stores_only_a_hash_and_revokes(settings):
     assert again.exit_code != 0 and "already has a token" in again.output
     bad = CliRunner().invoke(cli, ["token", "create", "no spaces", "--db", settings.db_url])
     assert bad.exit_code != 0 and "NAME" in bad.output
+    nowhere = CliRunner().invoke(cli, ["token", "create", "alice", "--db", "not a url"])
+    assert nowhere.exit_code != 0 and "--db" in nowhere.output and "Traceback" not in nowhere.output
     listed = CliRunner().invoke(cli, ["token", "list", "--db", settings.db_url])
     assert listed.stdout.startswith("alice\t")
 

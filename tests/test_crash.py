@@ -20,6 +20,8 @@ import pytest
 from fastapi.testclient import TestClient
 
 from app.main import create_app
+from storage import runs as run_store
+from storage.db import make_engine, make_session_factory
 from tests.api_support import SMOKE_RUN, ServerProcess, demo_cache_dir, operator_headers, settings_for, wait_for
 
 RUN_S = 120  # demos (cached after the first test), pretraining and a few dozen smoke episodes on 2 loaded cores
@@ -59,6 +61,23 @@ def _episodes(http: httpx.Client, run_id: int) -> list[dict]:
     return http.get(f"/api/runs/{run_id}/episodes", params={"limit": 1000}).json()["items"]
 
 
+def _latest_checkpoint(server: ServerProcess, run_id: int) -> int:
+    """The episode of the newest checkpoint the (stopped) server recorded for the run."""
+    engine = make_engine(server.db_url)
+    with make_session_factory(engine)() as session:
+        checkpoint = run_store.latest_checkpoint(session, run_id)
+    engine.dispose()
+    return checkpoint.episode
+
+
+def _acknowledging(http: httpx.Client, run_id: int) -> str:
+    """The run's status, acknowledging the reset it waits for, if any (the operator at work)."""
+    run = http.get(f"/api/runs/{run_id}").json()
+    if run["pending_reset"] is not None:
+        http.post(f"/api/runs/{run_id}/resets/{run['pending_reset']['id']}/ack")
+    return run["status"]
+
+
 def _terminate(server: ServerProcess) -> None:
     """SIGTERM, and the server shuts down cleanly (uvicorn re-raises the signal once it is done)."""
     assert server.signal(signal.SIGTERM) in (0, -signal.SIGTERM)
@@ -86,6 +105,8 @@ def test_kill_9_mid_run_loses_nothing_and_resumes_from_the_checkpoint(server):
     listener.join()
     reported = [e["episode"] for e in listener.events]
     assert reported == list(range(1, len(reported) + 1)) and len(reported) < run["episodes"]
+    checkpoint = _latest_checkpoint(server, run_id)
+    assert checkpoint >= 2 and checkpoint % run["checkpoint_every"] == 0
 
     url = server.start()
     with httpx.Client(base_url=url, headers=headers, timeout=30) as http:
@@ -95,7 +116,6 @@ def test_kill_9_mid_run_loses_nothing_and_resumes_from_the_checkpoint(server):
         indices = [e["index"] for e in stored]
         assert indices == list(range(1, len(indices) + 1))  # none twice, none missing
         assert set(reported) <= set(indices)  # every episode reported as ended is still there
-        checkpoint = max(i for i in indices if i % run["checkpoint_every"] == 0)  # newest one written
         by_index = {e["index"]: e for e in stored}
 
         listener = EpisodeListener(url, run_id)
@@ -117,7 +137,7 @@ def test_kill_9_mid_run_loses_nothing_and_resumes_from_the_checkpoint(server):
 @pytest.mark.timeout(240)
 def test_sigterm_stops_at_an_episode_boundary_and_keeps_the_pending_reset(server):
     headers = server.create_token("day-shift")
-    run = {**SMOKE_RUN, "episodes": 5, "reset_every": 3}
+    run = {**SMOKE_RUN, "episodes": 12, "reset_every": 3}
     url = server.start()
     with httpx.Client(base_url=url, headers=headers, timeout=30) as http:
         run_id = http.post("/api/runs", json=run).json()["id"]
@@ -140,16 +160,17 @@ def test_sigterm_stops_at_an_episode_boundary_and_keeps_the_pending_reset(server
         wait_for(lambda: http.get(f"/api/runs/{run_id}").json()["episodes"] >= 4, "episode 4", RUN_S)
     _terminate(server)
 
+    checkpoint = _latest_checkpoint(server, run_id)
     url = server.start()
     with httpx.Client(base_url=url, headers=headers, timeout=30) as http:
         after = http.get(f"/api/runs/{run_id}").json()
-        indices = [e["index"] for e in _episodes(http, run_id)]
-        assert indices == list(range(1, after["episodes"] + 1))
-        if after["status"] == "interrupted":  # (it may have finished its last episode before the signal)
-            http.post(f"/api/runs/{run_id}/resume")
-            wait_for(lambda: http.get(f"/api/runs/{run_id}").json()["status"] == "finished", "the run", RUN_S)
+        assert after["status"] == "interrupted" and 4 <= after["episodes"] < run["episodes"]
+        assert checkpoint == after["episodes"]  # written at the boundary where it stopped
+        assert [e["index"] for e in _episodes(http, run_id)] == list(range(1, after["episodes"] + 1))
+        http.post(f"/api/runs/{run_id}/resume")
+        wait_for(lambda: _acknowledging(http, run_id) == "finished", "the run, its resets acknowledged", RUN_S)
         assert [e["index"] for e in _episodes(http, run_id)] == list(range(1, run["episodes"] + 1))
-        assert http.get(f"/api/runs/{run_id}").json()["human_resets"] == 1
+        assert http.get(f"/api/runs/{run_id}").json()["human_resets"] == 3  # after episodes 3, 6 and 9
 
 
 def test_damaged_or_missing_checkpoint_refuses_resume_and_keeps_history(tmp_path, tmp_path_factory):

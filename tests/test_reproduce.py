@@ -163,19 +163,28 @@ def test_practice_suite_smoke_runs_through_the_loop_and_storage(tmp_path, ctx, s
 
 
 def test_relay_low_level_is_trained_on_fully_relabelled_goals(tmp_path, ctx):
-    """The relay unit's replay holds more (transition, goal) rows than imitation's: every transition
-    carries the goal states reached within the next changepoints, not only its own."""
-    from app.assembly import build_loop
+    """The relay unit's replay holds the fully relabelled rows (every goal state reached within the
+    next changepoints, core.relay), not the changepoint labels imitation trains on."""
+    from app.assembly import build_loop, demonstrations
     from app.reproduce.suites import SUITES as suites, Unit
     from app.reproduce.units import unit_config
     from core.practice import ImmediateResetGate
+    from core.presets import PRESETS
+    from core.relabel import relabel_demonstrations
+    from core.relay import relabel_relay
 
     setting = suites["sim2"].settings[0]
-    sizes = {}
+    loops, configs = {}, {}
     for method in ("imitation", "relay"):
-        config = unit_config(Unit("sim2", "practice", method, setting, 0, "smoke"))
-        sizes[method] = len(build_loop(config, tmp_path / method, ImmediateResetGate(), cache_dir=ctx.demo_cache).replay)
-    assert sizes["relay"] > sizes["imitation"] > 0
+        configs[method] = unit_config(Unit("sim2", "practice", method, setting, 0, "smoke"))
+        loops[method] = build_loop(configs[method], tmp_path / method, ImmediateResetGate(), cache_dir=ctx.demo_cache)
+    relay = configs["relay"]
+    assert relay.relabel_window > 1
+    demos = demonstrations(relay, PRESETS[relay.preset], ctx.demo_cache)
+    ts = loops["relay"].task_space
+    assert len(loops["relay"].replay) == len(relabel_relay(demos, ts, relay.relabel_window)["obs"])
+    assert len(loops["imitation"].replay) == len(relabel_demonstrations(demos, ts.encode_goal, keep_failed=False)["obs"])
+    assert len(loops["relay"].replay) >= len(loops["imitation"].replay) > 0
 
 
 def test_demos_suite_counts_demonstrated_transitions(tmp_path, ctx):

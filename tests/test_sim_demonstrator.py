@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from sim.demonstrator import ScriptedDemonstrator, allowed_toggles
+from sim.demonstrator import DemonstratorConfig, ScriptedDemonstrator, allowed_toggles
 from sim.env import make_env
 
 
@@ -43,3 +43,15 @@ def test_slider_not_toggled_while_cabinet_open():
     assert allowed_toggles(("slider", "cabinet"), 0b10) == [1]
     assert allowed_toggles(("slider", "cabinet", "knob"), 0b011) == [1, 2]
     assert allowed_toggles(("slider", "cabinet"), 0b01) == [0, 1]
+
+
+def test_actions_depend_on_the_scene_not_on_the_demonstrator_history():
+    """What a policy must imitate: mid-transit, a demonstrator that has driven the arm for 20 steps
+    and a fresh one asked for the same toggle emit the same action (no hidden integrator)."""
+    env = make_env("slider,cabinet", seed=3)
+    config = DemonstratorConfig(action_noise=0.0, transit_noise=0.0)
+    used = ScriptedDemonstrator(env, np.random.default_rng(0), config).toggle(0, 1)
+    for _ in range(20):
+        env.step(next(used))
+    fresh = ScriptedDemonstrator(env, np.random.default_rng(1), config).toggle(0, 1)
+    np.testing.assert_allclose(next(used), next(fresh), atol=1e-6)

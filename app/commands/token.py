@@ -8,6 +8,7 @@ import re
 from typing import Annotated
 
 import typer
+from sqlalchemy.exc import ArgumentError, OperationalError
 
 from app.config import Settings
 from storage.db import make_engine, make_session_factory, upgrade
@@ -21,8 +22,13 @@ NameArg = Annotated[str, typer.Argument(help="operator name, shown as 'acknowled
 
 def _sessions(db: str | None):
     """The server's database, brought to the latest schema (a token may be made before the first serve)."""
-    engine = make_engine(db or Settings().db_url)
-    upgrade(engine)
+    url = db or Settings().db_url
+    try:
+        engine = make_engine(url)
+        upgrade(engine)
+    except (ArgumentError, OperationalError) as e:
+        raise typer.BadParameter(f"cannot open database {url!r}: {e.__class__.__name__}: {e.args[0]}",
+                                 param_hint="--db") from None
     return make_session_factory(engine)
 
 
