@@ -10,7 +10,7 @@ import pytest
 from fastapi.testclient import TestClient
 
 from app.main import create_app
-from tests.api_support import SMOKE_RUN, demo_cache_dir, operator_headers, settings_for, wait_for
+from tests.api_support import SMOKE_RUN, demo_cache_dir, free_port, operator_headers, settings_for, wait_for
 
 
 @pytest.fixture
@@ -156,3 +156,26 @@ def test_queue_history_pause_stop_and_delete(client):
     client.post(f"/api/runs/{ids[1]}/stop")
     assert client.delete(f"/api/runs/{ids[2]}").status_code == 204
     assert client.get("/api/runs").json()["total"] == 2
+
+
+
+def test_view_link_selects_the_run_in_viser_and_redirects(tmp_path, tmp_path_factory):
+    """The run page's "3D view" link: 307 to the viser port with the run shown in its picker; 404 with a
+    message for an unknown run, or on a server started --no-viser."""
+    settings = settings_for(tmp_path, demo_cache_dir(tmp_path_factory)).model_copy(
+        update={"viser": True, "viser_port": free_port()})
+    with TestClient(create_app(settings), headers=operator_headers(settings)) as c:
+        run_id = c.post("/api/runs", json=SMOKE_RUN).json()["id"]
+        wait_for(lambda: _run(c, run_id)["episodes"] >= 1, "the run to practise")
+        response = c.get(f"/api/runs/{run_id}/view", follow_redirects=False)
+        assert response.status_code == 307
+        assert response.headers["location"].endswith(f":{c.app.state.viewer.port}/")
+        assert c.app.state.viewer.shown == str(run_id)
+        assert c.get("/api/runs/999/view", follow_redirects=False).status_code == 404
+        c.post(f"/api/runs/{run_id}/stop")
+    settings_off = settings_for(tmp_path / "off", demo_cache_dir(tmp_path_factory))
+    with TestClient(create_app(settings_off), headers=operator_headers(settings_off)) as c:
+        run_id = c.post("/api/runs", json=SMOKE_RUN).json()["id"]
+        response = c.get(f"/api/runs/{run_id}/view", follow_redirects=False)
+        assert response.status_code == 404 and "--no-viser" in response.json()["detail"]
+        c.post(f"/api/runs/{run_id}/stop")

@@ -144,7 +144,9 @@ def test_operator_starts_a_run_and_acknowledges_its_reset(tmp_path: Path) -> Non
         expect(banner.get_by_test_id("reset-episode")).to_have_text("After episode 2")
         expect(page.get_by_test_id("run-status")).to_have_text("waiting for reset")
         assert page.title().startswith("(1) Reset needed")
-        assert stat(page, "episodes") == 2 and stat(page, "resets") == 0
+        # the banner comes with the reset_due event; the run's figures follow with its refetch
+        expect(page.get_by_test_id("stat-episodes")).to_have_text("2")
+        assert stat(page, "resets") == 0
 
         banner.get_by_test_id("reset-done").click()
         expect(banner).to_have_count(0)

@@ -3,10 +3,11 @@ from __future__ import annotations
 
 from importlib.metadata import version
 
-from fastapi import APIRouter, Request
+from fastapi import APIRouter, HTTPException, Request
+from fastapi.responses import RedirectResponse
 
-from app.api.deps import SettingsDep
-from app.api.schemas import ServerInfo
+from app.api.deps import RunId, SessionDep, SettingsDep, stored_run
+from app.api.schemas import Message, ServerInfo
 
 router = APIRouter(tags=["info"])
 
@@ -17,3 +18,21 @@ def info(request: Request, settings: SettingsDep) -> ServerInfo:
     return ServerInfo(version=version("dbap"), viser=viewer is not None,
                       viser_port=viewer.port if viewer is not None else settings.viser_port,
                       max_concurrent_runs=settings.max_concurrent_runs)
+
+
+@router.get("/runs/{run_id}/view", response_class=RedirectResponse, status_code=307,
+            responses={307: {"description": "to the viser 3D view, showing this run"},
+                       404: {"model": Message, "description": "unknown run, or the 3D view is off"}})
+def view_run(run_id: RunId, request: Request, session: SessionDep) -> RedirectResponse:
+    """The web UI's "3D view" link: shows this run in viser's run picker, then redirects there.
+    A run that is not training (finished, queued) is not in the viewer; the page then shows the
+    run it was showing."""
+    stored_run(session, run_id)
+    viewer = request.app.state.viewer
+    if viewer is None:
+        raise HTTPException(404, "the 3D view is off on this server (started with --no-viser)")
+    try:
+        viewer.select(str(run_id))
+    except KeyError:
+        pass
+    return RedirectResponse(f"{request.url.scheme}://{request.url.hostname}:{viewer.port}/", status_code=307)

@@ -131,7 +131,7 @@ export function mountRun(root, { id }) {
   const viserLink = h("a", { class: "btn btn-ghost", target: "_blank", rel: "noopener", testid: "viser-link", hidden: true }, "3D view ↗");
   viserUrl().then((url) => {
     if (url) {
-      viserLink.href = url;
+      viserLink.href = `/api/runs/${id}/view`;  // selects this run in viser's picker, then redirects to it
       viserLink.hidden = false;
     }
   });
