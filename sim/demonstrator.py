@@ -49,7 +49,6 @@ class DemonstratorConfig:
     pregrasp: float = 0.11  # m, distance in front of the handle before the approach
     retreat: float = 0.18  # m, back-off distance after release
     max_toggle_steps: int = 200  # the practice episode limit T: a toggle must fit in it
-    rehome_prob: float = 0.5  # play: chance that reversing the element in hand first hands off to home and re-approaches
 
 
 @dataclass(frozen=True)
@@ -262,10 +261,6 @@ class ScriptedDemonstrator:
             pose = self.grasp_pose(element, theta + np.clip(gap, -lead, lead), depth)
             self._travel_x = float(np.sign(pose[0][0] - self.env.data.site_xpos[self.ee][0]))
             yield self._action(*pose, -1.0, self.cfg.max_speed * self.env.dt)
-
-    def hand_off(self) -> Iterator[np.ndarray]:
-        """Finish the held element's push, let go and go home (nothing if the hand is empty)."""
-        yield from self._hand_off()
 
     def _hand_off(self) -> Iterator[np.ndarray]:
         """Finish the held element's push to the value it is nearest (the previous toggle's target,

@@ -55,18 +55,8 @@ def generate_demos(
         astray = [i for i in repair_toggles(ts, env.state) if i in allowed]
         element = int(rng.choice(astray or allowed))
         target = current ^ (1 << element)
-        start, success = len(rec.actions), False
-        if (config.rehome_prob > 0 and demonstrator.holding == ts.elements[element]
-                and rng.random() < config.rehome_prob):
-            # A reversal of the element in hand: sometimes hand off to home and re-approach (instead
-            # of driving straight back), so closings are also demonstrated from home, where the
-            # evaluation starts them. The hand-off opens the segment but is not counted against T.
-            for action in demonstrator.hand_off():
-                state = env.state
-                env.step(action)
-                rec.step(state, action, env.state, target, current)
-        budget_start = len(rec.actions)
         stream = demonstrator.toggle(element, ts.bit(target, element))  # the last one is abandoned here
+        start, success = len(rec.actions), False
         for action in stream:  # lazy: the demonstrator reads the live simulator state
             state = env.state
             env.step(action)
@@ -74,7 +64,7 @@ def generate_demos(
             if ts.reached(env.state, target):
                 success = True
                 break
-            if len(rec.actions) - budget_start >= config.max_toggle_steps:
+            if len(rec.actions) - start >= config.max_toggle_steps:
                 break  # give up on this toggle; the next one starts by letting go
         rec.segment(start, current, target, success)
         current = target if success else ts.discretize(env.state)
