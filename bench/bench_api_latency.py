@@ -20,7 +20,7 @@ from pathlib import Path
 import httpx
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from served import ROOT, served, wait_until  # noqa: E402
+from served import add_run_flags, served, wait_until  # noqa: E402
 
 
 def latencies_ms(http: httpx.Client, url: str, n: int, gap_s: float) -> list[float]:
@@ -44,9 +44,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--requests", type=int, default=300, help="requests per phase")
     parser.add_argument("--gap-ms", type=float, default=20.0, help="pause between requests")
-    parser.add_argument("--preset", default="quick", choices=["smoke", "quick", "paper"])
-    parser.add_argument("--elements", default="slider,cabinet")
-    parser.add_argument("--cache-dir", type=Path, default=ROOT / "var" / "cache", help="demo cache (shared with make run)")
+    add_run_flags(parser)
     args = parser.parse_args()
 
     with served(args.cache_dir) as server, httpx.Client(base_url=server.url, timeout=30,

@@ -26,7 +26,7 @@ from pathlib import Path
 import httpx
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from served import ROOT, served, wait_until  # noqa: E402
+from served import add_run_flags, served, wait_until  # noqa: E402
 
 READS = ("/api/runs?limit=20", "/api/runs/{id}", "/api/runs/{id}/episodes?limit=50", "/api/runs/{id}/density",
          "/api/runs/{id}/graph", "/api/resets?status=pending")
@@ -105,9 +105,7 @@ def main() -> None:
     parser.add_argument("--clients", type=int, default=50, help="concurrent clients in all")
     parser.add_argument("--sse", type=int, default=10, help="of them, live event-stream listeners")
     parser.add_argument("--think-ms", type=float, default=250.0, help="each reader's pause between requests")
-    parser.add_argument("--preset", default="quick", choices=["smoke", "quick", "paper"])
-    parser.add_argument("--elements", default="slider,cabinet")
-    parser.add_argument("--cache-dir", type=Path, default=ROOT / "var" / "cache", help="demo cache (shared with make run)")
+    add_run_flags(parser)
     args = parser.parse_args()
     if not 0 <= args.sse <= args.clients:
         parser.error("--sse must be between 0 and --clients")

@@ -3,6 +3,7 @@ file, and an operator token made with `dbap token create` (issue 7), so benches 
 operator's server does, auth included."""
 from __future__ import annotations
 
+import argparse
 import os
 import socket
 import subprocess
@@ -25,6 +26,13 @@ class Served:
     url: str
     headers: dict[str, str]  # the operator's Authorization header
     db_url: str
+
+
+def add_run_flags(parser: argparse.ArgumentParser) -> None:
+    """The flags every server bench shares: what the measured run trains, and the demo cache."""
+    parser.add_argument("--preset", default="quick", choices=["smoke", "quick", "paper"])
+    parser.add_argument("--elements", default="slider,cabinet")
+    parser.add_argument("--cache-dir", type=Path, default=ROOT / "var" / "cache", help="demo cache (shared with make run)")
 
 
 def free_port() -> int:
