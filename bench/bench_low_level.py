@@ -8,7 +8,8 @@ single-toggle edge check (core.evaluation.evaluate_edges) over training.
 For every demonstrated edge i → j of the task graph, --trials times: the sim is reset to goal state i
 (arm at home, its reset noise differs per try), goal j is commanded once, and the deterministic policy runs for at most T = 200 steps (stopping when
 j is reached). Printed every steps/evals updates: updates, wall seconds, losses, edges reached (mean over tries) /
-total, and per edge the number of tries that reached it.
+total, the long-horizon success rate and path length (core.evaluation.evaluate_long_horizon, --trials
+times over the 2^k inverted-goal tasks on the demos' task graph), and per edge the number of tries that reached it.
 Sizes, learning rates and β come from the preset (core.presets); --batch and --steps override it.
 """
 from __future__ import annotations
@@ -16,14 +17,13 @@ from __future__ import annotations
 import argparse
 import json
 import time
-from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 import torch
 
 from core.agents import AWAC, BC
-from core.evaluation import evaluate_edges
+from core.evaluation import evaluate_edges, evaluate_long_horizon, summarize
 from core.graph import TaskGraph
 from core.presets import PRESETS
 from core.relabel import relabel_demonstrations
@@ -77,13 +77,16 @@ def main() -> None:
             policy = lambda x: agent.act(x, deterministic=True)  # noqa: E731
             tries = [evaluate_edges(env, policy, edges, preset.max_episode_steps) for _ in range(args.trials)]
             res = {e: sum(t[e] for t in tries) for e in edges}
+            success, path_length = summarize([task for _ in range(args.trials) for task in evaluate_long_horizon(
+                env, policy, graph, preset.max_episode_steps, preset.max_high_level_steps)])
             row = {"agent": args.agent, "normalize": not args.no_normalize, "batch": batch, "updates": i,
                    "wall_s": round(time.monotonic() - t0), "losses": {k: round(v, 3) for k, v in losses.items()},
                    "edges_ok": round(sum(res.values()) / args.trials, 2), "edges": len(res), "trials": args.trials,
+                   "long_horizon_success": round(success, 3), "path_length": round(path_length, 2),
                    "per_edge": {f"{a}->{b}": n for (a, b), n in res.items()}}
             print(json.dumps(row) if args.json else
                   f"{args.agent} updates {i:6d} {row['wall_s']:5d}s edges {row['edges_ok']}/{row['edges']} "
-                  f"{row['per_edge']} {row['losses']}", flush=True)
+                  f"long-horizon {success:.2f} / {path_length:.2f} {row['per_edge']} {row['losses']}", flush=True)
 
 
 if __name__ == "__main__":

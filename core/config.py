@@ -12,9 +12,12 @@ SelectorName = Literal["graph_search", "random", "bc", "reset_controller"]
 
 
 class RunConfig(BaseModel):
-    """A practice run as the operator asks for it (issue 4's JSON shape, plus the paper's switches)."""
+    """A practice run as the operator asks for it (issue 4's JSON shape, plus the paper's switches).
 
-    model_config = ConfigDict(extra="forbid")
+    Strict: `true` is not an episode count and `"10"` is not a number — a client that sends them has a
+    bug the server should name (422), not guess around."""
+
+    model_config = ConfigDict(extra="forbid", strict=True)
 
     elements: list[str] = Field(default_factory=lambda: ["slider", "cabinet"], min_length=1, max_length=5,
                                 description="articulated elements; goal id bit i = elements[i]")

@@ -39,7 +39,10 @@ def test_run_configs_out_of_bounds_are_refused_by_field(client):
         body = _refused(client.post("/api/runs", json={**SMOKE_RUN, **change}), 422, field, message)
         assert body["errors"][0]["loc"] == ["body", field] and body["errors"][0]["msg"]
     wrong_type = _refused(client.post("/api/runs", json={**SMOKE_RUN, "episodes": "many"}), 422, "episodes")
-    assert wrong_type["errors"][0]["type"] == "int_parsing"
+    assert wrong_type["errors"][0]["type"] == "int_type"
+    # strict: neither a boolean nor a numeric string is a count, though lax pydantic would take both
+    for field, value in (("checkpoint_every", True), ("episodes", "10"), ("auto_reset", 1), ("seed", 0.0)):
+        _refused(client.post("/api/runs", json={**SMOKE_RUN, field: value}), 422, field)
     _refused(client.post("/api/runs", json={**SMOKE_RUN, "episodes": 3.5}), 422, "episodes")
     _refused(client.post("/api/runs", json={**SMOKE_RUN, "sudo": True}), 422, "sudo", "Extra inputs")
     _refused(client.post("/api/runs", json=[SMOKE_RUN]), 422)
@@ -55,8 +58,10 @@ def test_pagination_ids_and_headers_are_bounded(client):
                          ({"offset": 2**40}, "offset"), ({"limit": "ten"}, "limit"), ({"status": "x" * 100}, "status")):
         _refused(client.get("/api/runs", params=params), 422, word)
         assert client.get("/api/resets", params=params).status_code == 422
-    for path in ("/api/runs/0", "/api/runs/-3", f"/api/runs/{2**70}", "/api/runs/abc", "/api/runs/1.5/graph"):
+    for path in ("/api/runs/0", "/api/runs/-3", f"/api/runs/{2**70}", "/api/runs/abc", "/api/runs/1.5/graph",
+                 "/api/runs/%0B6/evaluations", "/api/runs/%206", "/api/runs/+6", "/api/runs/6_0"):
         _refused(client.get(path), 422, "run_id")
+    _refused(client.get("/api/runs", params={"limit": " 5"}), 422, "limit", "decimal digits")
     _refused(client.get("/api/runs/1/episodes", params={"limit": 5000}), 422, "limit")
     _refused(client.get("/api/resets", params={"run_id": 0}), 422, "run_id")
     _refused(client.post(f"/api/runs/1/resets/{2**70}/ack"), 422, "reset_id")
@@ -75,6 +80,7 @@ def test_goal_ids_must_name_the_runs_goal_states(client):
         _refused(client.post(f"/api/runs/{run_id}/plan", json={"start": -1, "goal": 0}), 422, "start")
         _refused(client.post(f"/api/runs/{run_id}/plan", json={"start": 0, "goal": 1, "via": 3}), 422, "via")
         _refused(client.post(f"/api/runs/{run_id}/plan", json={"start": "zero", "goal": 1}), 422, "start")
+        _refused(client.post(f"/api/runs/{run_id}/plan", json={"start": False, "goal": 1}), 422, "start")
         _refused(client.post(f"/api/runs/{run_id}/plan", json={}), 422, "start", "goal")
     finally:
         client.post(f"/api/runs/{run_id}/stop")

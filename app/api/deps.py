@@ -7,7 +7,8 @@ from __future__ import annotations
 from collections.abc import Iterator
 from typing import Annotated
 
-from fastapi import Depends, Path, Request
+from fastapi import Depends, Path, Query, Request
+from pydantic import BeforeValidator
 from sqlalchemy.orm import Session
 
 from app.auth import require_operator
@@ -56,4 +57,20 @@ QueriesDep = Annotated[LongHorizonQueries, Depends(get_queries)]
 BusDep = Annotated[EventBus, Depends(get_bus)]
 SettingsDep = Annotated[Settings, Depends(get_settings)]
 OperatorDep = Annotated[str, Depends(require_operator)]
-RunId = Annotated[int, Path(ge=1, le=ID_MAX, description="run id")]
+
+
+def _decimal(value: object) -> object:
+    """Ids and counts in a URL are plain ASCII digits. FastAPI's lax int parsing would also take " 6",
+    "\\x0b6", "+6" or "6_0" as 6 — requests the OpenAPI schema calls invalid, so they get a 422 here."""
+    if isinstance(value, str) and not (value.isascii() and value.isdigit()):
+        raise ValueError("must be a non-negative integer written in decimal digits")
+    return value
+
+
+Digits = BeforeValidator(_decimal)
+RunId = Annotated[int, Path(ge=1, le=ID_MAX, description="run id"), Digits]
+ResetId = Annotated[int, Path(ge=1, le=ID_MAX, description="reset id"), Digits]
+JobId = Annotated[int, Path(ge=1, le=ID_MAX, description="long-horizon query id"), Digits]
+RunFilter = Annotated[int | None, Query(ge=1, le=ID_MAX, description="only this run's"), Digits]
+Offset = Annotated[int, Query(ge=0, le=2**31), Digits]
+Limit = Annotated[int, Query(ge=1, le=1000), Digits]

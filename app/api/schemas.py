@@ -131,7 +131,7 @@ class EvaluationPublic(Public):
 class GoalQuery(BaseModel):
     """A start and a goal state of the run (ids 0 .. 2**len(elements) - 1; checked per run)."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", strict=True)
 
     start: int = Field(ge=0, le=31)
     goal: int = Field(ge=0, le=31)

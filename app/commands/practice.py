@@ -12,7 +12,7 @@ from tqdm import tqdm
 from app.assembly import build_loop, config_errors
 from core.checkpoint import CheckpointError, latest_checkpoint
 from core.config import RunConfig
-from core.events import Checkpointed, EpisodeEnded, Evaluated, Finished, Pretrained, ResetDone
+from core.events import EpisodeEnded, Evaluated, Finished, Pretrained
 from core.practice import ImmediateResetGate
 
 ElementsOpt = Annotated[str, typer.Option(help="comma-separated elements, e.g. slider,cabinet")]

@@ -4,10 +4,10 @@ from __future__ import annotations
 from collections.abc import AsyncIterator
 from typing import Annotated
 
-from fastapi import APIRouter, Header, Query
+from fastapi import APIRouter, Header
 from fastapi.sse import EventSourceResponse, ServerSentEvent
 
-from app.api.deps import ID_MAX, BusDep
+from app.api.deps import BusDep, Digits, RunFilter
 
 router = APIRouter(tags=["events"])
 
@@ -15,8 +15,8 @@ RETRY_MS = 3000  # how soon a browser reconnects after the stream drops
 
 
 @router.get("/events", response_class=EventSourceResponse)
-async def events(bus: BusDep, run_id: Annotated[int | None, Query(ge=1, le=ID_MAX)] = None,
-                 last_event_id: Annotated[int | None, Header(ge=0, le=2**62)] = None) -> AsyncIterator[ServerSentEvent]:
+async def events(bus: BusDep, run_id: RunFilter = None,
+                 last_event_id: Annotated[int | None, Header(ge=0, le=2**62), Digits] = None) -> AsyncIterator[ServerSentEvent]:
     """Events named episode_ended, reset_due, reset_acknowledged, evaluation, run_status, progress,
     pretrained, checkpoint, long_horizon, run_deleted; `data` is JSON with a `run_id`. `?run_id=`
     keeps one run's; a reconnecting EventSource's Last-Event-ID replays what it missed (recent ones)."""

@@ -2,13 +2,11 @@
 path now, and a long-horizon query executed in simulation with the run's current policy."""
 from __future__ import annotations
 
-from typing import Annotated
-
 import numpy as np
-from fastapi import APIRouter, HTTPException, Path, status
+from fastapi import APIRouter, HTTPException, status
 from sqlalchemy.orm import Session
 
-from app.api.deps import ID_MAX, OperatorDep, QueriesDep, RunId, SessionDep, stored_run
+from app.api.deps import JobId, OperatorDep, QueriesDep, RunId, SessionDep, stored_run
 from app.api.schemas import GoalQuery, LongHorizonJobPublic, Message, PlanPublic
 from core.config import RunConfig
 from core.graph import TaskGraph, Unreachable
@@ -62,7 +60,7 @@ def start_long_horizon(run_id: RunId, query: GoalQuery, session: SessionDep, que
 
 
 @router.get("/{run_id}/long-horizon/{job_id}", response_model=LongHorizonJobPublic)
-def get_long_horizon(run_id: RunId, job_id: Annotated[int, Path(ge=1, le=ID_MAX)],
+def get_long_horizon(run_id: RunId, job_id: JobId,
                      queries: QueriesDep) -> LongHorizonJobPublic:
     job = queries.get(run_id, job_id)
     if job is None:

@@ -1,11 +1,9 @@
 """Human resets: the list the pending-reset banner polls, and the operator's "Reset done"."""
 from __future__ import annotations
 
-from typing import Annotated
+from fastapi import APIRouter, HTTPException
 
-from fastapi import APIRouter, HTTPException, Path, Query
-
-from app.api.deps import ID_MAX, OperatorDep, RunId, RunnerDep, SessionDep
+from app.api.deps import Limit, Offset, OperatorDep, ResetId, RunFilter, RunId, RunnerDep, SessionDep
 from app.api.schemas import Message, Page, ResetPublic, ResetStatus
 from storage import resets
 from storage.resets import AckResult
@@ -15,16 +13,14 @@ router = APIRouter(tags=["resets"], responses={404: {"model": Message}})
 
 @router.get("/resets", response_model=Page[ResetPublic])
 def list_resets(session: SessionDep, status: ResetStatus | None = None,
-                run_id: Annotated[int | None, Query(ge=1, le=ID_MAX)] = None,
-                offset: Annotated[int, Query(ge=0, le=2**31)] = 0,
-                limit: Annotated[int, Query(ge=1, le=1000)] = 100) -> Page[ResetPublic]:
+                run_id: RunFilter = None, offset: Offset = 0, limit: Limit = 100) -> Page[ResetPublic]:
     """Resets, newest first; `?status=pending` is what the operator still has to do."""
     rows, total = resets.list_resets(session, offset=offset, limit=limit, status=status, run_id=run_id)
     return Page(items=[ResetPublic.model_validate(r) for r in rows], total=total)
 
 
 @router.post("/runs/{run_id}/resets/{reset_id}/ack", response_model=ResetPublic, responses={409: {"model": Message}})
-def acknowledge_reset(run_id: RunId, reset_id: Annotated[int, Path(ge=1, le=ID_MAX)], runner: RunnerDep,
+def acknowledge_reset(run_id: RunId, reset_id: ResetId, runner: RunnerDep,
                       session: SessionDep, operator: OperatorDep) -> ResetPublic:
     """The operator has reset the scene (in simulation the run now performs env.reset()) and the
     run goes on. Acknowledging twice, or a reset that is not pending, is a 409."""

@@ -3,11 +3,10 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
-from typing import Annotated
 
-from fastapi import APIRouter, HTTPException, Query, Response, status
+from fastapi import APIRouter, HTTPException, Response, status
 
-from app.api.deps import OperatorDep, RunId, RunnerDep, SessionDep, stored_run
+from app.api.deps import Limit, Offset, OperatorDep, RunId, RunnerDep, SessionDep, stored_run
 from app.api.schemas import (DensityPublic, EpisodePublic, EvaluationPublic, GraphEdgePublic, GraphNode, GraphPublic,
                              Message, Page, RunPublic, RunStatus)
 from app.jobs import run_public
@@ -16,10 +15,6 @@ from storage import records
 from storage import runs as run_store
 
 router = APIRouter(prefix="/runs", tags=["runs"], responses={404: {"model": Message}})
-
-Offset = Annotated[int, Query(ge=0, le=2**31)]
-Limit = Annotated[int, Query(ge=1, le=1000)]
-
 
 @router.post("", status_code=status.HTTP_201_CREATED, response_model=RunPublic,
              responses={422: {"description": "invalid run configuration"}})
