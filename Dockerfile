@@ -25,6 +25,7 @@ COPY sim sim
 COPY core core
 COPY storage storage
 COPY app app
+COPY web web
 
 # var/ holds dbap.sqlite, run work dirs (checkpoints) and the demo cache: the defaults of app/config.py.
 RUN mkdir -p var

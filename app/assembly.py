@@ -33,6 +33,15 @@ def config_errors(error: ValidationError) -> str:
     return "; ".join(f"{'.'.join(str(p) for p in e['loc']) or 'config'}: {e['msg']}" for e in error.errors())
 
 
+def demo_source(config: RunConfig, preset: Preset) -> str:
+    """Which demonstrations a run learns from: the user's dataset path, or the name of the scripted
+    play's cache file (elements, seed, size and demonstrator version), so results made from other
+    demonstrations are never taken for this run's."""
+    if config.dataset:
+        return config.dataset
+    return f"demos-{'-'.join(config.elements)}-seed{config.seed}-n{preset.demo_toggles}-v{DEMONSTRATOR_VERSION}.npz"
+
+
 def demonstrations(config: RunConfig, preset: Preset, cache_dir: Path | None = None,
                    on_progress: Progress | None = None) -> Demonstrations:
     """The run's demos: the user's file when `dataset` is set, else the scripted demonstrator's
@@ -43,8 +52,7 @@ def demonstrations(config: RunConfig, preset: Preset, cache_dir: Path | None = N
             raise ValueError(f"dataset {config.dataset} holds elements {list(demos.elements)}, "
                              f"not the run's {config.elements}")
         return demos
-    name = f"demos-{'-'.join(config.elements)}-seed{config.seed}-n{preset.demo_toggles}-v{DEMONSTRATOR_VERSION}.npz"
-    cache = (cache_dir or DEFAULT_CACHE) / name
+    cache = (cache_dir or DEFAULT_CACHE) / demo_source(config, preset)
     if cache.exists():
         return Demonstrations.load(cache)
     done = 0

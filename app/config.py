@@ -6,7 +6,7 @@ from pathlib import Path
 from pydantic import Field
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
-WEB_DIR = Path(__file__).with_name("web")
+WEB_DIR = Path(__file__).resolve().parents[1] / "web"  # the browser UI, top-level web/ (the layout card); served from the checkout
 
 
 class Settings(BaseSettings):

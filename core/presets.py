@@ -40,11 +40,12 @@ class Preset:
 
 
 PAPER = Preset("paper")
-# quick: pretraining steps from bench/bench_low_level.py (docs/learning.md): offline AWAC at batch 256
-# reached 2.5/6 demonstrated edges after 4000 updates and 4/6 after 6000 (2.5/6 at 8000, noisy);
-# BC peaked at 2000-4000.
-QUICK = replace(PAPER, name="quick", awac=AWACConfig(critic_hidden=(256, 256)), bc=BCConfig(), demo_toggles=300,
-                pretrain_steps=8_000, bc_steps=4_000, batch_size=256, updates_per_step=0.5, eval_every=50,
+# quick (docs/learning.md, bench/bench_low_level.py): the appendix's 30,000 pretraining updates at a
+# quarter of its batch and half its critic width, on 1,500 play toggles — with 300 toggles and 8,000
+# updates the policy reached 2.5/6 single toggles from home and no long-horizon task; on 1,500 toggles
+# it reached 4.5–5/6 and 0.38 long-horizon success after 30,000 updates (0.0 at 10,000).
+QUICK = replace(PAPER, name="quick", awac=AWACConfig(critic_hidden=(256, 256)), bc=BCConfig(), demo_toggles=1_500,
+                pretrain_steps=30_000, bc_steps=30_000, batch_size=256, updates_per_step=0.5, eval_every=50,
                 checkpoint_every=50)
 SMOKE = replace(PAPER, name="smoke", awac=AWACConfig(actor_hidden=(32, 32), critic_hidden=(32, 32)),
                 bc=BCConfig(hidden=(32, 32)), demo_toggles=8, pretrain_steps=50, bc_steps=50, batch_size=64,

@@ -49,6 +49,7 @@ class DemonstratorConfig:
     pregrasp: float = 0.11  # m, distance in front of the handle before the approach
     retreat: float = 0.18  # m, back-off distance after release
     max_toggle_steps: int = 200  # the practice episode limit T: a toggle must fit in it
+    rehome_prob: float = 0.5  # play: chance that reversing the element in hand first hands off to home and re-approaches
 
 
 @dataclass(frozen=True)
@@ -72,8 +73,11 @@ class Grasp:
 # (almost straight into the cabinet) is made by the hand, not by pad friction.
 # Backing off the cabinet also sweeps the way the bar last moved, so a fingertip still touching it
 # pushes the door further (against its stop) instead of pulling it back.
+# The slider is opened 4 cm past its open value (0.37 of a 0.44 range; still within ε): letting go
+# drags it back ≈ 4 cm and the swinging cabinet door knocks it ≈ 4 cm more, which left it short of
+# "open" in 7 % of the cabinet toggles that followed (v2: 1→3 and 3→1 at 92.7 %, 1500 toggles).
 GRASPS: dict[str, Grasp] = {
-    "slider": Grasp(rate=0.25),
+    "slider": Grasp(rate=0.25, overshoot=0.04),
     "cabinet": Grasp(rate=0.9, depth=-0.008, sweep=0.06),
     "knob": Grasp(rate=0.8, turn=True, overshoot=0.06),
 }
@@ -211,8 +215,10 @@ class ScriptedDemonstrator:
         pos = pos + np.array([GRASPS[spec.name].sweep * self._travel_x, 0.0, 0.0])
         yield from self._move(lambda: (pos, rot), 1.0, 0.03, 25, max_step=0.3 * self.env.dt)
         # Home between toggles: every approach then starts where a human reset (and the evaluation)
-        # puts the arm, and a transit never crosses to another IK branch.
-        yield from self.joint_move(HOME_ARM[:7], tol=0.1)
+        # puts the arm, and a transit never crosses to another IK branch. The slider's posture is
+        # ≈ 3 rad from home in joint 3, so the move gets up to 120 ticks: with 45 it stopped 0.5–0.7 rad
+        # short and the next approach started from a posture the evaluation never shows.
+        yield from self.joint_move(HOME_ARM[:7], tol=0.1, max_ticks=120)
 
     def solve_ik(self, pos: np.ndarray, rot: np.ndarray, iters: int = 150) -> np.ndarray:
         """Arm joint positions reaching the pose, by DLS iterations from the home posture on the
@@ -261,6 +267,10 @@ class ScriptedDemonstrator:
             pose = self.grasp_pose(element, theta + np.clip(gap, -lead, lead), depth)
             self._travel_x = float(np.sign(pose[0][0] - self.env.data.site_xpos[self.ee][0]))
             yield self._action(*pose, -1.0, self.cfg.max_speed * self.env.dt)
+
+    def hand_off(self) -> Iterator[np.ndarray]:
+        """Finish the held element's push, let go and go home (nothing if the hand is empty)."""
+        yield from self._hand_off()
 
     def _hand_off(self) -> Iterator[np.ndarray]:
         """Finish the held element's push to the value it is nearest (the previous toggle's target,

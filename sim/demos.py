@@ -9,7 +9,7 @@ demonstrator's hand-off (letting go, backing off) after a changepoint opens the 
 """
 from __future__ import annotations
 
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from pathlib import Path
 
 import mujoco
@@ -25,7 +25,10 @@ from sim.task_space import KitchenTaskSpace
 # Bumped whenever the scripted demonstrator's behaviour changes, so cached play is regenerated.
 # 2: observation-only (Markov) actions, no integrator, home between toggles, action noise 0.05
 #    (0.15 in joint-space transits).
-DEMONSTRATOR_VERSION = 2
+# 3: the slider is opened 4 cm past its open value (it was knocked short of open by the cabinet door);
+#    half the reversals of the element in hand go through the home posture (closings from home);
+#    the hand-off really reaches home (it stopped up to 0.7 rad short after the slider).
+DEMONSTRATOR_VERSION = 3
 
 
 def generate_demos(
@@ -55,8 +58,18 @@ def generate_demos(
         astray = [i for i in repair_toggles(ts, env.state) if i in allowed]
         element = int(rng.choice(astray or allowed))
         target = current ^ (1 << element)
-        stream = demonstrator.toggle(element, ts.bit(target, element))  # the last one is abandoned here
         start, success = len(rec.actions), False
+        if (config.rehome_prob > 0 and demonstrator.holding == ts.elements[element]
+                and rng.random() < config.rehome_prob):
+            # A reversal of the element in hand: sometimes hand off to home and re-approach (instead
+            # of driving straight back), so closings are also demonstrated from home, where the
+            # evaluation starts them. The hand-off opens the segment but is not counted against T.
+            for action in demonstrator.hand_off():
+                state = env.state
+                env.step(action)
+                rec.step(state, action, env.state, target, current)
+        budget_start = len(rec.actions)
+        stream = demonstrator.toggle(element, ts.bit(target, element))  # the last one is abandoned here
         for action in stream:  # lazy: the demonstrator reads the live simulator state
             state = env.state
             env.step(action)
@@ -64,7 +77,7 @@ def generate_demos(
             if ts.reached(env.state, target):
                 success = True
                 break
-            if len(rec.actions) - start >= config.max_toggle_steps:
+            if len(rec.actions) - budget_start >= config.max_toggle_steps:
                 break  # give up on this toggle; the next one starts by letting go
         rec.segment(start, current, target, success)
         current = target if success else ts.discretize(env.state)

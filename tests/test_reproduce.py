@@ -160,6 +160,13 @@ def test_practice_suite_smoke_runs_through_the_loop_and_storage(tmp_path, ctx, s
     again = run_suite(suite, seeds=[0], preset="smoke", out=tmp_path, ctx=ctx, methods=methods, progress=False)
     assert not again.ran and again.json_path.read_text() == outcome.json_path.read_text()
     assert len(stored_runs(ctx)) == before + len(outcome.ran)
+    # ... but a finished run learned from other demonstrations (an older demonstrator) is not reused
+    from app.reproduce.recording import finished_run_id
+    from storage.db import make_engine, make_session_factory
+    run = stored_runs(ctx)[-1]
+    with make_session_factory(make_engine(ctx.db_url))() as s:
+        assert finished_run_id(s, run.config, run.summary["demos"]) == run.id
+        assert run.summary["demos"].endswith(".npz") and finished_run_id(s, run.config, "demos-v0.npz") is None
 
 
 def test_relay_low_level_is_trained_on_fully_relabelled_goals(tmp_path, ctx):

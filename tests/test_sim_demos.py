@@ -106,3 +106,20 @@ def test_loader_state_layout_matches_env(tmp_path):
     mask = np.ones(32, bool)
     mask[9:18] = False  # velocities: finite differences vs simulator
     assert np.allclose(d.observations[0][mask], env.state[mask], atol=3e-3)
+
+
+@pytest.mark.parametrize("rehome_prob", [0.0, 1.0])
+def test_reversals_start_from_home_only_when_play_rehomes(rehome_prob):
+    """With one element every toggle after the first reverses the element in hand. The re-home rule
+    (DemonstratorConfig.rehome_prob) decides whether those closings/openings are demonstrated from
+    the home posture, where the long-horizon evaluation starts them, or straight from the handle."""
+    from sim.demonstrator import DemonstratorConfig
+    from sim.demos import generate_demos
+    from sim.scene import HOME_ARM
+
+    demos = generate_demos("slider", 4, seed=0, config=DemonstratorConfig(rehome_prob=rehome_prob))
+    assert demos.seg_success.all()
+    for start, end in zip(demos.seg_start[1:], demos.seg_end[1:]):
+        arm = demos.observations[start:end, :7]
+        near_home = np.abs(arm - HOME_ARM[:7]).max(axis=1) < 0.1
+        assert near_home.any() == (rehome_prob == 1.0)

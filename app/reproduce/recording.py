@@ -77,19 +77,25 @@ def record_event(sessions: sessionmaker[Session], run_id: int, loop: Any, event:
             run_store.update_run(s, run_id, summary=data["summary"])
 
 
-def end_run(sessions: sessionmaker[Session], run_id: int, error: str | None = None) -> None:
+def end_run(sessions: sessionmaker[Session], run_id: int, error: str | None = None, demos: str | None = None) -> None:
     """Finished (or failed). A server started meanwhile on the same database marks every running run
     `interrupted` (it owns no worker for them); a suite's run was never the server's, so it ends
-    as it really ended."""
+    as it really ended. `demos` (app.assembly.demo_source) goes into the summary: what a later
+    suite checks before it reuses the run."""
     with sessions.begin() as s:
+        run = run_store.get_run(s, run_id)
+        if demos is not None and run.summary is not None:
+            run_store.update_run(s, run_id, summary={**run.summary, "demos": demos})
         run_store.transition(s, run_id, "failed" if error else "finished", (*ACTIVE_STATUSES, "interrupted"),
                              finished_at=utcnow(), error=error)
 
 
-def finished_run_id(session: Session, config: dict[str, Any]) -> int | None:
-    """The oldest finished run with exactly this config (a unit done before), or None."""
+def finished_run_id(session: Session, config: dict[str, Any], demos: str) -> int | None:
+    """The oldest finished run with exactly this config, learned from the same demonstrations (a unit
+    done before), or None. The config alone is not enough: a run made before the scripted
+    demonstrator changed has the same config and other demos."""
     finished, _ = run_store.list_runs(session, offset=0, limit=ALL, status="finished")
-    matches = [r.id for r in finished if r.config == config and r.summary]
+    matches = [r.id for r in finished if r.config == config and r.summary and r.summary.get("demos") == demos]
     return min(matches) if matches else None
 
 

@@ -113,13 +113,17 @@ def _finished(unit: Unit, unit_dir: Path, ctx: UnitContext) -> dict[str, Any] | 
         return None
     if unit.kind != "practice":
         return None
+    from app.assembly import demo_source
     from app.reproduce import recording
+    from core.presets import PRESETS
     from storage.db import make_engine, make_session_factory
 
+    config = unit_config(unit)
     engine = make_engine(ctx.db_url)
     try:
         with make_session_factory(engine)() as s:
-            run_id = recording.finished_run_id(s, unit_config(unit).model_dump(mode="json"))
+            run_id = recording.finished_run_id(s, config.model_dump(mode="json"),
+                                               demo_source(config, PRESETS[config.preset]))
             if run_id is None:
                 return None
             return _write_unit(unit_dir, unit, recording.run_result(s, run_id))

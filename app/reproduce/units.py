@@ -71,9 +71,10 @@ def prepare_demos(config: RunConfig, ctx: UnitContext) -> str:
 
 
 def _practice_unit(unit: Unit, ctx: UnitContext) -> dict[str, Any]:
-    from app.assembly import build_loop
+    from app.assembly import build_loop, demo_source
     from app.reproduce import recording
     from core.events import Pretrained
+    from core.presets import PRESETS
     from storage.db import make_engine, make_session_factory
 
     _one_torch_thread()
@@ -95,7 +96,7 @@ def _practice_unit(unit: Unit, ctx: UnitContext) -> dict[str, Any]:
     except BaseException as e:
         recording.end_run(sessions, run_id, error=f"{type(e).__name__}: {e}")
         raise
-    recording.end_run(sessions, run_id)
+    recording.end_run(sessions, run_id, demos=demo_source(config, PRESETS[config.preset]))
     with sessions() as s:
         result = recording.run_result(s, run_id)
     engine.dispose()
