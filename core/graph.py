@@ -64,10 +64,13 @@ class TaskGraph:
 
     @classmethod
     def from_demos(cls, demos: Any, n_goals: int | None = None, *, practice_edges: bool = False) -> "TaskGraph":
-        """The graph of a `sim.dataset.Demonstrations` (its `goal_sequence`); `n_goals` defaults to
-        2 ** len(demos.elements)."""
+        """The graph of a `sim.dataset.Demonstrations` (its `goal_sequences`: the changepoint labels,
+        cut at failed toggles); `n_goals` defaults to 2 ** len(demos.elements)."""
         n = 2 ** len(demos.elements) if n_goals is None else n_goals
-        return cls.from_goal_sequence(demos.goal_sequence, n, practice_edges=practice_edges)
+        graph = cls(n, practice_edges=practice_edges)
+        for seq in demos.goal_sequences:
+            graph.add_demo_sequence(seq)
+        return graph
 
     def add_demo_sequence(self, seq: Sequence[int]) -> None:
         """Add the transitions of one more demonstrated goal sequence."""

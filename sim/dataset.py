@@ -50,6 +50,22 @@ class Demonstrations:
         """The changepoint labels in order: the goal states the play visited."""
         return [int(s) for s in self.changepoint_state]
 
+    @property
+    def goal_sequences(self) -> list[list[int]]:
+        """The changepoint labels cut wherever a failed toggle lies between two of them. A failed
+        toggle leaves an element astray and the next one starts from there, so the labels on either
+        side (e.g. 0, then 3 after a half-opened slider) were never one demonstrated transition;
+        counting them as one put edges such as 0 → 3 into the task graph that no skill can follow
+        (measured: a practice run commanded 0 → 3 111 times, never reaching it)."""
+        failed_ends = np.sort(self.seg_end[~self.seg_success] - 1)
+        steps, labels = self.changepoint_step, self.goal_sequence
+        sequences = [labels[:1]]
+        for k in range(1, len(labels)):
+            if np.searchsorted(failed_ends, steps[k - 1], side="right") < np.searchsorted(failed_ends, steps[k]):
+                sequences.append([])
+            sequences[-1].append(labels[k])
+        return sequences
+
     def save(self, path: str | Path) -> Path:
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)

@@ -128,3 +128,21 @@ def test_storage_round_trip_and_bad_input():
         graph.counts_matrix("everything")
     with pytest.raises(ValueError, match="n_goals"):
         TaskGraph(0)
+
+
+def test_labels_either_side_of_a_failed_toggle_are_not_an_edge():
+    """Play 0 →(slider)→ 1, a failed toggle that leaves the scene astray, then a toggle that reaches 2,
+    then 2 → 0: the labels read 0, 1, 2, 0, but 1 → 2 (two elements at once) was never demonstrated."""
+    n, d = 4, 3
+    steps = np.arange(n, dtype=np.int64)
+    demos = Demonstrations(
+        observations=np.zeros((n, d), np.float32), actions=np.zeros((n, 9), np.float32),
+        rewards=np.zeros(n, np.float32), next_observations=np.zeros((n, d), np.float32),
+        states=np.array([1, 1, 2, 0]), segment=steps, seg_start=steps, seg_end=steps + 1,
+        seg_from=np.array([0, 1, 3, 2]), seg_target=np.array([1, 0, 2, 0]),
+        seg_success=np.array([True, False, True, True]), changepoint_step=np.array([-1, 0, 2, 3]),
+        changepoint_state=np.array([0, 1, 2, 0]), elements=("slider", "cabinet"))
+    assert demos.goal_sequence == [0, 1, 2, 0]
+    assert demos.goal_sequences == [[0, 1], [2, 0]]
+    graph = TaskGraph.from_demos(demos)
+    assert {(e["source"], e["target"]) for e in graph.edges() if e["demo_count"]} == {(0, 1), (2, 0)}

@@ -208,12 +208,14 @@ def test_demos_suite_counts_demonstrated_transitions(tmp_path, ctx):
         unit = json.loads((tmp_path / "demos" / "units" / f"smoke-demos_{k}el-seed0.json").read_text())
         counts = unit["curves"]["counts"]
         assert len(counts) == 2 ** k and all(len(row) == 2 ** k for row in counts)
-        # the heatmap counts consecutive changepoint labels of the very demos the practice runs use
+        # the heatmap counts consecutive changepoint labels (cut at failed toggles) of the very demos
+        # the practice runs use
         demos = demonstrations(RunConfig(elements=unit["curves"]["elements"], seed=0, preset="smoke"), PRESETS["smoke"],
                                ctx.demo_cache)
         expected = np.zeros((2 ** k, 2 ** k), int)
-        for a, b in zip(demos.goal_sequence, demos.goal_sequence[1:]):
-            expected[a, b] += 1
+        for seq in demos.goal_sequences:
+            for a, b in zip(seq, seq[1:]):
+                expected[a, b] += 1
         assert np.array_equal(counts, expected) and expected.sum() > 0
         assert 0 < document["methods"][f"demos_{k}el"]["final_entropy"]["mean"] <= k
     assert [p.name for p in outcome.plots] == ["demos_heatmap.png"]
