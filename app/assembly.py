@@ -8,6 +8,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from pathlib import Path
 
+import torch
 from pydantic import ValidationError
 
 from core.agents.awac import AWAC
@@ -85,6 +86,11 @@ def build_loop(config: RunConfig, work_dir: Path, reset_gate, cache_dir: Path | 
     obs_dim = task_space.dim + task_space.goal_dim
     act_dim = env.action_space.shape[0]
     imitation = config.low_level == "bc"
+    # The run's seed fixes the networks' initial weights and torch's sampling too (the stochastic
+    # policy while practising), so `--seed S` reproduces a CLI or suite run. Unseeded, seed 0's
+    # pretrained policy scored 0.75 in one run and 0.0 in the next. Runs sharing one server process
+    # share torch's generator, so there only the initial weights are reproducible.
+    torch.manual_seed(config.seed)
     agent = BC(obs_dim, act_dim, preset.bc) if imitation else AWAC(obs_dim, act_dim, preset.awac)
     replay = ReplayBuffer(obs_dim, act_dim, capacity=preset.replay_capacity)
     # AWAC keeps the demonstrations in its buffer; BC copies only what succeeded.

@@ -124,3 +124,18 @@ def test_dbap_practice_bad_flag_names_it(tmp_path):
     result = CliRunner().invoke(app, ["practice", "--elements", "toaster", "--out", str(tmp_path)])
     assert result.exit_code != 0
     assert "toaster" in result.output and "Traceback" not in result.output
+
+
+def test_the_same_seed_gives_the_same_run(finished_run, cache_dir, tmp_path):
+    """--seed S reproduces a run: the same initial weights, the same practice episodes (the stochastic
+    policy samples from torch's seeded generator), the same evaluations."""
+    import torch
+
+    config, _, _, events = finished_run
+    torch.manual_seed(12345)  # whatever the process did before must not matter
+    again = list(build_loop(config, tmp_path, ImmediateResetGate(), cache_dir=cache_dir).run())
+    episodes = lambda evs: [(e.commanded_goal, e.end_state, e.steps, round(e.ret, 4))  # noqa: E731
+                            for e in evs if isinstance(e, EpisodeEnded)]
+    assert episodes(again) == episodes(events) and len(episodes(events)) == config.episodes
+    other = list(build_loop(smoke_config(seed=1), tmp_path / "other", ImmediateResetGate(), cache_dir=cache_dir).run())
+    assert episodes(other) != episodes(events)
