@@ -74,7 +74,7 @@ class Grasp:
 # Backing off the cabinet also sweeps the way the bar last moved, so a fingertip still touching it
 # pushes the door further (against its stop) instead of pulling it back.
 # The slider is opened 4 cm past its open value (0.37 of a 0.44 range; still within ε): letting go
-# drags it back ≈ 4 cm and the swinging cabinet door knocks it ≈ 4 cm more, which left it short of
+# lets it slide back ≈ 3.5 cm and the swinging cabinet door knocks it ≈ 4 cm more, which left it short of
 # "open" in 7 % of the cabinet toggles that followed (v2: 1→3 and 3→1 at 92.7 %, 1500 toggles).
 GRASPS: dict[str, Grasp] = {
     "slider": Grasp(rate=0.25, overshoot=0.04),
@@ -269,12 +269,9 @@ class ScriptedDemonstrator:
             yield self._action(*pose, -1.0, self.cfg.max_speed * self.env.dt)
 
     def hand_off(self) -> Iterator[np.ndarray]:
-        """Finish the held element's push, let go and go home (nothing if the hand is empty)."""
-        yield from self._hand_off()
-
-    def _hand_off(self) -> Iterator[np.ndarray]:
         """Finish the held element's push to the value it is nearest (the previous toggle's target,
-        which it was within ε of when that toggle's segment ended), then let go."""
+        which it was within ε of when that toggle's segment ended), let go and go home (nothing if
+        the hand is empty)."""
         if self.holding is None:
             return
         i = self.env.task_space.elements.index(self.holding)
@@ -294,7 +291,7 @@ class ScriptedDemonstrator:
         cfg = self.cfg
         spec = self.env.task_space.element_specs[element]
         if self.holding != spec.name:
-            yield from self._hand_off()
+            yield from self.hand_off()
             th0 = float(self.env.data.qpos[spec.qpos])
             depth = GRASPS[spec.name].depth
             yield from self.joint_move(self.solve_ik(*self.grasp_pose(element, th0, cfg.pregrasp + 0.12)), tol=0.08)
