@@ -5,7 +5,10 @@ The CLI (`dbap practice`), the server's job runner and the reproduction suites a
 """
 from __future__ import annotations
 
+import hashlib
+import json
 from collections.abc import Callable
+from dataclasses import asdict
 from pathlib import Path
 
 import torch
@@ -27,6 +30,9 @@ from sim.env import make_env
 
 Progress = Callable[[str, int, int], None]
 DEFAULT_CACHE = Path("var/cache")
+# Part of every pretrained-policy cache key: bump it when the agents' training code changes, so no
+# run loads a policy that the current code would not have trained.
+PRETRAIN_CACHE_VERSION = 1
 
 
 def config_errors(error: ValidationError) -> str:
@@ -69,6 +75,28 @@ def demonstrations(config: RunConfig, preset: Preset, cache_dir: Path | None = N
     return demos
 
 
+def pretrained_cache(config: RunConfig, preset: Preset, cache_dir: Path | None = None) -> Path | None:
+    """Where the run's policy right after pretraining is cached (core.practice.PracticeLoop), named
+    by a hash of all the pretraining depends on: the agent's config, updates, batch, demonstrations
+    (a dataset also by size and mtime), goal encoding, relabelling and seed. Baselines that keep
+    DBAP's pretrained low level (random, BC task selection, reset controller, other reset
+    frequencies) thus load it instead of training for minutes. None without pretraining."""
+    settings = preset.practice_settings(config)
+    if not settings.pretrain_steps:
+        return None
+    imitation = config.low_level == "bc"
+    demos = demo_source(config, preset)
+    if config.dataset and Path(config.dataset).exists():
+        stat = Path(config.dataset).stat()
+        demos += f":{stat.st_size}:{stat.st_mtime_ns}"
+    key = {"version": PRETRAIN_CACHE_VERSION, "agent": asdict(preset.bc if imitation else preset.awac),
+           "low_level": config.low_level, "updates": settings.pretrain_steps, "batch": settings.batch_size,
+           "demos": demos, "elements": config.elements, "goal_encoding": config.goal_encoding,
+           "relabel_window": config.relabel_window, "seed": config.seed}
+    digest = hashlib.sha256(json.dumps(key, sort_keys=True).encode()).hexdigest()[:16]
+    return (cache_dir or DEFAULT_CACHE) / "pretrained" / f"{config.low_level}-seed{config.seed}-{digest}.pt"
+
+
 def build_loop(config: RunConfig, work_dir: Path, reset_gate, cache_dir: Path | None = None,
                on_progress: Progress | None = None, resume_from: Path | None = None) -> PracticeLoop:
     """Everything a run needs, wired: env, demos → task graph and relabelled replay, agent,
@@ -86,12 +114,13 @@ def build_loop(config: RunConfig, work_dir: Path, reset_gate, cache_dir: Path | 
     obs_dim = task_space.dim + task_space.goal_dim
     act_dim = env.action_space.shape[0]
     imitation = config.low_level == "bc"
-    # The run's seed fixes the networks' initial weights and torch's sampling too (the stochastic
-    # policy while practising), so `--seed S` reproduces a CLI or suite run. Unseeded, seed 0's
-    # pretrained policy scored 0.75 in one run and 0.0 in the next. Runs sharing one server process
-    # share torch's generator, so there only the initial weights are reproducible.
+    # The run's seed fixes the networks' initial weights, and the agent's own generator its sampled
+    # actions, so `--seed S` reproduces a run. Unseeded, seed 0's pretrained policy scored 0.75 in one
+    # run and 0.0 in the next. (Two server runs built at the same instant could still interleave their
+    # initial weights, which come from torch's process-wide generator.)
     torch.manual_seed(config.seed)
     agent = BC(obs_dim, act_dim, preset.bc) if imitation else AWAC(obs_dim, act_dim, preset.awac)
+    agent.reseed(config.seed)  # the agent's own stream for sampled actions (core.agents.common.Seeded)
     replay = ReplayBuffer(obs_dim, act_dim, capacity=preset.replay_capacity)
     # AWAC keeps the demonstrations in its buffer; BC copies only what succeeded.
     # relabel_window > 1: relay policy learning's full relabelling (every goal reached soon after).
@@ -105,7 +134,7 @@ def build_loop(config: RunConfig, work_dir: Path, reset_gate, cache_dir: Path | 
                         work_dir=Path(work_dir),
                         eval_env_factory=lambda: make_env(config.elements, goal_encoding=config.goal_encoding,
                                                           seed=config.seed + 1),
-                        on_progress=on_progress)
+                        on_progress=on_progress, pretrained_cache=pretrained_cache(config, preset, cache_dir))
     if resume_from is not None:
         loop.restore(resume_from)
     return loop

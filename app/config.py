@@ -18,7 +18,7 @@ class Settings(BaseSettings):
     host: str = Field("127.0.0.1", description="bind address; loopback by default (issue 7)")
     port: int = Field(8000, ge=1, le=65535)
     data_dir: Path = Field(Path("var"), description="run work dirs (checkpoints)")
-    cache_dir: Path = Field(Path("var/cache"), description="generated demonstrations, by elements and seed")
+    cache_dir: Path = Field(Path("var/cache"), description="generated demonstrations (by elements and seed) and pretrained policies (pretrained/)")
     viser: bool = Field(True, description="start the viser 3D view beside the API")
     viser_port: int = Field(8080, ge=1, le=65535)
     max_concurrent_runs: int = Field(1, ge=1, le=64, description="runs that train at once; the rest queue")

@@ -49,6 +49,23 @@ def save_checkpoint(root: Path, name: str, agent_state: dict, replay: "ReplayBuf
     return final
 
 
+def save_agent(path: Path, agent_state: dict) -> None:
+    """An agent state (with whatever the caller adds) on its own, for the pretrained-policy cache,
+    written atomically: a half-written file is never found in its place."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    torch.save(agent_state, tmp)
+    os.replace(tmp, path)
+
+
+def load_agent(path: Path) -> dict:
+    """An agent state written by `save_agent` (CheckpointError if it is unreadable)."""
+    try:
+        return torch.load(path, weights_only=False)
+    except Exception as e:  # a corrupt file can fail in many ways (zip, pickle)
+        raise CheckpointError(f"cannot read the pretrained policy {path}: {e}") from e
+
+
 def latest_checkpoint(root: Path) -> Path | None:
     pointer = root / "latest"
     if not pointer.exists():

@@ -17,6 +17,7 @@ class Pretrained(Event):
     updates: int
     losses: dict[str, float]
     wall_s: float
+    cached: bool = False  # the policy was loaded from the pretrained cache, not trained again
 
 
 @dataclass(frozen=True)

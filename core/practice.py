@@ -23,7 +23,7 @@ from typing import Any
 
 import numpy as np
 
-from core.checkpoint import read_checkpoint, save_checkpoint
+from core.checkpoint import CheckpointError, load_agent, read_checkpoint, save_agent, save_checkpoint
 from core.density import entropy_bits
 from core.evaluation import evaluate_long_horizon, rollout, run_task, summarize
 from core.events import (Checkpointed, EpisodeEnded, Evaluated, Event, Finished, Pretrained, ResetDone,
@@ -57,18 +57,25 @@ class PracticeSettings:
 
 class PracticeLoop:
     """One practice run: an env, a goal-conditioned agent with its replay buffer, a task graph, a
-    practice-goal selector, a test-time planner and a reset gate."""
+    practice-goal selector, a test-time planner and a reset gate.
+
+    `pretrained_cache`: a file for the agent right after pretraining. When it exists the offline
+    phase loads it instead of training again; otherwise the phase trains and writes it. The caller
+    names the file after everything the pretraining depends on (app.assembly.pretrained_cache), so
+    the baselines that share DBAP's pretrained low level, and reruns, pay for it once."""
 
     def __init__(self, env: PracticeEnv, agent: Any, replay: ReplayBuffer, graph: TaskGraph,
                  selector: GoalSelector, planner: Planner, reset_gate: ResetGate, settings: PracticeSettings,
                  work_dir: Path, eval_env_factory: Callable[[], PracticeEnv],
-                 on_progress: Callable[[str, int, int], None] | None = None) -> None:
+                 on_progress: Callable[[str, int, int], None] | None = None,
+                 pretrained_cache: Path | None = None) -> None:
         self.env, self.agent, self.replay, self.graph = env, agent, replay, graph
         self.selector, self.planner, self.reset_gate, self.settings = selector, planner, reset_gate, settings
         self.work_dir = Path(work_dir)
         self.task_space = env.task_space
         self._eval_env_factory = eval_env_factory
         self._on_progress = on_progress  # ("pretrain", done, total) while pretraining, for progress bars
+        self.pretrained_cache = pretrained_cache
         self._eval_env: PracticeEnv | None = None
         self._eval_lock = threading.Lock()
         self._agent_lock = threading.Lock()
@@ -91,7 +98,7 @@ class PracticeLoop:
     def run(self) -> Iterator[Event]:
         s = self.settings
         if not self.pretrained:
-            yield self._pretrain()
+            yield self.pretrain()
             if s.eval_every:  # the "after pretraining" point of the learning curve
                 yield self.evaluate()
         while self.episode < s.episodes and not self._stop.is_set():
@@ -116,17 +123,41 @@ class PracticeLoop:
         yield self.checkpoint()
         yield Finished(self.summary())
 
-    def _pretrain(self) -> Pretrained:
+    def pretrain(self) -> Pretrained:
+        """The offline phase (run() starts with it): AWAC or BC updates on the demonstrations, or the
+        cached result of the same pretraining."""
         t0 = time.monotonic()
         losses: dict[str, float] = {}
         total = self.settings.pretrain_steps
-        every = max(1, total // 100)
-        for i in range(1, total + 1):
-            losses = self._update()
-            if self._on_progress and (i % every == 0 or i == total):
-                self._on_progress("pretrain", i, total)
+        saved = self._cached_pretraining()
+        if saved is not None:
+            self.agent.load_state_dict(saved["agent"])
+            losses = saved["losses"]
+            self.updates += total
+        else:
+            every = max(1, total // 100)
+            for i in range(1, total + 1):
+                losses = self._update()
+                if self._on_progress and (i % every == 0 or i == total):
+                    self._on_progress("pretrain", i, total)
+            if self.pretrained_cache is not None:
+                save_agent(self.pretrained_cache, {"agent": self.agent.state_dict(), "losses": losses})
+        # Practice draws from streams of its own from here on, so it goes the same way whether the
+        # pretraining ran or came from the cache.
+        self.rng = np.random.default_rng([self.settings.seed, 1])
+        self.agent.reseed(self.settings.seed + 1)
         self.pretrained = True
-        return Pretrained(updates=self.settings.pretrain_steps, losses=losses, wall_s=time.monotonic() - t0)
+        return Pretrained(updates=total, losses=losses, wall_s=time.monotonic() - t0, cached=saved is not None)
+
+    def _cached_pretraining(self) -> dict | None:
+        """The cached pretrained agent, or None when there is none or it cannot be read (a cache is
+        disposable: an unreadable one is trained again and overwritten)."""
+        if self.pretrained_cache is None or not self.pretrained_cache.exists():
+            return None
+        try:
+            return load_agent(self.pretrained_cache)
+        except CheckpointError:
+            return None
 
     def _practice_episode(self, goal: int) -> EpisodeEnded:
         s = self.settings

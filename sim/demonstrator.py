@@ -83,6 +83,13 @@ GRASPS: dict[str, Grasp] = {
 }
 
 
+# Finger joint thresholds (m, m/s) of the observable grasp and release phases (see _fingers): each
+# finger travels 0–0.04 m and opens or closes at ≈ 0.1 m/s; closed on a handle it stops short of 0.
+FINGER_OPEN = 0.036
+FINGER_STILL = 0.01
+ARM_STILL = 0.2  # rad/s: an approaching arm moves its fastest joint at 0.7–1.0, a blocked one at 0.03–0.3
+
+
 def repair_toggles(task_space: KitchenTaskSpace, state: np.ndarray) -> list[int]:
     """Elements left between their goal values (by a failed toggle): play toggles one of these next,
     as a person would tidy up, since no goal state can be reached while one is astray."""
@@ -185,18 +192,34 @@ class ScriptedDemonstrator:
         a += (self.cfg.action_noise if noise is None else noise) * self.rng.standard_normal(9)
         return np.clip(a, -1.0, 1.0).astype(np.float32)
 
-    def _move(self, pose_fn, grip: float, tol: float, max_ticks: int, max_step: float | None = None) -> Iterator[np.ndarray]:
-        """Track pose_fn() until the end effector is within tol of it (or max_ticks pass)."""
+    def _move(self, pose_fn, grip: float, tol: float, max_ticks: int, max_step: float | None = None,
+              settle: float = 0.0) -> Iterator[np.ndarray]:
+        """Track pose_fn() until the end effector is within tol of it (or max_ticks pass). With
+        `settle`, also stop once the hand is within `settle` m and the arm stands still (every joint
+        slower than ARM_STILL): when the open door's bar blocks the last centimetres (v3: 30 % of
+        the approaches), the next phase then starts when the joint velocities show it, not after a
+        hidden wait out to max_ticks."""
         step = max_step if max_step is not None else self.cfg.max_speed * self.env.dt
+        d = self.env.data
         for _ in range(max_ticks):
             pos, rot = pose_fn()
-            if np.linalg.norm(self.env.data.site_xpos[self.ee] - pos) < tol:
+            dist = np.linalg.norm(d.site_xpos[self.ee] - pos)
+            if dist < tol or (dist < settle and np.abs(d.qvel[:7]).max() < ARM_STILL):
                 return
             yield self._action(pos, rot, grip, step)
 
-    def _hold(self, pose: tuple[np.ndarray, np.ndarray], grip: float, ticks: int) -> Iterator[np.ndarray]:
-        for _ in range(ticks):
-            yield self._action(*pose, grip, self.cfg.max_speed * self.env.dt)
+    def _fingers(self, pose_fn, grip: float, done, max_ticks: int = 12) -> Iterator[np.ndarray]:
+        """Hold the hand at pose_fn() (slowly, so it also centres) while the fingers open (grip +1)
+        or close (−1), until `done(finger q, finger q̇, hand distance)` holds. The switch to the next
+        phase is a function of what the observation shows (the fingers' positions and velocities),
+        not of a tick count: with fixed 4-tick holds the policy saw the same still, open-fingered
+        hand both hold and leave, averaged the two, and froze there after a cabinet close (v3)."""
+        d = self.env.data
+        for _ in range(max_ticks):
+            pos, rot = pose_fn()
+            if done(d.qpos[7:9], d.qvel[7:9], np.linalg.norm(d.site_xpos[self.ee] - pos)):
+                return
+            yield self._action(pos, rot, grip, 0.1 * self.env.dt)
 
     def release(self) -> Iterator[np.ndarray]:
         """Let go of the held handle, back off in front of it and return to the home posture."""
@@ -206,10 +229,9 @@ class ScriptedDemonstrator:
         spec = self.env.task_space.element_specs[i]
         theta = float(self.env.data.qpos[spec.qpos])
         grasp = lambda: self.grasp_pose(i, theta, GRASPS[spec.name].depth)  # noqa: E731
-        yield from self._hold(grasp(), 1.0, 4)
-        # Centre the open fingers on the handle before backing off: the inward-curved fingertips
-        # hook a handle that sits off-centre and drag it back (measured on the cabinet bar).
-        yield from self._move(grasp, 1.0, 0.004, 6, max_step=0.1 * self.env.dt)
+        # Open the fingers and centre them on the handle before backing off: the inward-curved
+        # fingertips hook a handle that sits off-centre and drag it back (measured on the cabinet bar). Within 1.5 cm: the cabinet bar stops the hand ≈ 1 cm off centre.
+        yield from self._fingers(grasp, 1.0, lambda q, v, dist: q.min() >= FINGER_OPEN and dist < 0.015)
         self.holding = None
         pos, rot = self.grasp_pose(i, theta, self.cfg.retreat)
         pos = pos + np.array([GRASPS[spec.name].sweep * self._travel_x, 0.0, 0.0])
@@ -297,8 +319,10 @@ class ScriptedDemonstrator:
             yield from self.joint_move(self.solve_ik(*self.grasp_pose(element, th0, cfg.pregrasp + 0.12)), tol=0.08)
             yield from self._move(lambda: self.grasp_pose(element, th0, cfg.pregrasp), 1.0, 0.03, 25)
             yield from self._move(lambda: self.grasp_pose(element, th0, depth), 1.0, 0.008, 30,
-                                  max_step=0.3 * self.env.dt)
-            yield from self._hold(self.grasp_pose(element, th0, depth), -1.0, 4)
+                                  max_step=0.3 * self.env.dt, settle=0.07)
+            pose = self.grasp_pose(element, th0, depth)
+            yield from self._fingers(lambda: pose, -1.0,
+                                     lambda q, v, dist: q.max() < FINGER_OPEN and np.abs(v).max() < FINGER_STILL)
             self.holding = spec.name
         yield from self._drive(element, self._target(element, target_bit))
         yield from self.release()

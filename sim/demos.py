@@ -28,7 +28,10 @@ from sim.task_space import KitchenTaskSpace
 # 3: the slider is opened 4 cm past its open value (it was knocked short of open by the cabinet door);
 #    half the reversals of the element in hand go through the home posture (closings from home);
 #    the hand-off really reaches home (it stopped up to 0.7 rad short after the slider).
-DEMONSTRATOR_VERSION = 3
+# 4: grasp and release end when the fingers show it (closed and still / open and centred), not after
+#    fixed 4-tick holds the policy could not see (it froze with open fingers after a cabinet close);
+#    a blocked final approach ends when the arm stands still, not after a hidden wait to 30 ticks.
+DEMONSTRATOR_VERSION = 4
 
 
 def generate_demos(

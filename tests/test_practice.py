@@ -9,12 +9,13 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-from app.assembly import build_loop
+from app.assembly import build_loop, pretrained_cache
 from app.cli import app
-from core.checkpoint import CheckpointError, latest_checkpoint
+from core.checkpoint import CheckpointError, latest_checkpoint, load_agent
 from core.config import RunConfig
 from core.events import EpisodeEnded, Evaluated, Finished, Pretrained, ResetDone, ResetDue
 from core.practice import ImmediateResetGate
+from core.presets import PRESETS
 
 
 @pytest.fixture(scope="module")
@@ -128,14 +129,36 @@ def test_dbap_practice_bad_flag_names_it(tmp_path):
 
 def test_the_same_seed_gives_the_same_run(finished_run, cache_dir, tmp_path):
     """--seed S reproduces a run: the same initial weights, the same practice episodes (the stochastic
-    policy samples from torch's seeded generator), the same evaluations."""
+    policy samples from the agent's seeded generator), the same evaluations — also when the second
+    run loads its pretrained policy from the cache the first one wrote instead of training again."""
     import torch
 
     config, _, _, events = finished_run
     torch.manual_seed(12345)  # whatever the process did before must not matter
     again = list(build_loop(config, tmp_path, ImmediateResetGate(), cache_dir=cache_dir).run())
+    cached = lambda evs: [e.cached for e in evs if isinstance(e, Pretrained)]  # noqa: E731
+    assert cached(events) == [False] and cached(again) == [True]
     episodes = lambda evs: [(e.commanded_goal, e.end_state, e.steps, round(e.ret, 4))  # noqa: E731
                             for e in evs if isinstance(e, EpisodeEnded)]
     assert episodes(again) == episodes(events) and len(episodes(events)) == config.episodes
     other = list(build_loop(smoke_config(seed=1), tmp_path / "other", ImmediateResetGate(), cache_dir=cache_dir).run())
     assert episodes(other) != episodes(events)
+
+
+def test_pretrained_cache_is_shared_only_by_runs_with_the_same_pretraining(tmp_path):
+    """The baselines that keep DBAP's pretrained low level (another selector, reset frequency or
+    episode count) share its cache file; another seed, low level or relabelling does not."""
+    key = lambda **kw: pretrained_cache(smoke_config(**kw), PRESETS["smoke"], tmp_path)  # noqa: E731
+    assert key() == key(selector="random", reset_every=7, episodes=9)
+    assert len({key(), key(seed=1), key(low_level="bc"), key(relabel_window=3), key(goal_encoding="vector")}) == 5
+    assert key(pretrain=False) is None
+
+
+def test_an_unreadable_pretrained_cache_is_trained_again(cache_dir, tmp_path):
+    config = smoke_config(seed=7, episodes=1)
+    path = pretrained_cache(config, PRESETS["smoke"], cache_dir)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_bytes(b"not a torch file")
+    events = list(build_loop(config, tmp_path, ImmediateResetGate(), cache_dir=cache_dir).run())
+    assert [e.cached for e in events if isinstance(e, Pretrained)] == [False]
+    assert load_agent(path)["agent"]["kind"] == "awac"

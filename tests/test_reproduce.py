@@ -167,6 +167,12 @@ def test_practice_suite_smoke_runs_through_the_loop_and_storage(tmp_path, ctx, s
     with make_session_factory(make_engine(ctx.db_url))() as s:
         assert finished_run_id(s, run.config, run.summary["demos"]) == run.id
         assert run.summary["demos"].endswith(".npz") and finished_run_id(s, run.config, "demos-v0.npz") is None
+    # ... nor a unit file written from other demonstrations: it is read back from the database instead
+    stored = json.loads(unit_file.read_text())
+    assert stored["demos"] == run.summary["demos"]
+    unit_file.write_text(json.dumps({**stored, "demos": "demos-v0.npz"}))
+    assert run_suite(suite, seeds=[0], preset="smoke", out=tmp_path, ctx=ctx, methods=methods, progress=False).ran == []
+    assert json.loads(unit_file.read_text())["demos"] == stored["demos"]
 
 
 def test_relay_low_level_is_trained_on_fully_relabelled_goals(tmp_path, ctx):

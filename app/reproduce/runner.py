@@ -26,7 +26,7 @@ from app.reproduce.report import aggregate, write_markdown
 from app.reproduce.plots import write_plots
 from app.reproduce.sizes import SIZES
 from app.reproduce.suites import SUITES, Unit, units
-from app.reproduce.units import UnitContext, execute_unit, prepare_demos, unit_config
+from app.reproduce.units import UnitContext, execute_unit, prepare_demos, prepare_pretraining, unit_config
 
 
 class ReproduceError(ValueError):
@@ -85,6 +85,18 @@ def run_suite(name: str, *, seeds: list[int], preset: str, out: Path, ctx: UnitC
         configs = {tuple(c.elements) + (c.seed,): c for c in (unit_config(u) for u in todo)}
         for _ in _dispatch([(prepare_demos, (c, ctx)) for c in configs.values()], workers, ray_address):
             pass
+        from app.assembly import pretrained_cache  # torch is imported only where a unit trains
+        from core.presets import PRESETS
+
+        shared = {}
+        for config in (unit_config(u) for u in todo):
+            path = pretrained_cache(config, PRESETS[config.preset], ctx.demo_cache)
+            if path is not None and not path.exists():
+                shared.setdefault(path, config)
+        with tqdm(total=len(shared), desc=f"{name} shared pretraining", unit="policy",
+                  disable=not progress or not shared) as bar:
+            for _ in _dispatch([(prepare_pretraining, (c, ctx)) for c in shared.values()], workers, ray_address):
+                bar.update(1)
     bar = tqdm(total=len(todo), desc=f"{name} units", unit="unit", disable=not progress)
     for unit, result in _dispatch([(execute_unit, (u, ctx)) for u in todo], workers, ray_address):
         results[unit.key] = _write_unit(unit_dir, unit, result)
@@ -101,29 +113,27 @@ def run_suite(name: str, *, seeds: list[int], preset: str, out: Path, ctx: UnitC
 
 
 def _finished(unit: Unit, unit_dir: Path, ctx: UnitContext) -> dict[str, Any] | None:
-    """A unit's stored result: its unit file, or (practice) a finished run with its config in the DB."""
+    """A unit's stored result: its unit file, or (practice) a finished run with its config and demos
+    in the DB. A unit file cut short by a crash, or made for another unit or from other demos, is
+    not a result."""
     path = unit_dir / f"{unit.key}.json"
     if path.exists():
         try:
             stored = json.loads(path.read_text())
         except json.JSONDecodeError:
-            return None  # a file cut short by a crash: run the unit again
-        if stored.get("unit") == asdict(unit):
+            stored = {}
+        if stored.get("unit") == asdict(unit) and stored.get("demos") == _unit_demos(unit):
             return stored
-        return None
     if unit.kind != "practice":
         return None
-    from app.assembly import demo_source
     from app.reproduce import recording
-    from core.presets import PRESETS
     from storage.db import make_engine, make_session_factory
 
     config = unit_config(unit)
     engine = make_engine(ctx.db_url)
     try:
         with make_session_factory(engine)() as s:
-            run_id = recording.finished_run_id(s, config.model_dump(mode="json"),
-                                               demo_source(config, PRESETS[config.preset]))
+            run_id = recording.finished_run_id(s, config.model_dump(mode="json"), _unit_demos(unit))
             if run_id is None:
                 return None
             return _write_unit(unit_dir, unit, recording.run_result(s, run_id))
@@ -131,8 +141,21 @@ def _finished(unit: Unit, unit_dir: Path, ctx: UnitContext) -> dict[str, Any] | 
         engine.dispose()
 
 
+def _unit_demos(unit: Unit) -> str | None:
+    """The demonstrations a practice or demos unit is made from (app.assembly.demo_source: the cache
+    name carries the demonstrator version), stored in its unit file: a file made from other demos
+    is run again, not taken for this unit's result. None for units that use no demos."""
+    if unit.kind not in ("practice", "demos"):
+        return None
+    from app.assembly import demo_source
+    from core.presets import PRESETS
+
+    config = unit_config(unit)
+    return demo_source(config, PRESETS[config.preset])
+
+
 def _write_unit(unit_dir: Path, unit: Unit, result: dict[str, Any]) -> dict[str, Any]:
-    stored = {"unit": asdict(unit), "method_key": unit.method_key, **result}
+    stored = {"unit": asdict(unit), "method_key": unit.method_key, "demos": _unit_demos(unit), **result}
     path = unit_dir / f"{unit.key}.json"
     tmp = path.with_suffix(".tmp")
     tmp.write_text(json.dumps(stored) + "\n")

@@ -9,6 +9,7 @@ policy is evaluated once (episode 0), so the curves start where the paper's do (
 """
 from __future__ import annotations
 
+import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -68,6 +69,20 @@ def prepare_demos(config: RunConfig, ctx: UnitContext) -> str:
     _one_torch_thread()
     demonstrations(config, PRESETS[config.preset], ctx.demo_cache)
     return "-".join(config.elements)
+
+
+def prepare_pretraining(config: RunConfig, ctx: UnitContext) -> str:
+    """Pretrain the low level that several units share (DBAP and the baselines that keep its
+    pretrained policy, on one seed) into the pretrained cache, before those units start side by side
+    and would each train it (app.assembly.pretrained_cache)."""
+    from app.assembly import build_loop
+    from core.practice import ImmediateResetGate
+
+    _one_torch_thread()
+    with tempfile.TemporaryDirectory() as work:
+        loop = build_loop(config, Path(work), ImmediateResetGate(), cache_dir=ctx.demo_cache)
+        loop.pretrain()
+    return str(loop.pretrained_cache)
 
 
 def _practice_unit(unit: Unit, ctx: UnitContext) -> dict[str, Any]:

@@ -21,8 +21,8 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from core.agents.common import act_with, adam, check_shape, obs_statistics, require
-from core.agents.networks import EnsembleQ, GaussianActor
+from core.agents.common import Seeded, act_with, adam, check_shape, obs_statistics, require
+from core.agents.networks import EnsembleQ, GaussianActor, draw
 
 
 @dataclass
@@ -66,7 +66,7 @@ def advantage_weights(adv: torch.Tensor, beta: float) -> torch.Tensor:
     return F.softmax(adv / beta, dim=0) * adv.shape[0]
 
 
-class AWAC:
+class AWAC(Seeded):
     """Actor, twin-Q ensemble, target ensemble and their optimizers. `update` is one gradient step on
     a batch dict (obs, action, reward, next_obs, done — as core.replay.ReplayBuffer.sample returns)."""
 
@@ -79,6 +79,7 @@ class AWAC:
         self.actor_optim = adam(self.actor.parameters(), c.actor_lr, c.actor_weight_decay)
         self.critic_optim = adam(self.critic.parameters(), c.critic_lr)
         self.updates = 0
+        self.reseed(0)
 
     def update(self, batch: dict[str, torch.Tensor]) -> dict[str, float]:
         """One AWAC step. As in rlkit's AWAC trainer, the actor's advantages come from the critic
@@ -89,7 +90,7 @@ class AWAC:
 
         dist = self.actor(obs)
         with torch.no_grad():
-            v = self.critic(obs, dist.sample().clamp(-1.0, 1.0)).min(0).values
+            v = self.critic(obs, draw(dist, self.generator)).min(0).values
             adv = q.detach().min(0).values - v
             weights = advantage_weights(adv, self.config.beta)
         log_prob = dist.log_prob(action).sum(-1)
@@ -112,7 +113,7 @@ class AWAC:
         """TD loss Σ_e mean (Q_e(s, a) - y)² against the target ensemble, and Q (E, B) with its graph."""
         c = self.config
         with torch.no_grad():
-            next_action = self.actor.sample(batch["next_obs"])
+            next_action = self.actor.sample(batch["next_obs"], self.generator)
             target_q = self.critic_target(batch["next_obs"], next_action).min(0).values
             y = c.reward_scale * batch["reward"] + c.gamma * (1.0 - batch["done"]) * target_q
         q = self.critic(batch["obs"], batch["action"])
@@ -127,7 +128,7 @@ class AWAC:
 
     def act(self, obs: np.ndarray, deterministic: bool = False) -> np.ndarray:
         """Actions in [-1, 1] for one observation (obs_dim,) or a batch (N, obs_dim); same leading shape."""
-        return act_with(self.actor, obs, deterministic)
+        return act_with(self.actor, obs, deterministic, self.generator)
 
     def state_dict(self) -> dict:
         """Everything needed to resume training exactly: weights, target weights, optimizer moments."""
@@ -135,7 +136,7 @@ class AWAC:
             "kind": "awac", "obs_dim": self.obs_dim, "act_dim": self.act_dim, "config": asdict(self.config),
             "actor": self.actor.state_dict(), "critic": self.critic.state_dict(),
             "critic_target": self.critic_target.state_dict(), "actor_optim": self.actor_optim.state_dict(),
-            "critic_optim": self.critic_optim.state_dict(), "updates": self.updates,
+            "critic_optim": self.critic_optim.state_dict(), "updates": self.updates, **self._generator_state(),
         }
 
     def load_state_dict(self, state: dict) -> None:
@@ -146,6 +147,7 @@ class AWAC:
         self.actor_optim.load_state_dict(state["actor_optim"])
         self.critic_optim.load_state_dict(state["critic_optim"])
         self.updates = int(state["updates"])
+        self._load_generator(state)
 
     @classmethod
     def from_state_dict(cls, state: dict) -> "AWAC":

@@ -12,7 +12,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 import torch
 
-from core.agents.common import act_with, adam, check_shape, obs_statistics, require
+from core.agents.common import Seeded, act_with, adam, check_shape, obs_statistics, require
 from core.agents.networks import GaussianActor
 
 
@@ -31,7 +31,7 @@ class BCConfig:
                        "hidden": all(h >= 1 for h in self.hidden)})
 
 
-class BC:
+class BC(Seeded):
     """Same interface as AWAC: update(batch) -> losses, act(obs, deterministic), state_dict()."""
 
     def __init__(self, obs_dim: int, act_dim: int, config: BCConfig | None = None) -> None:
@@ -40,6 +40,7 @@ class BC:
         self.actor = GaussianActor(obs_dim, act_dim, c.hidden, c.std_min, c.std_max)
         self.optim = adam(self.actor.parameters(), c.lr, c.weight_decay)
         self.updates = 0
+        self.reseed(0)
 
     def update(self, batch: dict[str, torch.Tensor]) -> dict[str, float]:
         """One step of -mean log π(a | s, g); only obs and action of the batch are used."""
@@ -57,17 +58,19 @@ class BC:
 
     def act(self, obs: np.ndarray, deterministic: bool = False) -> np.ndarray:
         """Actions in [-1, 1] for one observation (obs_dim,) or a batch (N, obs_dim)."""
-        return act_with(self.actor, obs, deterministic)
+        return act_with(self.actor, obs, deterministic, self.generator)
 
     def state_dict(self) -> dict:
         return {"kind": "bc", "obs_dim": self.obs_dim, "act_dim": self.act_dim, "config": asdict(self.config),
-                "actor": self.actor.state_dict(), "optim": self.optim.state_dict(), "updates": self.updates}
+                "actor": self.actor.state_dict(), "optim": self.optim.state_dict(), "updates": self.updates,
+                **self._generator_state()}
 
     def load_state_dict(self, state: dict) -> None:
         check_shape(state, "bc", self.obs_dim, self.act_dim)
         self.actor.load_state_dict(state["actor"])
         self.optim.load_state_dict(state["optim"])
         self.updates = int(state["updates"])
+        self._load_generator(state)
 
     @classmethod
     def from_state_dict(cls, state: dict) -> "BC":

@@ -16,7 +16,8 @@ def adam(params: Iterable[torch.nn.Parameter], lr: float, weight_decay: float = 
 
 
 @torch.inference_mode()
-def act_with(actor: GaussianActor, obs: np.ndarray, deterministic: bool) -> np.ndarray:
+def act_with(actor: GaussianActor, obs: np.ndarray, deterministic: bool,
+             generator: torch.Generator | None = None) -> np.ndarray:
     """Shared by AWAC and BC: numpy in, numpy out, batched or single."""
     x = torch.as_tensor(np.asarray(obs, dtype=np.float32))
     single = x.ndim == 1
@@ -24,8 +25,25 @@ def act_with(actor: GaussianActor, obs: np.ndarray, deterministic: bool) -> np.n
     if x.ndim != 2 or x.shape[1] != actor.obs_dim:
         raise ValueError(f"obs must have shape (obs_dim,) or (N, obs_dim) with obs_dim={actor.obs_dim}; "
                          f"got {tuple(np.shape(obs))}")
-    a = actor.mode(x) if deterministic else actor.sample(x)
+    a = actor.mode(x) if deterministic else actor.sample(x, generator)
     return (a[0] if single else a).numpy()
+
+
+class Seeded:
+    """The agent's own torch.Generator for every action it samples (acting and AWAC's targets), seeded
+    by `reseed` and kept in checkpoints, so a run's randomness is its own (see build_loop)."""
+
+    generator: torch.Generator
+
+    def reseed(self, seed: int) -> None:
+        self.generator = torch.Generator().manual_seed(seed)
+
+    def _generator_state(self) -> dict:
+        return {"generator": self.generator.get_state()}
+
+    def _load_generator(self, state: dict) -> None:
+        if "generator" in state:  # checkpoints before the per-agent generator lack it
+            self.generator.set_state(state["generator"])
 
 
 def obs_statistics(obs: np.ndarray) -> tuple[torch.Tensor, torch.Tensor]:

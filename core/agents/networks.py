@@ -77,11 +77,17 @@ class GaussianActor(nn.Module):
         """log π(a | s, g), summed over action dimensions: shape (B,)."""
         return self(obs).log_prob(action).sum(-1)
 
-    def sample(self, obs: torch.Tensor) -> torch.Tensor:
-        return self(obs).sample().clamp(-1.0, 1.0)
+    def sample(self, obs: torch.Tensor, generator: torch.Generator | None = None) -> torch.Tensor:
+        return draw(self(obs), generator)
 
     def mode(self, obs: torch.Tensor) -> torch.Tensor:
         return torch.tanh(self.mean_net(self.normalizer(obs)))
+
+
+def draw(dist: torch.distributions.Normal, generator: torch.Generator | None) -> torch.Tensor:
+    """A sample of the policy clipped to the action bounds, from the agent's own generator: runs that
+    share a process (the server's) then do not share, and perturb, one random stream."""
+    return torch.normal(dist.loc, dist.scale, generator=generator).clamp(-1.0, 1.0)
 
 
 class EnsembleLinear(nn.Module):
