@@ -26,7 +26,7 @@ never toggles the slider while the cabinet is open; the task graph lacks those e
 """
 from __future__ import annotations
 
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 
 import mujoco
@@ -208,7 +208,8 @@ class ScriptedDemonstrator:
                 return
             yield self._action(pos, rot, grip, step)
 
-    def _fingers(self, pose_fn, grip: float, done, max_ticks: int = 12) -> Iterator[np.ndarray]:
+    def _fingers(self, pose_fn, grip: float, done: Callable[[np.ndarray, np.ndarray, float], bool],
+                 max_ticks: int = 12) -> Iterator[np.ndarray]:
         """Hold the hand at pose_fn() (slowly, so it also centres) while the fingers open (grip +1)
         or close (−1), until `done(finger q, finger q̇, hand distance)` holds. The switch to the next
         phase is a function of what the observation shows (the fingers' positions and velocities),
