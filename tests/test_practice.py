@@ -101,6 +101,7 @@ def test_a_refused_reset_ends_the_run(tmp_path, cache_dir):
 
 def test_dbap_practice_smoke_writes_files_that_parse(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
+    monkeypatch.setenv("DBAP_CACHE_DIR", str(tmp_path / "cache"))  # the server's cache setting, honoured here too
     out = tmp_path / "run"
     result = CliRunner().invoke(app, ["practice", "--elements", "slider", "--episodes", "4", "--reset-every", "2",
                                       "--preset", "smoke", "--out", str(out), "--json"])
@@ -116,6 +117,7 @@ def test_dbap_practice_smoke_writes_files_that_parse(tmp_path, monkeypatch):
     evaluations = [json.loads(line) for line in (out / "evaluations.jsonl").read_text().splitlines()]
     assert evaluations and 0.0 <= evaluations[-1]["success_rate"] <= 1.0
     assert json.loads((out / "summary.json").read_text()) == summary
+    assert list((tmp_path / "cache").glob("demos-slider-*.npz")) and list((tmp_path / "cache" / "pretrained").glob("awac-*.pt"))
     evaluated = CliRunner().invoke(app, ["evaluate", "--run", str(out), "--json"])
     assert evaluated.exit_code == 0, evaluated.output
     assert len(json.loads(evaluated.output.strip().splitlines()[-1])["tasks"]) == 2

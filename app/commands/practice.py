@@ -10,6 +10,7 @@ from pydantic import ValidationError
 from tqdm import tqdm
 
 from app.assembly import build_loop, config_errors
+from app.config import Settings
 from core.checkpoint import CheckpointError, latest_checkpoint
 from core.config import RunConfig
 from core.events import EpisodeEnded, Evaluated, Finished, Pretrained
@@ -42,7 +43,8 @@ def practice(
                      dataset=str(dataset) if dataset else None, auto_reset=True)
     out.mkdir(parents=True, exist_ok=True)
     (out / "config.json").write_text(config.model_dump_json(indent=2))
-    loop = build_loop(config, out, ImmediateResetGate(), on_progress=_progress_printer())
+    # the server's cache (DBAP_CACHE_DIR), so a CLI run and a server run of one seed share demos and pretraining
+    loop = build_loop(config, out, ImmediateResetGate(), cache_dir=Settings().cache_dir, on_progress=_progress_printer())
     bar = tqdm(total=config.episodes, desc="practice", unit="ep")
     success = float("nan")
     with open(out / "metrics.jsonl", "w") as metrics, open(out / "evaluations.jsonl", "w") as evaluations:
@@ -100,7 +102,7 @@ def evaluate(
         raise typer.BadParameter(f"{run} has no checkpoint", param_hint="--run")
     config = RunConfig.model_validate_json(config_file.read_text())
     try:
-        loop = build_loop(config, run, ImmediateResetGate(), resume_from=checkpoint)
+        loop = build_loop(config, run, ImmediateResetGate(), cache_dir=Settings().cache_dir, resume_from=checkpoint)
     except CheckpointError as e:
         raise typer.BadParameter(str(e), param_hint="--run") from None
     result = loop.evaluate()
