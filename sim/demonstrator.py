@@ -201,12 +201,8 @@ class ScriptedDemonstrator:
         hidden wait out to max_ticks."""
         step = max_step if max_step is not None else self.cfg.max_speed * self.env.dt
         d = self.env.data
-        for _ in range(max_ticks):
-            pos, rot = pose_fn()
-            dist = np.linalg.norm(d.site_xpos[self.ee] - pos)
-            if dist < tol or (dist < settle and np.abs(d.qvel[:7]).max() < ARM_STILL):
-                return
-            yield self._action(pos, rot, grip, step)
+        yield from self._track(pose_fn, grip, step, max_ticks,
+                               lambda dist: dist < tol or (dist < settle and np.abs(d.qvel[:7]).max() < ARM_STILL))
 
     def _fingers(self, pose_fn, grip: float, done: Callable[[np.ndarray, np.ndarray, float], bool],
                  max_ticks: int = 12) -> Iterator[np.ndarray]:
@@ -216,11 +212,18 @@ class ScriptedDemonstrator:
         not of a tick count: with fixed 4-tick holds the policy saw the same still, open-fingered
         hand both hold and leave, averaged the two, and froze there after a cabinet close (v3)."""
         d = self.env.data
+        yield from self._track(pose_fn, grip, 0.1 * self.env.dt, max_ticks,
+                               lambda dist: done(d.qpos[7:9], d.qvel[7:9], dist))
+
+    def _track(self, pose_fn, grip: float, max_step: float, max_ticks: int,
+               done: Callable[[float], bool]) -> Iterator[np.ndarray]:
+        """IK ticks toward pose_fn() until done(hand distance to it) holds, or max_ticks pass: the one
+        loop behind _move and _fingers, which differ only in when they stop."""
         for _ in range(max_ticks):
             pos, rot = pose_fn()
-            if done(d.qpos[7:9], d.qvel[7:9], np.linalg.norm(d.site_xpos[self.ee] - pos)):
+            if done(np.linalg.norm(self.env.data.site_xpos[self.ee] - pos)):
                 return
-            yield self._action(pos, rot, grip, 0.1 * self.env.dt)
+            yield self._action(pos, rot, grip, max_step)
 
     def release(self) -> Iterator[np.ndarray]:
         """Let go of the held handle, back off in front of it and return to the home posture."""
@@ -231,7 +234,8 @@ class ScriptedDemonstrator:
         theta = float(self.env.data.qpos[spec.qpos])
         grasp = lambda: self.grasp_pose(i, theta, GRASPS[spec.name].depth)  # noqa: E731
         # Open the fingers and centre them on the handle before backing off: the inward-curved
-        # fingertips hook a handle that sits off-centre and drag it back (measured on the cabinet bar). Within 1.5 cm: the cabinet bar stops the hand ≈ 1 cm off centre.
+        # fingertips hook a handle that sits off-centre and drag it back (measured on the cabinet bar).
+        # Within 1.5 cm: the cabinet bar stops the hand ≈ 1 cm off centre.
         yield from self._fingers(grasp, 1.0, lambda q, v, dist: q.min() >= FINGER_OPEN and dist < 0.015)
         self.holding = None
         pos, rot = self.grasp_pose(i, theta, self.cfg.retreat)

@@ -17,7 +17,7 @@ import numpy as np
 
 from sim.dataset import Demonstrations
 from sim.demonstrator import GRASPS, DemonstratorConfig, ScriptedDemonstrator, allowed_toggles, repair_toggles
-from sim.env import make_env
+from sim.env import KitchenPracticeEnv, make_env
 from sim.layout import ROBOT_QVEL
 from sim.scene import KitchenScene
 from sim.task_space import KitchenTaskSpace
@@ -68,15 +68,11 @@ def generate_demos(
             # of driving straight back), so closings are also demonstrated from home, where the
             # evaluation starts them. The hand-off opens the segment but is not counted against T.
             for action in demonstrator.hand_off():
-                state = env.state
-                env.step(action)
-                rec.step(state, action, env.state, target, current)
+                rec.play(env, action, target, current)
         budget_start = len(rec.actions)
         stream = demonstrator.toggle(element, ts.bit(target, element))  # the last one is abandoned here
         for action in stream:  # lazy: the demonstrator reads the live simulator state
-            state = env.state
-            env.step(action)
-            rec.step(state, action, env.state, target, current)
+            rec.play(env, action, target, current)
             if ts.reached(env.state, target):
                 success = True
                 break
@@ -106,6 +102,12 @@ class _Recorder:
         self.actions.append(np.asarray(action, dtype=np.float32))
         self.next_obs.append(next_state)
         self.rewards.append(self.ts.reward(next_state, target, start))
+
+    def play(self, env: KitchenPracticeEnv, action: np.ndarray, target: int, start: int) -> None:
+        """Step the simulator with the demonstrator's action and record the transition."""
+        state = env.state
+        env.step(action)
+        self.step(state, action, env.state, target, start)
 
     def segment(self, start: int, from_state: int, target: int, success: bool) -> None:
         end = len(self.actions)
