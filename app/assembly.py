@@ -108,7 +108,8 @@ def build_loop(config: RunConfig, work_dir: Path, reset_gate, cache_dir: Path | 
     demos = demonstrations(config, preset, cache_dir, on_progress)
     graph = TaskGraph.from_demos(demos, task_space.n_goals)
     goal_sequence = demos.goal_sequence
-    selector = make_selector(config.selector, graph, goal_sequence, task_space.n_goals, config.seed)
+    selector = make_selector(config.selector, graph, goal_sequence, task_space.n_goals, config.seed,
+                             patience=config.patience)
     planner = make_planner(config.selector, graph, goal_sequence, task_space.n_goals, config.seed)
 
     obs_dim = task_space.dim + task_space.goal_dim

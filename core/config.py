@@ -26,6 +26,8 @@ class RunConfig(BaseModel):
     seed: int = Field(0, ge=0, le=2**31 - 1)
     preset: PresetName = "quick"
     selector: SelectorName = Field("graph_search", description="high-level practice policy")
+    patience: int = Field(0, ge=0, le=1_000, description="graph_search: after this many failed commands in a row "
+                          "of one first step from the same goal state, command another (0 = Algorithm 1 exactly)")
     auto_reset: bool = Field(False, description="acknowledge resets automatically (unattended simulation)")
     dataset: str | None = Field(None, max_length=4096, description="demo file; None = scripted demonstrator")
     pretrain: bool = Field(True, description="bootstrap the low level with offline AWAC on the demos")

@@ -46,12 +46,22 @@ class GraphSearchSelector:
     - The candidate whose ρ' has the highest entropy wins; ties (within float rounding) are broken by
       a uniform choice among the tied candidates with the selector's seeded generator, which is used
       for nothing else. The first step of the winner's path is commanded (receding horizon).
+    - A gap the paper leaves: when the low level fails, the episode ends where it began, ρ grows only
+      at the current state, and the same first step wins again — real3's DBAP runs commanded one failing
+      goal for 46–75 episodes in a row (docs/learning.md, "Session 4"). `patience=k > 0` notices this
+      (the next call comes from the state the last command left from) and, once a first step has
+      failed k times in a row from here, drops the candidates whose path starts with it; when every
+      candidate is dropped the count starts over. `patience=0` is Algorithm 1 exactly.
     """
 
-    def __init__(self, graph: TaskGraph, seed: int = 0) -> None:
-        self.graph = graph
+    def __init__(self, graph: TaskGraph, seed: int = 0, *, patience: int = 0) -> None:
+        if patience < 0:
+            raise ValueError(f"patience must be >= 0, got {patience}")
+        self.graph, self.patience = graph, patience
         self.rng = np.random.default_rng(seed)
         self.last_target: int | None = None  # the candidate goal the last command heads for (for the UI)
+        self._last: tuple[int, int] | None = None  # (state commanded from, first step commanded)
+        self._failures: dict[int, int] = {}  # first step -> failed commands in a row from the current state
 
     def scores(self, current_state: int, density: np.ndarray) -> dict[int, float]:
         """H(ρ') in bits for every reachable candidate goal."""
@@ -63,13 +73,30 @@ class GraphSearchSelector:
         return dict(zip(candidates, np.atleast_1d(entropy_bits(rho + visits)).tolist()))
 
     def next_goal(self, current_state: int, density: np.ndarray) -> int:
-        scores = self.scores(current_state, density)
+        scores = self._patient(current_state, self.scores(current_state, density))
         if not scores:
             raise NoReachableGoal(current_state)
         best = max(scores.values())
         tied = [g for g, h in scores.items() if h >= best - TIE_TOLERANCE]
         self.last_target = tied[0] if len(tied) == 1 else int(self.rng.choice(tied))
-        return self.graph.path(current_state, self.last_target)[1]
+        first = self.graph.path(current_state, self.last_target)[1]
+        self._last = (current_state, first)
+        return first
+
+    def _patient(self, current_state: int, scores: dict[int, float]) -> dict[int, float]:
+        """Count the last command as failed when it left from `current_state`, and drop the candidates
+        whose first step has failed `patience` times in a row from here (all of them: start over)."""
+        if self._last is not None and self._last[0] == current_state:
+            self._failures[self._last[1]] = self._failures.get(self._last[1], 0) + 1
+        else:
+            self._failures.clear()
+        if not self.patience:
+            return scores
+        blocked = {step for step, n in self._failures.items() if n >= self.patience}
+        kept = {g: h for g, h in scores.items() if self.graph.path(current_state, g)[1] not in blocked}
+        if not kept:
+            self._failures.clear()
+        return kept or scores
 
 
 class RandomSelector:
@@ -120,12 +147,13 @@ class ResetControllerSelector:
 
 
 def make_selector(name: str, graph: TaskGraph | None = None, demos_goal_sequence: Sequence[int] | None = None,
-                  n_goals: int | None = None, seed: int = 0) -> GoalSelector:
+                  n_goals: int | None = None, seed: int = 0, *, patience: int = 0) -> GoalSelector:
     """The practice selector called `name` (core.config.SelectorName). `graph` is needed by
-    graph_search, `demos_goal_sequence` by bc; `n_goals` defaults to the graph's."""
+    graph_search, `demos_goal_sequence` by bc; `n_goals` defaults to the graph's; `patience` is
+    graph_search's (GraphSearchSelector)."""
     n = _n_goals(name, graph, n_goals)
     if name == "graph_search":
-        return GraphSearchSelector(_need(graph, name, "graph"), seed)
+        return GraphSearchSelector(_need(graph, name, "graph"), seed, patience=patience)
     if name == "random":
         return RandomSelector(n, seed)
     if name == "bc":

@@ -123,10 +123,11 @@ def test_dbap_practice_smoke_writes_files_that_parse(tmp_path, monkeypatch):
     assert len(json.loads(evaluated.output.strip().splitlines()[-1])["tasks"]) == 2
 
 
-def test_dbap_practice_bad_flag_names_it(tmp_path):
-    result = CliRunner().invoke(app, ["practice", "--elements", "toaster", "--out", str(tmp_path)])
+@pytest.mark.parametrize("flag, value, named", [("--elements", "toaster", "toaster"), ("--patience", "-1", "patience")])
+def test_dbap_practice_bad_flag_names_it(tmp_path, flag, value, named):
+    result = CliRunner().invoke(app, ["practice", flag, value, "--out", str(tmp_path)])
     assert result.exit_code != 0
-    assert "toaster" in result.output and "Traceback" not in result.output
+    assert named in result.output and "Traceback" not in result.output
 
 
 def test_the_same_seed_gives_the_same_run(finished_run, cache_dir, tmp_path):

@@ -61,6 +61,35 @@ def test_ties_are_broken_by_the_seed_reproducibly(square):
     assert picks(7) != picks(8)
 
 
+def stuck_commands(selector: GraphSearchSelector, state: int, episodes: int) -> list[int]:
+    """The commands a selector gives while every episode fails: it stays at `state`, and ρ counts
+    `state` once per episode, as the practice loop does."""
+    rho, commands = np.zeros(4), []
+    for _ in range(episodes):
+        commands.append(selector.next_goal(state, rho))
+        rho[state] += 1
+    return commands
+
+
+def test_algorithm_1_repeats_a_failing_command_and_patience_moves_on(square):
+    # Stuck at 0: ρ grows at 0 only, so goal 3 (via 1) keeps the highest entropy and 1 is commanded
+    # every time. With patience 2, the third command from 0 skips first step 1 and takes 2; once
+    # every first step has failed twice in a row the counts start over.
+    assert stuck_commands(GraphSearchSelector(square, seed=0), 0, 8) == [1] * 8
+    assert stuck_commands(GraphSearchSelector(square, seed=0, patience=2), 0, 8) == [1, 1, 2, 2, 1, 1, 2, 2]
+
+
+def test_patience_counts_only_failures_in_a_row_from_one_state(square):
+    selector = GraphSearchSelector(square, seed=0, patience=2)
+    rho = np.array([1.0, 0, 0, 0])
+    assert selector.next_goal(0, rho) == 1  # fails: the next call is from 0 again
+    assert selector.next_goal(0, rho) == 1  # fails again: 1 has failed twice from 0
+    assert selector.next_goal(1, rho) in (0, 3)  # ...but this one came from 1: the last command succeeded
+    assert selector.next_goal(0, rho) == 1  # back at 0, the count started over
+    with pytest.raises(ValueError, match="patience"):
+        GraphSearchSelector(square, patience=-1)
+
+
 def test_unreachable_candidates_are_skipped_and_a_dead_end_is_reported():
     directed = TaskGraph.from_goal_sequence([3, 0, 1, 2, 0], 4)  # 3→0, 0→1, 1→2, 2→0: 3 unreachable from 0
     selector = GraphSearchSelector(directed)
