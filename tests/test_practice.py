@@ -149,10 +149,10 @@ def test_the_same_seed_gives_the_same_run(finished_run, cache_dir, tmp_path):
 
 
 def test_pretrained_cache_is_shared_only_by_runs_with_the_same_pretraining(tmp_path):
-    """The baselines that keep DBAP's pretrained low level (another selector, reset frequency or
-    episode count) share its cache file; another seed, low level or relabelling does not."""
+    """The baselines that keep DBAP's pretrained low level (another selector, reset frequency,
+    episode count or patience) share its cache file; another seed, low level or relabelling does not."""
     key = lambda **kw: pretrained_cache(smoke_config(**kw), PRESETS["smoke"], tmp_path)  # noqa: E731
-    assert key() == key(selector="random", reset_every=7, episodes=9)
+    assert key() == key(selector="random", reset_every=7, episodes=9) == key(patience=3)
     assert len({key(), key(seed=1), key(low_level="bc"), key(relabel_window=3), key(goal_encoding="vector")}) == 5
     assert key(pretrain=False) is None
 
