@@ -10,6 +10,7 @@ import json
 import os
 import shutil
 import zipfile
+from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -25,9 +26,11 @@ class CheckpointError(RuntimeError):
     """A checkpoint is missing or unreadable; the run's history is untouched."""
 
 
-def _write_atomic(path: Path, text: str) -> None:
+def _replace_atomically(path: Path, write: Callable[[Path], object]) -> None:
+    """`write` a temporary file beside `path`, then rename it into place: a reader finds the old
+    file or the whole new one, never half of it."""
     tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    tmp.write_text(text)
+    write(tmp)
     os.replace(tmp, path)
 
 
@@ -43,7 +46,7 @@ def save_checkpoint(root: Path, name: str, agent_state: dict, replay: "ReplayBuf
     (tmp / "state.json").write_text(json.dumps(state))
     shutil.rmtree(final, ignore_errors=True)
     os.replace(tmp, final)
-    _write_atomic(root / "latest", final.name)
+    _replace_atomically(root / "latest", lambda tmp: tmp.write_text(final.name))
     for old in sorted(p for p in root.glob("ep_*") if p.is_dir())[:-KEEP]:
         shutil.rmtree(old, ignore_errors=True)
     return final
@@ -53,9 +56,7 @@ def save_agent(path: Path, agent_state: dict) -> None:
     """An agent state (with whatever the caller adds) on its own, for the pretrained-policy cache,
     written atomically: a half-written file is never found in its place."""
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    torch.save(agent_state, tmp)
-    os.replace(tmp, path)
+    _replace_atomically(path, lambda tmp: torch.save(agent_state, tmp))
 
 
 def load_agent(path: Path) -> dict:

@@ -86,12 +86,12 @@ class GraphSearchSelector:
     def _patient(self, current_state: int, scores: dict[int, float]) -> dict[int, float]:
         """Count the last command as failed when it left from `current_state`, and drop the candidates
         whose first step has failed `patience` times in a row from here (all of them: start over)."""
+        if not self.patience:
+            return scores
         if self._last is not None and self._last[0] == current_state:
             self._failures[self._last[1]] = self._failures.get(self._last[1], 0) + 1
         else:
             self._failures.clear()
-        if not self.patience:
-            return scores
         blocked = {step for step, n in self._failures.items() if n >= self.patience}
         kept = {g: h for g, h in scores.items() if self.graph.path(current_state, g)[1] not in blocked}
         if not kept:
