@@ -46,13 +46,15 @@ def demo_source(config: RunConfig, preset: Preset) -> str:
     demonstrations are never taken for this run's."""
     if config.dataset:
         return config.dataset
-    return f"demos-{'-'.join(config.elements)}-seed{config.seed}-n{preset.demo_toggles}-v{DEMONSTRATOR_VERSION}.npz"
+    mode = "" if config.action_mode == "joint" else f"-{config.action_mode}"
+    return (f"demos-{'-'.join(config.elements)}-seed{config.seed}-n{preset.demo_toggles}"
+            f"-v{DEMONSTRATOR_VERSION}{mode}.npz")
 
 
 def demonstrations(config: RunConfig, preset: Preset, cache_dir: Path | None = None,
                    on_progress: Progress | None = None) -> Demonstrations:
     """The run's demos: the user's file when `dataset` is set, else the scripted demonstrator's
-    play, generated once per (elements, seed, size, demonstrator version) and cached."""
+    play, generated once per (elements, seed, size, demonstrator version, action mode) and cached."""
     if config.dataset:
         demos = load_demonstrations(config.dataset, elements=tuple(config.elements))
         if tuple(demos.elements) != tuple(config.elements):
@@ -70,7 +72,8 @@ def demonstrations(config: RunConfig, preset: Preset, cache_dir: Path | None = N
         if on_progress:
             on_progress("demos", done, preset.demo_toggles)
 
-    demos = generate_demos(tuple(config.elements), preset.demo_toggles, config.seed, progress=progress)
+    demos = generate_demos(tuple(config.elements), preset.demo_toggles, config.seed, progress=progress,
+                           action_mode=config.action_mode)
     demos.save(cache)
     return demos
 
@@ -103,7 +106,8 @@ def build_loop(config: RunConfig, work_dir: Path, reset_gate, cache_dir: Path | 
     selector and planner for the config's method, and the reset gate. With `resume_from`, the
     loop continues from that checkpoint (core.checkpoint.CheckpointError if it is unreadable)."""
     preset = PRESETS[config.preset]
-    env = make_env(config.elements, goal_encoding=config.goal_encoding, seed=config.seed)
+    env = make_env(config.elements, goal_encoding=config.goal_encoding, seed=config.seed,
+                   action_mode=config.action_mode)
     task_space = env.task_space
     demos = demonstrations(config, preset, cache_dir, on_progress)
     graph = TaskGraph.from_demos(demos, task_space.n_goals)
@@ -134,7 +138,7 @@ def build_loop(config: RunConfig, work_dir: Path, reset_gate, cache_dir: Path | 
     loop = PracticeLoop(env, agent, replay, graph, selector, planner, reset_gate, preset.practice_settings(config),
                         work_dir=Path(work_dir),
                         eval_env_factory=lambda: make_env(config.elements, goal_encoding=config.goal_encoding,
-                                                          seed=config.seed + 1),
+                                                          seed=config.seed + 1, action_mode=config.action_mode),
                         on_progress=on_progress, pretrained_cache=pretrained_cache(config, preset, cache_dir))
     if resume_from is not None:
         loop.restore(resume_from)

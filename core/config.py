@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from typing import Literal
 
-from pydantic import BaseModel, ConfigDict, Field, field_validator
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
 ELEMENTS = ("slider", "cabinet", "knob", "microwave", "light")
 PresetName = Literal["smoke", "quick", "paper"]
@@ -33,6 +33,9 @@ class RunConfig(BaseModel):
     pretrain: bool = Field(True, description="bootstrap the low level with offline AWAC on the demos")
     low_level: Literal["awac", "bc"] = Field("awac", description="bc = imitation low level, no practice updates")
     goal_encoding: Literal["onehot", "vector"] = "onehot"
+    action_mode: Literal["joint", "ee"] = Field("joint", description="low-level actions: joint = the stock kitchen's "
+                                                "joint velocities; ee = end-effector displacement and rotation "
+                                                "plus the gripper, as the paper's robot is commanded")
     practice: bool = Field(True, description="False: pretrain and evaluate only, no practice episodes "
                                              "(the paper's offline-RL and imitation rows)")
     checkpoint_every: int | None = Field(None, ge=0, le=100_000, description="episodes between checkpoints "
@@ -51,6 +54,13 @@ class RunConfig(BaseModel):
         if len(set(v)) != len(v):
             raise ValueError("elements must not repeat")
         return v
+
+    @model_validator(mode="after")
+    def _dataset_actions(self) -> "RunConfig":
+        if self.dataset and self.action_mode != "joint":
+            raise ValueError("action_mode 'ee' needs the scripted demonstrator: a dataset's actions are joint "
+                             "velocities (leave dataset unset, or use action_mode 'joint')")
+        return self
 
     @property
     def n_goals(self) -> int:

@@ -32,6 +32,7 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
+from sim.arm import ArmKinematics, dls_step
 from sim.env import KitchenPracticeEnv
 from sim.scene import HOME_ARM
 from sim.task_space import KitchenTaskSpace
@@ -115,14 +116,12 @@ class ScriptedDemonstrator:
         self.cfg = config
         self.rng = rng
         self.m = env.model
-        self.scratch = mujoco.MjData(self.m)
-        self.ee = self.m.site("end_effector").id
+        self.kin = ArmKinematics(self.m)
+        self.scratch = self.kin.scratch  # also where handle frames are computed
+        self.ee = self.kin.site
         self.home_rot = env.scene.home_rotation
         self.holding: str | None = None  # element whose handle is currently grasped
         self._travel_x = 0.0  # sign of the held handle's last x-travel
-        self._jacp = np.zeros((3, self.m.nv))
-        self._jacr = np.zeros((3, self.m.nv))
-        self._bias = np.zeros(self.m.nv)
 
     # --- kinematics on the scratch data ------------------------------------------------------------
     def _kin(self, qpos: np.ndarray) -> None:
@@ -154,33 +153,20 @@ class ScriptedDemonstrator:
     def _action(self, target_pos: np.ndarray, target_rot: np.ndarray, grip: float, max_step: float) -> np.ndarray:
         """One DLS-IK tick toward the target pose; `grip` +1 opens, -1 closes the fingers."""
         d = self.env.data
-        self._kin(d.qpos)
-        mujoco.mj_comPos(self.m, self.scratch)
-        x = self.scratch.site_xpos[self.ee]
-        rot = self.scratch.site_xmat[self.ee].reshape(3, 3)
-        err_p = target_pos - x
+        self.kin.set(d.qpos)
+        err_p = target_pos - self.kin.site_pos
         norm = np.linalg.norm(err_p)
         if norm > max_step:
             err_p *= max_step / norm
-        err_r = self.cfg.rot_gain * _rotation_vector(target_rot @ rot.T)
-        mujoco.mj_jacSite(self.m, self.scratch, self._jacp, self._jacr, self.ee)
-        jac = np.vstack([self._jacp[:, :7], self._jacr[:, :7]])
-        jjt = jac @ jac.T + self.cfg.damping ** 2 * np.eye(6)
-        pinv = jac.T @ np.linalg.inv(jjt)
-        dq = pinv @ np.concatenate([err_p, err_r])
-        dq += (np.eye(7) - pinv @ jac) @ (self.cfg.null_gain * (HOME_ARM[:7] - d.qpos[:7]))
+        err_r = self.cfg.rot_gain * _rotation_vector(target_rot @ self.kin.site_rot.T)
+        dq = dls_step(self.kin.jacobian(), np.concatenate([err_p, err_r]), self.cfg.damping, d.qpos, self.cfg.null_gain)
         return self._emit(self.cfg.drive_gain * dq, grip)
 
     def _gravity_offset(self) -> np.ndarray:
-        """Position-target offset that holds the arm still against gravity: the kitchen's joint servos
-        push kp·(target − q), so target = q + g(q)/kp cancels the gravity torque g(q). A function of
-        q alone, where an integrator (what this demonstrator used before) winds up hidden state."""
-        self._kin(self.env.data.qpos)
-        mujoco.mj_comPos(self.m, self.scratch)
-        self.scratch.qvel[:] = 0.0
-        mujoco.mj_comVel(self.m, self.scratch)
-        mujoco.mj_rne(self.m, self.scratch, 0, self._bias)
-        return self._bias[:7] / self.m.actuator_gainprm[:7, 0]
+        """The gravity offset at the current joints (sim.arm): a function of q alone, where an
+        integrator (what this demonstrator used before) winds up hidden state."""
+        self.kin.set(self.env.data.qpos)
+        return self.kin.gravity_offset()
 
     def _emit(self, dq: np.ndarray, grip: float, noise: float | None = None) -> np.ndarray:
         """The kitchen action whose position target is q_observed + dq + the gravity offset (sim/env.py),
@@ -256,16 +242,11 @@ class ScriptedDemonstrator:
         lo, hi = self.m.jnt_range[:7, 0], self.m.jnt_range[:7, 1]
         for _ in range(iters):
             qpos[:7] = q
-            self._kin(qpos)
-            mujoco.mj_comPos(self.m, self.scratch)
-            err = np.concatenate([pos - self.scratch.site_xpos[self.ee],
-                                  _rotation_vector(rot @ self.scratch.site_xmat[self.ee].reshape(3, 3).T)])
+            self.kin.set(qpos)
+            err = np.concatenate([pos - self.kin.site_pos, _rotation_vector(rot @ self.kin.site_rot.T)])
             if np.linalg.norm(err) < 1e-3:
                 break
-            mujoco.mj_jacSite(self.m, self.scratch, self._jacp, self._jacr, self.ee)
-            jac = np.vstack([self._jacp[:, :7], self._jacr[:, :7]])
-            pinv = jac.T @ np.linalg.inv(jac @ jac.T + self.cfg.damping ** 2 * np.eye(6))
-            dq = pinv @ err + (np.eye(7) - pinv @ jac) @ (0.1 * (HOME_ARM[:7] - q))
+            dq = dls_step(self.kin.jacobian(), err, self.cfg.damping, q, 0.1)
             q = np.clip(q + np.clip(dq, -0.2, 0.2), lo + 0.02, hi - 0.02)
         return q
 

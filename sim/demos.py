@@ -15,6 +15,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
+from sim.arm import ee_action_from_joint
 from sim.dataset import Demonstrations
 from sim.demonstrator import GRASPS, DemonstratorConfig, ScriptedDemonstrator, allowed_toggles, repair_toggles
 from sim.env import KitchenPracticeEnv, make_env
@@ -40,12 +41,24 @@ def generate_demos(
     seed: int = 0,
     progress: Callable[[int], None] | None = None,
     config: DemonstratorConfig = DemonstratorConfig(),
+    action_mode: str = "joint",
 ) -> Demonstrations:
     """`toggles` attempted toggles of scripted play from a human reset. `progress(1)` is called
-    after each toggle (e.g. tqdm's update)."""
+    after each toggle (e.g. tqdm's update).
+
+    With action_mode="ee" the play runs in the end-effector action mode (sim/env.py): each of the
+    demonstrator's joint commands is turned into the end-effector action that moves the hand the same
+    way (sim.arm.ee_action_from_joint), that action steps the env and is what is recorded, and the
+    demonstrator, which reacts to the state, closes the loop through the end-effector controller."""
     if toggles < 1:
         raise ValueError(f"toggles must be >= 1, not {toggles}")
-    env = make_env(elements, seed=seed)
+    env = make_env(elements, seed=seed, action_mode=action_mode)
+    if action_mode == "ee":
+        def command(action: np.ndarray) -> np.ndarray:
+            return ee_action_from_joint(env.arm, env.observed_qpos, action, env.dt)
+    else:
+        def command(action: np.ndarray) -> np.ndarray:
+            return action
     ts = env.task_space
     missing = [e for e in ts.elements if e not in GRASPS]
     if missing:
@@ -68,11 +81,11 @@ def generate_demos(
             # of driving straight back), so closings are also demonstrated from home, where the
             # evaluation starts them. The hand-off opens the segment but is not counted against T.
             for action in demonstrator.hand_off():
-                rec.play(env, action, target, current)
+                rec.play(env, command(action), target, current)
         budget_start = len(rec.actions)
         stream = demonstrator.toggle(element, ts.bit(target, element))  # the last one is abandoned here
         for action in stream:  # lazy: the demonstrator reads the live simulator state
-            rec.play(env, action, target, current)
+            rec.play(env, command(action), target, current)
             if ts.reached(env.state, target):
                 success = True
                 break
@@ -82,7 +95,7 @@ def generate_demos(
         current = target if success else ts.discretize(env.state)
         if progress is not None:
             progress(1)
-    return rec.finish(source="scripted")
+    return rec.finish(source="scripted", action_dim=env.action_space.shape[0])
 
 
 class _Recorder:
@@ -115,7 +128,7 @@ class _Recorder:
         if success:
             self.changepoints.append((end - 1, target))
 
-    def finish(self, source: str) -> Demonstrations:
+    def finish(self, source: str, action_dim: int = 9) -> Demonstrations:
         seg = np.array(self.segments, dtype=np.int64).reshape(-1, 5)
         next_obs = np.array(self.next_obs, dtype=np.float32).reshape(-1, self.ts.dim)
         segment = np.zeros(len(self.actions), dtype=np.int64)
@@ -124,7 +137,7 @@ class _Recorder:
         cps = np.array(self.changepoints, dtype=np.int64).reshape(-1, 2)
         return Demonstrations(
             observations=np.array(self.obs, dtype=np.float32).reshape(-1, self.ts.dim),
-            actions=np.array(self.actions, dtype=np.float32).reshape(-1, 9),
+            actions=np.array(self.actions, dtype=np.float32).reshape(-1, action_dim),
             rewards=np.array(self.rewards, dtype=np.float32),
             next_observations=next_obs,
             states=np.array([self.ts.discretize(s) for s in next_obs], dtype=np.int64),

@@ -21,6 +21,7 @@ import mujoco
 import numpy as np
 from gymnasium import spaces
 
+from sim.arm import EE_DAMPING, EE_NULL_GAIN, EE_POS_SCALE, EE_ROT_SCALE, ArmKinematics, dls_step
 from sim.scene import HOME_ARM, KitchenScene
 from sim.task_space import KitchenTaskSpace
 
@@ -31,6 +32,7 @@ ROBOT_POS_BOUNDS = np.array([
 ])
 # franka_config.xml pos_noise_amp (0.1) × the kitchen's default robot_noise_ratio (0.01).
 ROBOT_OBS_NOISE = 0.001
+ACTION_MODES = ("joint", "ee")
 
 
 class KitchenPracticeEnv(gym.Env):
@@ -45,7 +47,11 @@ class KitchenPracticeEnv(gym.Env):
         task_space: KitchenTaskSpace,
         reset_noise: float = 0.02,
         obs_noise: float = ROBOT_OBS_NOISE,
+        action_mode: str = "joint",
     ) -> None:
+        if action_mode not in ACTION_MODES:
+            raise ValueError(f"action_mode must be one of {ACTION_MODES}, not {action_mode!r}")
+        self.action_mode = action_mode
         self.task_space = task_space
         self.scene = KitchenScene(task_space.element_specs)
         self.model: mujoco.MjModel = self.scene.model
@@ -53,7 +59,8 @@ class KitchenPracticeEnv(gym.Env):
         self.dt = self.model.opt.timestep * FRAME_SKIP
         self.reset_noise = reset_noise
         self.obs_noise = obs_noise
-        self.action_space = spaces.Box(-1.0, 1.0, shape=(9,), dtype=np.float32)
+        self.arm = ArmKinematics(self.model)
+        self.action_space = spaces.Box(-1.0, 1.0, shape=(9 if action_mode == "joint" else 7,), dtype=np.float32)
         self.observation_space = spaces.Dict({
             "observation": spaces.Box(-np.inf, np.inf, shape=(task_space.dim,), dtype=np.float32),
             "desired_goal": spaces.Box(-np.inf, np.inf, shape=(task_space.goal_dim,), dtype=np.float32),
@@ -72,8 +79,7 @@ class KitchenPracticeEnv(gym.Env):
         self.start_state = self.task_space.discretize(self._state)
 
     def step(self, action: np.ndarray) -> tuple[dict[str, np.ndarray], float, bool, bool, dict[str, Any]]:
-        a = np.clip(np.asarray(action, dtype=np.float64), -1.0, 1.0)
-        self.data.ctrl[:] = np.clip(self._q_obs + 2.0 * a * self.dt, ROBOT_POS_BOUNDS[:, 0], ROBOT_POS_BOUNDS[:, 1])
+        self.data.ctrl[:] = np.clip(self.position_target(action), ROBOT_POS_BOUNDS[:, 0], ROBOT_POS_BOUNDS[:, 1])
         mujoco.mj_step(self.model, self.data, nstep=FRAME_SKIP)
         # mj_step leaves positions one substep ahead of the kinematics; refresh them for the observation.
         mujoco.mj_kinematics(self.model, self.data)
@@ -90,6 +96,23 @@ class KitchenPracticeEnv(gym.Env):
     def reset_to(self, goal: int) -> tuple[dict[str, np.ndarray], dict]:
         """Elements placed in goal state `goal`, arm at home (with noise); the commanded goal is kept."""
         return self._reset_elements(goal, self.goal)
+
+    def position_target(self, action: np.ndarray) -> np.ndarray:
+        """The servos' position target for `action`, relative to the observed joints.
+        joint: q + 2·a·dt (the stock kitchen). ee: the arm moves by the damped-least-squares joint step
+        of the hand displacement (a[:3]·EE_POS_SCALE m, a[3:6]·EE_ROT_SCALE rad) with a null-space pull
+        home, plus the gravity offset, so a zero action holds the arm still; the fingers take a[6]
+        as in joint mode. See sim/arm.py."""
+        a = np.clip(np.asarray(action, dtype=np.float64), -1.0, 1.0)
+        if self.action_mode == "joint":
+            return self._q_obs + 2.0 * a * self.dt
+        self.arm.set(self._q_obs)
+        twist = np.concatenate([a[:3] * EE_POS_SCALE, a[3:6] * EE_ROT_SCALE])
+        target = np.empty(9)
+        target[:7] = (self._q_obs[:7] + dls_step(self.arm.jacobian(), twist, EE_DAMPING, self._q_obs, EE_NULL_GAIN)
+                      + self.arm.gravity_offset())
+        target[7:] = self._q_obs[7:] + 2.0 * a[6] * self.dt
+        return target
 
     # --- helpers -----------------------------------------------------------------------------------
     @property
@@ -134,8 +157,9 @@ class KitchenPracticeEnv(gym.Env):
 
 
 def make_env(elements: str | tuple[str, ...] | list[str] = "slider,cabinet", goal_encoding: str = "onehot",
-             seed: int = 0, epsilon: float = 0.15) -> KitchenPracticeEnv:
+             seed: int = 0, epsilon: float = 0.15, action_mode: str = "joint") -> KitchenPracticeEnv:
     """A practice env over `elements`, already human-reset with `seed`."""
-    env = KitchenPracticeEnv(KitchenTaskSpace(elements, goal_encoding=goal_encoding, epsilon=epsilon))
+    env = KitchenPracticeEnv(KitchenTaskSpace(elements, goal_encoding=goal_encoding, epsilon=epsilon),
+                             action_mode=action_mode)
     env.reset(seed=seed)
     return env

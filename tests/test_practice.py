@@ -123,7 +123,8 @@ def test_dbap_practice_smoke_writes_files_that_parse(tmp_path, monkeypatch):
     assert len(json.loads(evaluated.output.strip().splitlines()[-1])["tasks"]) == 2
 
 
-@pytest.mark.parametrize("flag, value, named", [("--elements", "toaster", "toaster"), ("--patience", "-1", "patience")])
+@pytest.mark.parametrize("flag, value, named", [("--elements", "toaster", "toaster"), ("--patience", "-1", "patience"),
+                                                ("--action-mode", "torque", "action_mode")])
 def test_dbap_practice_bad_flag_names_it(tmp_path, flag, value, named):
     result = CliRunner().invoke(app, ["practice", flag, value, "--out", str(tmp_path)])
     assert result.exit_code != 0
@@ -153,8 +154,25 @@ def test_pretrained_cache_is_shared_only_by_runs_with_the_same_pretraining(tmp_p
     episode count or patience) share its cache file; another seed, low level or relabelling does not."""
     key = lambda **kw: pretrained_cache(smoke_config(**kw), PRESETS["smoke"], tmp_path)  # noqa: E731
     assert key() == key(selector="random", reset_every=7, episodes=9) == key(patience=3)
-    assert len({key(), key(seed=1), key(low_level="bc"), key(relabel_window=3), key(goal_encoding="vector")}) == 5
+    assert len({key(), key(seed=1), key(low_level="bc"), key(relabel_window=3), key(goal_encoding="vector"),
+                key(action_mode="ee")}) == 6
     assert key(pretrain=False) is None
+
+
+def test_an_end_effector_run_learns_from_end_effector_play(cache_dir, tmp_path):
+    """action_mode="ee": the scripted play is recorded in the 7-D end-effector actions (its own demo
+    cache file), the agent acts in them, and the run goes end to end."""
+    from pydantic import ValidationError
+
+    loop = build_loop(smoke_config(action_mode="ee", episodes=2), tmp_path, ImmediateResetGate(), cache_dir=cache_dir)
+    events = list(loop.run())
+    assert isinstance(events[-1], Finished) and events[-1].summary["episodes"] == 2
+    assert loop.env.action_space.shape == (7,) and loop.replay.action.shape[1] == 7
+    x = np.zeros(loop.task_space.dim + loop.task_space.goal_dim, np.float32)
+    assert loop.agent.act(x).shape == (7,)
+    assert list(cache_dir.glob("demos-slider-*-ee.npz"))
+    with pytest.raises(ValidationError, match="action_mode 'ee' needs the scripted demonstrator"):
+        smoke_config(action_mode="ee", dataset="play.hdf5")
 
 
 def test_an_unreadable_pretrained_cache_is_trained_again(cache_dir, tmp_path):

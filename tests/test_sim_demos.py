@@ -14,22 +14,24 @@ from sim.scene import INIT_QPOS
 runner = CliRunner()
 
 
-def test_demos_command_writes_a_consistent_file(tmp_path):
+@pytest.mark.parametrize("mode, action_dim", [("joint", 9), ("ee", 7)])
+def test_demos_command_writes_a_consistent_file(tmp_path, mode, action_dim):
     out = tmp_path / "d.npz"
     result = runner.invoke(app, ["demos", "--elements", "slider,cabinet", "--episodes", "3", "--seed", "4",
-                                 "--out", str(out), "--json"])
+                                 "--action-mode", mode, "--out", str(out), "--json"])
     assert result.exit_code == 0, result.output
     summary = json.loads(result.output.strip().splitlines()[-1])
     d = load_demonstrations(out)
     n, s = len(d), len(d.seg_start)
     assert summary["toggles"] == s == 3 and summary["steps"] == n
-    assert d.observations.shape == d.next_observations.shape == (n, 32) and d.actions.shape == (n, 9)
+    assert d.observations.shape == d.next_observations.shape == (n, 32) and d.actions.shape == (n, action_dim)
     assert d.rewards.shape == d.states.shape == d.segment.shape == (n,)
     assert d.seg_start[0] == 0 and (d.seg_start[1:] == d.seg_end[:-1]).all() and d.seg_end[-1] == n
     assert np.allclose(d.observations[1:], d.next_observations[:-1])  # one continuous stream
     # changepoints: start state first, then one per successful toggle, labelled with the state reached
     assert d.changepoint_step[0] == -1 and len(d.changepoint_step) == 1 + d.seg_success.sum()
     ok = d.seg_success
+    assert ok.all()  # the demonstrator toggles through either action mode
     assert (d.changepoint_step[1:] == d.seg_end[ok] - 1).all()
     assert (d.changepoint_state[1:] == d.seg_target[ok]).all()
     assert (d.states[d.changepoint_step[1:]] == d.changepoint_state[1:]).all()
@@ -38,7 +40,8 @@ def test_demos_command_writes_a_consistent_file(tmp_path):
 
 
 @pytest.mark.parametrize("flags, name", [(["--elements", "slider,oven"], "--elements"),
-                                         (["--episodes", "0"], "--episodes")])
+                                         (["--episodes", "0"], "--episodes"),
+                                         (["--action-mode", "torque"], "--action-mode")])
 def test_demos_command_bad_flags(tmp_path, flags, name):
     result = runner.invoke(app, ["demos", *flags, "--out", str(tmp_path / "x.npz")])
     assert result.exit_code == 2 and name in result.output and "Traceback" not in result.output

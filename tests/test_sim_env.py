@@ -52,3 +52,39 @@ def test_action_is_a_position_target_relative_to_observed_q():
     env.step(a)
     assert env.data.ctrl[0] == pytest.approx(q0[0] + 2 * 0.5 * env.dt)
     assert env.data.qpos[0] - q0[0] > 0.03  # the joint moved toward its target
+
+
+def test_ee_action_moves_the_hand_by_the_commanded_displacement():
+    """action_mode="ee": a zero action holds the arm (the gravity offset is the env's), and a[:3] moves
+    the hand by about a·EE_POS_SCALE per step, in the commanded direction only."""
+    from sim.arm import EE_POS_SCALE
+    env = make_env("slider,cabinet", seed=4, action_mode="ee")
+    assert env.action_space.shape == (7,)
+    hand = env.state[18:21]
+    for _ in range(10):
+        env.step(np.zeros(7))
+    assert np.linalg.norm(env.state[18:21] - hand) < 0.01
+    hand = env.state[18:21]
+    a = np.zeros(7)
+    a[0] = 0.2  # 3 cm per step along +x
+    for _ in range(5):
+        env.step(a)
+    moved = env.state[18:21] - hand
+    assert 0.5 * 5 * 0.2 * EE_POS_SCALE < moved[0] < 1.2 * 5 * 0.2 * EE_POS_SCALE
+    assert np.abs(moved[1:]).max() < 0.3 * moved[0]
+    with pytest.raises(ValueError, match="action_mode"):
+        make_env("slider", action_mode="cartesian")
+
+
+def test_ee_action_from_joint_moves_the_hand_as_the_joint_action_does():
+    """The conversion the scripted play uses in the ee mode: from one state, a joint-mode action and its
+    converted ee action move the hand to within a few millimetres of each other."""
+    from sim.arm import ee_action_from_joint
+    joint, ee = make_env("slider", seed=5), make_env("slider", seed=5, action_mode="ee")
+    rng = np.random.default_rng(0)
+    for _ in range(5):
+        a = rng.uniform(-0.5, 0.5, 9)
+        converted = ee_action_from_joint(ee.arm, ee.observed_qpos, a, ee.dt)
+        joint.step(a)
+        ee.step(converted)
+        assert np.linalg.norm(joint.state[18:21] - ee.state[18:21]) < 0.005

@@ -10,6 +10,7 @@ from tqdm import tqdm
 
 from sim.demos import format_success_table, generate_demos, success_table, transition_counts
 from sim.elements import parse_elements
+from sim.env import ACTION_MODES
 
 
 def _elements(value: str) -> str:
@@ -25,18 +26,22 @@ def demos(
                                  help="Comma-separated elements; their order fixes the goal-state bits."),
     episodes: int = typer.Option(500, "--episodes", help="Attempted toggles (demonstrations) to record."),
     seed: int = typer.Option(0, "--seed", help="Seed of the random walk, the noise and the human reset."),
+    action_mode: str = typer.Option("joint", "--action-mode", help="joint | ee: the action space the play is "
+                                    "recorded in (ee: end-effector displacement and gripper, sim/arm.py)."),
     out: Path = typer.Option(Path("data/demos-2.npz"), "--out", help="Where to write the .npz."),
     as_json: bool = typer.Option(False, "--json", help="Print a JSON summary as the last line."),
 ) -> None:
     """Scripted play: a random walk over goal states toggling one element at a time (paper §IV-A)."""
     if episodes < 1:
         raise typer.BadParameter(f"must be >= 1, got {episodes}", param_hint="--episodes")
+    if action_mode not in ACTION_MODES:
+        raise typer.BadParameter(f"must be one of {', '.join(ACTION_MODES)}, got {action_mode!r}", param_hint="--action-mode")
     if out.suffix != ".npz":
         raise typer.BadParameter(f"must end in .npz, got {out}", param_hint="--out")
     start = time.perf_counter()
     with tqdm(total=episodes, desc="toggles", unit="toggle") as bar:
         try:
-            data = generate_demos(elements, episodes, seed=seed, progress=bar.update)
+            data = generate_demos(elements, episodes, seed=seed, progress=bar.update, action_mode=action_mode)
         except ValueError as err:
             raise typer.BadParameter(str(err), param_hint="--elements") from None
     wall = time.perf_counter() - start

@@ -35,6 +35,8 @@ def practice(
     selector: Annotated[str, typer.Option(help="graph_search | random | bc | reset_controller")] = "graph_search",
     patience: Annotated[int, typer.Option(help="graph_search: failed commands in a row of one first step before "
                                                "another is commanded (0 = the paper's Algorithm 1)")] = 0,
+    action_mode: Annotated[str, typer.Option(help="joint (the stock kitchen's joint velocities) | ee (end-effector "
+                                                  "displacement and gripper, as the paper's robot)")] = "joint",
     dataset: Annotated[Path | None, typer.Option(help="demo file (.npz, Minari or D4RL); default: scripted")] = None,
     out: Annotated[Path, typer.Option(help="run directory")] = Path("runs/practice"),
     json_out: Annotated[bool, typer.Option("--json", help="print the summary as the last line")] = False,
@@ -42,7 +44,7 @@ def practice(
     """Pretrain on demonstrations, then practice autonomously with a reset every N episodes."""
     config = _config(elements=[e.strip() for e in elements.split(",") if e.strip()], reset_every=reset_every,
                      episodes=episodes, seed=seed, preset=preset, selector=selector, patience=patience,
-                     dataset=str(dataset) if dataset else None, auto_reset=True)
+                     action_mode=action_mode, dataset=str(dataset) if dataset else None, auto_reset=True)
     out.mkdir(parents=True, exist_ok=True)
     (out / "config.json").write_text(config.model_dump_json(indent=2))
     # the server's cache (DBAP_CACHE_DIR), so a CLI run and a server run of one seed share demos and pretraining
