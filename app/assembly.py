@@ -8,13 +8,13 @@ from __future__ import annotations
 import hashlib
 import json
 from collections.abc import Callable
-from dataclasses import asdict
+from dataclasses import asdict, replace
 from pathlib import Path
 
 import torch
 from pydantic import ValidationError
 
-from core.agents.awac import AWAC
+from core.agents.awac import AWAC, AWACConfig
 from core.agents.bc import BC
 from core.config import RunConfig
 from core.graph import TaskGraph
@@ -78,6 +78,11 @@ def demonstrations(config: RunConfig, preset: Preset, cache_dir: Path | None = N
     return demos
 
 
+def awac_config(config: RunConfig, preset: Preset) -> AWACConfig:
+    """The preset's AWAC with the run's choices in it (the actor average, `RunConfig.actor_ema`)."""
+    return replace(preset.awac, actor_ema=config.actor_ema)
+
+
 def pretrained_cache(config: RunConfig, preset: Preset, cache_dir: Path | None = None) -> Path | None:
     """Where the run's policy right after pretraining is cached (core.practice.PracticeLoop), named
     by a hash of all the pretraining depends on: the agent's config, updates, batch, demonstrations
@@ -92,7 +97,7 @@ def pretrained_cache(config: RunConfig, preset: Preset, cache_dir: Path | None =
     if config.dataset and Path(config.dataset).exists():
         stat = Path(config.dataset).stat()
         demos += f":{stat.st_size}:{stat.st_mtime_ns}"
-    key = {"version": PRETRAIN_CACHE_VERSION, "agent": asdict(preset.bc if imitation else preset.awac),
+    key = {"version": PRETRAIN_CACHE_VERSION, "agent": asdict(preset.bc if imitation else awac_config(config, preset)),
            "low_level": config.low_level, "updates": settings.pretrain_steps, "batch": settings.batch_size,
            "demos": demos, "elements": config.elements, "goal_encoding": config.goal_encoding,
            "relabel_window": config.relabel_window, "seed": config.seed}
@@ -124,7 +129,7 @@ def build_loop(config: RunConfig, work_dir: Path, reset_gate, cache_dir: Path | 
     # run and 0.0 in the next. (Two server runs built at the same instant could still interleave their
     # initial weights, which come from torch's process-wide generator.)
     torch.manual_seed(config.seed)
-    agent = BC(obs_dim, act_dim, preset.bc) if imitation else AWAC(obs_dim, act_dim, preset.awac)
+    agent = BC(obs_dim, act_dim, preset.bc) if imitation else AWAC(obs_dim, act_dim, awac_config(config, preset))
     agent.reseed(config.seed)  # the agent's own stream for sampled actions (core.agents.common.Seeded)
     replay = ReplayBuffer(obs_dim, act_dim, capacity=preset.replay_capacity)
     # AWAC keeps the demonstrations in its buffer; BC copies only what succeeded.

@@ -50,6 +50,9 @@ class PracticeSettings:
     updates_per_step: float = 1.0  # gradient updates per environment step during practice
     practice_updates: bool = True  # False: the low level is frozen (offline-only baselines)
     eval_every: int = 50  # episodes between long-horizon evaluations (0: only at the end)
+    # Each evaluation runs the 2^k tasks this many times, each with its own reset noise: one pass
+    # moves in steps of 1/2^k and gave 0.50 and 0.25 for one policy (docs/learning.md).
+    eval_trials: int = 1
     checkpoint_every: int = 50  # episodes between checkpoints (0: only at the end)
     max_high_level_steps: int = 6  # appendix "Max High Level Steps"
     seed: int = 0
@@ -217,11 +220,13 @@ class PracticeLoop:
         return self._eval_env
 
     def evaluate(self) -> Evaluated:
-        """The paper's long-horizon protocol over all 2^k inverted-goal tasks, on a separate env."""
+        """The paper's long-horizon protocol over all 2^k inverted-goal tasks, `eval_trials` times, on a
+        separate env."""
         act = self._policy_snapshot()
+        s = self.settings
         with self._eval_lock:
-            tasks = evaluate_long_horizon(self._evaluation_env(), act, self.planner, self.settings.max_episode_steps,
-                                          self.settings.max_high_level_steps)
+            tasks = [task for _ in range(s.eval_trials) for task in evaluate_long_horizon(
+                self._evaluation_env(), act, self.planner, s.max_episode_steps, s.max_high_level_steps)]
         self.last_evaluation = summarize(tasks)
         return Evaluated(episode=self.episode, success_rate=self.last_evaluation[0],
                          path_length=self.last_evaluation[1], tasks=tasks)

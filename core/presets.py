@@ -34,7 +34,7 @@ class Preset:
             max_episode_steps=self.max_episode_steps,
             pretrain_steps=(self.bc_steps if imitation else self.pretrain_steps) if config.pretrain else 0,
             batch_size=self.batch_size, updates_per_step=self.updates_per_step, practice_updates=not imitation,
-            eval_every=self.eval_every,
+            eval_every=self.eval_every, eval_trials=config.eval_trials,
             checkpoint_every=self.checkpoint_every if config.checkpoint_every is None else config.checkpoint_every,
             max_high_level_steps=self.max_high_level_steps, seed=config.seed)
 

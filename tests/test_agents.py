@@ -129,6 +129,29 @@ def test_checkpoint_roundtrip_resumes_training_exactly(tmp_path) -> None:
         BC(OBS, ACT).load_state_dict(agent.state_dict())
 
 
+def test_actor_ema_acts_with_the_weight_average_and_keeps_it_in_checkpoints() -> None:
+    """actor_ema = d: after each update the acting weights move (1 − d) of the way to the actor's, the
+    actor itself trains as without it, and a reloaded agent acts with the same average."""
+    torch.manual_seed(0)
+    agent, batch = AWAC(OBS, ACT, AWACConfig(actor_hidden=(32, 32), critic_hidden=(32, 32), actor_ema=0.9)), fixed_batch()
+    torch.manual_seed(0)
+    plain = AWAC(OBS, ACT, TINY)
+    obs = np.asarray(batch["obs"][:8])
+    assert np.array_equal(agent.act(obs, deterministic=True), plain.act(obs, deterministic=True))  # same start
+    before = [p.clone() for p in agent.acting_actor.parameters()]
+    torch.manual_seed(1)
+    agent.update(batch)
+    torch.manual_seed(1)
+    plain.update(batch)
+    for b, avg, new, ref in zip(before, agent.acting_actor.parameters(), agent.actor.parameters(), plain.actor.parameters()):
+        assert torch.allclose(avg, 0.9 * b + 0.1 * new, atol=1e-6) and torch.equal(new, ref)
+    assert not np.allclose(agent.act(obs, deterministic=True), plain.act(obs, deterministic=True))
+    clone = agent_from_state_dict(agent.state_dict())
+    assert np.array_equal(clone.act(obs, deterministic=True), agent.act(obs, deterministic=True))
+    with pytest.raises(ValueError, match="actor_ema"):
+        AWACConfig(actor_ema=1.0)
+
+
 def test_invalid_config_names_the_field() -> None:
     with pytest.raises(ValueError, match="beta"):
         AWACConfig(beta=0)

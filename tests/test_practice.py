@@ -124,7 +124,8 @@ def test_dbap_practice_smoke_writes_files_that_parse(tmp_path, monkeypatch):
 
 
 @pytest.mark.parametrize("flag, value, named", [("--elements", "toaster", "toaster"), ("--patience", "-1", "patience"),
-                                                ("--action-mode", "torque", "action_mode")])
+                                                ("--action-mode", "torque", "action_mode"),
+                                                ("--eval-trials", "0", "eval_trials"), ("--actor-ema", "1.0", "actor_ema")])
 def test_dbap_practice_bad_flag_names_it(tmp_path, flag, value, named):
     result = CliRunner().invoke(app, ["practice", flag, value, "--out", str(tmp_path)])
     assert result.exit_code != 0
@@ -153,10 +154,17 @@ def test_pretrained_cache_is_shared_only_by_runs_with_the_same_pretraining(tmp_p
     """The baselines that keep DBAP's pretrained low level (another selector, reset frequency,
     episode count or patience) share its cache file; another seed, low level or relabelling does not."""
     key = lambda **kw: pretrained_cache(smoke_config(**kw), PRESETS["smoke"], tmp_path)  # noqa: E731
-    assert key() == key(selector="random", reset_every=7, episodes=9) == key(patience=3)
+    assert key() == key(selector="random", reset_every=7, episodes=9) == key(patience=3) == key(eval_trials=3)
     assert len({key(), key(seed=1), key(low_level="bc"), key(relabel_window=3), key(goal_encoding="vector"),
-                key(action_mode="ee")}) == 6
+                key(action_mode="ee"), key(actor_ema=0.999)}) == 7
     assert key(pretrain=False) is None
+
+
+def test_eval_trials_repeat_every_long_horizon_task(cache_dir, tmp_path):
+    loop = build_loop(smoke_config(episodes=1, eval_trials=3), tmp_path, ImmediateResetGate(), cache_dir=cache_dir)
+    evaluation = [e for e in loop.run() if isinstance(e, Evaluated)][-1]
+    assert [(t.start, t.goal) for t in evaluation.tasks] == [(0, 1), (1, 0)] * 3
+    assert evaluation.success_rate == np.mean([t.success for t in evaluation.tasks])
 
 
 def test_an_end_effector_run_learns_from_end_effector_play(cache_dir, tmp_path):

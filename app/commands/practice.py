@@ -35,6 +35,10 @@ def practice(
     selector: Annotated[str, typer.Option(help="graph_search | random | bc | reset_controller")] = "graph_search",
     patience: Annotated[int, typer.Option(help="graph_search: failed commands in a row of one first step before "
                                                "another is commanded (0 = the paper's Algorithm 1)")] = 0,
+    actor_ema: Annotated[float, typer.Option(help="act with a moving average of the AWAC actor's weights with "
+                                                  "this decay, e.g. 0.999 (0 = the last iterate, the paper)")] = 0.0,
+    eval_trials: Annotated[int, typer.Option(help="passes over the long-horizon tasks per evaluation "
+                                                  "(1 = the paper's protocol)")] = 1,
     action_mode: Annotated[str, typer.Option(help="joint (the stock kitchen's joint velocities) | ee (end-effector "
                                                   "displacement and gripper, as the paper's robot)")] = "joint",
     dataset: Annotated[Path | None, typer.Option(help="demo file (.npz, Minari or D4RL); default: scripted")] = None,
@@ -44,7 +48,7 @@ def practice(
     """Pretrain on demonstrations, then practice autonomously with a reset every N episodes."""
     config = _config(elements=[e.strip() for e in elements.split(",") if e.strip()], reset_every=reset_every,
                      episodes=episodes, seed=seed, preset=preset, selector=selector, patience=patience,
-                     action_mode=action_mode, dataset=str(dataset) if dataset else None, auto_reset=True)
+                     actor_ema=actor_ema, eval_trials=eval_trials, action_mode=action_mode, dataset=str(dataset) if dataset else None, auto_reset=True)
     out.mkdir(parents=True, exist_ok=True)
     (out / "config.json").write_text(config.model_dump_json(indent=2))
     # the server's cache (DBAP_CACHE_DIR), so a CLI run and a server run of one seed share demos and pretraining

@@ -42,13 +42,18 @@ class AWACConfig:
     reward_scale: float = 1.0  # reward scaling
     std_min: float = 1e-5  # standard deviation lower bound of the Gaussian policy
     std_max: float = 1.0  # upper bound: actions span [-1, 1], a wider σ only clips
+    # Not in the paper (0 = off, its algorithm exactly): the decay of an exponential moving average of
+    # the actor's weights, which then acts (practice and evaluation) in place of the last iterate.
+    # Why: the last iterate's long-horizon success swings between checkpoints 3,000 updates apart
+    # (0.0 → 0.5 → 0.0 on one seed, docs/learning.md "Session 5"); the average damps that SGD noise.
+    actor_ema: float = 0.0
 
     def __post_init__(self) -> None:
         self.actor_hidden, self.critic_hidden = tuple(self.actor_hidden), tuple(self.critic_hidden)
         require(self, {
             "actor_lr": self.actor_lr > 0, "critic_lr": self.critic_lr > 0, "beta": self.beta > 0,
             "gamma": 0 <= self.gamma <= 1, "tau": 0 < self.tau <= 1, "n_critics": self.n_critics >= 1,
-            "std_min": 0 < self.std_min < self.std_max,
+            "std_min": 0 < self.std_min < self.std_max, "actor_ema": 0 <= self.actor_ema < 1,
             "actor_weight_decay": self.actor_weight_decay >= 0,
             "critic_hidden": len(self.critic_hidden) >= 1 and min(self.critic_hidden) >= 1,
             "actor_hidden": all(h >= 1 for h in self.actor_hidden),
@@ -76,6 +81,8 @@ class AWAC(Seeded):
         self.actor = GaussianActor(obs_dim, act_dim, c.actor_hidden, c.std_min, c.std_max)
         self.critic = EnsembleQ(obs_dim, act_dim, c.critic_hidden, c.n_critics)
         self.critic_target = copy.deepcopy(self.critic).requires_grad_(False)
+        # The policy that acts: the actor itself, or its weight average (AWACConfig.actor_ema).
+        self.acting_actor = copy.deepcopy(self.actor).requires_grad_(False) if c.actor_ema else self.actor
         self.actor_optim = adam(self.actor.parameters(), c.actor_lr, c.actor_weight_decay)
         self.critic_optim = adam(self.critic.parameters(), c.critic_lr)
         self.updates = 0
@@ -103,6 +110,8 @@ class AWAC(Seeded):
         actor_loss.backward()
         self.actor_optim.step()
         soft_update(self.critic_target, self.critic, self.config.tau)
+        if self.acting_actor is not self.actor:
+            soft_update(self.acting_actor, self.actor, 1.0 - self.config.actor_ema)
         self.updates += 1
 
         stats = {"critic_loss": critic_loss, "actor_loss": actor_loss, "q_mean": q.mean(), "adv_mean": adv.mean(),
@@ -123,12 +132,12 @@ class AWAC(Seeded):
         """Normalize every network's input by the statistics of `obs` (N, obs_dim), e.g. the relabelled
         demonstrations, once before training; the statistics travel in the state_dict."""
         mean, std = obs_statistics(obs)
-        for net in (self.actor, self.critic, self.critic_target):
+        for net in {self.actor, self.acting_actor, self.critic, self.critic_target}:
             net.normalizer.set(mean, std)
 
     def act(self, obs: np.ndarray, deterministic: bool = False) -> np.ndarray:
         """Actions in [-1, 1] for one observation (obs_dim,) or a batch (N, obs_dim); same leading shape."""
-        return act_with(self.actor, obs, deterministic, self.generator)
+        return act_with(self.acting_actor, obs, deterministic, self.generator)
 
     def state_dict(self) -> dict:
         """Everything needed to resume training exactly: weights, target weights, optimizer moments."""
@@ -137,11 +146,14 @@ class AWAC(Seeded):
             "actor": self.actor.state_dict(), "critic": self.critic.state_dict(),
             "critic_target": self.critic_target.state_dict(), "actor_optim": self.actor_optim.state_dict(),
             "critic_optim": self.critic_optim.state_dict(), "updates": self.updates, **self._generator_state(),
+            **({"actor_ema": self.acting_actor.state_dict()} if self.acting_actor is not self.actor else {}),
         }
 
     def load_state_dict(self, state: dict) -> None:
         check_shape(state, "awac", self.obs_dim, self.act_dim)
         self.actor.load_state_dict(state["actor"])
+        if self.acting_actor is not self.actor:
+            self.acting_actor.load_state_dict(state.get("actor_ema", state["actor"]))
         self.critic.load_state_dict(state["critic"])
         self.critic_target.load_state_dict(state["critic_target"])
         self.actor_optim.load_state_dict(state["actor_optim"])
