@@ -80,7 +80,7 @@ def demonstrations(config: RunConfig, preset: Preset, cache_dir: Path | None = N
 
 def awac_config(config: RunConfig, preset: Preset) -> AWACConfig:
     """The preset's AWAC with the run's choices in it (the actor average, `RunConfig.actor_ema`)."""
-    return replace(preset.awac, actor_ema=config.actor_ema)
+    return preset.awac if config.actor_ema is None else replace(preset.awac, actor_ema=config.actor_ema)
 
 
 def pretrained_cache(config: RunConfig, preset: Preset, cache_dir: Path | None = None) -> Path | None:

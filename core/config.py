@@ -28,8 +28,9 @@ class RunConfig(BaseModel):
     selector: SelectorName = Field("graph_search", description="high-level practice policy")
     patience: int = Field(0, ge=0, le=1_000, description="graph_search: after this many failed commands in a row "
                           "of one first step from the same goal state, command another (0 = Algorithm 1 exactly)")
-    actor_ema: float = Field(0.0, ge=0.0, lt=1.0, description="AWAC acts with an exponential moving average of "
-                             "its actor's weights with this decay (e.g. 0.999); 0 = the last iterate, the paper")
+    actor_ema: float | None = Field(None, ge=0.0, lt=1.0, description="AWAC acts with an exponential moving "
+                                    "average of its actor's weights with this decay; 0 = the last iterate (the "
+                                    "paper); null = the preset's (quick 0.999, paper 0)")
     eval_trials: int = Field(1, ge=1, le=20, description="passes over the 2^k long-horizon tasks per evaluation, "
                              "each with its own reset noise (1 = the paper's protocol; more = a steadier curve)")
     auto_reset: bool = Field(False, description="acknowledge resets automatically (unattended simulation)")

@@ -44,7 +44,11 @@ PAPER = Preset("paper")
 # quarter of its batch and half its critic width, on 1,500 play toggles — with 300 toggles and 8,000
 # updates the policy reached 2.5/6 single toggles from home and no long-horizon task; on 1,500 toggles
 # it reached 4.5–5/6 and 0.38 long-horizon success after 30,000 updates (0.0 at 10,000).
-QUICK = replace(PAPER, name="quick", awac=AWACConfig(critic_hidden=(256, 256)), bc=BCConfig(), demo_toggles=1_500,
+# It also acts with a weight average of the actor (actor_ema 0.999, docs/learning.md "Session 5"): with
+# demonstrator v5, 0.72 long-horizon success after pretraining over 3 seeds × 3 trials, against 0.47 for
+# the last iterate.
+QUICK = replace(PAPER, name="quick", awac=AWACConfig(critic_hidden=(256, 256), actor_ema=0.999), bc=BCConfig(),
+                demo_toggles=1_500,
                 pretrain_steps=30_000, bc_steps=30_000, batch_size=256, updates_per_step=0.5, eval_every=50,
                 checkpoint_every=50)
 SMOKE = replace(PAPER, name="smoke", awac=AWACConfig(actor_hidden=(32, 32), critic_hidden=(32, 32)),

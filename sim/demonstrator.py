@@ -231,7 +231,10 @@ class ScriptedDemonstrator:
         # puts the arm, and a transit never crosses to another IK branch. The slider's posture is
         # ≈ 3 rad from home in joint 3, so the move gets up to 120 ticks: with 45 it stopped 0.5–0.7 rad
         # short and the next approach started from a posture the evaluation never shows.
-        yield from self.joint_move(HOME_ARM[:7], tol=0.1, max_ticks=120)
+        # v5: the move ends at rest (within 0.03 rad, every joint slower than ARM_STILL), because every
+        # evaluation task and every practice episode after a human reset starts there; in v4 play, which
+        # left at 0.1 rad and moving, 88 of 155,464 states lay within 0.05 rad of home.
+        yield from self.joint_move(HOME_ARM[:7], tol=0.03, max_ticks=150, still=True)
 
     def solve_ik(self, pos: np.ndarray, rot: np.ndarray, iters: int = 150) -> np.ndarray:
         """Arm joint positions reaching the pose, by DLS iterations from the home posture on the
@@ -250,11 +253,13 @@ class ScriptedDemonstrator:
             q = np.clip(q + np.clip(dq, -0.2, 0.2), lo + 0.02, hi - 0.02)
         return q
 
-    def joint_move(self, q_goal: np.ndarray, tol: float = 0.05, max_ticks: int = 45) -> Iterator[np.ndarray]:
-        """Joint-space move (fingers open) until every arm joint is within tol of q_goal."""
+    def joint_move(self, q_goal: np.ndarray, tol: float = 0.05, max_ticks: int = 45,
+                   still: bool = False) -> Iterator[np.ndarray]:
+        """Joint-space move (fingers open) until every arm joint is within tol of q_goal (and, with
+        `still`, slower than ARM_STILL)."""
         d = self.env.data
         for _ in range(max_ticks):
-            if np.abs(d.qpos[:7] - q_goal).max() < tol:
+            if np.abs(d.qpos[:7] - q_goal).max() < tol and not (still and np.abs(d.qvel[:7]).max() >= ARM_STILL):
                 return
             yield self._emit(np.clip(q_goal - d.qpos[:7], -0.1, 0.1), 1.0, self.cfg.transit_noise)
 

@@ -32,7 +32,9 @@ from sim.task_space import KitchenTaskSpace
 # 4: grasp and release end when the fingers show it (closed and still / open and centred), not after
 #    fixed 4-tick holds the policy could not see (it froze with open fingers after a cabinet close);
 #    a blocked final approach ends when the arm stands still, not after a hidden wait to 30 ticks.
-DEMONSTRATOR_VERSION = 4
+# 5: the move home between toggles ends at rest (within 0.03 rad, every joint slower than 0.2 rad/s),
+#    where every evaluation task and every practice episode after a human reset starts.
+DEMONSTRATOR_VERSION = 5
 
 
 def generate_demos(

@@ -35,8 +35,9 @@ def practice(
     selector: Annotated[str, typer.Option(help="graph_search | random | bc | reset_controller")] = "graph_search",
     patience: Annotated[int, typer.Option(help="graph_search: failed commands in a row of one first step before "
                                                "another is commanded (0 = the paper's Algorithm 1)")] = 0,
-    actor_ema: Annotated[float, typer.Option(help="act with a moving average of the AWAC actor's weights with "
-                                                  "this decay, e.g. 0.999 (0 = the last iterate, the paper)")] = 0.0,
+    actor_ema: Annotated[float | None, typer.Option(help="act with a moving average of the AWAC actor's weights "
+                                                         "with this decay (0 = the last iterate, the paper; "
+                                                         "default: the preset's, quick 0.999)")] = None,
     eval_trials: Annotated[int, typer.Option(help="passes over the long-horizon tasks per evaluation "
                                                   "(1 = the paper's protocol)")] = 1,
     action_mode: Annotated[str, typer.Option(help="joint (the stock kitchen's joint velocities) | ee (end-effector "
