@@ -9,6 +9,9 @@ never binds for |2a| ≤ 2, so it is omitted. Skipping the stock env's per-step 
 observation noise and render hook is what keeps the step close to raw `mj_step × 40`
 (bench/bench_env.py measures it).
 
+`action_mode="ee"` commands the hand instead (7-D: displacement, rotation, gripper; `position_target`
+and sim/arm.py), as the paper's robot is commanded.
+
 `step` never resets the world and never terminates (the practice loop owns episode length T);
 `reset()` is the paper's human reset, `reset_to(g)` places the elements in goal state g.
 """
