@@ -160,7 +160,7 @@ class ScriptedDemonstrator:
             err_p *= max_step / norm
         err_r = self.cfg.rot_gain * _rotation_vector(target_rot @ self.kin.site_rot.T)
         dq = dls_step(self.kin.jacobian(), np.concatenate([err_p, err_r]), self.cfg.damping, d.qpos, self.cfg.null_gain)
-        return self._emit(self.cfg.drive_gain * dq, grip)
+        return self._emit(self.cfg.drive_gain * dq, self.kin.gravity_offset(), grip)  # kin is at d.qpos already
 
     def _gravity_offset(self) -> np.ndarray:
         """The gravity offset at the current joints (sim.arm): a function of q alone, where an
@@ -168,12 +168,12 @@ class ScriptedDemonstrator:
         self.kin.set(self.env.data.qpos)
         return self.kin.gravity_offset()
 
-    def _emit(self, dq: np.ndarray, grip: float, noise: float | None = None) -> np.ndarray:
-        """The kitchen action whose position target is q_observed + dq + the gravity offset (sim/env.py),
-        plus action noise: a function of the current observation and the demonstrator's phase only,
-        so a policy can imitate it."""
+    def _emit(self, dq: np.ndarray, gravity: np.ndarray, grip: float, noise: float | None = None) -> np.ndarray:
+        """The kitchen action whose position target is q_observed + dq + `gravity` (the gravity offset at
+        the current joints, sim/env.py), plus action noise: a function of the current observation and the
+        demonstrator's phase only, so a policy can imitate it."""
         a = np.empty(9)
-        a[:7] = np.clip(dq + self._gravity_offset(), -0.15, 0.15) / (2.0 * self.env.dt)
+        a[:7] = np.clip(dq + gravity, -0.15, 0.15) / (2.0 * self.env.dt)
         a[7:] = grip
         a += (self.cfg.action_noise if noise is None else noise) * self.rng.standard_normal(9)
         return np.clip(a, -1.0, 1.0).astype(np.float32)
@@ -261,7 +261,8 @@ class ScriptedDemonstrator:
         for _ in range(max_ticks):
             if np.abs(d.qpos[:7] - q_goal).max() < tol and not (still and np.abs(d.qvel[:7]).max() >= ARM_STILL):
                 return
-            yield self._emit(np.clip(q_goal - d.qpos[:7], -0.1, 0.1), 1.0, self.cfg.transit_noise)
+            yield self._emit(np.clip(q_goal - d.qpos[:7], -0.1, 0.1), self._gravity_offset(), 1.0,
+                             self.cfg.transit_noise)
 
     def _target(self, element: int, bit: int) -> float:
         spec = self.env.task_space.element_specs[element]

@@ -1,6 +1,8 @@
 """The low-level learners: AWAC (critic learns, weights cannot overflow, paper sizes, checkpoints) and BC."""
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 import torch
@@ -133,7 +135,7 @@ def test_actor_ema_acts_with_the_weight_average_and_keeps_it_in_checkpoints() ->
     """actor_ema = d: after each update the acting weights move (1 − d) of the way to the actor's, the
     actor itself trains as without it, and a reloaded agent acts with the same average."""
     torch.manual_seed(0)
-    agent, batch = AWAC(OBS, ACT, AWACConfig(actor_hidden=(32, 32), critic_hidden=(32, 32), actor_ema=0.9)), fixed_batch()
+    agent, batch = AWAC(OBS, ACT, replace(TINY, actor_ema=0.9)), fixed_batch()
     torch.manual_seed(0)
     plain = AWAC(OBS, ACT, TINY)
     obs = np.asarray(batch["obs"][:8])
@@ -143,7 +145,8 @@ def test_actor_ema_acts_with_the_weight_average_and_keeps_it_in_checkpoints() ->
     agent.update(batch)
     torch.manual_seed(1)
     plain.update(batch)
-    for b, avg, new, ref in zip(before, agent.acting_actor.parameters(), agent.actor.parameters(), plain.actor.parameters()):
+    pairs = zip(before, agent.acting_actor.parameters(), agent.actor.parameters(), plain.actor.parameters())
+    for b, avg, new, ref in pairs:
         assert torch.allclose(avg, 0.9 * b + 0.1 * new, atol=1e-6) and torch.equal(new, ref)
     assert not np.allclose(agent.act(obs, deterministic=True), plain.act(obs, deterministic=True))
     clone = agent_from_state_dict(agent.state_dict())

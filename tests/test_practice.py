@@ -125,7 +125,8 @@ def test_dbap_practice_smoke_writes_files_that_parse(tmp_path, monkeypatch):
 
 @pytest.mark.parametrize("flag, value, named", [("--elements", "toaster", "toaster"), ("--patience", "-1", "patience"),
                                                 ("--action-mode", "torque", "action_mode"),
-                                                ("--eval-trials", "0", "eval_trials"), ("--actor-ema", "1.0", "actor_ema")])
+                                                ("--eval-trials", "0", "eval_trials"),
+                                                ("--actor-ema", "1.0", "actor_ema")])
 def test_dbap_practice_bad_flag_names_it(tmp_path, flag, value, named):
     result = CliRunner().invoke(app, ["practice", flag, value, "--out", str(tmp_path)])
     assert result.exit_code != 0

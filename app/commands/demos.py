@@ -35,7 +35,8 @@ def demos(
     if episodes < 1:
         raise typer.BadParameter(f"must be >= 1, got {episodes}", param_hint="--episodes")
     if action_mode not in ACTION_MODES:
-        raise typer.BadParameter(f"must be one of {', '.join(ACTION_MODES)}, got {action_mode!r}", param_hint="--action-mode")
+        raise typer.BadParameter(f"must be one of {', '.join(ACTION_MODES)}, got {action_mode!r}",
+                                 param_hint="--action-mode")
     if out.suffix != ".npz":
         raise typer.BadParameter(f"must end in .npz, got {out}", param_hint="--out")
     start = time.perf_counter()

@@ -49,7 +49,8 @@ def practice(
     """Pretrain on demonstrations, then practice autonomously with a reset every N episodes."""
     config = _config(elements=[e.strip() for e in elements.split(",") if e.strip()], reset_every=reset_every,
                      episodes=episodes, seed=seed, preset=preset, selector=selector, patience=patience,
-                     actor_ema=actor_ema, eval_trials=eval_trials, action_mode=action_mode, dataset=str(dataset) if dataset else None, auto_reset=True)
+                     actor_ema=actor_ema, eval_trials=eval_trials, action_mode=action_mode,
+                     dataset=str(dataset) if dataset else None, auto_reset=True)
     out.mkdir(parents=True, exist_ok=True)
     (out / "config.json").write_text(config.model_dump_json(indent=2))
     # the server's cache (DBAP_CACHE_DIR), so a CLI run and a server run of one seed share demos and pretraining
