@@ -85,6 +85,12 @@ class PracticeLoop:
         self._stop = threading.Event()
         self.rng = np.random.default_rng(settings.seed)
         self.density = np.zeros(self.task_space.n_goals, dtype=np.int64)
+        # Practice per task: commands[i, j] episodes commanded goal j from goal state i, and
+        # commands_reached[i, j] of them reached it. ρ says where practice went; these say which skills it could not do
+        # (docs/learning.md, "Session 6": the hand-offs the evaluation chains were practised 2–15 times).
+        n = self.task_space.n_goals
+        self.commands = np.zeros((n, n), dtype=np.int64)
+        self.commands_reached = np.zeros((n, n), dtype=np.int64)
         self.episode = 0
         self.human_resets = 0
         self.episodes_since_reset = 0
@@ -174,6 +180,8 @@ class PracticeLoop:
                 self._update()
         self._obs, self.current_state = ep.last_obs, ep.end_state
         self.density[ep.end_state] += 1
+        self.commands[start, goal] += 1
+        self.commands_reached[start, goal] += ep.reached
         if ep.end_state != start:
             self.graph.add_practice_transition(start, ep.end_state)
         self.episode += 1
@@ -253,19 +261,26 @@ class PracticeLoop:
     def wall_s(self) -> float:
         return time.monotonic() - self._started
 
+    def practice_tasks(self) -> list[dict[str, Any]]:
+        """Every (start goal state, commanded goal) practised so far: how often, how often reached."""
+        return [{"start": int(i), "goal": int(j), "commanded": int(self.commands[i, j]),
+                 "reached": int(self.commands_reached[i, j])} for i, j in zip(*np.nonzero(self.commands))]
+
     def summary(self) -> dict[str, Any]:
         success, path_length = self.last_evaluation or (0.0, 0.0)
         return {"success_rate": success, "path_length": path_length, "human_resets": self.human_resets,
                 "episodes": self.episode, "env_steps": self.env_steps, "updates": self.updates,
-                "final_entropy": self.entropy, "wall_s": self.wall_s, "settings": asdict(self.settings)}
+                "final_entropy": self.entropy, "practice_tasks": self.practice_tasks(), "wall_s": self.wall_s,
+                "settings": asdict(self.settings)}
 
     _COUNTERS = ("episode", "human_resets", "episodes_since_reset", "env_steps", "updates", "pretrained",
                  "current_state", "commanded_goal")
 
     def checkpoint(self) -> Checkpointed:
         state = {k: getattr(self, k) for k in self._COUNTERS}
-        state.update(density=self.density.tolist(), graph=self.graph.to_dict(), last_evaluation=self.last_evaluation,
-                     rng=self.rng.bit_generator.state)
+        state.update(density=self.density.tolist(), commands=self.commands.tolist(),
+                     commands_reached=self.commands_reached.tolist(), graph=self.graph.to_dict(),
+                     last_evaluation=self.last_evaluation, rng=self.rng.bit_generator.state)
         with self._agent_lock:
             agent_state = self.agent.state_dict()
         path = save_checkpoint(self.work_dir / "checkpoints", f"ep_{self.episode:06d}", agent_state, self.replay, state)
@@ -280,6 +295,10 @@ class PracticeLoop:
         for key in self._COUNTERS:
             setattr(self, key, state[key])
         self.density = np.asarray(state["density"], dtype=np.int64)
+        # Checkpoints written before the per-task counts existed start them at zero.
+        for key in ("commands", "commands_reached"):
+            if key in state:
+                getattr(self, key)[:] = np.asarray(state[key], dtype=np.int64)
         self.graph.load_counts(state["graph"])
         self.last_evaluation = tuple(state["last_evaluation"]) if state["last_evaluation"] else None
         self.rng.bit_generator.state = state["rng"]

@@ -56,6 +56,17 @@ def test_loop_yields_algorithm2_events_with_resets_every_n(finished_run):
     summary = events[-1].summary
     assert summary["episodes"] == 5 and summary["human_resets"] == 2
     assert summary["env_steps"] == sum(e.steps for e in episodes)
+    assert summary["practice_tasks"] == task_counts(episodes)
+
+
+def task_counts(episodes: list[EpisodeEnded]) -> list[dict]:
+    """What the summary's practice_tasks must hold, counted from the episode events themselves."""
+    counts: dict[tuple[int, int], list[int]] = {}
+    for e in episodes:
+        c = counts.setdefault((e.start_state, e.commanded_goal), [0, 0])
+        c[0] += 1
+        c[1] += e.reached
+    return [{"start": i, "goal": j, "commanded": c, "reached": r} for (i, j), (c, r) in sorted(counts.items())]
 
 
 def test_checkpoint_restores_counters_density_and_policy(finished_run, cache_dir):
@@ -70,11 +81,14 @@ def test_checkpoint_restores_counters_density_and_policy(finished_run, cache_dir
     assert resumed.graph.to_dict() == loop.graph.to_dict()
     x = np.zeros(resumed.task_space.dim + resumed.task_space.goal_dim, np.float32)
     assert np.allclose(resumed.agent.act(x, deterministic=True), loop.agent.act(x, deterministic=True))
+    before = [e for e in finished_run[3] if isinstance(e, EpisodeEnded)]
     more = list(resumed.run())
     assert not any(isinstance(e, Pretrained) for e in more)  # no second pretraining after a resume
     # episode 5 came after the 2nd reset; episode 6 completes the next pair, so a 3rd reset precedes 7
     assert [e.episode for e in more if isinstance(e, EpisodeEnded)] == [6, 7]
     assert more[-1].summary["episodes"] == 7 and more[-1].summary["human_resets"] == 3
+    # the per-task practice counts carry over the resume and go on counting
+    assert more[-1].summary["practice_tasks"] == task_counts(before + [e for e in more if isinstance(e, EpisodeEnded)])
 
 
 def test_corrupt_checkpoint_is_a_clear_error(finished_run, cache_dir, tmp_path):
@@ -111,6 +125,11 @@ def test_dbap_practice_smoke_writes_files_that_parse(tmp_path, monkeypatch):
         assert key in summary
     assert summary["episodes"] == 4 and summary["human_resets"] == 1
     rows = [json.loads(line) for line in (out / "metrics.jsonl").read_text().splitlines()]
+    assert sum(t["commanded"] for t in summary["practice_tasks"]) == 4
+    assert sum(t["reached"] for t in summary["practice_tasks"]) == sum(r["reached"] for r in rows)
+    assert "practice by task (reached / commanded):" in result.output
+    for t in summary["practice_tasks"]:  # one line per task, e.g. "0 → 1     2 / 3     (slider closed → slider open)"
+        assert f"{t['start']} → {t['goal']}  {t['reached']:4d} / {t['commanded']:<4d}" in result.output
     assert [r["episode"] for r in rows] == [1, 2, 3, 4]
     assert set(rows[0]) == {"episode", "commanded_goal", "start_state", "end_state", "reached", "return", "steps",
                             "entropy", "human_resets"}

@@ -75,6 +75,10 @@ def practice(
             elif isinstance(event, Finished):
                 (out / "summary.json").write_text(json.dumps(event.summary, indent=2))
                 bar.close()
+                tqdm.write("practice by task (reached / commanded):")
+                for task in event.summary["practice_tasks"]:
+                    tqdm.write(f"  {task['start']} → {task['goal']}  {task['reached']:4d} / {task['commanded']:<4d}"
+                               f"  ({loop.task_space.label(task['start'])} → {loop.task_space.label(task['goal'])})")
                 if json_out:
                     print(json.dumps(event.summary))
 
