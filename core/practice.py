@@ -86,8 +86,8 @@ class PracticeLoop:
         self.rng = np.random.default_rng(settings.seed)
         self.density = np.zeros(self.task_space.n_goals, dtype=np.int64)
         # Practice per task: commands[i, j] episodes commanded goal j from goal state i, and
-        # commands_reached[i, j] of them reached it. ρ says where practice went; these say which skills it could not do
-        # (docs/learning.md, "Session 6": the hand-offs the evaluation chains were practised 2–15 times).
+        # commands_reached[i, j] of them reached it. ρ says where practice went; these say which tasks
+        # it neglected or kept failing at (docs/learning.md, "Session 6").
         n = self.task_space.n_goals
         self.commands = np.zeros((n, n), dtype=np.int64)
         self.commands_reached = np.zeros((n, n), dtype=np.int64)
