@@ -31,6 +31,9 @@ class RunConfig(BaseModel):
     actor_ema: float | None = Field(None, ge=0.0, lt=1.0, description="AWAC acts with an exponential moving "
                                     "average of its actor's weights with this decay; 0 = the last iterate (the "
                                     "paper); null = the preset's (quick 0.999, paper 0)")
+    n_step: int | None = Field(None, ge=1, le=100, description="AWAC learns from practice episodes through "
+                               "n-step returns (1 = one-step targets, the paper); null = the preset's (quick 20, "
+                               "paper 1); the demonstrations stay one-step")
     eval_trials: int = Field(1, ge=1, le=20, description="passes over the 2^k long-horizon tasks per evaluation, "
                              "each with its own reset noise (1 = the paper's protocol; more = a steadier curve)")
     auto_reset: bool = Field(False, description="acknowledge resets automatically (unattended simulation)")

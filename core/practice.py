@@ -30,7 +30,7 @@ from core.events import (Checkpointed, EpisodeEnded, Evaluated, Event, Finished,
                          ResetDue, TaskResult)
 from core.graph import TaskGraph
 from core.interfaces import GoalSelector, Planner, PracticeEnv, ResetGate
-from core.replay import ReplayBuffer
+from core.replay import ReplayBuffer, n_step_returns
 from core.selection import NoReachableGoal
 
 
@@ -48,6 +48,10 @@ class PracticeSettings:
     pretrain_steps: int = 30_000  # offline AWAC updates on the demonstrations
     batch_size: int = 1024
     updates_per_step: float = 1.0  # gradient updates per environment step during practice
+    # Practice episodes enter the replay buffer as n-step transitions (core.replay.n_step_returns;
+    # 1 = one-step, the paper; the demonstrations stay one-step). `gamma` is the agent's discount.
+    n_step: int = 1
+    gamma: float = 0.99
     practice_updates: bool = True  # False: the low level is frozen (offline-only baselines)
     eval_every: int = 50  # episodes between long-horizon evaluations (0: only at the end)
     # Each evaluation runs the 2^k tasks this many times, each with its own reset noise: one pass
@@ -173,7 +177,8 @@ class PracticeLoop:
         start = self.current_state
         self.commanded_goal = goal
         ep = rollout(self.env, self._obs, goal, self._explore, s.max_episode_steps, s.stop_on_reach)
-        self.replay.add(ep.observations, ep.actions, ep.rewards, ep.next_observations, ep.dones)
+        self.replay.add(ep.observations, ep.actions, **n_step_returns(ep.rewards, ep.next_observations, ep.dones,
+                                                                      s.gamma, s.n_step))
         self.env_steps += ep.steps
         if s.practice_updates:
             for _ in range(int(round(ep.steps * s.updates_per_step))):

@@ -21,6 +21,7 @@ class Preset:
     bc_steps: int = 30_000  # behaviour-cloning steps (appendix)
     batch_size: int = 1024  # appendix "RL Batch Size"
     updates_per_step: float = 1.0  # gradient updates per environment step while practicing
+    n_step: int = 1  # practice transitions' n-step returns (1: one-step targets, the paper)
     eval_every: int = 50  # episodes between long-horizon evaluations
     checkpoint_every: int = 50  # episodes between checkpoints
     max_episode_steps: int = 200  # T, appendix "Path Length"
@@ -34,6 +35,7 @@ class Preset:
             max_episode_steps=self.max_episode_steps,
             pretrain_steps=(self.bc_steps if imitation else self.pretrain_steps) if config.pretrain else 0,
             batch_size=self.batch_size, updates_per_step=self.updates_per_step, practice_updates=not imitation,
+            n_step=self.n_step if config.n_step is None else config.n_step, gamma=self.awac.gamma,
             eval_every=self.eval_every, eval_trials=config.eval_trials,
             checkpoint_every=self.checkpoint_every if config.checkpoint_every is None else config.checkpoint_every,
             max_high_level_steps=self.max_high_level_steps, seed=config.seed)
@@ -47,12 +49,14 @@ PAPER = Preset("paper")
 # It also acts with a weight average of the actor (actor_ema 0.999, docs/learning.md "Session 5"): with
 # demonstrator v5, 0.72 long-horizon success after pretraining over 3 seeds × 3 trials, against 0.47 for
 # the last iterate.
+# Its practice episodes enter the buffer as 20-step returns (docs/learning.md "Session 6"): with
+# one-step targets the mean success went 0.72 → 0.67 over 200 episodes, with 20-step ones it rose.
 QUICK = replace(PAPER, name="quick", awac=AWACConfig(critic_hidden=(256, 256), actor_ema=0.999), bc=BCConfig(),
                 demo_toggles=1_500,
-                pretrain_steps=30_000, bc_steps=30_000, batch_size=256, updates_per_step=0.5, eval_every=50,
-                checkpoint_every=50)
+                pretrain_steps=30_000, bc_steps=30_000, batch_size=256, updates_per_step=0.5, n_step=20,
+                eval_every=50, checkpoint_every=50)
 SMOKE = replace(PAPER, name="smoke", awac=AWACConfig(actor_hidden=(32, 32), critic_hidden=(32, 32)),
                 bc=BCConfig(hidden=(32, 32)), demo_toggles=8, pretrain_steps=50, bc_steps=50, batch_size=64,
-                updates_per_step=0.05, eval_every=0, checkpoint_every=0, max_episode_steps=60, max_high_level_steps=3,
-                replay_capacity=50_000)
+                updates_per_step=0.05, n_step=3, eval_every=0, checkpoint_every=0, max_episode_steps=60,
+                max_high_level_steps=3, replay_capacity=50_000)
 PRESETS: dict[str, Preset] = {p.name: p for p in (SMOKE, QUICK, PAPER)}

@@ -3,7 +3,9 @@ transitions, sampled uniformly for AWAC updates (appendix: capacity 500,000).
 
 A numpy ring buffer: once full, the oldest transitions are overwritten first. Observations are
 concat(state, goal encoding) as the agents take them; `done` marks a terminal (commanded goal reached),
-never a time-limit truncation.
+never a time-limit truncation. `horizon` is how many environment steps a transition spans: 1 for an
+ordinary one, k for an n-step one (`n_step_returns`: its reward is the discounted sum of k rewards and
+its next_obs the state k steps on, so the critic bootstraps with γ^k).
 """
 from __future__ import annotations
 
@@ -14,7 +16,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-FIELDS = ("obs", "action", "reward", "next_obs", "done")
+FIELDS = ("obs", "action", "reward", "next_obs", "done", "horizon")
 
 
 class ReplayBuffer:
@@ -27,6 +29,7 @@ class ReplayBuffer:
         self.reward = np.zeros(capacity, np.float32)
         self.next_obs = np.zeros((capacity, obs_dim), np.float32)
         self.done = np.zeros(capacity, np.float32)
+        self.horizon = np.ones(capacity, np.float32)
         self.ptr = 0  # next slot to write
         self.size = 0
 
@@ -34,14 +37,16 @@ class ReplayBuffer:
         return self.size
 
     def add(self, obs: np.ndarray, action: np.ndarray, reward: np.ndarray | float, next_obs: np.ndarray,
-            done: np.ndarray | bool) -> None:
+            done: np.ndarray | bool, horizon: np.ndarray | float = 1.0) -> None:
         """Store one transition (obs of shape (obs_dim,)) or a batch (obs of shape (N, obs_dim))."""
         batch = {name: np.asarray(x, np.float32) for name, x in zip(FIELDS, (obs, action, reward, next_obs, done))}
         if batch["obs"].ndim == 1:
             batch = {name: a[None] for name, a in batch.items()}  # one transition: a batch of 1
         n = batch["obs"].shape[0] if batch["obs"].ndim == 2 else -1
+        batch["horizon"] = (np.full(max(n, 0), horizon, np.float32) if np.ndim(horizon) == 0
+                            else np.asarray(horizon, np.float32))
         want = {"obs": (n, self.obs_dim), "action": (n, self.act_dim), "reward": (n,),
-                "next_obs": (n, self.obs_dim), "done": (n,)}
+                "next_obs": (n, self.obs_dim), "done": (n,), "horizon": (n,)}
         bad = [f"{name} {batch[name].shape} (want {w})" for name, w in want.items() if batch[name].shape != w]
         if bad:
             raise ValueError(f"transition shapes do not match obs_dim={self.obs_dim}, act_dim={self.act_dim}: "
@@ -57,7 +62,7 @@ class ReplayBuffer:
 
     def sample(self, batch_size: int, rng: np.random.Generator) -> dict[str, torch.Tensor]:
         """Uniform minibatch (with replacement) as float32 tensors: obs (B, D), action (B, A),
-        reward (B,), next_obs (B, D), done (B,)."""
+        reward (B,), next_obs (B, D), done (B,), horizon (B,)."""
         if self.size == 0:
             raise ValueError("cannot sample from an empty replay buffer")
         idx = rng.integers(0, self.size, batch_size)
@@ -86,10 +91,10 @@ class ReplayBuffer:
         """Replace the contents with a file written by `save` (oldest first). A file holding more than
         this buffer's capacity keeps its newest transitions."""
         with np.load(path, allow_pickle=False) as z:
-            missing = [k for k in FIELDS if k not in z]
+            missing = [k for k in FIELDS if k not in z and k != "horizon"]
             if missing:
                 raise ValueError(f"{path} is not a replay buffer file (missing {missing})")
-            data = {k: z[k] for k in FIELDS}
+            data = {k: z[k] for k in FIELDS if k in z}  # files from before n-step returns: every horizon is 1
         self.ptr = self.size = 0
         self.add(**data)
 
@@ -97,3 +102,30 @@ class ReplayBuffer:
         """Indices of the stored transitions, oldest first."""
         start = self.ptr if self.size == self.capacity else 0
         return (start + np.arange(self.size)) % self.capacity
+
+
+def n_step_returns(rewards: np.ndarray, next_obs: np.ndarray, dones: np.ndarray, gamma: float,
+                   n: int) -> dict[str, np.ndarray]:
+    """One episode's transitions (in order) as n-step ones, for `ReplayBuffer.add(obs, action, **out)`:
+    reward_t = Σ_{k<h} γ^k r_{t+k}, next_obs_t = next_obs_{t+h-1}, done_t = done_{t+h-1}, horizon_t = h,
+    where h = n, or fewer where the episode reaches a terminal or ends (a time limit) first.
+
+    Why (docs/learning.md, "Session 6"): one-step targets move a 200-step task's value back one step
+    per update, and the practice advantages hardly told episodes that reached their goal from those
+    that did not; n steps of the episode's own rewards carry the outcome n times further per update.
+    The returns are the behaviour policy's, so they are biased toward it off-policy; practice data is
+    the current policy's, which is where they are used (demos keep one-step targets)."""
+    if n < 1:
+        raise ValueError(f"n must be >= 1, got {n}")
+    rewards, dones = np.asarray(rewards, np.float64), np.asarray(dones, bool)
+    t_max = len(rewards)
+    out = {"reward": np.zeros(t_max, np.float32), "next_obs": np.empty_like(np.asarray(next_obs, np.float32)),
+           "done": np.zeros(t_max, np.float32), "horizon": np.zeros(t_max, np.float32)}
+    for t in range(t_max):
+        end = min(t + n, t_max)
+        stop = t + int(np.argmax(dones[t:end])) if dones[t:end].any() else end - 1  # last step taken
+        out["reward"][t] = np.sum(rewards[t:stop + 1] * gamma ** np.arange(stop + 1 - t))
+        out["next_obs"][t] = next_obs[stop]
+        out["done"][t] = float(dones[stop])
+        out["horizon"][t] = stop + 1 - t
+    return out

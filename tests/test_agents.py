@@ -60,6 +60,29 @@ def test_repeated_updates_fit_the_td_target() -> None:
     assert td_loss(agent, batch) < 0.2 * first, (first, losses[-5:])
 
 
+def test_critic_target_discounts_by_the_transition_horizon() -> None:
+    """An n-step transition (core.replay.n_step_returns) bootstraps with γ^h; a batch without
+    horizons, or with every horizon 1, is the one-step target."""
+    torch.manual_seed(0)
+    agent, batch = AWAC(OBS, ACT, TINY), fixed_batch(64)
+    horizon = torch.randint(1, 11, (64,), generator=torch.Generator().manual_seed(1)).float()
+
+    def loss(b: dict[str, torch.Tensor]) -> torch.Tensor:
+        agent.reseed(5)  # the same sampled next actions every time
+        with torch.no_grad():
+            return agent.critic_loss(b)[0]
+
+    agent.reseed(5)
+    with torch.no_grad():
+        next_action = agent.actor.sample(batch["next_obs"], agent.generator)
+        next_q = agent.critic_target(batch["next_obs"], next_action).min(0).values
+        q = agent.critic(batch["obs"], batch["action"])
+    y = batch["reward"] + TINY.gamma ** horizon * (1 - batch["done"]) * next_q
+    assert torch.allclose(loss({**batch, "horizon": horizon}), ((q - y) ** 2).mean(1).sum())
+    assert torch.allclose(loss(batch), loss({**batch, "horizon": torch.ones(64)}))
+    assert not torch.allclose(loss(batch), loss({**batch, "horizon": horizon}))
+
+
 def test_paper_defaults_have_the_appendix_sizes() -> None:
     c = AWACConfig()
     assert (c.actor_hidden, c.critic_hidden, c.n_critics) == ((256, 256), (512, 512), 2)

@@ -145,7 +145,7 @@ def test_dbap_practice_smoke_writes_files_that_parse(tmp_path, monkeypatch):
 @pytest.mark.parametrize("flag, value, named", [("--elements", "toaster", "toaster"), ("--patience", "-1", "patience"),
                                                 ("--action-mode", "torque", "action_mode"),
                                                 ("--eval-trials", "0", "eval_trials"),
-                                                ("--actor-ema", "1.0", "actor_ema")])
+                                                ("--actor-ema", "1.0", "actor_ema"), ("--n-step", "0", "n_step")])
 def test_dbap_practice_bad_flag_names_it(tmp_path, flag, value, named):
     result = CliRunner().invoke(app, ["practice", flag, value, "--out", str(tmp_path)])
     assert result.exit_code != 0
@@ -174,10 +174,28 @@ def test_pretrained_cache_is_shared_only_by_runs_with_the_same_pretraining(tmp_p
     """The baselines that keep DBAP's pretrained low level (another selector, reset frequency,
     episode count or patience) share its cache file; another seed, low level or relabelling does not."""
     key = lambda **kw: pretrained_cache(smoke_config(**kw), PRESETS["smoke"], tmp_path)  # noqa: E731
-    assert key() == key(selector="random", reset_every=7, episodes=9) == key(patience=3) == key(eval_trials=3)
+    assert key() == key(selector="random", reset_every=7, episodes=9) == key(patience=3) == key(eval_trials=3) \
+        == key(n_step=7)  # n-step returns are for practice episodes only
     assert len({key(), key(seed=1), key(low_level="bc"), key(relabel_window=3), key(goal_encoding="vector"),
                 key(action_mode="ee"), key(actor_ema=0.999)}) == 7
     assert key(pretrain=False) is None
+
+
+def test_practice_episodes_enter_the_buffer_as_n_step_transitions(finished_run):
+    """The smoke preset learns from 3-step returns: the demos keep horizon 1, each practice episode's
+    transitions span 3 steps, fewer where the episode ended or reached its goal first."""
+    config, _, loop, events = finished_run
+    episodes = [e for e in events if isinstance(e, EpisodeEnded)]
+    assert PRESETS["smoke"].practice_settings(config).n_step == 3
+    steps = sum(e.steps for e in episodes)
+    n = len(loop.replay)
+    demos, practice = loop.replay.horizon[:n - steps], loop.replay.horizon[n - steps:n]
+    assert (demos == 1).all() and len(demos) > 0
+    # an episode ends where it reaches its goal or at T, so only the episode's end cuts a sum short
+    expected = np.concatenate([np.minimum(3, np.arange(e.steps, 0, -1)) for e in episodes])
+    assert practice.tolist() == expected.tolist()
+    assert PRESETS["paper"].practice_settings(config.model_copy(update={"preset": "paper"})).n_step == 1
+    assert PRESETS["smoke"].practice_settings(config.model_copy(update={"n_step": 1})).n_step == 1
 
 
 def test_eval_trials_repeat_every_long_horizon_task(cache_dir, tmp_path):

@@ -6,7 +6,7 @@ import pytest
 
 from core import replay as replay_module
 from core.relabel import relabel_demonstrations, step_done, step_goals
-from core.replay import ReplayBuffer
+from core.replay import ReplayBuffer, n_step_returns
 from sim.dataset import Demonstrations
 
 
@@ -37,11 +37,48 @@ def test_sample_shapes_and_pairing() -> None:
     buf.add(*transitions(0, 40))
     b = buf.sample(64, np.random.default_rng(0))
     assert {k: tuple(v.shape) for k, v in b.items()} == \
-        {"obs": (64, 3), "action": (64, 2), "reward": (64,), "next_obs": (64, 3), "done": (64,)}
+        {"obs": (64, 3), "action": (64, 2), "reward": (64,), "next_obs": (64, 3), "done": (64,), "horizon": (64,)}
     assert all(str(v.dtype) == "torch.float32" for v in b.values())
     ids = b["obs"][:, 0]
     assert (ids < 40).all() and (b["reward"] == ids).all() and (b["next_obs"][:, 0] == ids + 0.5).all()
-    assert (b["done"] == ids % 2).all()
+    assert (b["done"] == ids % 2).all() and (b["horizon"] == 1).all()  # one-step unless told otherwise
+
+
+def test_n_step_returns_by_hand() -> None:
+    """γ = 0.5, n = 2 over an episode that reaches its goal at its last step, and over one that times out."""
+    nxt = np.arange(4, dtype=np.float32)[:, None] + 0.5  # next_obs of step t is t + 0.5
+    out = n_step_returns(np.array([1.0, 2.0, 3.0, 4.0]), nxt, np.array([0, 0, 0, 1.0]), 0.5, 2)
+    assert out["reward"].tolist() == [1 + 0.5 * 2, 2 + 0.5 * 3, 3 + 0.5 * 4, 4.0]
+    assert out["next_obs"][:, 0].tolist() == [1.5, 2.5, 3.5, 3.5]
+    assert out["done"].tolist() == [0, 0, 1, 1] and out["horizon"].tolist() == [2, 2, 2, 1]
+    timed_out = n_step_returns(np.array([1.0, 2.0, 3.0]), nxt[:3], np.zeros(3), 0.5, 5)
+    assert timed_out["reward"].tolist() == [1 + 1 + 0.75, 2 + 1.5, 3.0]  # the episode's end cuts every sum short
+    assert timed_out["next_obs"][:, 0].tolist() == [2.5] * 3 and timed_out["horizon"].tolist() == [3, 2, 1]
+    assert timed_out["done"].tolist() == [0, 0, 0]  # a time limit is not a terminal
+    one = n_step_returns(np.array([1.0, 2.0]), nxt[:2], np.array([0, 1.0]), 0.9, 1)  # n = 1: unchanged
+    assert one["reward"].tolist() == [1, 2] and one["horizon"].tolist() == [1, 1]
+    with pytest.raises(ValueError, match="n must be >= 1"):
+        n_step_returns(np.ones(2), nxt[:2], np.zeros(2), 0.9, 0)
+
+
+def test_horizons_are_stored_sampled_and_saved(tmp_path) -> None:
+    buf = ReplayBuffer(3, 2, capacity=10)
+    obs, act, rew, nxt, done = transitions(0, 4)
+    buf.add(obs, act, rew, nxt, done, horizon=np.array([3, 2, 1, 1.0]))
+    buf.add(*transitions(4, 2))
+    assert buf.horizon[:6].tolist() == [3, 2, 1, 1, 1, 1]
+    b = buf.sample(32, np.random.default_rng(0))
+    assert (b["horizon"] == np.array([3, 2, 1, 1, 1, 1])[b["obs"][:, 0].long()]).all()
+    path = buf.save(tmp_path / "r.npz")
+    again = ReplayBuffer(3, 2, capacity=10)
+    again.load(path)
+    assert again.horizon[:6].tolist() == [3, 2, 1, 1, 1, 1]
+    with np.load(path) as z:  # a file written before horizons existed loads with every horizon 1
+        np.savez(tmp_path / "old.npz", **{k: z[k] for k in z.files if k != "horizon"})
+    again.load(tmp_path / "old.npz")
+    assert len(again) == 6 and again.horizon[:6].tolist() == [1] * 6
+    with pytest.raises(ValueError, match="horizon"):
+        buf.add(obs, act, rew, nxt, done, horizon=np.ones(3))
 
 
 def test_bad_input_is_a_clear_error() -> None:

@@ -38,6 +38,8 @@ def practice(
     actor_ema: Annotated[float | None, typer.Option(help="act with a moving average of the AWAC actor's weights "
                                                          "with this decay (0 = the last iterate, the paper; "
                                                          "default: the preset's, quick 0.999)")] = None,
+    n_step: Annotated[int | None, typer.Option(help="learn from practice episodes through n-step returns (1 = "
+                                                    "one-step, the paper; default: the preset's, quick 20)")] = None,
     eval_trials: Annotated[int, typer.Option(help="passes over the long-horizon tasks per evaluation "
                                                   "(1 = the paper's protocol)")] = 1,
     action_mode: Annotated[str, typer.Option(help="joint (the stock kitchen's joint velocities) | ee (end-effector "
@@ -49,7 +51,7 @@ def practice(
     """Pretrain on demonstrations, then practice autonomously with a reset every N episodes."""
     config = _config(elements=[e.strip() for e in elements.split(",") if e.strip()], reset_every=reset_every,
                      episodes=episodes, seed=seed, preset=preset, selector=selector, patience=patience,
-                     actor_ema=actor_ema, eval_trials=eval_trials, action_mode=action_mode,
+                     actor_ema=actor_ema, n_step=n_step, eval_trials=eval_trials, action_mode=action_mode,
                      dataset=str(dataset) if dataset else None, auto_reset=True)
     out.mkdir(parents=True, exist_ok=True)
     (out / "config.json").write_text(config.model_dump_json(indent=2))

@@ -1,7 +1,8 @@
 """Goal-conditioned AWAC (Nair et al. 2020), the low level of DBAP (paper, method section "AWAC" and
 Algorithm 2: pretrain on the relabelled demonstrations, then keep updating during practice).
 
-    critic:  y = scale·r + γ(1 - done) · min_e Q̄_e(s', g, a'),  a' ~ π(· | s', g)
+    critic:  y = scale·r + γ^h (1 - done) · min_e Q̄_e(s', g, a'),  a' ~ π(· | s', g)
+             (h = the transition's horizon: 1, or k for an n-step transition, core.replay.n_step_returns)
              L_Q = Σ_e mean (Q_e(s, g, a) - y)²
     actor:   A = min_e Q_e(s, g, a) - min_e Q_e(s, g, a^π),      a^π ~ π(· | s, g)
              L_π = -mean_batch[ w · log π(a | s, g) ],  w = B · softmax_batch(A / β)
@@ -73,7 +74,7 @@ def advantage_weights(adv: torch.Tensor, beta: float) -> torch.Tensor:
 
 class AWAC(Seeded):
     """Actor, twin-Q ensemble, target ensemble and their optimizers. `update` is one gradient step on
-    a batch dict (obs, action, reward, next_obs, done — as core.replay.ReplayBuffer.sample returns)."""
+    a batch dict (obs, action, reward, next_obs, done and optionally horizon — as ReplayBuffer.sample returns)."""
 
     def __init__(self, obs_dim: int, act_dim: int, config: AWACConfig | None = None) -> None:
         self.obs_dim, self.act_dim = obs_dim, act_dim
@@ -124,7 +125,8 @@ class AWAC(Seeded):
         with torch.no_grad():
             next_action = self.actor.sample(batch["next_obs"], self.generator)
             target_q = self.critic_target(batch["next_obs"], next_action).min(0).values
-            y = c.reward_scale * batch["reward"] + c.gamma * (1.0 - batch["done"]) * target_q
+            discount = c.gamma ** batch["horizon"] if "horizon" in batch else c.gamma
+            y = c.reward_scale * batch["reward"] + discount * (1.0 - batch["done"]) * target_q
         q = self.critic(batch["obs"], batch["action"])
         return F.mse_loss(q, y.expand_as(q), reduction="none").mean(1).sum(), q
 
