@@ -113,8 +113,9 @@ def n_step_returns(rewards: np.ndarray, next_obs: np.ndarray, dones: np.ndarray,
     Why (docs/learning.md, "Session 6"): one-step targets move a 200-step task's value back one step
     per update, and the practice advantages hardly told episodes that reached their goal from those
     that did not; n steps of the episode's own rewards carry the outcome n times further per update.
-    The returns are the behaviour policy's, so they are biased toward it off-policy; practice data is
-    the current policy's, which is where they are used (demos keep one-step targets)."""
+    The returns are the behaviour policy's, so they are biased toward it off-policy; practice data
+    comes from recent versions of the policy being trained, where that bias is smallest, so only it
+    gets them (the demos keep one-step targets)."""
     if n < 1:
         raise ValueError(f"n must be >= 1, got {n}")
     rewards, dones = np.asarray(rewards, np.float64), np.asarray(dones, bool)
