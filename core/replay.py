@@ -39,7 +39,8 @@ class ReplayBuffer:
     def add(self, obs: np.ndarray, action: np.ndarray, reward: np.ndarray | float, next_obs: np.ndarray,
             done: np.ndarray | bool, horizon: np.ndarray | float = 1.0) -> None:
         """Store one transition (obs of shape (obs_dim,)) or a batch (obs of shape (N, obs_dim))."""
-        batch = {name: np.asarray(x, np.float32) for name, x in zip(FIELDS, (obs, action, reward, next_obs, done))}
+        given = (obs, action, reward, next_obs, done)  # horizon joins below: a scalar stands for every row
+        batch = {name: np.asarray(x, np.float32) for name, x in zip(FIELDS[:len(given)], given, strict=True)}
         if batch["obs"].ndim == 1:
             batch = {name: a[None] for name, a in batch.items()}  # one transition: a batch of 1
         n = batch["obs"].shape[0] if batch["obs"].ndim == 2 else -1
