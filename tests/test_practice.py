@@ -142,8 +142,25 @@ def test_dbap_practice_smoke_writes_files_that_parse(tmp_path, monkeypatch):
     assert len(json.loads(evaluated.output.strip().splitlines()[-1])["tasks"]) == 2
 
 
+def test_dbap_practice_goal_encoding_vector_feeds_the_goal_observation(tmp_path, monkeypatch):
+    """--goal-encoding vector (the paper's hardware): the run goes end to end, its config says so, and
+    the pretrained policy's input is the state beside the goal state's observation vector (not a one-hot id)."""
+    from core.checkpoint import load_agent
+    from sim.task_space import KitchenTaskSpace
+    monkeypatch.setenv("DBAP_CACHE_DIR", str(tmp_path / "cache"))
+    out = tmp_path / "run"
+    result = CliRunner().invoke(app, ["practice", "--elements", "slider", "--episodes", "2", "--reset-every", "2",
+                                      "--preset", "smoke", "--goal-encoding", "vector", "--out", str(out), "--json"])
+    assert result.exit_code == 0, result.output
+    assert json.loads((out / "config.json").read_text())["goal_encoding"] == "vector"
+    ts = KitchenTaskSpace("slider", goal_encoding="vector")
+    (cached,) = (tmp_path / "cache" / "pretrained").glob("awac-*.pt")
+    assert load_agent(cached)["agent"]["obs_dim"] == 2 * ts.dim != ts.dim + ts.n_goals
+
+
 @pytest.mark.parametrize("flag, value, named", [("--elements", "toaster", "toaster"), ("--patience", "-1", "patience"),
                                                 ("--action-mode", "torque", "action_mode"),
+                                                ("--goal-encoding", "text", "goal_encoding"),
                                                 ("--eval-trials", "0", "eval_trials"),
                                                 ("--actor-ema", "1.0", "actor_ema"), ("--n-step", "0", "n_step")])
 def test_dbap_practice_bad_flag_names_it(tmp_path, flag, value, named):

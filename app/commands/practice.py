@@ -44,6 +44,8 @@ def practice(
                                                   "(1 = the paper's protocol)")] = 1,
     action_mode: Annotated[str, typer.Option(help="joint (the stock kitchen's joint velocities) | ee (end-effector "
                                                   "displacement and gripper, as the paper's robot)")] = "joint",
+    goal_encoding: Annotated[str, typer.Option(help="onehot (a goal id, the paper's simulation) | vector (the goal's "
+                                                    "observation, its hardware)")] = "onehot",
     dataset: Annotated[Path | None, typer.Option(help="demo file (.npz, Minari or D4RL); default: scripted")] = None,
     out: Annotated[Path, typer.Option(help="run directory")] = Path("runs/practice"),
     json_out: Annotated[bool, typer.Option("--json", help="print the summary as the last line")] = False,
@@ -52,7 +54,7 @@ def practice(
     config = _config(elements=[e.strip() for e in elements.split(",") if e.strip()], reset_every=reset_every,
                      episodes=episodes, seed=seed, preset=preset, selector=selector, patience=patience,
                      actor_ema=actor_ema, n_step=n_step, eval_trials=eval_trials, action_mode=action_mode,
-                     dataset=str(dataset) if dataset else None, auto_reset=True)
+                     goal_encoding=goal_encoding, dataset=str(dataset) if dataset else None, auto_reset=True)
     out.mkdir(parents=True, exist_ok=True)
     (out / "config.json").write_text(config.model_dump_json(indent=2))
     # the server's cache (DBAP_CACHE_DIR), so a CLI run and a server run of one seed share demos and pretraining
