@@ -1,6 +1,6 @@
 """Named presets: how big and how long a run is. `paper` is the appendix table unchanged; `quick`
-shows real learning on a 2-core laptop CPU in well under 30 minutes; `smoke` wires everything in
-seconds (tests). Presets are named instances, not copies of code."""
+shows real learning on a 2-core laptop CPU in under 30 minutes (a first run, play included: 22 min);
+`smoke` wires everything in seconds (tests). Presets are named instances, not copies of code."""
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
@@ -51,9 +51,12 @@ PAPER = Preset("paper")
 # the last iterate.
 # Its practice episodes enter the buffer as 20-step returns (docs/learning.md "Session 6"): with
 # one-step targets the mean success went 0.72 → 0.67 over 200 episodes, with 20-step ones it rose.
+# It pretrains for twice the appendix's updates (docs/learning.md "Session 9"): continuing the 30,000-update
+# policies to 60,000 raised the mean after pretraining from 0.72 to 0.89; trained from scratch, 0.83 after
+# pretraining, 1.00 at 100 practice episodes and 0.94 at 200 (3 seeds × 3 passes).
 QUICK = replace(PAPER, name="quick", awac=AWACConfig(critic_hidden=(256, 256), actor_ema=0.999), bc=BCConfig(),
                 demo_toggles=1_500,
-                pretrain_steps=30_000, bc_steps=30_000, batch_size=256, updates_per_step=0.5, n_step=20,
+                pretrain_steps=60_000, bc_steps=30_000, batch_size=256, updates_per_step=0.5, n_step=20,
                 eval_every=50, checkpoint_every=50)
 SMOKE = replace(PAPER, name="smoke", awac=AWACConfig(actor_hidden=(32, 32), critic_hidden=(32, 32)),
                 bc=BCConfig(hidden=(32, 32)), demo_toggles=8, pretrain_steps=50, bc_steps=50, batch_size=64,
