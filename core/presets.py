@@ -42,8 +42,8 @@ class Preset:
 
 
 PAPER = Preset("paper")
-# quick (docs/learning.md, bench/bench_low_level.py): the appendix's 30,000 pretraining updates at a
-# quarter of its batch and half its critic width, on 1,500 play toggles — with 300 toggles and 8,000
+# quick (docs/learning.md, bench/bench_low_level.py): a quarter of the appendix's batch and half its
+# critic width, on 1,500 play toggles (pretraining length: the last paragraph) — with 300 toggles and 8,000
 # updates the policy reached 2.5/6 single toggles from home and no long-horizon task; on 1,500 toggles
 # it reached 4.5–5/6 and 0.38 long-horizon success after 30,000 updates (0.0 at 10,000).
 # It also acts with a weight average of the actor (actor_ema 0.999, docs/learning.md "Session 5"): with
