@@ -6,17 +6,21 @@ STAMP := $(VENV)/.installed
 
 .PHONY: run test venv clean bench fuzz
 
+INSTALL_LOG := $(VENV)/install.log
+
+# pip's output goes to $(INSTALL_LOG); on a failure its tail is shown.
 $(STAMP): pyproject.toml
-	python3.11 -m venv $(VENV) || python3 -m venv $(VENV)
-	$(PIP) install -q --upgrade pip
-	$(PIP) install -q torch==2.13.0 || $(PIP) install -q /opt/wheels/torch-2.13.0+cpu-cp311-cp311-manylinux_2_28_x86_64.whl
-	$(PIP) install -q -e '.[test]'
-	touch $(STAMP)
+	@echo "dbap: creating $(VENV) and installing (a few minutes the first time; log: $(INSTALL_LOG))"
+	@python3.11 -m venv $(VENV) || python3 -m venv $(VENV)
+	@( $(PIP) install --upgrade pip && $(PIP) install torch==2.13.0 && $(PIP) install -e '.[test]' ) \
+		> $(INSTALL_LOG) 2>&1 || { tail -n 30 $(INSTALL_LOG); echo "dbap: install failed, see $(INSTALL_LOG)"; exit 1; }
+	@touch $(STAMP)
 
 venv: $(STAMP)
 
 run: $(STAMP)
-	$(VENV)/bin/dbap serve
+	@echo "dbap: sign in with an operator token: $(VENV)/bin/dbap token create NAME"
+	@$(VENV)/bin/dbap serve
 
 test: $(STAMP)
 	$(VENV)/bin/python -m pytest -q
