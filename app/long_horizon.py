@@ -12,12 +12,10 @@ from typing import Any
 from sqlalchemy.orm import Session, sessionmaker
 
 from app.api.schemas import LongHorizonJobPublic
-from app.assembly import build_loop
 from app.bus import EventBus
 from app.config import Settings
 from app.jobs import JobRunner, RunConflict
 from core.config import RunConfig
-from core.practice import ImmediateResetGate
 from storage import long_horizon as lh_store
 from storage import runs as run_store
 
@@ -79,6 +77,9 @@ class LongHorizonQueries:
                 raise RunConflict(f"run {run_id} has no checkpoint to restore a policy from")
             config, work_dir = RunConfig.model_validate(run.config), Path(run.work_dir)
         if self._offline is None or self._offline[:2] != (run_id, checkpoint.path):
+            from app.assembly import build_loop  # the training stack, only once a query needs a policy
+            from core.practice import ImmediateResetGate
+
             loop = build_loop(config, work_dir, ImmediateResetGate(), cache_dir=self._settings.cache_dir,
                               resume_from=Path(checkpoint.path))
             self._offline = (run_id, checkpoint.path, loop)

@@ -8,7 +8,7 @@ from __future__ import annotations
 import logging
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from fastapi import Depends, FastAPI, Request
 from fastapi.concurrency import run_in_threadpool
@@ -24,8 +24,10 @@ from app.bus import EventBus
 from app.config import Settings
 from app.jobs import JobRunner, RunConflict, RunNotFound
 from app.long_horizon import LongHorizonQueries
-from app.viz import PracticeViewer
 from storage.db import make_engine, make_session_factory, upgrade
+
+if TYPE_CHECKING:
+    from app.viz import PracticeViewer
 
 log = logging.getLogger(__name__)
 
@@ -85,9 +87,12 @@ def _document_validation_errors(app: FastAPI) -> None:
 
 
 def _start_viewer(settings: Settings) -> PracticeViewer | None:
-    """The viser 3D view of live runs (issue 5), in this process, unless --no-viser."""
+    """The viser 3D view of live runs, in this process, unless --no-viser (viser and MuJoCo's scene
+    are imported only then)."""
     if not settings.viser:
         return None
+    from app.viz import PracticeViewer
+
     viewer = PracticeViewer(port=settings.viser_port, host=settings.host)
     viewer.start()
     log.info("viser 3D view at %s", viewer.url)

@@ -98,10 +98,10 @@ class ServerProcess:
         self.url = ""
         self._log = data_dir / "server.log"
 
-    def create_token(self, name: str) -> dict[str, str]:
+    def create_token(self, name: str, timeout_s: float = 60) -> dict[str, str]:
         """`dbap token create NAME --db …` (the token alone on the last line), as the header to send."""
         done = subprocess.run([str(DBAP), "token", "create", name, "--db", self.db_url], capture_output=True,
-                              text=True, check=True, timeout=60)
+                              text=True, check=True, timeout=timeout_s)
         return {"Authorization": f"Bearer {done.stdout.strip().splitlines()[-1]}"}
 
     def start(self, timeout_s: float = 60) -> str:

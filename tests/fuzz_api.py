@@ -21,6 +21,9 @@ CHECKS = ("not_a_server_error,status_code_conformance,content_type_conformance,r
 # The SSE stream never ends by design: fuzzing it would only time out. Its query and header are
 # bounded like the others' (tests/test_hostile.py asks it the hostile questions).
 EXCLUDE = ["--exclude-path", "/api/events"]
+# How long the token and the server may take to come up: minutes, since a CI machine busy with other
+# jobs can be slow to start a Python process; both are polled, so a quick machine does not wait.
+STARTUP_S = 300
 
 
 def main() -> int:
@@ -31,9 +34,9 @@ def main() -> int:
     args = parser.parse_args()
     with tempfile.TemporaryDirectory(prefix="dbap-fuzz-") as tmp:
         server = ServerProcess(Path(tmp), Path(tmp) / "cache", env={"DBAP_TORCH_THREADS": "1"})
-        headers = server.create_token("fuzzer")
+        headers = server.create_token("fuzzer", timeout_s=STARTUP_S)
         try:
-            url = server.start()
+            url = server.start(timeout_s=STARTUP_S)
             command = [str(Path(sys.executable).with_name("st")), "run", f"{url}/openapi.json", "--checks", CHECKS,
                        "--max-examples", str(args.max_examples), "--seed", str(args.seed), "--max-time",
                        str(args.max_time), "--request-timeout", "30", "--workers", "1", "--no-shrink",

@@ -6,14 +6,13 @@ import time
 from pathlib import Path
 
 import typer
-from tqdm import tqdm
 
-from sim.demos import format_success_table, generate_demos, success_table, transition_counts
-from sim.elements import parse_elements
-from sim.env import ACTION_MODES
+# sim (MuJoCo) is imported inside the command, so `dbap --help` and `dbap token` never load it.
 
 
 def _elements(value: str) -> str:
+    from sim.elements import parse_elements
+
     try:
         parse_elements(value)
     except ValueError as err:
@@ -32,6 +31,11 @@ def demos(
     as_json: bool = typer.Option(False, "--json", help="Print a JSON summary as the last line."),
 ) -> None:
     """Scripted play: a random walk over goal states toggling one element at a time (paper §IV-A)."""
+    from tqdm import tqdm
+
+    from sim.demos import format_success_table, generate_demos, success_table, transition_counts
+    from sim.env import ACTION_MODES
+
     if episodes < 1:
         raise typer.BadParameter(f"must be >= 1, got {episodes}", param_hint="--episodes")
     if action_mode not in ACTION_MODES:

@@ -1,25 +1,28 @@
-"""`dbap practice` and `dbap evaluate`: the engine end to end, headless (issue 3)."""
+"""`dbap practice` and `dbap evaluate`: the engine end to end, headless.
+
+The training stack (torch, MuJoCo) is imported inside the commands, so that registering them keeps
+`dbap --help` and `dbap token` light."""
 from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import typer
 from pydantic import ValidationError
-from tqdm import tqdm
 
-from app.assembly import build_loop, config_errors
 from app.config import Settings
-from core.checkpoint import CheckpointError, latest_checkpoint
 from core.config import RunConfig
-from core.events import EpisodeEnded, Evaluated, Finished, Pretrained
-from core.practice import ImmediateResetGate
+
+if TYPE_CHECKING:
+    from core.events import EpisodeEnded
 
 ElementsOpt = Annotated[str, typer.Option(help="comma-separated elements, e.g. slider,cabinet")]
 
 
 def _config(**fields) -> RunConfig:
+    from app.assembly import config_errors
+
     try:
         return RunConfig(**fields)
     except ValidationError as e:
@@ -51,6 +54,12 @@ def practice(
     json_out: Annotated[bool, typer.Option("--json", help="print the summary as the last line")] = False,
 ) -> None:
     """Pretrain on demonstrations, then practice autonomously with a reset every N episodes."""
+    from tqdm import tqdm
+
+    from app.assembly import build_loop
+    from core.events import EpisodeEnded, Evaluated, Finished, Pretrained
+    from core.practice import ImmediateResetGate
+
     config = _config(elements=[e.strip() for e in elements.split(",") if e.strip()], reset_every=reset_every,
                      episodes=episodes, seed=seed, preset=preset, selector=selector, patience=patience,
                      actor_ema=actor_ema, n_step=n_step, eval_trials=eval_trials, action_mode=action_mode,
@@ -94,6 +103,8 @@ def _episode_row(e: EpisodeEnded) -> dict:
 
 
 def _progress_printer():
+    from tqdm import tqdm
+
     bars: dict[str, tqdm] = {}
 
     def on_progress(stage: str, done: int, total: int) -> None:
@@ -112,6 +123,10 @@ def evaluate(
     json_out: Annotated[bool, typer.Option("--json", help="print the result as JSON")] = False,
 ) -> None:
     """Re-evaluate a run's latest checkpoint on the long-horizon tasks."""
+    from app.assembly import build_loop
+    from core.checkpoint import CheckpointError, latest_checkpoint
+    from core.practice import ImmediateResetGate
+
     config_file = run / "config.json"
     if not config_file.exists():
         raise typer.BadParameter(f"{run} has no config.json; is it a `dbap practice` run directory?", param_hint="--run")

@@ -8,11 +8,14 @@ from typing import Annotated
 import typer
 
 from app.config import Settings
-from app.reproduce import SUITES, ReproduceError, UnitContext, run_suite
+
+# app.reproduce (matplotlib, and the training stack through the runs) is imported when the command
+# runs; an unknown SUITE is answered with the list of suites.
 
 
 def reproduce(
-    suite: Annotated[str, typer.Argument(help=f"one of: {', '.join(SUITES)}")],
+    suite: Annotated[str, typer.Argument(help="a suite of docs/reproduce.md: sim2, real3, resets, ... "
+                                              "(an unknown name lists them all)")],
     seeds: Annotated[int, typer.Option(help="number of seeds (0 .. N-1)", min=1, max=100)] = 3,
     preset: Annotated[str, typer.Option(help="smoke | quick | paper (sizes: docs/reproduce.md)")] = "quick",
     out: Annotated[Path, typer.Option(help="results directory")] = Path("results"),
@@ -23,6 +26,8 @@ def reproduce(
     data_dir: Annotated[Path | None, typer.Option(help="run work dirs (default: the server's data_dir)")] = None,
 ) -> None:
     """Run a suite of the paper's baselines/ablations; units already finished are skipped."""
+    from app.reproduce import ReproduceError, UnitContext, run_suite
+
     if ray is not None and workers > 1:
         raise typer.BadParameter("choose --workers or --ray, not both", param_hint="--ray")
     settings = Settings(**{k: v for k, v in (("db_url", db), ("data_dir", data_dir)) if v is not None})

@@ -1,14 +1,15 @@
-"""`dbap serve`: the supervisor (REST API, live events, browser UI) on uvicorn (issue 4)."""
+"""`dbap serve`: the supervisor (REST API, live events, browser UI) on uvicorn.
+
+The app (FastAPI, and through it what the server needs) is imported when the command runs, not when
+it is registered, so the other commands do not pay for it."""
 from __future__ import annotations
 
 from typing import Annotated
 
 import typer
-import uvicorn
 from pydantic import ValidationError
 
 from app.config import Settings
-from app.main import create_app, validation_message
 
 SHUTDOWN_GRACE_S = 5  # open event streams get this long to close before the server stops anyway
 
@@ -21,6 +22,10 @@ def serve(
     viser: Annotated[bool | None, typer.Option("--viser/--no-viser", help="start the viser 3D view (default: on)")] = None,
 ) -> None:
     """Start the supervisor; open the printed URL in a browser."""
+    import uvicorn
+
+    from app.main import create_app, validation_message
+
     flags = {"host": host, "port": port, "db_url": db, "viser_port": viser_port, "viser": viser}
     try:
         settings = Settings(**{k: v for k, v in flags.items() if v is not None})
