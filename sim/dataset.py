@@ -14,11 +14,14 @@ Per segment (S = attempted toggles):
 Changepoints (C): changepoint_step (C,) int64 and changepoint_state (C,) int64 — the step at which
 the demonstrator marked a goal state as reached and which one; the first entry (step -1) is the
 start state. Failed toggles have no changepoint.
+Episodes (E): episode_start (E,) int64 — the first step of each episode of a recorded dataset (its
+start state is a changepoint at that step - 1); scripted play is one episode, [0], and files
+without the array are read so.
 Metadata: elements (k,) str, goal_encoding str, source str ("scripted" | "minari" | "d4rl").
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, field, fields
 from pathlib import Path
 
 import numpy as np
@@ -41,6 +44,7 @@ class Demonstrations:
     changepoint_state: np.ndarray
     elements: tuple[str, ...]
     source: str = "scripted"
+    episode_start: np.ndarray = field(default_factory=lambda: np.zeros(1, dtype=np.int64))
 
     def __len__(self) -> int:
         return int(self.actions.shape[0])
@@ -52,16 +56,21 @@ class Demonstrations:
 
     @property
     def goal_sequences(self) -> list[list[int]]:
-        """The changepoint labels cut wherever a failed toggle lies between two of them. A failed
-        toggle leaves an element astray and the next one starts from there, so the labels on either
-        side (e.g. 0, then 3 after a half-opened slider) were never one demonstrated transition;
-        counting them as one put edges such as 0 → 3 into the task graph that no skill can follow
-        (measured: a practice run commanded 0 → 3 111 times, never reaching it)."""
+        """The changepoint labels cut wherever a failed toggle lies between two of them, and where an
+        episode begins. A failed toggle leaves an element astray and the next one starts from there,
+        so the labels on either side (e.g. 0, then 3 after a half-opened slider) were never one
+        demonstrated transition; counting them as one put edges such as 0 → 3 into the task graph
+        that no skill can follow (measured: a practice run commanded 0 → 3 111 times, never reaching
+        it). Between episodes the scene was reset, which is no skill either."""
         failed_ends = np.sort(self.seg_end[~self.seg_success] - 1)
         steps, labels = self.changepoint_step, self.goal_sequence
+        # an episode's start changepoint is the last one at the step before its first step (an
+        # episode that ended on reaching a goal has its own changepoint at that step too)
+        episode_firsts = {int(i) for i in np.searchsorted(steps, self.episode_start[1:] - 1, side="right") - 1}
         sequences = [labels[:1]]
         for k in range(1, len(labels)):
-            if np.searchsorted(failed_ends, steps[k - 1], side="right") < np.searchsorted(failed_ends, steps[k]):
+            if (k in episode_firsts or np.searchsorted(failed_ends, steps[k - 1], side="right")
+                    < np.searchsorted(failed_ends, steps[k])):
                 sequences.append([])
             sequences[-1].append(labels[k])
         return sequences
@@ -80,7 +89,7 @@ class Demonstrations:
     @classmethod
     def load(cls, path: str | Path) -> "Demonstrations":
         with np.load(path, allow_pickle=False) as z:
-            kw = {f.name: z[f.name] for f in fields(cls) if f.name not in ("elements", "source")}
+            kw = {f.name: z[f.name] for f in fields(cls) if f.name not in ("elements", "source") and f.name in z}
             kw["elements"] = tuple(str(e) for e in z["elements"])
             kw["source"] = str(z["source"])
         return cls(**kw)

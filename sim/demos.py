@@ -130,7 +130,7 @@ class _Recorder:
         if success:
             self.changepoints.append((end - 1, target))
 
-    def finish(self, source: str, action_dim: int = 9) -> Demonstrations:
+    def finish(self, source: str, action_dim: int = 9, episode_start: list[int] | None = None) -> Demonstrations:
         seg = np.array(self.segments, dtype=np.int64).reshape(-1, 5)
         next_obs = np.array(self.next_obs, dtype=np.float32).reshape(-1, self.ts.dim)
         segment = np.zeros(len(self.actions), dtype=np.int64)
@@ -149,6 +149,7 @@ class _Recorder:
             seg_success=seg[:, 4].astype(bool),
             changepoint_step=cps[:, 0].copy(), changepoint_state=cps[:, 1].copy(),
             elements=self.ts.elements, source=source,
+            episode_start=np.array(episode_start or [0], dtype=np.int64),
         )
 
 
@@ -254,7 +255,9 @@ def _label_episodes(ts: KitchenTaskSpace, episodes: list[tuple[np.ndarray, np.nd
     scene = KitchenScene(ts.element_specs)
     rec = _Recorder(ts)
     dt = scene.model.opt.timestep * 40
+    episode_start = []
     for qpos, actions in episodes:
+        episode_start.append(len(rec.actions))
         states = np.empty((len(qpos), ts.dim))
         for t, q in enumerate(qpos):
             scene.data.qpos[:] = q
@@ -275,7 +278,7 @@ def _label_episodes(ts: KitchenTaskSpace, episodes: list[tuple[np.ndarray, np.nd
                 current, start = target, len(rec.actions)
         if len(rec.actions) > start:  # an unfinished stretch: no goal state reached in it
             rec.segment(start, current, current, False)
-    demos = rec.finish(source=source)
+    demos = rec.finish(source=source, episode_start=episode_start)
     # A segment's target is known only at its end: reward every step for it afterwards.
     for s, e, f, t in zip(demos.seg_start, demos.seg_end, demos.seg_from, demos.seg_target):
         demos.rewards[s:e] = [ts.reward(x, int(t), int(f)) for x in demos.next_observations[s:e]]

@@ -126,3 +126,65 @@ def test_reversals_start_from_home_only_when_play_rehomes(rehome_prob):
         arm = demos.observations[start:end, :7]
         near_home = np.abs(arm - HOME_ARM[:7]).max(axis=1) < 0.1
         assert near_home.any() == (rehome_prob == 1.0)
+
+
+def _demo_edges(d) -> dict[tuple[int, int], int]:
+    from core.graph import TaskGraph
+
+    return {(e["source"], e["target"]): e["demo_count"] for e in TaskGraph.from_demos(d, 4).edges()}
+
+
+def _segments(d):
+    return [(int(f), int(t), bool(ok)) for f, t, ok in zip(d.seg_from, d.seg_target, d.seg_success)]
+
+
+def test_minari_loader_reads_episodes_in_order_and_apart(tmp_path):
+    """Eleven episodes (episode_10 sorts before episode_2 by name), each truncated or terminated, with
+    the format's own rewards: read in episode order, every episode starting at its own first state,
+    no segment or task-graph edge across two episodes, rewards the sim's."""
+    from tests.kitchen_files import episode_qpos, write_minari
+
+    episodes = [episode_qpos([("slider", True)], tag=0.01 * i)[:-1] for i in range(10)]  # ends on reaching
+    episodes.append(episode_qpos([("cabinet", True), ("cabinet", False)], tag=0.1))
+    d = load_demonstrations(write_minari(tmp_path / "kitchen", episodes), elements="slider,cabinet")
+    assert d.source == "minari" and len(d) == sum(len(q) - 1 for q in episodes)
+    assert list(d.episode_start) == list(np.cumsum([0] + [len(q) - 1 for q in episodes[:-1]]))
+    assert np.allclose(d.observations[d.episode_start, 0], [0.01 * i for i in range(10)] + [0.1])
+    assert np.allclose(d.actions[d.episode_start, 0], [0.01 * i for i in range(11)])
+    assert d.goal_sequences == [[0, 1]] * 10 + [[0, 2, 0]]
+    assert _segments(d) == [(0, 1, True)] * 10 + [(0, 2, True), (2, 0, True), (0, 0, False)]
+    assert _demo_edges(d) == {(0, 1): 10, (0, 2): 1, (2, 0): 1}  # the resets 1 → 0 are no demonstrated skill
+    assert (d.rewards <= 0).all()  # the kitchen reward, not the file's 1.0
+
+
+def test_d4rl_loader_splits_on_timeouts_and_terminals(tmp_path):
+    """One flat stream of three episodes: the first ends on a timeout right where it opened the
+    cabinet, the second on a terminal, the third with the file. Each is its own episode."""
+    from tests.kitchen_files import episode_qpos, write_d4rl
+
+    episodes = [episode_qpos([("slider", True), ("cabinet", True)], tag=0.1)[:-1],
+                episode_qpos([("cabinet", True)], tag=0.2),
+                episode_qpos([("slider", False)], start={"slider": True}, tag=0.3)]
+    path = write_d4rl(tmp_path / "kitchen.hdf5", episodes, ["timeout", "terminal", "eof"])
+    d = load_demonstrations(path, elements="slider,cabinet")
+    assert d.source == "d4rl" and len(d) == sum(len(q) - 1 for q in episodes)
+    assert np.allclose(d.observations[d.episode_start, 0], [0.1, 0.2, 0.3])
+    assert d.goal_sequences == [[0, 1, 3], [0, 2], [1, 0]]
+    assert _demo_edges(d) == {(0, 1): 1, (1, 3): 1, (0, 2): 1, (1, 0): 1}  # no 3 → 0, no 2 → 1
+    # a segment never spans two episodes
+    for start, end in zip(d.seg_start, d.seg_end):
+        assert np.searchsorted(d.episode_start, start, side="right") == np.searchsorted(d.episode_start, end - 1,
+                                                                                       side="right")
+
+
+def test_recorded_episodes_survive_the_npz_and_old_files_read_as_one(tmp_path):
+    from sim.dataset import Demonstrations
+    from tests.kitchen_files import episode_qpos, write_d4rl
+
+    episodes = [episode_qpos([("slider", True)]), episode_qpos([("cabinet", True)])]
+    d = load_demonstrations(write_d4rl(tmp_path / "k.hdf5", episodes, ["timeout", "eof"]), elements="slider,cabinet")
+    again = Demonstrations.load(d.save(tmp_path / "k.npz"))
+    assert list(again.episode_start) == list(d.episode_start) and again.goal_sequences == d.goal_sequences
+    with np.load(tmp_path / "k.npz") as z:  # a file written before episodes were recorded
+        np.savez(tmp_path / "old.npz", **{k: z[k] for k in z.files if k != "episode_start"})
+    assert list(Demonstrations.load(tmp_path / "old.npz").episode_start) == [0]
