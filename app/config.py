@@ -6,6 +6,7 @@ from pathlib import Path
 from pydantic import Field
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
+WILDCARD_HOSTS = ("0.0.0.0", "::", "")  # bind addresses that mean "every interface"
 WEB_DIR = Path(__file__).resolve().parents[1] / "web"  # the browser UI, top-level web/ (the layout card); served from the checkout
 
 
@@ -21,13 +22,38 @@ class Settings(BaseSettings):
     cache_dir: Path = Field(Path("var/cache"), description="generated demonstrations (by elements and seed) and pretrained policies (pretrained/)")
     viser: bool = Field(True, description="start the viser 3D view beside the API")
     viser_port: int = Field(8080, ge=1, le=65535)
+    viser_url: str | None = Field(None, max_length=2048, description="where browsers reach the 3D view, for the "
+                                  "run page's link (DBAP_VISER_URL; default: http://<host>:<viser port>/)")
+    allowed_hosts: str = Field("", max_length=4096, description="comma-separated host names this server answers "
+                               "to besides 127.0.0.1, localhost and --host (DBAP_ALLOWED_HOSTS); other Host "
+                               "headers get 400, against DNS rebinding")
     max_concurrent_runs: int = Field(1, ge=1, le=64, description="runs that train at once; the rest queue")
     torch_threads: int = Field(1, ge=1, le=256, description="torch intra-op threads, so training leaves CPU to the API")
     auth_reads: bool = Field(False, description="require the operator token for reads too (DBAP_AUTH_READS); "
                              "state changes always need it")
     max_body_bytes: int = Field(64 * 1024, ge=1024, le=16 * 1024 * 1024, description="larger request bodies get 413")
     web_dir: Path = Field(WEB_DIR, description="the browser UI's static files, served at /")
+    datasets_dir: Path | None = Field(None, description="the only folder a run's `dataset` may name a file in, "
+                                      "and where uploads go (default: data_dir/datasets, i.e. var/datasets)")
+    max_dataset_bytes: int = Field(1024**3, ge=1024, le=64 * 1024**3, description="larger dataset uploads get 413")
 
     @property
     def runs_dir(self) -> Path:
         return self.data_dir / "runs"
+
+    @property
+    def trusted_hosts(self) -> list[str]:
+        """The Host header values (port aside) requests may carry. A wildcard bind address names no host,
+        so a server on 0.0.0.0 answers other machines only under the names in allowed_hosts."""
+        own = [] if self.host in WILDCARD_HOSTS else [self.host]
+        extra = [h.strip() for h in self.allowed_hosts.split(",") if h.strip()]
+        return list(dict.fromkeys(["127.0.0.1", "localhost", *own, *extra]))
+
+    def viser_address(self, port: int) -> str:
+        """The 3D view's URL for a browser, never taken from a request (a request's Host is the client's word)."""
+        host = "localhost" if self.host in WILDCARD_HOSTS else self.host
+        return self.viser_url or f"http://{host}:{port}/"
+
+    @property
+    def datasets_folder(self) -> Path:
+        return self.datasets_dir if self.datasets_dir is not None else self.data_dir / "datasets"

@@ -15,8 +15,9 @@ from fastapi.concurrency import run_in_threadpool
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 from fastapi.staticfiles import StaticFiles
+from starlette.middleware.trustedhost import TrustedHostMiddleware
 
-from app.api.routes import events, info, planning, resets, runs
+from app.api.routes import datasets, events, info, planning, resets, runs
 from app.api.body_limit import BodyLimit
 from app.api.schemas import Message
 from app.auth import require_reader
@@ -128,9 +129,12 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                   description="Practice runs (DBAP), their history, and the operator's resets.")
     # Reads need the token only with auth_reads; the schema then says so (state changes always do).
     guard = [Depends(require_reader)] if settings.auth_reads else []
-    for module in (runs, resets, planning, events, info):
+    for module in (runs, datasets, resets, planning, events, info):
         app.include_router(module.router, prefix="/api", dependencies=guard, responses=ERROR_RESPONSES)
-    app.add_middleware(BodyLimit, max_bytes=settings.max_body_bytes)
+    app.add_middleware(BodyLimit, max_bytes=settings.max_body_bytes,
+                       larger={"/api/datasets": settings.max_dataset_bytes})
+    # Added last, so it runs first: a request naming another host (DNS rebinding) gets 400 before anything.
+    app.add_middleware(TrustedHostMiddleware, allowed_hosts=settings.trusted_hosts)
     _install_error_handlers(app)
     _document_validation_errors(app)
     if settings.web_dir.is_dir():

@@ -25,12 +25,15 @@ T = TypeVar("T")
 DBAP = Path(sys.executable).with_name("dbap")
 
 # A run small enough to finish in seconds on 2 cores: one element (2 goal states), the smoke preset.
+TESTCLIENT_HOST = "testserver"
 SMOKE_RUN: dict[str, Any] = {"elements": ["slider"], "preset": "smoke", "episodes": 4, "reset_every": 2, "seed": 0}
 
 
 def settings_for(tmp_path: Path, cache_dir: Path, **overrides: Any) -> Settings:
     """A server whose database and run files live in `tmp_path`; demos are cached in `cache_dir`
-    (shared by the session's tests, as `make run` shares var/cache)."""
+    (shared by the session's tests, as `make run` shares var/cache). It answers to "testserver" too,
+    the Host that FastAPI's TestClient sends."""
+    overrides = {"allowed_hosts": TESTCLIENT_HOST, **overrides}
     return Settings(db_url=f"sqlite:///{tmp_path}/dbap.sqlite", data_dir=tmp_path / "var", cache_dir=cache_dir,
                     viser=False, **overrides)
 

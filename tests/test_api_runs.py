@@ -169,8 +169,11 @@ def test_view_link_selects_the_run_in_viser_and_redirects(tmp_path, tmp_path_fac
         wait_for(lambda: _run(c, run_id)["episodes"] >= 1, "the run to practise")
         response = c.get(f"/api/runs/{run_id}/view", follow_redirects=False)
         assert response.status_code == 307
-        assert response.headers["location"].endswith(f":{c.app.state.viewer.port}/")
+        assert response.headers["location"] == f"http://127.0.0.1:{c.app.state.viewer.port}/"
         assert c.app.state.viewer.shown == str(run_id)
+        # the configured address, whatever host the request named
+        response = c.get(f"/api/runs/{run_id}/view", follow_redirects=False, headers={"host": "localhost"})
+        assert response.headers["location"] == f"http://127.0.0.1:{c.app.state.viewer.port}/"
         assert c.get("/api/runs/999/view", follow_redirects=False).status_code == 404
         c.post(f"/api/runs/{run_id}/stop")
     settings_off = settings_for(tmp_path / "off", demo_cache_dir(tmp_path_factory))

@@ -108,6 +108,8 @@ def stat(page: Page, name: str) -> int:
 
 @pytest.mark.timeout(120)
 def test_operator_starts_a_run_and_acknowledges_its_reset(tmp_path: Path) -> None:
+    (tmp_path / "server" / "datasets").mkdir(parents=True)  # the server's datasets folder (DBAP_DATA_DIR/datasets)
+    (tmp_path / "server" / "datasets" / "play.npz").write_bytes(b"PK\x03\x04")
     with running_server(tmp_path / "server") as (url, token), chromium() as browser:
         page = browser.new_page(viewport={"width": 1280, "height": 900})
         page_errors: list[str] = []
@@ -125,6 +127,9 @@ def test_operator_starts_a_run_and_acknowledges_its_reset(tmp_path: Path) -> Non
 
         # The form shows the server's 422 next to the field, and starts nothing.
         page.goto(f"{url}/#/new")
+        options = page.get_by_test_id("dataset-options").locator("option")
+        expect(options).to_have_count(1)  # the dataset field suggests the server's datasets
+        assert options.get_attribute("value") == "play.npz"
         page.get_by_test_id("element-cabinet").uncheck()
         page.get_by_test_id("input-reset_every").fill("0")
         page.get_by_test_id("start-run").click()

@@ -169,4 +169,11 @@ class ServerInfo(BaseModel):
     version: str
     viser: bool = Field(description="whether the viser 3D view runs beside the API")
     viser_port: int = Field(description="the port viser really bound (it moves on when the asked one is taken)")
+    viser_url: str = Field(description="where a browser reaches the 3D view (DBAP_VISER_URL, or this server's host)")
     max_concurrent_runs: int
+
+
+class DatasetPublic(BaseModel):
+    name: str = Field(description="the path relative to the datasets folder: what a run's `dataset` names")
+    bytes: int
+    modified_at: datetime

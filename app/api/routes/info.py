@@ -15,16 +15,17 @@ router = APIRouter(tags=["info"])
 @router.get("/info", response_model=ServerInfo)
 def info(request: Request, settings: SettingsDep) -> ServerInfo:
     viewer = request.app.state.viewer
-    return ServerInfo(version=version("dbap"), viser=viewer is not None,
-                      viser_port=viewer.port if viewer is not None else settings.viser_port,
-                      max_concurrent_runs=settings.max_concurrent_runs)
+    port = viewer.port if viewer is not None else settings.viser_port
+    return ServerInfo(version=version("dbap"), viser=viewer is not None, viser_port=port,
+                      viser_url=settings.viser_address(port), max_concurrent_runs=settings.max_concurrent_runs)
 
 
 @router.get("/runs/{run_id}/view", response_class=RedirectResponse, status_code=307,
             responses={307: {"description": "to the viser 3D view, showing this run"},
                        404: {"model": Message, "description": "unknown run, or the 3D view is off"}})
-def view_run(run_id: RunId, request: Request, session: SessionDep) -> RedirectResponse:
-    """The web UI's "3D view" link: shows this run in viser's run picker, then redirects there.
+def view_run(run_id: RunId, request: Request, session: SessionDep, settings: SettingsDep) -> RedirectResponse:
+    """The web UI's "3D view" link: shows this run in viser's run picker, then redirects there (to the
+    configured address, `DBAP_VISER_URL`, never to a host the request named).
     A run that is not training (finished, queued) is not in the viewer; the page then shows the
     run it was showing."""
     stored_run(session, run_id)
@@ -35,4 +36,4 @@ def view_run(run_id: RunId, request: Request, session: SessionDep) -> RedirectRe
         viewer.select(str(run_id))
     except KeyError:
         pass
-    return RedirectResponse(f"{request.url.scheme}://{request.url.hostname}:{viewer.port}/", status_code=307)
+    return RedirectResponse(settings.viser_address(viewer.port), status_code=307)

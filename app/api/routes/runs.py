@@ -2,11 +2,11 @@
 from __future__ import annotations
 
 import math
-from pathlib import Path
 
 from fastapi import APIRouter, HTTPException, Response, status
 
-from app.api.deps import Limit, Offset, OperatorDep, RunId, RunnerDep, SessionDep, stored_run
+from app import datasets
+from app.api.deps import Limit, Offset, OperatorDep, RunId, RunnerDep, SessionDep, SettingsDep, stored_run
 from app.api.schemas import (DensityPublic, EpisodePublic, EvaluationPublic, GraphEdgePublic, GraphNode, GraphPublic,
                              Message, Page, RunPublic, RunStatus)
 from app.jobs import run_public
@@ -18,10 +18,15 @@ router = APIRouter(prefix="/runs", tags=["runs"], responses={404: {"model": Mess
 
 @router.post("", status_code=status.HTTP_201_CREATED, response_model=RunPublic,
              responses={422: {"description": "invalid run configuration"}})
-def start_run(config: RunConfig, runner: RunnerDep, _: OperatorDep) -> RunPublic:
-    """Queue a practice run; it starts training as soon as a training slot is free."""
-    if config.dataset is not None and not Path(config.dataset).is_file():
-        raise HTTPException(422, f"dataset: no file {config.dataset!r} on the server")
+def start_run(config: RunConfig, runner: RunnerDep, settings: SettingsDep, _: OperatorDep) -> RunPublic:
+    """Queue a practice run; it starts training as soon as a training slot is free. `dataset` names a
+    file of the datasets folder (GET /api/datasets); the run records its full path on the server."""
+    if config.dataset is not None:
+        try:
+            path = datasets.resolve(config.dataset, settings.datasets_folder, datasets.database_file(settings.db_url))
+        except datasets.DatasetRefused as e:
+            raise HTTPException(422, str(e)) from None
+        config = config.model_copy(update={"dataset": str(path)})
     return runner.submit(config)
 
 

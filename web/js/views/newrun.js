@@ -32,7 +32,15 @@ function numberInput(name, value, min, max) {
   return h("input", { id: `f-${name}`, name, type: "number", value, min, max, step: 1, inputmode: "numeric", testid: `input-${name}` });
 }
 
+/** The server's datasets (GET /api/datasets) as the dataset field's suggestions. */
+async function fillDatasets(list) {
+  const page = await api("/datasets?limit=1000").catch(() => ({ items: [] }));
+  list.replaceChildren(...page.items.map((d) => h("option", { value: d.name })));
+}
+
 export function mountNewRun(root) {
+  const datasetList = h("datalist", { id: "f-dataset-list", testid: "dataset-options" });
+  fillDatasets(datasetList);
   const elementBoxes = ELEMENTS.map((e, i) => h("label", { class: "check" },
     h("input", { type: "checkbox", name: "elements", value: e, checked: i < 2, testid: `element-${e}` }), e));
   const form = h("form", { class: "card form", testid: "new-run-form", novalidate: true },
@@ -50,7 +58,9 @@ export function mountNewRun(root) {
       field("preset", "Preset", select("preset", PRESETS, "quick")),
       field("selector", "Practice goal selector", select("selector", SELECTORS, "graph_search"))),
     field("dataset", "Demonstrations file (optional)",
-      h("input", { id: "f-dataset", name: "dataset", type: "text", placeholder: "leave empty to generate them with the scripted demonstrator", testid: "input-dataset" })),
+      h("input", { id: "f-dataset", name: "dataset", type: "text", list: "f-dataset-list", placeholder: "leave empty to generate them with the scripted demonstrator", testid: "input-dataset" }),
+      "A file in the server's datasets folder (.npz, Minari or D4RL hdf5), by its name there."),
+    datasetList,
     h("label", { class: "check toggle", "data-field": "auto_reset" },
       h("input", { type: "checkbox", name: "auto_reset", testid: "input-auto_reset" }),
       h("span", {}, h("strong", {}, "Acknowledge resets automatically"),

@@ -26,7 +26,7 @@ let serverInfo = null; // GET /api/info, fetched once per page load
 async function viserUrl() {
   serverInfo ??= await api("/info").catch(() => ({ viser: false }));
   if (!serverInfo.viser) return null;
-  return `${location.protocol}//${location.hostname}:${serverInfo.viser_port}/`;
+  return serverInfo.viser_url;
 }
 
 function card(title, testid, ...children) {
