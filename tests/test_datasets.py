@@ -56,8 +56,8 @@ def test_dataset_outside_the_folder_is_refused_alike_whether_or_not_it_exists(cl
 
 
 def test_the_database_is_refused_even_inside_the_datasets_folder(tmp_path, tmp_path_factory):
-    settings = settings_for(tmp_path, demo_cache_dir(tmp_path_factory), datasets_dir=tmp_path,
-                            db_url=f"sqlite:///{tmp_path}/live.h5")
+    settings = settings_for(tmp_path, demo_cache_dir(tmp_path_factory), datasets_dir=tmp_path).model_copy(
+        update={"db_url": f"sqlite:///{tmp_path}/live.h5"})
     with TestClient(create_app(settings), headers=operator_headers(settings)) as c:
         refused = c.post("/api/runs", json={**SMOKE_RUN, "dataset": "live.h5"})
         assert refused.status_code == 422 and "not a dataset of this server" in refused.json()["detail"]
