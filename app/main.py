@@ -8,15 +8,16 @@ from __future__ import annotations
 import logging
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from fastapi import Depends, FastAPI, Request
 from fastapi.concurrency import run_in_threadpool
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 from fastapi.staticfiles import StaticFiles
+from starlette.middleware.trustedhost import TrustedHostMiddleware
 
-from app.api.routes import events, info, planning, resets, runs
+from app.api.routes import datasets, events, info, planning, resets, runs
 from app.api.body_limit import BodyLimit
 from app.api.schemas import Message
 from app.auth import require_reader
@@ -24,8 +25,10 @@ from app.bus import EventBus
 from app.config import Settings
 from app.jobs import JobRunner, RunConflict, RunNotFound
 from app.long_horizon import LongHorizonQueries
-from app.viz import PracticeViewer
 from storage.db import make_engine, make_session_factory, upgrade
+
+if TYPE_CHECKING:
+    from app.viz import PracticeViewer
 
 log = logging.getLogger(__name__)
 
@@ -85,9 +88,12 @@ def _document_validation_errors(app: FastAPI) -> None:
 
 
 def _start_viewer(settings: Settings) -> PracticeViewer | None:
-    """The viser 3D view of live runs (issue 5), in this process, unless --no-viser."""
+    """The viser 3D view of live runs, in this process, unless --no-viser (viser and MuJoCo's scene
+    are imported only then)."""
     if not settings.viser:
         return None
+    from app.viz import PracticeViewer
+
     viewer = PracticeViewer(port=settings.viser_port, host=settings.host)
     viewer.start()
     log.info("viser 3D view at %s", viewer.url)
@@ -123,9 +129,12 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                   description="Practice runs (DBAP), their history, and the operator's resets.")
     # Reads need the token only with auth_reads; the schema then says so (state changes always do).
     guard = [Depends(require_reader)] if settings.auth_reads else []
-    for module in (runs, resets, planning, events, info):
+    for module in (runs, datasets, resets, planning, events, info):
         app.include_router(module.router, prefix="/api", dependencies=guard, responses=ERROR_RESPONSES)
-    app.add_middleware(BodyLimit, max_bytes=settings.max_body_bytes)
+    app.add_middleware(BodyLimit, max_bytes=settings.max_body_bytes,
+                       larger={"/api/datasets": settings.max_dataset_bytes})
+    # Added last, so it runs first: a request naming another host (DNS rebinding) gets 400 before anything.
+    app.add_middleware(TrustedHostMiddleware, allowed_hosts=settings.trusted_hosts)
     _install_error_handlers(app)
     _document_validation_errors(app)
     if settings.web_dir.is_dir():

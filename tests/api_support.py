@@ -25,12 +25,15 @@ T = TypeVar("T")
 DBAP = Path(sys.executable).with_name("dbap")
 
 # A run small enough to finish in seconds on 2 cores: one element (2 goal states), the smoke preset.
+TESTCLIENT_HOST = "testserver"
 SMOKE_RUN: dict[str, Any] = {"elements": ["slider"], "preset": "smoke", "episodes": 4, "reset_every": 2, "seed": 0}
 
 
 def settings_for(tmp_path: Path, cache_dir: Path, **overrides: Any) -> Settings:
     """A server whose database and run files live in `tmp_path`; demos are cached in `cache_dir`
-    (shared by the session's tests, as `make run` shares var/cache)."""
+    (shared by the session's tests, as `make run` shares var/cache). It answers to "testserver" too,
+    the Host that FastAPI's TestClient sends."""
+    overrides = {"allowed_hosts": TESTCLIENT_HOST, **overrides}
     return Settings(db_url=f"sqlite:///{tmp_path}/dbap.sqlite", data_dir=tmp_path / "var", cache_dir=cache_dir,
                     viser=False, **overrides)
 
@@ -98,10 +101,10 @@ class ServerProcess:
         self.url = ""
         self._log = data_dir / "server.log"
 
-    def create_token(self, name: str) -> dict[str, str]:
+    def create_token(self, name: str, timeout_s: float = 60) -> dict[str, str]:
         """`dbap token create NAME --db …` (the token alone on the last line), as the header to send."""
         done = subprocess.run([str(DBAP), "token", "create", name, "--db", self.db_url], capture_output=True,
-                              text=True, check=True, timeout=60)
+                              text=True, check=True, timeout=timeout_s)
         return {"Authorization": f"Bearer {done.stdout.strip().splitlines()[-1]}"}
 
     def start(self, timeout_s: float = 60) -> str:
