@@ -60,9 +60,10 @@ def save_agent(path: Path, agent_state: dict) -> None:
 
 
 def load_agent(path: Path) -> dict:
-    """An agent state written by `save_agent` (CheckpointError if it is unreadable)."""
+    """An agent state written by `save_agent` (CheckpointError if it is unreadable), its tensors on the
+    CPU whichever device saved them: the agent's load_state_dict moves them to its own device."""
     try:
-        return torch.load(path, weights_only=False)
+        return torch.load(path, weights_only=False, map_location="cpu")
     except Exception as e:  # a corrupt file can fail in many ways (zip, pickle)
         raise CheckpointError(f"cannot read the pretrained policy {path}: {e}") from e
 
@@ -97,7 +98,7 @@ def read_checkpoint(path: Path, replay: "ReplayBuffer") -> tuple[dict, dict]:
     """(agent state dict, loop state) of a checkpoint; fills `replay` in place."""
     try:
         state = json.loads((path / "state.json").read_text())
-        agent_state = torch.load(path / "agent.pt", weights_only=False)
+        agent_state = torch.load(path / "agent.pt", weights_only=False, map_location="cpu")  # as load_agent
         replay.load(path / "replay.npz")
     except Exception as e:  # a corrupt file can fail in many ways (zip, pickle, json, shapes)
         raise CheckpointError(f"cannot restore checkpoint {path}: {e}") from e

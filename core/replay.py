@@ -20,10 +20,15 @@ FIELDS = ("obs", "action", "reward", "next_obs", "done", "horizon")
 
 
 class ReplayBuffer:
-    def __init__(self, obs_dim: int, act_dim: int, capacity: int = 500_000) -> None:
+    """`device`: where `sample` puts its minibatch tensors (the agent's device; the storage stays numpy
+    in host memory)."""
+
+    def __init__(self, obs_dim: int, act_dim: int, capacity: int = 500_000,
+                 device: str | torch.device = "cpu") -> None:
         if capacity < 1 or obs_dim < 1 or act_dim < 1:
             raise ValueError(f"capacity, obs_dim and act_dim must be >= 1; got {capacity}, {obs_dim}, {act_dim}")
         self.obs_dim, self.act_dim, self.capacity = obs_dim, act_dim, capacity
+        self.device = torch.device(device)
         self.obs = np.zeros((capacity, obs_dim), np.float32)
         self.action = np.zeros((capacity, act_dim), np.float32)
         self.reward = np.zeros(capacity, np.float32)
@@ -63,11 +68,15 @@ class ReplayBuffer:
 
     def sample(self, batch_size: int, rng: np.random.Generator) -> dict[str, torch.Tensor]:
         """Uniform minibatch (with replacement) as float32 tensors: obs (B, D), action (B, A),
-        reward (B,), next_obs (B, D), done (B,), horizon (B,)."""
+        reward (B,), next_obs (B, D), done (B,), horizon (B,), on the buffer's device (on the CPU they
+        share the gathered arrays' memory: no copy)."""
         if self.size == 0:
             raise ValueError("cannot sample from an empty replay buffer")
         idx = rng.integers(0, self.size, batch_size)
-        return {name: torch.from_numpy(getattr(self, name)[idx]) for name in FIELDS}
+        batch = {name: torch.from_numpy(getattr(self, name)[idx]) for name in FIELDS}
+        if self.device.type == "cpu":
+            return batch
+        return {name: t.pin_memory().to(self.device, non_blocking=True) for name, t in batch.items()}
 
     def save(self, path: str | Path) -> Path:
         """Write the filled part to an .npz atomically (temp file in the same folder + os.replace), so a

@@ -15,6 +15,8 @@ from core.agents.bc import BC, BCConfig
 
 
 class Agent(Protocol):
+    device: torch.device  # where its networks are; the batches it updates on must be there too
+
     def update(self, batch: dict[str, torch.Tensor]) -> dict[str, float]: ...
 
     def act(self, obs: np.ndarray, deterministic: bool = False) -> np.ndarray: ...
@@ -28,12 +30,13 @@ class Agent(Protocol):
     def load_state_dict(self, state: dict) -> None: ...
 
 
-def agent_from_state_dict(state: dict) -> AWAC | BC:
-    """Rebuild whichever agent a checkpoint holds (its kind, sizes and config are stored in it)."""
+def agent_from_state_dict(state: dict, device: str | torch.device = "cpu") -> AWAC | BC:
+    """Rebuild whichever agent a checkpoint holds (its kind, sizes and config are stored in it), on
+    `device` whichever device it was saved from."""
     kinds = {"awac": AWAC, "bc": BC}
     if state.get("kind") not in kinds:
         raise ValueError(f"not an agent checkpoint: kind={state.get('kind')!r}, expected one of {sorted(kinds)}")
-    return kinds[state["kind"]].from_state_dict(state)
+    return kinds[state["kind"]].from_state_dict(state, device)
 
 
 __all__ = ["AWAC", "AWACConfig", "BC", "BCConfig", "Agent", "agent_from_state_dict"]

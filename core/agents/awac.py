@@ -22,7 +22,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from core.agents.common import Seeded, act_with, adam, check_shape, obs_statistics, require
+from core.agents.common import Seeded, act_with, adam, check_shape, obs_statistics, require, resolve_device
 from core.agents.networks import EnsembleQ, GaussianActor, draw
 
 
@@ -74,13 +74,17 @@ def advantage_weights(adv: torch.Tensor, beta: float) -> torch.Tensor:
 
 class AWAC(Seeded):
     """Actor, twin-Q ensemble, target ensemble and their optimizers. `update` is one gradient step on
-    a batch dict (obs, action, reward, next_obs, done and optionally horizon — as ReplayBuffer.sample returns)."""
+    a batch dict (obs, action, reward, next_obs, done and optionally horizon — as ReplayBuffer.sample returns)
+    whose tensors are on `device` (the networks are built on the CPU and moved there, so a seed gives the
+    same initial weights on every device)."""
 
-    def __init__(self, obs_dim: int, act_dim: int, config: AWACConfig | None = None) -> None:
+    def __init__(self, obs_dim: int, act_dim: int, config: AWACConfig | None = None,
+                 device: str | torch.device = "cpu") -> None:
         self.obs_dim, self.act_dim = obs_dim, act_dim
         self.config = c = config or AWACConfig()
-        self.actor = GaussianActor(obs_dim, act_dim, c.actor_hidden, c.std_min, c.std_max)
-        self.critic = EnsembleQ(obs_dim, act_dim, c.critic_hidden, c.n_critics)
+        self.device = resolve_device(device)
+        self.actor = GaussianActor(obs_dim, act_dim, c.actor_hidden, c.std_min, c.std_max).to(self.device)
+        self.critic = EnsembleQ(obs_dim, act_dim, c.critic_hidden, c.n_critics).to(self.device)
         self.critic_target = copy.deepcopy(self.critic).requires_grad_(False)
         # The policy that acts: the actor itself, or its weight average (AWACConfig.actor_ema).
         self.acting_actor = copy.deepcopy(self.actor).requires_grad_(False) if c.actor_ema else self.actor
@@ -164,8 +168,8 @@ class AWAC(Seeded):
         self._load_generator(state)
 
     @classmethod
-    def from_state_dict(cls, state: dict) -> "AWAC":
-        agent = cls(state["obs_dim"], state["act_dim"], AWACConfig(**state["config"]))
+    def from_state_dict(cls, state: dict, device: str | torch.device = "cpu") -> "AWAC":
+        agent = cls(state["obs_dim"], state["act_dim"], AWACConfig(**state["config"]), device)
         agent.load_state_dict(state)
         return agent
 

@@ -12,7 +12,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 import torch
 
-from core.agents.common import Seeded, act_with, adam, check_shape, obs_statistics, require
+from core.agents.common import Seeded, act_with, adam, check_shape, obs_statistics, require, resolve_device
 from core.agents.networks import GaussianActor
 
 
@@ -32,12 +32,14 @@ class BCConfig:
 
 
 class BC(Seeded):
-    """Same interface as AWAC: update(batch) -> losses, act(obs, deterministic), state_dict()."""
+    """Same interface as AWAC: update(batch) -> losses, act(obs, deterministic), state_dict(), `device`."""
 
-    def __init__(self, obs_dim: int, act_dim: int, config: BCConfig | None = None) -> None:
+    def __init__(self, obs_dim: int, act_dim: int, config: BCConfig | None = None,
+                 device: str | torch.device = "cpu") -> None:
         self.obs_dim, self.act_dim = obs_dim, act_dim
         self.config = c = config or BCConfig()
-        self.actor = GaussianActor(obs_dim, act_dim, c.hidden, c.std_min, c.std_max)
+        self.device = resolve_device(device)
+        self.actor = GaussianActor(obs_dim, act_dim, c.hidden, c.std_min, c.std_max).to(self.device)
         self.optim = adam(self.actor.parameters(), c.lr, c.weight_decay)
         self.updates = 0
         self.reseed(0)
@@ -73,7 +75,7 @@ class BC(Seeded):
         self._load_generator(state)
 
     @classmethod
-    def from_state_dict(cls, state: dict) -> "BC":
-        agent = cls(state["obs_dim"], state["act_dim"], BCConfig(**state["config"]))
+    def from_state_dict(cls, state: dict, device: str | torch.device = "cpu") -> "BC":
+        agent = cls(state["obs_dim"], state["act_dim"], BCConfig(**state["config"]), device)
         agent.load_state_dict(state)
         return agent

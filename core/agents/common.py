@@ -1,4 +1,4 @@
-"""Pieces AWAC and BC share: the optimizer, numpy-side acting, checkpoint checks."""
+"""Pieces AWAC and BC share: the device, the optimizer, numpy-side acting, checkpoint checks."""
 from __future__ import annotations
 
 from collections.abc import Iterable
@@ -7,6 +7,17 @@ import numpy as np
 import torch
 
 from core.agents.networks import GaussianActor
+
+
+def resolve_device(name: str | torch.device = "cpu") -> torch.device:
+    """"auto" → CUDA when torch sees a GPU, else the CPU; "cpu" / "cuda" as named (RunConfig.device).
+    A CUDA device asked for where there is none is a ValueError, not a crash at the first tensor."""
+    if str(name) == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    device = torch.device(name)
+    if device.type == "cuda" and not torch.cuda.is_available():
+        raise ValueError(f"device {str(name)!r}: torch sees no CUDA device on this machine")
+    return device
 
 
 def adam(params: Iterable[torch.nn.Parameter], lr: float, weight_decay: float = 0.0) -> torch.optim.Adam:
@@ -18,32 +29,37 @@ def adam(params: Iterable[torch.nn.Parameter], lr: float, weight_decay: float = 
 @torch.inference_mode()
 def act_with(actor: GaussianActor, obs: np.ndarray, deterministic: bool,
              generator: torch.Generator | None = None) -> np.ndarray:
-    """Shared by AWAC and BC: numpy in, numpy out, batched or single."""
-    x = torch.as_tensor(np.asarray(obs, dtype=np.float32))
+    """Shared by AWAC and BC: numpy in, numpy out, batched or single, whichever device the actor is on."""
+    x = torch.as_tensor(np.asarray(obs, dtype=np.float32), device=actor.log_std.device)
     single = x.ndim == 1
     x = x.unsqueeze(0) if single else x
     if x.ndim != 2 or x.shape[1] != actor.obs_dim:
         raise ValueError(f"obs must have shape (obs_dim,) or (N, obs_dim) with obs_dim={actor.obs_dim}; "
                          f"got {tuple(np.shape(obs))}")
     a = actor.mode(x) if deterministic else actor.sample(x, generator)
-    return (a[0] if single else a).numpy()
+    return (a[0] if single else a).cpu().numpy()
 
 
 class Seeded:
     """The agent's own torch.Generator for every action it samples (acting and AWAC's targets), seeded
-    by `reseed` and kept in checkpoints, so a run's randomness is its own (see build_loop)."""
+    by `reseed` and kept in checkpoints, so a run's randomness is its own (see build_loop). It lives on
+    the agent's device (CPU and CUDA generators are different streams)."""
 
     generator: torch.Generator
+    device: torch.device
 
     def reseed(self, seed: int) -> None:
-        self.generator = torch.Generator().manual_seed(seed)
+        self.generator = torch.Generator(device=self.device).manual_seed(seed)
 
     def _generator_state(self) -> dict:
-        return {"generator": self.generator.get_state()}
+        return {"generator": self.generator.get_state(), "generator_device": self.device.type}
 
     def _load_generator(self, state: dict) -> None:
-        if "generator" in state:  # checkpoints before the per-agent generator lack it
-            self.generator.set_state(state["generator"])
+        """Restore the stream where the checkpoint was made on this kind of device; a checkpoint moved
+        between CPU and CUDA keeps the weights and goes on with this agent's own seeded stream (the two
+        generators' states do not convert)."""
+        if "generator" in state and state.get("generator_device", "cpu") == self.device.type:
+            self.generator.set_state(state["generator"].cpu())
 
 
 def obs_statistics(obs: np.ndarray) -> tuple[torch.Tensor, torch.Tensor]:
