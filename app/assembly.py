@@ -16,6 +16,7 @@ from pydantic import ValidationError
 
 from core.agents.awac import AWAC, AWACConfig
 from core.agents.bc import BC
+from core.agents.common import resolve_device
 from core.config import RunConfig
 from core.graph import TaskGraph
 from core.practice import PracticeLoop
@@ -101,6 +102,9 @@ def pretrained_cache(config: RunConfig, preset: Preset, cache_dir: Path | None =
            "low_level": config.low_level, "updates": settings.pretrain_steps, "batch": settings.batch_size,
            "demos": demos, "elements": config.elements, "goal_encoding": config.goal_encoding,
            "relabel_window": config.relabel_window, "seed": config.seed}
+    device = resolve_device(config.device).type
+    if device != "cpu":  # another device sums in another order: its policy is not the CPU's (whose keys stay)
+        key["device"] = device
     digest = hashlib.sha256(json.dumps(key, sort_keys=True).encode()).hexdigest()[:16]
     return (cache_dir or DEFAULT_CACHE) / "pretrained" / f"{config.low_level}-seed{config.seed}-{digest}.pt"
 
@@ -129,9 +133,11 @@ def build_loop(config: RunConfig, work_dir: Path, reset_gate, cache_dir: Path | 
     # run and 0.0 in the next. (Two server runs built at the same instant could still interleave their
     # initial weights, which come from torch's process-wide generator.)
     torch.manual_seed(config.seed)
-    agent = BC(obs_dim, act_dim, preset.bc) if imitation else AWAC(obs_dim, act_dim, awac_config(config, preset))
+    device = resolve_device(config.device)
+    agent = (BC(obs_dim, act_dim, preset.bc, device) if imitation
+             else AWAC(obs_dim, act_dim, awac_config(config, preset), device))
     agent.reseed(config.seed)  # the agent's own stream for sampled actions (core.agents.common.Seeded)
-    replay = ReplayBuffer(obs_dim, act_dim, capacity=preset.replay_capacity)
+    replay = ReplayBuffer(obs_dim, act_dim, capacity=preset.replay_capacity, device=device)
     # AWAC keeps the demonstrations in its buffer; BC copies only what succeeded.
     # relabel_window > 1: relay policy learning's full relabelling (every goal reached soon after).
     data = (relabel_demonstrations(demos, task_space.encode_goal, keep_failed=not imitation)
@@ -140,7 +146,9 @@ def build_loop(config: RunConfig, work_dir: Path, reset_gate, cache_dir: Path | 
     if config.pretrain:
         replay.add(**data)
 
-    loop = PracticeLoop(env, agent, replay, graph, selector, planner, reset_gate, preset.practice_settings(config),
+    # offline_updates is the run's, not the preset's: the offline-RL control (RunConfig.offline_updates)
+    settings = replace(preset.practice_settings(config), offline_updates=config.offline_updates)
+    loop = PracticeLoop(env, agent, replay, graph, selector, planner, reset_gate, settings,
                         work_dir=Path(work_dir),
                         eval_env_factory=lambda: make_env(config.elements, goal_encoding=config.goal_encoding,
                                                           seed=config.seed + 1, action_mode=config.action_mode),

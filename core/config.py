@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from typing import Literal
 
-from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationInfo, field_validator, model_validator
 
 ELEMENTS = ("slider", "cabinet", "knob", "microwave", "light")
 PresetName = Literal["smoke", "quick", "paper"]
@@ -49,6 +49,14 @@ class RunConfig(BaseModel):
     checkpoint_every: int | None = Field(None, ge=0, le=100_000, description="episodes between checkpoints "
                                          "(a crashed run resumes from the newest); null = the preset's, 0 = only "
                                          "at the end")
+    offline_updates: int = Field(0, ge=0, le=10_000_000, description="the offline-RL control: after pretraining, "
+                                 "this many more AWAC updates on the demonstrations alone, with no environment "
+                                 "interaction (needs practice false and pretrain true), evaluated at the episode "
+                                 "equivalents practice would be: one per T x updates_per_step updates, the most a "
+                                 "practice episode can make; 0 = none")
+    device: Literal["auto", "cpu", "cuda"] = Field("auto", description="where the networks and their batches "
+                                                   "live: auto = CUDA when torch sees a GPU, else the CPU; cuda "
+                                                   "on a machine without one is refused")
     relabel_window: int = Field(1, ge=1, le=64, description="demo goal relabelling for the low level: 1 = the "
                                 "changepoint each segment ends in; W > 1 = every goal state first reached within "
                                 "the next W changepoints (relay policy learning's full relabelling)")
@@ -61,6 +69,25 @@ class RunConfig(BaseModel):
             raise ValueError(f"unknown element(s) {unknown}; choose from {list(ELEMENTS)}")
         if len(set(v)) != len(v):
             raise ValueError("elements must not repeat")
+        return v
+
+    @field_validator("device")
+    @classmethod
+    def _device_present(cls, v: str) -> str:
+        if v == "cuda":
+            import torch  # only here: the config module stays light for the API and the CLI
+
+            if not torch.cuda.is_available():
+                raise ValueError("device 'cuda': torch sees no CUDA device on this machine; use 'auto' or 'cpu'")
+        return v
+
+    @field_validator("offline_updates")
+    @classmethod
+    def _offline_control(cls, v: int, info: ValidationInfo) -> int:
+        """Checked on the field (practice and pretrain are declared before it), so the error names it."""
+        if v and (info.data.get("practice", True) or not info.data.get("pretrain", True)):
+            raise ValueError("offline_updates trains on the demonstrations instead of practising: it needs "
+                             "practice false and pretrain true (the demonstrations are in the buffer only then)")
         return v
 
     @model_validator(mode="after")

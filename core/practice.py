@@ -53,6 +53,11 @@ class PracticeSettings:
     n_step: int = 1
     gamma: float = 0.99
     practice_updates: bool = True  # False: the low level is frozen (offline-only baselines)
+    # The offline-RL control (RunConfig.offline_updates): this many more updates on the replay buffer
+    # after pretraining, with no environment interaction (`episodes` is then 0, so the buffer holds the
+    # demonstrations alone), made in chunks of `max_updates_per_episode` and evaluated where practice
+    # would be, so its curve has the same x axis as a practising run's.
+    offline_updates: int = 0
     eval_every: int = 50  # episodes between long-horizon evaluations (0: only at the end)
     # Each evaluation runs the 2^k tasks this many times, each with its own reset noise: one pass
     # moves in steps of 1/2^k and gave 0.50 and 0.25 for one policy (docs/learning.md).
@@ -60,6 +65,12 @@ class PracticeSettings:
     checkpoint_every: int = 50  # episodes between checkpoints (0: only at the end)
     max_high_level_steps: int = 6  # appendix "Max High Level Steps"
     seed: int = 0
+
+    @property
+    def max_updates_per_episode(self) -> int:
+        """The most updates one practice episode makes (it runs all T steps): an episode's worth of
+        offline updates, and the honest upper bound of the updates practice makes."""
+        return max(1, int(round(self.max_episode_steps * self.updates_per_step)))
 
 
 class PracticeLoop:
@@ -114,6 +125,7 @@ class PracticeLoop:
             yield self.pretrain()
             if s.eval_every:  # the "after pretraining" point of the learning curve
                 yield self.evaluate()
+        yield from self._offline_training()
         while self.episode < s.episodes and not self._stop.is_set():
             if self.episodes_since_reset >= s.reset_every:
                 if not (yield from self._human_reset()):
@@ -161,6 +173,23 @@ class PracticeLoop:
         self.agent.reseed(self.settings.seed + 1)
         self.pretrained = True
         return Pretrained(updates=total, losses=losses, wall_s=time.monotonic() - t0, cached=saved is not None)
+
+    def _offline_training(self) -> Iterator[Event]:
+        """The offline-RL control: `offline_updates` more updates on the buffer, one episode's worth
+        (`max_updates_per_episode`) at a time, evaluated every `eval_every` episode equivalents and
+        after the last. Counted from `updates`, so a loop restored after it does not train again."""
+        s = self.settings
+        chunk, done = s.max_updates_per_episode, self.updates - s.pretrain_steps
+        while done < s.offline_updates and not self._stop.is_set():
+            n = min(chunk, s.offline_updates - done)
+            for _ in range(n):
+                self._update()
+            done += n
+            if self._on_progress:
+                self._on_progress("offline", done, s.offline_updates)
+            equivalent = -(-done // chunk)
+            if done == s.offline_updates or (s.eval_every and equivalent % s.eval_every == 0):
+                yield self.evaluate(episode=equivalent)
 
     def _cached_pretraining(self) -> dict | None:
         """The cached pretrained agent, or None when there is none or it cannot be read (a cache is
@@ -232,16 +261,17 @@ class PracticeLoop:
             self._eval_env = self._eval_env_factory()
         return self._eval_env
 
-    def evaluate(self) -> Evaluated:
+    def evaluate(self, episode: int | None = None) -> Evaluated:
         """The paper's long-horizon protocol over all 2^k inverted-goal tasks, `eval_trials` times, on a
-        separate env."""
+        separate env; reported at `episode` (default: the practice episodes so far; the offline control
+        passes its episode equivalents)."""
         act = self._policy_snapshot()
         s = self.settings
         with self._eval_lock:
             tasks = [task for _ in range(s.eval_trials) for task in evaluate_long_horizon(
                 self._evaluation_env(), act, self.planner, s.max_episode_steps, s.max_high_level_steps)]
         self.last_evaluation = summarize(tasks)
-        return Evaluated(episode=self.episode, success_rate=self.last_evaluation[0],
+        return Evaluated(episode=self.episode if episode is None else episode, success_rate=self.last_evaluation[0],
                          path_length=self.last_evaluation[1], tasks=tasks)
 
     def long_horizon(self, start: int, goal: int) -> TaskResult:

@@ -162,7 +162,9 @@ def test_dbap_practice_goal_encoding_vector_feeds_the_goal_observation(tmp_path,
                                                 ("--action-mode", "torque", "action_mode"),
                                                 ("--goal-encoding", "text", "goal_encoding"),
                                                 ("--eval-trials", "0", "eval_trials"),
-                                                ("--actor-ema", "1.0", "actor_ema"), ("--n-step", "0", "n_step")])
+                                                ("--actor-ema", "1.0", "actor_ema"), ("--n-step", "0", "n_step"),
+                                                ("--device", "tpu", "--device"),
+                                                ("--offline-updates", "5", "--offline-updates")])
 def test_dbap_practice_bad_flag_names_it(tmp_path, flag, value, named):
     result = CliRunner().invoke(app, ["practice", flag, value, "--out", str(tmp_path)])
     assert result.exit_code != 0
@@ -246,3 +248,54 @@ def test_an_unreadable_pretrained_cache_is_trained_again(cache_dir, tmp_path):
     events = list(build_loop(config, tmp_path, ImmediateResetGate(), cache_dir=cache_dir).run())
     assert [e.cached for e in events if isinstance(e, Pretrained)] == [False]
     assert load_agent(path)["agent"]["kind"] == "awac"
+
+
+def test_device_auto_on_this_cpu_gives_the_cpu_run_bit_for_bit(cache_dir, tmp_path):
+    """device "auto" without a GPU is the CPU: the same weights and evaluations, pretraining included
+    (the pretrained cache is removed between the runs, so both train it)."""
+    import torch
+    from pydantic import ValidationError
+
+    assert not torch.cuda.is_available()  # this machine; on a GPU "auto" means CUDA
+    config = smoke_config(episodes=2)
+    assert config.device == "auto"
+    runs = {}
+    for device in ("cpu", "auto"):
+        shutil.rmtree(cache_dir / "pretrained", ignore_errors=True)
+        loop = build_loop(config.model_copy(update={"device": device}), tmp_path / device, ImmediateResetGate(),
+                          cache_dir=cache_dir)
+        assert loop.agent.device == torch.device("cpu") and loop.replay.device == torch.device("cpu")
+        runs[device] = (loop, list(loop.run()))
+    metrics = {d: (ev[-1].summary | {"wall_s": 0.0}, [e.to_dict() for e in ev if isinstance(e, Evaluated)])
+               for d, (_, ev) in runs.items()}
+    assert metrics["cpu"] == metrics["auto"] and metrics["cpu"][0]["updates"] > 0
+    weights = {d: loop.agent.state_dict()["actor"] for d, (loop, _) in runs.items()}
+    assert all(torch.equal(weights["cpu"][k], weights["auto"][k]) for k in weights["cpu"])
+    with pytest.raises(ValidationError, match="no CUDA device"):
+        smoke_config(device="cuda")
+
+
+def test_offline_control_trains_on_the_demos_alone_at_episode_equivalents(cache_dir, tmp_path):
+    """offline_updates: no episode, no env step, the updates in chunks of T × updates_per_step (smoke:
+    60 × 0.05 = 3), evaluated at the chunk counts where practice would be evaluated and after the last;
+    a loop restored from its final checkpoint does not train again."""
+    from dataclasses import replace
+
+    from pydantic import ValidationError
+
+    config = smoke_config(practice=False, offline_updates=7)
+    loop = build_loop(config, tmp_path, ImmediateResetGate(), cache_dir=cache_dir)
+    demos = len(loop.replay)
+    loop.settings = replace(loop.settings, eval_every=2)  # smoke evaluates only at the end
+    events = list(loop.run())
+    assert not any(isinstance(e, EpisodeEnded) for e in events)
+    assert [e.episode for e in events if isinstance(e, Evaluated)] == [0, 2, 3]  # ceil(7 / 3) = 3
+    summary = events[-1].summary
+    assert (summary["episodes"], summary["env_steps"]) == (0, 0) and len(loop.replay) == demos
+    assert summary["updates"] == PRESETS["smoke"].pretrain_steps + 7
+    resumed = build_loop(config, tmp_path, ImmediateResetGate(), cache_dir=cache_dir,
+                         resume_from=latest_checkpoint(tmp_path / "checkpoints"))
+    assert list(resumed.run())[-1].summary["updates"] == summary["updates"]
+    for bad in ({}, {"practice": False, "pretrain": False}):  # it replaces practice; it needs the demos
+        with pytest.raises(ValidationError, match="offline_updates"):
+            smoke_config(offline_updates=7, **bad)

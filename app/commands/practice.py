@@ -19,11 +19,18 @@ from core.practice import ImmediateResetGate
 ElementsOpt = Annotated[str, typer.Option(help="comma-separated elements, e.g. slider,cabinet")]
 
 
+# RunConfig fields whose CLI flag is not --FIELD-NAME, so an error names the flag the user typed
+FLAGS = {"practice": "--no-practice"}
+
+
 def _config(**fields) -> RunConfig:
+    """The run's config, or a usage error naming the flag(s) whose value was refused."""
     try:
         return RunConfig(**fields)
     except ValidationError as e:
-        raise typer.BadParameter(config_errors(e)) from None
+        flags = {FLAGS.get(str(err["loc"][0]), "--" + str(err["loc"][0]).replace("_", "-"))
+                 for err in e.errors() if err["loc"]}
+        raise typer.BadParameter(config_errors(e), param_hint=", ".join(sorted(flags)) or None) from None
 
 
 def practice(
@@ -47,6 +54,12 @@ def practice(
     goal_encoding: Annotated[str, typer.Option(help="onehot (a goal id, the paper's simulation) | vector (the goal's "
                                                     "observation, its hardware)")] = "onehot",
     dataset: Annotated[Path | None, typer.Option(help="demo file (.npz, Minari or D4RL); default: scripted")] = None,
+    no_practice: Annotated[bool, typer.Option("--no-practice", help="pretrain and evaluate only (the offline "
+                                                                   "rows)")] = False,
+    offline_updates: Annotated[int, typer.Option(help="with --no-practice: this many more AWAC updates on the "
+                                                      "demos alone, evaluated at the episode equivalents (the "
+                                                      "offline-RL control)")] = 0,
+    device: Annotated[str, typer.Option(help="auto (CUDA when torch sees a GPU) | cpu | cuda")] = "auto",
     out: Annotated[Path, typer.Option(help="run directory")] = Path("runs/practice"),
     json_out: Annotated[bool, typer.Option("--json", help="print the summary as the last line")] = False,
 ) -> None:
@@ -54,7 +67,8 @@ def practice(
     config = _config(elements=[e.strip() for e in elements.split(",") if e.strip()], reset_every=reset_every,
                      episodes=episodes, seed=seed, preset=preset, selector=selector, patience=patience,
                      actor_ema=actor_ema, n_step=n_step, eval_trials=eval_trials, action_mode=action_mode,
-                     goal_encoding=goal_encoding, dataset=str(dataset) if dataset else None, auto_reset=True)
+                     goal_encoding=goal_encoding, dataset=str(dataset) if dataset else None, auto_reset=True,
+                     practice=not no_practice, offline_updates=offline_updates, device=device)
     out.mkdir(parents=True, exist_ok=True)
     (out / "config.json").write_text(config.model_dump_json(indent=2))
     # the server's cache (DBAP_CACHE_DIR), so a CLI run and a server run of one seed share demos and pretraining
