@@ -4,13 +4,18 @@ the same whichever way the units ran (in process, worker processes, Ray) and how
 from __future__ import annotations
 
 import json
+import re
+import subprocess
 import sys
+from datetime import datetime, timedelta
+from pathlib import Path
 
 import pytest
 from sqlalchemy import select
 from typer.testing import CliRunner
 
 from app.reproduce import SUITES, ReproduceError, UnitContext, run_suite
+from app.reproduce.provenance import code_commit
 from core.density import max_entropy_bits
 
 METRICS = {"success_rate", "path_length", "human_resets", "final_entropy"}
@@ -22,15 +27,32 @@ def ctx(tmp_path_factory) -> UnitContext:
     return UnitContext(db_url=f"sqlite:///{root / 'dbap.sqlite'}", runs_dir=root / "runs", demo_cache=root / "demos")
 
 
+PROVENANCE = {"eval_trials", "commit", "made_at", "unit_commits"}
+
+
 def check_shape(document: dict, suite: str, preset: str, seeds: list[int]) -> None:
-    assert set(document) == {"suite", "preset", "seeds", "methods"}
+    assert set(document) == {"suite", "preset", "seeds", "methods"} | PROVENANCE
     assert (document["suite"], document["preset"], document["seeds"]) == (suite, preset, seeds)
+    assert document["commit"] == code_commit() and re.fullmatch(r"[0-9a-f]{40}(-dirty)?", document["commit"])
+    assert datetime.fromisoformat(document["made_at"]).utcoffset() == timedelta(0)
+    assert sum(document["unit_commits"].values()) == len(seeds) * len(document["methods"])
     assert document["methods"]
     for metrics in document["methods"].values():
         assert metrics and set(metrics) <= METRICS
-        for summary in metrics.values():
-            assert set(summary) == {"mean", "std", "per_seed"} and len(summary["per_seed"]) == len(seeds)
+        for name, summary in metrics.items():
+            pooled = {"successes", "tasks", "wilson95"} if name == "success_rate" and document["eval_trials"] else set()
+            assert set(summary) == {"mean", "std", "per_seed"} | pooled and len(summary["per_seed"]) == len(seeds)
             assert summary["mean"] == pytest.approx(sum(summary["per_seed"]) / len(seeds))
+            if pooled:  # every task of every seed's last evaluation, pooled
+                low, high = summary["wilson95"]
+                assert 0 <= low <= summary["successes"] / summary["tasks"] <= high <= 1
+
+
+def seeded_part(path) -> dict:
+    """A SUITE.json without `made_at`: what must not depend on how or when the units ran."""
+    document = json.loads(path.read_text())
+    document.pop("made_at")
+    return document
 
 
 def test_chain_graph_search_entropy_beats_the_random_walk(tmp_path, ctx):
@@ -59,20 +81,20 @@ def test_ideal_graph_search_paths_are_no_longer_than_bc(tmp_path, ctx):
 
 def test_resume_skips_finished_units_and_reruns_a_missing_one(tmp_path, ctx):
     first = run_suite("chain", seeds=[0, 1], preset="smoke", out=tmp_path, ctx=ctx, progress=False)
-    document = first.json_path.read_text()
+    document = seeded_part(first.json_path)
     assert len(first.ran) == 4 and not first.skipped
     again = run_suite("chain", seeds=[0, 1], preset="smoke", out=tmp_path, ctx=ctx, progress=False)
-    assert not again.ran and len(again.skipped) == 4 and again.json_path.read_text() == document
+    assert not again.ran and len(again.skipped) == 4 and seeded_part(again.json_path) == document
     (tmp_path / "chain" / "units" / "smoke-random_walk-seed1.json").unlink()
     third = run_suite("chain", seeds=[0, 1], preset="smoke", out=tmp_path, ctx=ctx, progress=False)
-    assert third.ran == ["smoke-random_walk-seed1"] and third.json_path.read_text() == document
+    assert third.ran == ["smoke-random_walk-seed1"] and seeded_part(third.json_path) == document
 
 
 def test_two_worker_processes_give_the_same_json_as_one(tmp_path, ctx):
     serial = run_suite("chain", seeds=[0, 1], preset="smoke", out=tmp_path / "serial", ctx=ctx, progress=False)
     parallel = run_suite("chain", seeds=[0, 1], preset="smoke", out=tmp_path / "parallel", ctx=ctx, workers=2,
                          progress=False)
-    assert parallel.json_path.read_text() == serial.json_path.read_text()
+    assert seeded_part(parallel.json_path) == seeded_part(serial.json_path)
 
 
 def test_ray_tasks_give_the_same_json(tmp_path, ctx):
@@ -84,7 +106,7 @@ def test_ray_tasks_give_the_same_json(tmp_path, ctx):
                            progress=False)
     finally:
         ray.shutdown()
-    assert remote.json_path.read_text() == serial.json_path.read_text()
+    assert seeded_part(remote.json_path) == seeded_part(serial.json_path)
 
 
 def test_missing_ray_is_a_clear_error(tmp_path, ctx, monkeypatch):
@@ -95,7 +117,8 @@ def test_missing_ray_is_a_clear_error(tmp_path, ctx, monkeypatch):
 
 @pytest.mark.parametrize("args, flag", [(["nope"], "SUITE"), (["chain", "--preset", "huge"], "--preset"),
                                         (["sim2", "--methods", "dbap,magic"], "--methods"),
-                                        (["chain", "--workers", "2", "--ray", "auto"], "--ray")])
+                                        (["chain", "--workers", "2", "--ray", "auto"], "--ray"),
+                                        (["sim2", "--eval-trials", "21"], "--eval-trials"), ([], "SUITE")])
 def test_cli_rejects_bad_input_naming_the_flag(tmp_path, args, flag):
     from app.cli import app
 
@@ -131,15 +154,18 @@ def stored_runs(ctx: UnitContext) -> list:
 # smoke form runs the methods that wire the loop differently; the selector-only baselines (random, BC
 # task selection, reset controller) differ from dbap only by `make_selector`, tested in test_selection;
 # dbap itself runs in the three `resets` units.
-SMOKE_METHODS = {"sim2": ["no_pretrain", "imitation", "relay"], "real3": ["offline_rl"], "resets": None}
+SMOKE_METHODS = {"sim2": ["no_pretrain", "imitation", "relay", "offline_rl"], "real3": ["offline_rl"], "resets": None}
 
 
 @pytest.mark.parametrize("suite", ["sim2", "real3", "resets"])
 def test_practice_suite_smoke_runs_through_the_loop_and_storage(tmp_path, ctx, suite):
     before = len(stored_runs(ctx))
+    from core.presets import PRESETS
+
     methods = SMOKE_METHODS[suite]
+    trials = 2 if suite == "real3" else None  # real3: --eval-trials overrides the preset's passes (smoke: 1)
     outcome = run_suite(suite, seeds=[0], preset="smoke", out=tmp_path, ctx=ctx, workers=2, methods=methods,
-                        progress=False)
+                        progress=False, eval_trials=trials)
     document = json.loads(outcome.json_path.read_text())
     check_shape(document, suite, "smoke", [0])
     spec = SUITES[suite]
@@ -150,6 +176,12 @@ def test_practice_suite_smoke_runs_through_the_loop_and_storage(tmp_path, ctx, s
         expected = run.config["episodes"] if run.config["practice"] else 0
         assert run.summary["episodes"] == expected  # offline methods practice nothing
         assert run.episodes == expected
+        assert run.config["eval_trials"] == document["eval_trials"] == (trials or 1)
+        if run.config["offline_updates"]:  # the offline-RL control: as many updates as 2 episodes can make
+            assert run.config["offline_updates"] == run.config["episodes"] * 3  # smoke: T 60 × 0.05 per step
+            assert run.summary["updates"] == PRESETS["smoke"].pretrain_steps + run.config["offline_updates"]
+    n_tasks = (trials or 1) * 2 ** len(spec.settings[0].params["elements"])
+    assert all(m["success_rate"]["tasks"] == n_tasks for m in document["methods"].values())
     for metrics in document["methods"].values():
         assert 0.0 <= metrics["success_rate"]["mean"] <= 1.0
         assert 0.0 <= metrics["path_length"]["mean"] <= 6.0
@@ -158,7 +190,7 @@ def test_practice_suite_smoke_runs_through_the_loop_and_storage(tmp_path, ctx, s
     unit_file = next((tmp_path / suite / "units").glob("*.json"))
     unit_file.unlink()
     again = run_suite(suite, seeds=[0], preset="smoke", out=tmp_path, ctx=ctx, methods=methods, progress=False)
-    assert not again.ran and again.json_path.read_text() == outcome.json_path.read_text()
+    assert not again.ran and seeded_part(again.json_path) == seeded_part(outcome.json_path)
     assert len(stored_runs(ctx)) == before + len(outcome.ran)
     # ... but a finished run learned from other demonstrations (an older demonstrator) is not reused
     from app.reproduce.recording import finished_run_id
@@ -173,6 +205,47 @@ def test_practice_suite_smoke_runs_through_the_loop_and_storage(tmp_path, ctx, s
     unit_file.write_text(json.dumps({**stored, "demos": "demos-v0.npz"}))
     assert run_suite(suite, seeds=[0], preset="smoke", out=tmp_path, ctx=ctx, methods=methods, progress=False).ran == []
     assert json.loads(unit_file.read_text())["demos"] == stored["demos"]
+
+
+def test_suites_evaluate_with_three_passes_unless_told_otherwise():
+    from app.reproduce.suites import Unit, units
+    from app.reproduce.units import unit_config
+
+    for name in ("sim2", "real3", "resets"):
+        suite = SUITES[name]
+        assert {unit_config(u).eval_trials for u in units(suite, [0], "quick", 3)} == {3}
+    with pytest.raises(ReproduceError, match="eval trials"):
+        run_suite("sim2", seeds=[0], preset="smoke", out=Path("unused"), ctx=None, eval_trials=0)
+    # the offline-RL control gets the most updates DBAP's practice could make: 200 episodes × 200 steps × 0.5
+    offline = unit_config(Unit("sim2", "practice", "offline_rl", SUITES["sim2"].settings[0], 0, "quick", 3))
+    assert (offline.practice, offline.offline_updates, offline.episodes) == (False, 20_000, 200)
+
+
+def git(*args: str) -> str:
+    from app.reproduce.provenance import REPO_ROOT
+
+    return subprocess.run(["git", "-C", str(REPO_ROOT), *args], capture_output=True, text=True, check=True).stdout.strip()
+
+
+def test_check_lists_results_older_than_the_learning_code(tmp_path):
+    from app.cli import app
+    from app.reproduce.provenance import learning_code_commit
+
+    learning = learning_code_commit()
+    assert learning == git("log", "-1", "--format=%H", "--", "core", "sim", "app/assembly.py")
+    (tmp_path / "fresh.json").write_text(json.dumps({"suite": "x", "commit": git("rev-parse", "HEAD") + "-dirty"}))
+    result = CliRunner().invoke(app, ["reproduce", "--check", "--out", str(tmp_path)])
+    assert result.exit_code == 0, result.output
+    assert re.search(r"current +\S*fresh\.json", result.output)
+    # made by the commit before the learning code last changed; a fresh file whose units an older commit made
+    before = git("rev-parse", f"{learning}^")
+    (tmp_path / "old.json").write_text(json.dumps({"suite": "x", "commit": before}))
+    (tmp_path / "resumed.json").write_text(json.dumps({"commit": learning, "unit_commits": {before: 2, learning: 1}}))
+    (tmp_path / "ancient.json").write_text(json.dumps({"suite": "x", "preset": "quick"}))
+    result = CliRunner().invoke(app, ["reproduce", "--check", "--out", str(tmp_path)])
+    assert result.exit_code == 1
+    status = {name: s for s, name in re.findall(r"^(\w+) +\S*/(\w+)\.json", result.output, re.M)}
+    assert status == {"fresh": "current", "old": "stale", "resumed": "stale", "ancient": "unknown"}, result.output
 
 
 def test_relay_low_level_is_trained_on_fully_relabelled_goals(tmp_path, ctx):

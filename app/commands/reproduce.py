@@ -1,5 +1,6 @@
 """`dbap reproduce SUITE`: run one of the paper's experiments and write results/SUITE.json, .md and
-plots (issue 6). Practice runs are recorded in the server's database, so they show in its history."""
+plots (issue 6). Practice runs are recorded in the server's database, so they show in its history.
+`dbap reproduce --check`: which result files are older than the learning code they describe."""
 from __future__ import annotations
 
 from pathlib import Path
@@ -9,20 +10,29 @@ import typer
 
 from app.config import Settings
 from app.reproduce import SUITES, ReproduceError, UnitContext, run_suite
+from app.reproduce.provenance import LEARNING_CODE, GitUnavailable, check_results, learning_code_commit
 
 
 def reproduce(
-    suite: Annotated[str, typer.Argument(help=f"one of: {', '.join(SUITES)}")],
+    suite: Annotated[str | None, typer.Argument(help=f"one of: {', '.join(SUITES)}")] = None,
     seeds: Annotated[int, typer.Option(help="number of seeds (0 .. N-1)", min=1, max=100)] = 3,
     preset: Annotated[str, typer.Option(help="smoke | quick | paper (sizes: docs/reproduce.md)")] = "quick",
     out: Annotated[Path, typer.Option(help="results directory")] = Path("results"),
     workers: Annotated[int, typer.Option(help="units run in parallel processes", min=1, max=256)] = 1,
     ray: Annotated[str | None, typer.Option(help="send units to Ray: 'auto' or a cluster address")] = None,
     methods: Annotated[str | None, typer.Option(help="comma-separated subset of the suite's methods")] = None,
+    eval_trials: Annotated[int | None, typer.Option(help="passes over the 2^k long-horizon tasks per evaluation "
+                                                         "(default: the preset's, 3; smoke 1)")] = None,
     db: Annotated[str | None, typer.Option(help="database URL (default: the server's, DBAP_DB_URL)")] = None,
     data_dir: Annotated[Path | None, typer.Option(help="run work dirs (default: the server's data_dir)")] = None,
+    check: Annotated[bool, typer.Option("--check", help="list the --out/*.json files older than the learning "
+                                                        "code; exit 1 if any is stale or of unknown age")] = False,
 ) -> None:
     """Run a suite of the paper's baselines/ablations; units already finished are skipped."""
+    if check:
+        raise typer.Exit(_check(out))
+    if suite is None:
+        raise typer.BadParameter("name a suite, or pass --check", param_hint="SUITE")
     if ray is not None and workers > 1:
         raise typer.BadParameter("choose --workers or --ray, not both", param_hint="--ray")
     settings = Settings(**{k: v for k, v in (("db_url", db), ("data_dir", data_dir)) if v is not None})
@@ -30,13 +40,30 @@ def reproduce(
                       demo_cache=settings.cache_dir.resolve())
     try:
         outcome = run_suite(suite, seeds=list(range(seeds)), preset=preset, out=out, ctx=ctx, workers=workers,
-                            ray_address=ray, methods=methods.split(",") if methods else None)
+                            ray_address=ray, methods=methods.split(",") if methods else None,
+                            eval_trials=eval_trials)
     except ReproduceError as e:
         raise typer.BadParameter(str(e), param_hint=e.param) from None
     typer.echo(f"{suite}: {len(outcome.ran)} unit(s) run, {len(outcome.skipped)} already finished, "
                f"{outcome.wall_s:.0f} s")
     for path in (outcome.json_path, outcome.markdown_path, *outcome.plots):
         typer.echo(f"  {path}")
+
+
+def _check(out: Path) -> int:
+    """Print every result file's age against the learning code; the exit status (0: all current)."""
+    try:
+        learning = learning_code_commit()
+        ages = check_results(out)
+    except GitUnavailable as e:
+        raise typer.BadParameter(f"cannot tell the results' age: {e}", param_hint="--check") from None
+    typer.echo(f"learning code ({', '.join(LEARNING_CODE)}) last changed in {learning[:12]}")
+    if not ages:
+        typer.echo(f"no result files in {out}")
+    for age in ages:
+        commits = ", ".join(c[:12] + ("-dirty" if c.endswith("-dirty") else "") for c in age.commits) or "—"
+        typer.echo(f"{age.status:8s} {age.path}  ({commits}: {age.reason})")
+    return int(any(age.status != "current" for age in ages))
 
 
 def register(app: typer.Typer) -> None:

@@ -12,6 +12,7 @@ from typing import Any
 
 from sqlalchemy.orm import Session, sessionmaker
 
+from app.reproduce.provenance import UNKNOWN, code_commit
 from core.events import Checkpointed, EpisodeEnded, Evaluated, Event, Finished, Pretrained, ResetDone, ResetDue
 from storage import records, resets
 from storage import runs as run_store
@@ -81,11 +82,12 @@ def end_run(sessions: sessionmaker[Session], run_id: int, error: str | None = No
     """Finished (or failed). A server started meanwhile on the same database marks every running run
     `interrupted` (it owns no worker for them); a suite's run was never the server's, so it ends
     as it really ended. `demos` (app.assembly.demo_source) goes into the summary: what a later
-    suite checks before it reuses the run."""
+    suite checks before it reuses the run; so does the commit of the code that ran it
+    (app.reproduce.provenance), which a suite resumed from the database reports."""
     with sessions.begin() as s:
         run = run_store.get_run(s, run_id)
         if demos is not None and run.summary is not None:
-            run_store.update_run(s, run_id, summary={**run.summary, "demos": demos})
+            run_store.update_run(s, run_id, summary={**run.summary, "demos": demos, "commit": code_commit()})
         run_store.transition(s, run_id, "failed" if error else "finished", (*ACTIVE_STATUSES, "interrupted"),
                              finished_at=utcnow(), error=error)
 
@@ -100,8 +102,10 @@ def finished_run_id(session: Session, config: dict[str, Any], demos: str) -> int
 
 
 def run_result(session: Session, run_id: int) -> dict[str, Any]:
-    """A finished run's figures for SUITE.json (the last evaluation, the loop's summary) and its
-    curves over training (every evaluation; entropy and resets after every episode)."""
+    """A finished run's figures for SUITE.json (the last evaluation, the loop's summary), the outcomes
+    of that evaluation's tasks (successes of how many: the pooled interval of report.aggregate), its
+    curves over training (every evaluation; entropy and resets after every episode) and the commit of
+    the code that ran it."""
     run = run_store.get_run(session, run_id)
     evaluations, _ = records.list_evaluations(session, run_id, offset=0, limit=ALL)
     episodes, _ = records.list_episodes(session, run_id, offset=0, limit=ALL)
@@ -115,5 +119,7 @@ def run_result(session: Session, run_id: int) -> dict[str, Any]:
     curves = {"evaluations": [[e.episode, e.success_rate, e.path_length] for e in evaluations],
               "entropy": [round(e.entropy, 6) for e in episodes],
               "human_resets": [e.human_resets for e in episodes]}
-    return {"run_id": run_id, "metrics": metrics, "curves": curves, "wall_s": float(run.summary["wall_s"]),
-            "summary": {k: v for k, v in run.summary.items() if k != "wall_s"}}
+    outcomes = {"successes": sum(t.success for t in last.tasks), "tasks": len(last.tasks)}
+    return {"run_id": run_id, "metrics": metrics, "outcomes": outcomes, "curves": curves,
+            "wall_s": float(run.summary["wall_s"]), "commit": run.summary.get("commit", UNKNOWN),
+            "summary": {k: v for k, v in run.summary.items() if k not in ("wall_s", "commit")}}

@@ -1,10 +1,16 @@
-"""SUITE.json (the contract: suite, preset, seeds, methods → metric → mean/std/per_seed) and
-SUITE.md (the table beside the paper's figures, with the sizes and the wall-clock that produced it)."""
+"""SUITE.json (the contract: suite, preset, seeds, eval_trials, commit, made_at, unit_commits, methods →
+metric → mean/std/per_seed, the success rate also pooled over every task outcome with its 95 % Wilson
+interval) and SUITE.md (the table beside the paper's figures, with the sizes, the code and the
+wall-clock that produced it)."""
 from __future__ import annotations
 
+from collections import Counter
 from pathlib import Path
 from typing import Any
 
+from scipy.stats import binomtest
+
+from app.reproduce.provenance import UNKNOWN, code_commit, made_at
 from app.reproduce.sizes import SIZES
 from app.reproduce.suites import METHOD_DESCRIPTIONS, Suite, method_keys
 from core.chain import seed_summary
@@ -15,18 +21,45 @@ HEADERS = {"success_rate": "success rate", "path_length": "path length", "human_
            "final_entropy": "final entropy (bits)"}
 
 
-def aggregate(suite: Suite, seeds: list[int], preset: str, results: list[dict[str, Any]]) -> dict[str, Any]:
-    """Mean, std (ddof 0) and per-seed values of every metric, per method key, seeds in `seeds` order."""
+def pooled_success(rows: list[dict[str, Any]]) -> dict[str, Any]:
+    """The last evaluations' task outcomes of every seed pooled: successes of tasks (seeds × passes ×
+    2^k) and the 95 % Wilson score interval of that proportion (scipy). The interval is over tasks, so
+    it shows the evaluation noise that the std over a few seeds cannot; it treats every task outcome
+    as independent, which tasks of one policy are not quite."""
+    successes = sum(r["outcomes"]["successes"] for r in rows)
+    tasks = sum(r["outcomes"]["tasks"] for r in rows)
+    interval = binomtest(successes, tasks).proportion_ci(confidence_level=0.95, method="wilson")
+    return {"successes": successes, "tasks": tasks, "wilson95": [round(interval.low, 6), round(interval.high, 6)]}
+
+
+def aggregate(suite: Suite, seeds: list[int], preset: str, results: list[dict[str, Any]],
+              eval_trials: int | None = None) -> dict[str, Any]:
+    """Mean, std (ddof 0) and per-seed values of every metric, per method key, seeds in `seeds` order;
+    for practice suites the success rate's pooled task outcomes too (`pooled_success`). The provenance:
+    passes per evaluation (None where the suite does not evaluate a low level), the code's commit now
+    and the units' (a resumed suite keeps units older code made), and when."""
     methods: dict[str, dict[str, Any]] = {}
     for key in method_keys(suite):
         rows = sorted((r for r in results if r["method_key"] == key), key=lambda r: seeds.index(r["unit"]["seed"]))
         metrics = [m for m in METRICS if all(m in r["metrics"] for r in rows)]
         methods[key] = {m: seed_summary([r["metrics"][m] for r in rows]) for m in metrics}
-    return {"suite": suite.name, "preset": preset, "seeds": list(seeds), "methods": methods}
+        if rows and all("outcomes" in r for r in rows):
+            methods[key]["success_rate"].update(pooled_success(rows))
+    unit_commits = Counter(r.get("commit", UNKNOWN) for r in results)
+    return {"suite": suite.name, "preset": preset, "seeds": list(seeds),
+            "eval_trials": eval_trials if suite.kind == "practice" else None, "commit": code_commit(),
+            "made_at": made_at(), "unit_commits": dict(sorted(unit_commits.items())), "methods": methods}
 
 
 def _cell(summary: dict[str, Any] | None) -> str:
-    return "—" if summary is None else f"{summary['mean']:.3f} ± {summary['std']:.3f}"
+    """mean ± std over seeds, and the pooled 95 % interval where the summary has one."""
+    if summary is None:
+        return "—"
+    text = f"{summary['mean']:.3f} ± {summary['std']:.3f}"
+    if "wilson95" in summary:
+        low, high = summary["wilson95"]
+        text += f" [{low:.2f}, {high:.2f}] ({summary['successes']}/{summary['tasks']})"
+    return text
 
 
 def sizes_text(suite: Suite, preset: str) -> str:
@@ -58,9 +91,16 @@ def write_markdown(suite: Suite, document: dict[str, Any], results: list[dict[st
     first_eval = suite.kind == "practice"
     head = ["method", *(HEADERS[m] for m in metrics)] + (["success after pretraining"] if first_eval else [])
     head += ["paper"] if suite.paper or suite.kind in ("practice", "chain", "ideal") else []
+    protocol = "mean ± std over seeds, std with ddof 0"
+    if document["eval_trials"] is not None:
+        protocol = (f"{document['eval_trials']} pass(es) over the 2^k tasks per evaluation; {protocol}; success "
+                    "[low, high] (successes/tasks) = 95 % Wilson interval over every task outcome of the "
+                    "seeds' last evaluations")
+    units = ", ".join(f"{c[:12]} × {n}" for c, n in document["unit_commits"].items())
     lines = [f"# `{suite.name}`: {suite.description}", "",
-             f"Preset `{document['preset']}`, seeds {document['seeds']} (mean ± std over seeds, std with ddof 0).",
-             f"Sizes: {sizes_text(suite, document['preset'])}.", "",
+             f"Preset `{document['preset']}`, seeds {document['seeds']} ({protocol}).",
+             f"Sizes: {sizes_text(suite, document['preset'])}.",
+             f"Made {document['made_at']} by commit {document['commit']} (units: {units}).", "",
              "| " + " | ".join(head) + " |", "|" + " --- |" * len(head)]
     method_of = {r["method_key"]: r["unit"]["method"] for r in results}
     for key, summary in methods.items():

@@ -6,8 +6,8 @@ finished run in the database; a unit found in either is not run again. A unit fi
 driver as soon as its unit finishes, so an interrupted suite loses at most the units in flight.
 
 Same results whichever way they ran: each unit is seeded, runs alone in its process or task with one
-torch thread, and SUITE.json holds only seeded figures (no wall-clock times), so `--workers 1`,
-`--workers N` and `--ray` write identical files.
+torch thread, and SUITE.json holds only seeded figures (no wall-clock times) besides its provenance
+(`commit`, `made_at`), so `--workers 1`, `--workers N` and `--ray` write files identical but for `made_at`.
 """
 from __future__ import annotations
 
@@ -20,6 +20,7 @@ from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any
 
+from pydantic import ValidationError
 from tqdm import tqdm
 
 from app.reproduce.report import aggregate, write_markdown
@@ -27,6 +28,7 @@ from app.reproduce.plots import write_plots
 from app.reproduce.sizes import SIZES
 from app.reproduce.suites import SUITES, Unit, units
 from app.reproduce.units import UnitContext, execute_unit, prepare_demos, prepare_pretraining, unit_config
+from core.config import RunConfig
 
 
 class ReproduceError(ValueError):
@@ -51,9 +53,11 @@ Task = tuple[Callable[..., Any], tuple[Any, ...]]
 
 
 def run_suite(name: str, *, seeds: list[int], preset: str, out: Path, ctx: UnitContext, workers: int = 1,
-              ray_address: str | None = None, methods: list[str] | None = None, progress: bool = True) -> SuiteOutcome:
+              ray_address: str | None = None, methods: list[str] | None = None, progress: bool = True,
+              eval_trials: int | None = None) -> SuiteOutcome:
     """Run (or resume) a suite; `methods` restricts it to some of its methods (SUITE.json then holds
-    only those)."""
+    only those); `eval_trials` = passes over the long-horizon tasks per evaluation (default: the
+    preset's, app.reproduce.sizes)."""
     if name not in SUITES:
         raise ReproduceError(f"unknown suite {name!r}; choose from {sorted(SUITES)}", "SUITE")
     suite = SUITES[name]
@@ -66,12 +70,17 @@ def run_suite(name: str, *, seeds: list[int], preset: str, out: Path, ctx: UnitC
         raise ReproduceError(f"unknown preset {preset!r}; choose from {sorted(SIZES)}", "--preset")
     if workers < 1:
         raise ReproduceError(f"workers must be at least 1, got {workers}", "--workers")
+    eval_trials = SIZES[preset].eval_trials if eval_trials is None else eval_trials
+    try:  # the run's own bounds, checked before any unit starts
+        RunConfig(eval_trials=eval_trials)
+    except ValidationError as e:
+        raise ReproduceError(f"eval trials {eval_trials}: {e.errors()[0]['msg']}", "--eval-trials") from None
     if not seeds:
         raise ReproduceError("at least one seed is needed", "--seeds")
     t0 = time.monotonic()
     unit_dir = out / name / "units"
     unit_dir.mkdir(parents=True, exist_ok=True)
-    planned = units(suite, seeds, preset)
+    planned = units(suite, seeds, preset, eval_trials)
     if suite.kind == "practice":
         _prepare_database(ctx)
     results: dict[str, dict[str, Any]] = {}
@@ -102,7 +111,7 @@ def run_suite(name: str, *, seeds: list[int], preset: str, out: Path, ctx: UnitC
         results[unit.key] = _write_unit(unit_dir, unit, result)
         bar.update(1)
     bar.close()
-    document = aggregate(suite, seeds, preset, [results[u.key] for u in planned])
+    document = aggregate(suite, seeds, preset, [results[u.key] for u in planned], eval_trials)
     json_path = out / f"{name}.json"
     json_path.write_text(json.dumps(document, indent=2) + "\n")
     plots = write_plots(suite, [results[u.key] for u in planned], out)

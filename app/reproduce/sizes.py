@@ -16,10 +16,15 @@ class SuiteSizes:
     chain_steps: int  # chain MDP practice steps (the paper's figure spans about 1,000)
     ideal_toggles: int  # random toggles of cyclic play per seed (core.ideal)
     ideal_repeats: int  # evaluations of each inverted-goal task (the BC planner samples)
+    # Passes over the 2^k long-horizon tasks per evaluation of a practice unit (RunConfig.eval_trials;
+    # `dbap reproduce --eval-trials` overrides it). One pass of sim2's 4 tasks moves in steps of 0.25 and
+    # gave 0.75 and 1.00 for one policy, so the tables use 3; smoke only wires the suites (1).
+    eval_trials: int = 3
 
 
 SIZES: dict[str, SuiteSizes] = {
-    "smoke": SuiteSizes({"sim2": 2, "real3": 2, "resets": 2}, chain_steps=200, ideal_toggles=60, ideal_repeats=3),
+    "smoke": SuiteSizes({"sim2": 2, "real3": 2, "resets": 2}, chain_steps=200, ideal_toggles=60, ideal_repeats=3,
+                         eval_trials=1),
     "quick": SuiteSizes({"sim2": 200, "real3": 100, "resets": 200}, chain_steps=1000, ideal_toggles=200, ideal_repeats=20),
     "paper": SuiteSizes({"sim2": 1000, "real3": 1250, "resets": 1000}, chain_steps=1000, ideal_toggles=200,
                         ideal_repeats=20),

@@ -28,7 +28,10 @@ PRACTICE_METHODS: dict[str, dict[str, Any]] = {
     "reset_controller": {"selector": "reset_controller"},  # (iv) random goal / return to goal 0
     "imitation": {"low_level": "bc", "selector": "bc", "practice": False},  # (v) evaluated offline
     "relay": {"low_level": "bc", "selector": "bc", "practice": False, "relabel_window": RELAY_WINDOW},  # (vi)
-    "offline_rl": {"practice": False},  # real-world table: AWAC pretrained, no practice
+    # real-world table: AWAC pretrained, no practice; then as many more AWAC updates on the demos alone
+    # as the practice of DBAP's run could make (units.unit_config sets offline_updates): more training
+    # alone is the control that shows whether practice earns DBAP's rise
+    "offline_rl": {"practice": False},
 }
 
 METHOD_DESCRIPTIONS = {
@@ -39,7 +42,8 @@ METHOD_DESCRIPTIONS = {
     "reset_controller": "(iv) pretrained low level, reset controller",
     "imitation": "(v) BC low level, BC high level, evaluated offline",
     "relay": "(vi) relay policy learning, fully relabelled (BC low and high level, offline)",
-    "offline_rl": "AWAC pretrained only, no practice",
+    "offline_rl": "AWAC pretrained, then as many more AWAC updates on the demos alone as DBAP's practice "
+                  "can make; no practice",
     "graph_search": "graph search (Algorithm 1 / shortest paths), perfect low level",
     "random_walk": "random walk on tasks, perfect low level",
     "bc": "relabelled-BC high level (sampled), perfect low level",
@@ -74,7 +78,8 @@ def _practice(name: str, methods: tuple[str, ...], elements: tuple[str, ...], re
 
 
 SUITES: dict[str, Suite] = {s.name: s for s in (
-    _practice("sim2", ("dbap", "no_pretrain", "random", "bc_task_selection", "reset_controller", "imitation", "relay"),
+    _practice("sim2", ("dbap", "no_pretrain", "random", "bc_task_selection", "reset_controller", "imitation", "relay",
+                       "offline_rl"),
               SIM2_ELEMENTS, (10,), "simulated 2-element kitchen (slider, cabinet), a human reset every 10 episodes",
               {"dbap": "≈ 0.5 → 0.9 success over training"},
               "Paper (sim figure, 3 seeds): DBAP rises from about 50% to 90% success; the baselines succeed "
@@ -114,6 +119,7 @@ class Unit:
     setting: Setting
     seed: int
     preset: str
+    eval_trials: int = 1  # passes over the long-horizon tasks per evaluation (practice units)
 
     @property
     def method_key(self) -> str:
@@ -125,9 +131,10 @@ class Unit:
         return f"{self.preset}-{self.method_key}-seed{self.seed}"
 
 
-def units(suite: Suite, seeds: list[int], preset: str) -> list[Unit]:
+def units(suite: Suite, seeds: list[int], preset: str, eval_trials: int = 1) -> list[Unit]:
     """Every unit of the suite, in a fixed order (setting, method, seed)."""
-    return [Unit(suite.name, suite.kind, m, s, seed, preset) for s in suite.settings for m in suite.methods for seed in seeds]
+    return [Unit(suite.name, suite.kind, m, s, seed, preset, eval_trials)
+            for s in suite.settings for m in suite.methods for seed in seeds]
 
 
 def method_keys(suite: Suite) -> list[str]:

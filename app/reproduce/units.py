@@ -3,9 +3,9 @@ only picklable arguments, holds torch to one thread (results must not depend on 
 side by side), and returns a JSON-safe dict.
 
 Practice units build their loop with `app.assembly.build_loop`, exactly as `dbap practice` and the
-server do, and record it in the database (app.reproduce.recording). Right after pretraining the
-policy is evaluated once (episode 0), so the curves start where the paper's do (DBAP from about 50%)
-— the loop itself evaluates every `eval_every` episodes and at the end.
+server do, and record it in the database (app.reproduce.recording). The loop evaluates right after
+pretraining (episode 0, so the curves start where the paper's do), every `eval_every` episodes and at
+the end, each time `eval_trials` passes over the 2^k tasks.
 """
 from __future__ import annotations
 
@@ -17,6 +17,7 @@ from typing import Any
 
 import numpy as np
 
+from app.reproduce.provenance import code_commit
 from app.reproduce.sizes import SIZES
 from app.reproduce.suites import DEMO_ELEMENTS, PRACTICE_METHODS, Unit
 from core.chain import practice_chain
@@ -40,8 +41,21 @@ def unit_config(unit: Unit) -> RunConfig:
     if "n_elements" in params:
         params = {"elements": list(DEMO_ELEMENTS[params.pop("n_elements")])}
     episodes = SIZES[unit.preset].episodes.get(unit.suite, 1)
-    return RunConfig(**params, **PRACTICE_METHODS.get(unit.method, {}), episodes=episodes, seed=unit.seed,
-                     preset=unit.preset, auto_reset=True)
+    config = RunConfig(**params, **PRACTICE_METHODS.get(unit.method, {}), episodes=episodes, seed=unit.seed,
+                       preset=unit.preset, eval_trials=unit.eval_trials, auto_reset=True)
+    if unit.method == "offline_rl":
+        config = config.model_copy(update={"offline_updates": matched_offline_updates(config)})
+    return config
+
+
+def matched_offline_updates(config: RunConfig) -> int:
+    """The offline-RL control's extra updates: the most DBAP's practice of the same length can make,
+    every episode running all T steps (its episodes end early when they reach their goal, so it makes
+    fewer; the control is given the upper bound, not less than DBAP had)."""
+    from core.presets import PRESETS
+
+    practising = PRESETS[config.preset].practice_settings(config.model_copy(update={"practice": True}))
+    return config.episodes * practising.max_updates_per_episode
 
 
 def _one_torch_thread() -> None:
@@ -57,6 +71,7 @@ def execute_unit(unit: Unit, ctx: UnitContext) -> dict[str, Any]:
     runner = {"practice": _practice_unit, "chain": _chain_unit, "ideal": _ideal_unit, "demos": _demos_unit}[unit.kind]
     result = runner(unit, ctx)
     result.setdefault("wall_s", time.monotonic() - t0)
+    result.setdefault("commit", code_commit())  # practice units: the run's, stored with it (recording)
     return result
 
 
@@ -88,7 +103,6 @@ def prepare_pretraining(config: RunConfig, ctx: UnitContext) -> str:
 def _practice_unit(unit: Unit, ctx: UnitContext) -> dict[str, Any]:
     from app.assembly import build_loop, demo_source
     from app.reproduce import recording
-    from core.events import Pretrained
     from core.presets import PRESETS
     from storage.db import make_engine, make_session_factory
 
@@ -101,13 +115,8 @@ def _practice_unit(unit: Unit, ctx: UnitContext) -> dict[str, Any]:
         loop = build_loop(config, Path(work_dir), recording.RecordingResetGate(sessions, run_id),
                           cache_dir=ctx.demo_cache)
         recording.record_built(sessions, run_id, loop)
-        # episode 0 = after pretraining; skipped where the loop's own final evaluation would then be
-        # skipped (no periodic evaluations) and where it evaluates at episode 0 anyway (no practice)
-        evaluate_first = config.practice and loop.settings.eval_every > 0 and loop.settings.episodes > 0
         for event in loop.run():
             recording.record_event(sessions, run_id, loop, event)
-            if isinstance(event, Pretrained) and evaluate_first:
-                recording.record_event(sessions, run_id, loop, loop.evaluate())
     except BaseException as e:
         recording.end_run(sessions, run_id, error=f"{type(e).__name__}: {e}")
         raise
