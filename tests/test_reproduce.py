@@ -231,6 +231,8 @@ def test_check_lists_results_older_than_the_learning_code(tmp_path):
     from app.cli import app
     from app.reproduce.provenance import learning_code_commit
 
+    if git("rev-parse", "--is-shallow-repository") == "true":
+        pytest.skip("a shallow clone lacks the history the ages are read from")
     learning = learning_code_commit()
     assert learning == git("log", "-1", "--format=%H", "--", "core", "sim", "app/assembly.py")
     (tmp_path / "fresh.json").write_text(json.dumps({"suite": "x", "commit": git("rev-parse", "HEAD") + "-dirty"}))
