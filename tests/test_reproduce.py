@@ -189,7 +189,8 @@ def test_practice_suite_smoke_runs_through_the_loop_and_storage(tmp_path, ctx, s
     # resume from the database: without its unit file a finished unit is read back, not run again
     unit_file = next((tmp_path / suite / "units").glob("*.json"))
     unit_file.unlink()
-    again = run_suite(suite, seeds=[0], preset="smoke", out=tmp_path, ctx=ctx, methods=methods, progress=False)
+    again = run_suite(suite, seeds=[0], preset="smoke", out=tmp_path, ctx=ctx, methods=methods, progress=False,
+                      eval_trials=trials)
     assert not again.ran and seeded_part(again.json_path) == seeded_part(outcome.json_path)
     assert len(stored_runs(ctx)) == before + len(outcome.ran)
     # ... but a finished run learned from other demonstrations (an older demonstrator) is not reused
@@ -203,7 +204,8 @@ def test_practice_suite_smoke_runs_through_the_loop_and_storage(tmp_path, ctx, s
     stored = json.loads(unit_file.read_text())
     assert stored["demos"] == run.summary["demos"]
     unit_file.write_text(json.dumps({**stored, "demos": "demos-v0.npz"}))
-    assert run_suite(suite, seeds=[0], preset="smoke", out=tmp_path, ctx=ctx, methods=methods, progress=False).ran == []
+    assert run_suite(suite, seeds=[0], preset="smoke", out=tmp_path, ctx=ctx, methods=methods, progress=False,
+                     eval_trials=trials).ran == []
     assert json.loads(unit_file.read_text())["demos"] == stored["demos"]
 
 
