@@ -227,3 +227,25 @@ def test_input_normalization_is_applied_and_kept_in_checkpoints(kind: str) -> No
     if kind == "awac":
         assert torch.equal(clone.critic.normalizer.std, agent.actor.normalizer.std)
         assert torch.equal(clone.critic_target.normalizer.mean, agent.actor.normalizer.mean)
+
+
+def test_the_actor_follows_the_demonstrated_action_with_the_higher_advantage():
+    """Two demonstrated actions in every state: +0.5 ends the task (reward 0, terminal), −0.5 costs −1 and
+    stays. BC's likelihood puts the mean between them; AWAC's advantage weights pull it to the action
+    that succeeds — the actor's half of AWAC, which the critic's TD loss does not show."""
+    g = torch.Generator().manual_seed(0)
+    obs = torch.randn(128, OBS, generator=g)
+    good, bad = torch.full((128, ACT), 0.5), torch.full((128, ACT), -0.5)
+    batch = {"obs": obs.repeat(2, 1), "action": torch.cat([good, bad]),
+             "reward": torch.cat([torch.zeros(128), -torch.ones(128)]), "next_obs": obs.repeat(2, 1),
+             "done": torch.cat([torch.ones(128), torch.zeros(128)])}
+    torch.manual_seed(0)
+    awac, bc = AWAC(OBS, ACT, replace(TINY, beta=0.1)), BC(OBS, ACT, BCConfig(hidden=(32, 32)))
+    x = obs.numpy()
+    start = awac.act(x, deterministic=True).mean()
+    for _ in range(400):
+        awac.update(batch)
+        bc.update(batch)
+    awac_mean, bc_mean = awac.act(x, deterministic=True).mean(), bc.act(x, deterministic=True).mean()
+    assert abs(start) < 0.2 and abs(bc_mean) < 0.1  # BC averages the two modes
+    assert awac_mean > 0.35, (start, awac_mean, bc_mean)  # AWAC moves to the successful action
