@@ -12,7 +12,7 @@ services:
       DBAP_VISER_PORT: "8080"
     volumes:
       - dbap-var:/app/var  # dbap.sqlite, run checkpoints, cached demonstrations
-    stop_signal: SIGTERM  # runs stop cleanly at an episode boundary (issue 7)
+    stop_signal: SIGTERM  # runs stop cleanly at an episode boundary
     stop_grace_period: 60s
     healthcheck:
       test: ["CMD", "python", "-c", "import urllib.request; urllib.request.urlopen('http://127.0.0.1:8000/api/info', timeout=3)"]

@@ -1,4 +1,4 @@
-"""Who may change state (issue 7): operators with a bearer token made by `dbap token create NAME`.
+"""Who may change state: operators with a bearer token made by `dbap token create NAME`.
 
 Every state-changing route depends on `require_operator`; its answer (the token's name) is what a
 reset record shows as acknowledged by. Reads are open by default, since the supervisor binds to

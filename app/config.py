@@ -16,7 +16,7 @@ class Settings(BaseSettings):
     model_config = SettingsConfigDict(env_prefix="DBAP_", extra="ignore")
 
     db_url: str = Field("sqlite:///var/dbap.sqlite", description="SQLAlchemy database URL (DBAP_DB_URL)")
-    host: str = Field("127.0.0.1", description="bind address; loopback by default (issue 7)")
+    host: str = Field("127.0.0.1", description="bind address; loopback by default")
     port: int = Field(8000, ge=1, le=65535)
     data_dir: Path = Field(Path("var"), description="run work dirs (checkpoints)")
     cache_dir: Path = Field(Path("var/cache"), description="generated demonstrations (by elements and seed) and pretrained policies (pretrained/)")

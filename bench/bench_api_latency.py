@@ -1,6 +1,6 @@
 """API latency while a run trains: p50/p99 of `GET /api/runs/{id}` against a real `dbap serve`
 (uvicorn, its own process, a free loopback port), first with nothing training, then while a run
-practices, and their ratio (issue 4's figure for the README).
+practices, and their ratio.
 
     .venv/bin/python bench/bench_api_latency.py [--requests 300] [--preset quick] [--elements slider,cabinet]
 

@@ -1,4 +1,4 @@
-"""Env step cost vs raw MuJoCo, and scripted demo generation time (issue 2's measurements).
+"""Env step cost vs raw MuJoCo, and scripted demo generation time.
 
     .venv/bin/python bench/bench_env.py [--steps 600] [--rounds 5] [--toggles 500] [--skip-demos]
 

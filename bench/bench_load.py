@@ -1,4 +1,4 @@
-"""Load: 50 concurrent clients against a real `dbap serve` while a run trains (issue 7).
+"""Load: 50 concurrent clients against a real `dbap serve` while a run trains.
 
     .venv/bin/python bench/bench_load.py [--seconds 60] [--clients 50] [--sse 10] [--think-ms 250] [--preset quick]
 

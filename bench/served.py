@@ -1,5 +1,5 @@
 """A real `dbap serve` for the bench scripts: its own process on a free loopback port, a temp SQLite
-file, and an operator token made with `dbap token create` (issue 7), so benches measure what an
+file, and an operator token made with `dbap token create`, so benches measure what an
 operator's server does, auth included."""
 from __future__ import annotations
 

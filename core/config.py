@@ -12,7 +12,7 @@ SelectorName = Literal["graph_search", "random", "bc", "reset_controller"]
 
 
 class RunConfig(BaseModel):
-    """A practice run as the operator asks for it (issue 4's JSON shape, plus the paper's switches).
+    """A practice run as the operator asks for it.
 
     Strict: `true` is not an episode count and `"10"` is not a number — a client that sends them has a
     bug the server should name (422), not guess around."""

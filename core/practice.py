@@ -60,7 +60,7 @@ class PracticeSettings:
     offline_updates: int = 0
     eval_every: int = 50  # episodes between long-horizon evaluations (0: only at the end)
     # Each evaluation runs the 2^k tasks this many times, each with its own reset noise: one pass
-    # moves in steps of 1/2^k and gave 0.50 and 0.25 for one policy (docs/learning.md).
+    # moves in steps of 1/2^k and gave 0.50 and 0.25 for one policy (docs/design.md).
     eval_trials: int = 1
     checkpoint_every: int = 50  # episodes between checkpoints (0: only at the end)
     max_high_level_steps: int = 6  # appendix "Max High Level Steps"
@@ -102,7 +102,7 @@ class PracticeLoop:
         self.density = np.zeros(self.task_space.n_goals, dtype=np.int64)
         # Practice per task: commands[i, j] episodes commanded goal j from goal state i, and
         # commands_reached[i, j] of them reached it. ρ says where practice went; these say which tasks
-        # it neglected or kept failing at (docs/learning.md, "Session 6").
+        # it neglected or kept failing at (docs/design.md).
         n = self.task_space.n_goals
         self.commands = np.zeros((n, n), dtype=np.int64)
         self.commands_reached = np.zeros((n, n), dtype=np.int64)

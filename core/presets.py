@@ -42,16 +42,16 @@ class Preset:
 
 
 PAPER = Preset("paper")
-# quick (docs/learning.md, bench/bench_low_level.py): a quarter of the appendix's batch and half its
+# quick (docs/design.md, bench/bench_low_level.py): a quarter of the appendix's batch and half its
 # critic width, on 1,500 play toggles (pretraining length: the last paragraph) — with 300 toggles and 8,000
 # updates the policy reached 2.5/6 single toggles from home and no long-horizon task; on 1,500 toggles
 # it reached 4.5–5/6 and 0.38 long-horizon success after 30,000 updates (0.0 at 10,000).
-# It also acts with a weight average of the actor (actor_ema 0.999, docs/learning.md "Session 5"): with
+# It also acts with a weight average of the actor (actor_ema 0.999, docs/design.md): with
 # demonstrator v5, 0.72 long-horizon success after pretraining over 3 seeds × 3 trials, against 0.47 for
 # the last iterate.
-# Its practice episodes enter the buffer as 20-step returns (docs/learning.md "Session 6"): with
+# Its practice episodes enter the buffer as 20-step returns (docs/design.md): with
 # one-step targets the mean success went 0.72 → 0.67 over 200 episodes, with 20-step ones it rose.
-# It pretrains for twice the appendix's updates (docs/learning.md "Session 9"): continuing the 30,000-update
+# It pretrains for twice the appendix's updates (docs/design.md, "Pretraining length"): continuing the 30,000-update
 # policies to 60,000 raised the mean after pretraining from 0.72 to 0.89; trained from scratch, 0.83 after
 # pretraining, 1.00 at 100 practice episodes and 0.94 at 200 (3 seeds × 3 passes).
 QUICK = replace(PAPER, name="quick", awac=AWACConfig(critic_hidden=(256, 256), actor_ema=0.999), bc=BCConfig(),

@@ -120,7 +120,7 @@ def n_step_returns(rewards: np.ndarray, next_obs: np.ndarray, dones: np.ndarray,
     reward_t = Σ_{k<h} γ^k r_{t+k}, next_obs_t = next_obs_{t+h-1}, done_t = done_{t+h-1}, horizon_t = h,
     where h = n, or fewer where the episode reaches a terminal or ends (a time limit) first.
 
-    Why (docs/learning.md, "Session 6"): one-step targets move a 200-step task's value back one step
+    Why (docs/design.md, "n-step returns on practice episodes only"): one-step targets move a 200-step task's value back one step
     per update, and the practice advantages hardly told episodes that reached their goal from those
     that did not; n steps of the episode's own rewards carry the outcome n times further per update.
     The returns are the behaviour policy's, so they are biased toward it off-policy; practice data

@@ -48,7 +48,7 @@ class GraphSearchSelector:
       for nothing else. The first step of the winner's path is commanded (receding horizon).
     - A gap the paper leaves: when the low level fails, the episode ends where it began, ρ grows only
       at the current state, and the same first step wins again — real3's DBAP runs commanded one failing
-      goal for 46–75 episodes in a row (docs/learning.md, "Session 4"). `patience=k > 0` notices this
+      goal for 46–75 episodes in a row (docs/design.md, "Patience"). `patience=k > 0` notices this
       (the next call comes from the state the last command left from) and, once a first step has
       failed k times in a row from here, drops the candidates whose path starts with it; when every
       candidate is dropped the count starts over. `patience=0` is Algorithm 1 exactly.

@@ -20,7 +20,7 @@ The handle path is followed closed-loop: each tick the hand is sent to where the
 model's own kinematics on a scratch MjData (so the hinge arc and the knob's rotation need no
 hand-written geometry).
 
-Physical constraint (measured, issue 2): with the right door open past ≈1.1 rad its handle sits in
+Physical constraint (measured): with the right door open past ≈1.1 rad its handle sits in
 front of the slide handle, and reaching the slider pushes the door shut. `allowed_toggles` therefore
 never toggles the slider while the cabinet is open; the task graph lacks those edges.
 """

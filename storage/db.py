@@ -1,5 +1,5 @@
 """The database connection: one engine per process, WAL mode and enforced foreign keys on SQLite,
-and the schema brought to the latest Alembic revision before anything reads it (issue 7: a database
+and the schema brought to the latest Alembic revision before anything reads it (a database
 written by an older version opens and upgrades)."""
 from __future__ import annotations
 

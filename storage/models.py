@@ -1,4 +1,4 @@
-"""The supervisor's history as tables (issue 4): runs, every practice episode with the goal density
+"""The supervisor's history as tables: runs, every practice episode with the goal density
 after it, every reset request, the task graph's edges, evaluations, long-horizon queries and
 checkpoint locations. The schema itself is owned by the Alembic migrations in storage/migrations;
 these classes must match the latest revision (tests/test_api_storage.py checks that they do)."""
@@ -188,7 +188,7 @@ class Checkpoint(Base):
 
 
 class OperatorToken(Base):
-    """An operator's bearer token (issue 7), kept only as its SHA-256: a copy of the database gives
+    """An operator's bearer token, kept only as its SHA-256: a copy of the database gives
     no one the right to change state. `name` is what reset records show as acknowledged by."""
 
     __tablename__ = "operator_tokens"

@@ -1,4 +1,4 @@
-"""Operator tokens (issue 7): created once, shown once, stored as their SHA-256 only.
+"""Operator tokens: created once, shown once, stored as their SHA-256 only.
 
 A token is `secrets.token_urlsafe(32)` (256 random bits), so a plain hash is enough: there is
 nothing to brute-force that a salt would protect. Checking compares the presented token's hash with

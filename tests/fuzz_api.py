@@ -1,4 +1,4 @@
-"""Fuzz the REST API from its own OpenAPI schema (issue 7): schemathesis generates valid and invalid
+"""Fuzz the REST API from its own OpenAPI schema: schemathesis generates valid and invalid
 requests for every operation and checks that none answers 500, and that every answer (status, content
 type, headers, body) is what the schema says. Runs against a real `dbap serve` process on loopback with
 its own temp database and an operator token, so the mutating routes are reached past auth too.

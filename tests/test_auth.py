@@ -1,4 +1,4 @@
-"""Operator auth (issue 7): tokens made by `dbap token create`, stored hashed; every state-changing
+"""Operator auth: tokens made by `dbap token create`, stored hashed; every state-changing
 route answers 401 without a valid bearer token; reads are open unless DBAP_AUTH_READS; revoked
 tokens stop working; the server binds to loopback by default."""
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""Hostile input (issue 7): every endpoint answers nonsense with a clear 4xx and a message — never a
+"""Hostile input: every endpoint answers nonsense with a clear 4xx and a message — never a
 500, never a run started by a request it should have refused. Real app, real SQLite file."""
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Schema changes (issue 7): a database an older version wrote — here one at revision 0001, filled
+"""Schema changes: a database an older version wrote — here one at revision 0001, filled
 with plain SQL as that version's server wrote it — opens with the current app, which upgrades it to
 the newest revision at start-up and keeps every row."""
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""`dbap reproduce` (issue 6): the idealized suites assert the paper's qualitative claims, every other
+"""`dbap reproduce`: the idealized suites assert the paper's qualitative claims, every other
 suite runs in smoke form through the real practice loop and a real SQLite file, and the outputs are
 the same whichever way the units ran (in process, worker processes, Ray) and however often resumed."""
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""The viser views (issue 5) with the real kitchen env, the real task graph and a real viser server;
+"""The viser views with the real kitchen env, the real task graph and a real viser server;
 the browser test drives /usr/bin/chromium headless, offline."""
 from __future__ import annotations
 

@@ -32,7 +32,7 @@ function route() {
   window.scrollTo(0, 0);
 }
 
-// The operator token (issue 7): asked for once, kept in sessionStorage, sent on every change.
+// The operator token: asked for once, kept in sessionStorage, sent on every change.
 const dialog = document.getElementById("token-dialog");
 const tokenInput = document.getElementById("token-input");
 const tokenReason = document.getElementById("token-reason");

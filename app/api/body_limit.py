@@ -1,4 +1,4 @@
-"""A cap on request bodies (issue 7, hostile input): the largest legitimate body is a RunConfig or a
+"""A cap on request bodies (hostile input): the largest legitimate body is a RunConfig or a
 goal query (well under 1 KiB besides a dataset path of at most 4096 characters), so anything over
 `max_bytes` is refused with 413 before it is read into memory — whether it announces its size
 (Content-Length) or streams it in chunks. Paths that take files (dataset uploads) have limits of

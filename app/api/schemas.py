@@ -1,5 +1,5 @@
 """What the REST API takes in (XCreate / XRequest) and gives out (XPublic). Field names here are the
-contract the browser UI, viser views and scripts rely on (issue 4)."""
+contract the browser UI, viser views and scripts rely on."""
 from __future__ import annotations
 
 from datetime import datetime

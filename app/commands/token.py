@@ -1,4 +1,4 @@
-"""`dbap token create|list|revoke`: the operator tokens that let a person change state (issue 7).
+"""`dbap token create|list|revoke`: the operator tokens that let a person change state.
 
 The token is printed once, alone on the last line (scripts take `| tail -n1`), and stored only as its
 hash; the name is what reset records show as acknowledged by."""

@@ -1,4 +1,4 @@
-"""`dbap reproduce`: the paper's baselines and ablations as runnable suites (issue 6)."""
+"""`dbap reproduce`: the paper's baselines and ablations as runnable suites."""
 from app.reproduce.runner import ReproduceError, SuiteOutcome, run_suite
 from app.reproduce.suites import SUITES
 from app.reproduce.units import UnitContext

@@ -1,4 +1,4 @@
-"""The paper's experiments as suites of independent units (issue 6). A unit is one (method, setting,
+"""The paper's experiments as suites of independent units. A unit is one (method, setting,
 seed) run; a suite is its methods × settings × seeds. Names of suites and methods are the contract
 of `results/SUITE.json`.
 

@@ -1,5 +1,5 @@
 """The MuJoCo kitchen as viser scene nodes: one node per visual geom, built once from the MjModel,
-posed from MjData as practice runs (issue 5).
+posed from MjData as practice runs.
 
 Which geoms are visual: MuJoCo's own viewer draws geom groups 0-2 by default
 (`mjvOption.geomgroup` = 1,1,1,0,0,0), and this MJCF follows that convention — group 0 holds the

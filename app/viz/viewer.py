@@ -1,4 +1,4 @@
-"""`PracticeViewer`: one viser server showing the practice run the operator picks (issue 5) — the
+"""`PracticeViewer`: one viser server showing the practice run the operator picks — the
 live kitchen, the task graph and the practice curves.
 
 Threads: the practice loop steps MjData in its worker thread and calls `on_event` there; the

@@ -46,7 +46,7 @@ class AWACConfig:
     # Not in the paper (0 = off, its algorithm exactly): the decay of an exponential moving average of
     # the actor's weights, which then acts (practice and evaluation) in place of the last iterate.
     # Why: the last iterate's long-horizon success swings between checkpoints 3,000 updates apart
-    # (0.0 → 0.5 → 0.0 on one seed, docs/learning.md "Session 5"); the average damps that SGD noise.
+    # (0.0 → 0.5 → 0.0 on one seed, docs/design.md, "The actor's weight average"); the average damps that SGD noise.
     actor_ema: float = 0.0
 
     def __post_init__(self) -> None:

@@ -1,4 +1,4 @@
-// The REST client. Every request carries the operator token once one is given (issue 7:
+// The REST client. Every request carries the operator token once one is given (
 // "Authorization: Bearer …"; the server requires it for changes, and for reads too when started
 // with DBAP_AUTH_READS); the token is asked for once and kept in sessionStorage, so it lives as long
 // as the tab and never lands on disk.

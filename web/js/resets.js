@@ -1,4 +1,4 @@
-// The pending-reset banner (issue 4: "a banner that cannot be missed"). It sits above every page,
+// The pending-reset banner ("a banner that cannot be missed"). It sits above every page,
 // not only the run's own, because an operator watching another run must still be told that the
 // robot is waiting for them; it also notifies through the browser and marks the tab title.
 import { api } from "./api.js";

@@ -1,4 +1,4 @@
-"""Operator tokens (issue 7): the hashed bearer tokens that may change state, by operator name.
+"""Operator tokens: the hashed bearer tokens that may change state, by operator name.
 
 Revision ID: 0002
 Revises: 0001
