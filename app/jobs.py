@@ -1,53 +1,58 @@
-"""Practice runs as background jobs (issue 4): a worker thread per run iterates the practice loop's
-events (Algorithm 2 as a stream), writes each to SQLite and publishes it on the event bus.
+"""Practice runs as jobs: each run trains in a worker process of its own (app/worker.py, started by
+app/executor.py); the runner schedules them and turns the operator's requests into messages to the
+worker, and the worker's reports into stored rows and published events (app/recorder.py).
 
 - At most `max_concurrent_runs` runs train at once; the others wait as `queued`, first come first
-  served. Training never runs on the asyncio loop, and torch is held to `torch_threads` threads, so
-  the API answers while a run trains.
-- Pause and resume act between events (a `threading.Event` the worker waits on); stop asks the loop
-  to end at the next episode boundary and releases a reset gate that is waiting.
-- A human reset goes through `ServerResetGate`: it records a pending reset, publishes it and blocks
-  the worker until the operator acknowledges (or the run stops); `auto_reset` runs acknowledge by
-  themselves as "auto".
-- Server shutdown stops runs at an episode boundary and leaves them `interrupted`, resumable from
-  their last checkpoint like a run the server was killed under.
+  served. The API's process never trains, so it answers while runs train.
+- Pause holds the worker at the next event (or demo/pretraining progress step); stop asks it to end
+  and ends the process if it has not after `STOP_GRACE_S` — in every phase.
+- A human reset is asked for by the worker; the reset ledger (app/reset_gate.py) records it and the
+  runner tells the worker when the operator acknowledges it.
+- A worker that dies leaves its run `failed` with the reason; server shutdown stops runs at an
+  episode boundary and leaves them `interrupted`, resumable from their last checkpoint like a run
+  the server was killed under (its workers see their parent gone and exit).
 """
 from __future__ import annotations
 
 import logging
+import secrets
 import shutil
+import signal
 import threading
 import time
+from collections.abc import Sequence
+from concurrent.futures import Future
 from dataclasses import dataclass, field
 from pathlib import Path
-from collections.abc import Sequence
 from typing import Any, Protocol
 
-import torch
 from sqlalchemy import func
 from sqlalchemy.orm import Session, sessionmaker
 
-from app.api.schemas import ResetPublic, RunPublic
-from app.assembly import build_loop
-from app.bus import EventBus
 from app.config import Settings
-from app.reset_gate import ServerResetGate
+from app.executor import LocalWorker
+from app.messages import (Built, Control, Ended, LoopEvent, Pose, Progress, Query, QueryAnswered,
+                          ResetAcknowledged, ResetAsked, ResetOpened, RunSpec, ToServer)
+from app.recorder import Recorder
+from app.reset_gate import ResetLedger
 from core.checkpoint import CheckpointError, verify_checkpoint
 from core.config import RunConfig
-from core.events import Checkpointed, EpisodeEnded, Evaluated, Event, Finished, Pretrained, ResetDone, ResetDue
-from storage import records, resets
+from core.events import Event
+from storage import resets
 from storage import runs as run_store
-from storage.models import ACTIVE_STATUSES, FINAL_STATUSES, Run, utcnow
+from storage.models import FINAL_STATUSES, Run, utcnow
 from storage.resets import AckResult
 
 log = logging.getLogger(__name__)
 
-PROGRESS_INTERVAL_S = 0.5  # demo/pretrain progress is written and published at most this often
+STOP_GRACE_S = 4.0  # a worker asked to stop is ended if it has not stopped by then (Stop takes < 5 s)
 
 
 class RunObserver(Protocol):
     """Something that watches live runs beside the database, e.g. the viser 3D view (app/viz). Its
-    methods are called from worker threads and must return quickly."""
+    methods are called from the runner's threads and must return quickly."""
+
+    rate_hz: float  # how often it wants the kitchen's pose
 
     def watch(self, run_id: str, loop: Any) -> None: ...
 
@@ -66,45 +71,43 @@ class RunConflict(RuntimeError):
     """The run's state does not allow the request (the API answers 409 with this message)."""
 
 
-def run_public(session: Session, run: Run) -> RunPublic:
-    """A run as the API shows it, with its pending reset if one waits for the operator."""
-    pending = run_store.pending_reset(session, run.id)
-    public = RunPublic.model_validate(run)
-    public.pending_reset = ResetPublic.model_validate(pending) if pending else None
-    return public
-
-
 @dataclass
 class _Job:
-    """The in-memory side of an active run: its worker thread, loop (once built) and controls."""
+    """The server's side of an active run: its worker and what the worker has told so far."""
 
     run_id: int
     config: RunConfig
-    gate: ServerResetGate
-    thread: threading.Thread | None = None
-    loop: Any = None  # core.practice.PracticeLoop, once build_loop returned
-    go: threading.Event = field(default_factory=threading.Event)  # cleared while paused
+    worker: LocalWorker | None = None
+    built: bool = False
+    view: Any = None  # app.viz.remote.RemoteLoop, while a 3D view watches
+    waiting_reset: int | None = None  # id of the reset the worker waits for
+    ended: Ended | None = None
     stop_requested: bool = False
     shutting_down: bool = False
+    queries: dict[int, Future[dict[str, Any]]] = field(default_factory=dict)
 
-    def stop(self) -> None:
-        self.stop_requested = True
-        if self.loop is not None:
-            self.loop.request_stop()
-        self.gate.cancel()
-        self.go.set()
+
+def _exit_reason(exitcode: int | None) -> str:
+    if exitcode is not None and exitcode < 0:
+        try:
+            return f"killed by {signal.Signals(-exitcode).name}"
+        except ValueError:
+            return f"killed by signal {-exitcode}"
+    return f"exit code {exitcode}"
 
 
 class JobRunner:
-    """Owns every active run of this process; created and shut down by the app's lifespan."""
+    """Owns every active run of this server; created and shut down by the app's lifespan."""
 
-    def __init__(self, settings: Settings, sessions: sessionmaker[Session], bus: EventBus,
+    def __init__(self, settings: Settings, sessions: sessionmaker[Session], recorder: Recorder,
                  observers: Sequence[RunObserver] = ()) -> None:
-        self.settings, self._sessions, self._bus, self._observers = settings, sessions, bus, tuple(observers)
-        torch.set_num_threads(settings.torch_threads)
+        self.settings, self._sessions, self._recorder = settings, sessions, recorder
+        self._observers = tuple(observers)
+        self._resets = ResetLedger(sessions, recorder)
         self._lock = threading.RLock()
         self._jobs: dict[int, _Job] = {}
         self._closed = False
+        self._next_query = 1
 
     def notify(self, method: str, run_id: int, *args: Any) -> None:
         """Tell the observers; a failing view is logged and never stops a run."""
@@ -123,22 +126,20 @@ class JobRunner:
         return interrupted
 
     def shutdown(self, timeout_s: float = 60.0) -> None:
-        """Stop every run at an episode boundary; those still going after `timeout_s` are marked
-        interrupted here (their daemon threads die with the process)."""
+        """Ask every worker to stop at an episode boundary (a checkpoint there); those still going after
+        `timeout_s` are ended. Either way their runs are `interrupted`, unless an operator stopped them."""
         with self._lock:
             self._closed = True
             jobs = list(self._jobs.values())
             for job in jobs:
                 job.shutting_down = not job.stop_requested  # an operator's stop stays a stop
-                job.stop()
+                job.worker.send(Control("stop"))
         deadline = time.monotonic() + timeout_s
         for job in jobs:
-            if job.thread is not None:
-                job.thread.join(max(0.0, deadline - time.monotonic()))
-        with self._sessions.begin() as s:
-            for job in jobs:
-                if job.thread is not None and job.thread.is_alive():
-                    run_store.transition(s, job.run_id, "interrupted", ACTIVE_STATUSES, finished_at=utcnow())
+            if not job.worker.join(max(0.0, deadline - time.monotonic())):
+                job.worker.end()
+        for job in jobs:
+            job.worker.join(STOP_GRACE_S + 10)
 
     def _schedule(self) -> None:
         """Start queued runs while training slots are free."""
@@ -150,97 +151,113 @@ class JobRunner:
                 return
             with self._sessions.begin() as s:
                 queued = run_store.queued_run_ids(s)[:free]
-                started = [(rid, s.get(Run, rid)) for rid in queued
-                           if run_store.transition(s, rid, "running", ("queued",),
-                                                     started_at=func.coalesce(Run.started_at, utcnow()))]
-                configs = {rid: RunConfig.model_validate(run.config) for rid, run in started}
-            for rid in configs:
-                job = _Job(rid, configs[rid], ServerResetGate(self, rid, configs[rid].auto_reset))
-                job.go.set()
-                job.thread = threading.Thread(target=self._work, args=(job,), name=f"run-{rid}", daemon=True)
-                self._jobs[rid] = job
-                job.thread.start()
-        for rid in configs:
-            self._publish_run(rid)
+                specs = [self._spec(s, rid) for rid in queued
+                         if run_store.transition(s, rid, "running", started_at=func.coalesce(Run.started_at, utcnow()))]
+            for spec in specs:
+                job = _Job(spec.run_id, RunConfig.model_validate(spec.config))
+                self._jobs[spec.run_id] = job
+                job.worker = LocalWorker(spec, lambda m, job=job: self._on_message(job, m),
+                                         lambda code, job=job: self._on_exit(job, code))
+        for spec in specs:
+            self._recorder.publish_run(spec.run_id)
+
+    def _spec(self, session: Session, run_id: int) -> RunSpec:
+        """How the worker builds the run: from its last checkpoint if it has one (a resumed run)."""
+        run = run_store.get_run(session, run_id)
+        checkpoint = run_store.latest_checkpoint(session, run_id)
+        rates = [o.rate_hz for o in self._observers]
+        return RunSpec(run_id, run.config, Path(run.work_dir), self.settings.cache_dir.resolve(),
+                       Path(checkpoint.path) if checkpoint else None, self.settings.torch_threads,
+                       max(rates) if rates else None)
 
     # -- operator requests ----------------------------------------------------------------------
-    def submit(self, config: RunConfig) -> RunPublic:
+    def submit(self, config: RunConfig) -> int:
+        """Queue a run; its id. Its files go to a folder of its own that no other database names (the
+        id with a random suffix), so a run never finds another run's checkpoints in it."""
         with self._sessions.begin() as s:
             run = run_store.create_run(s, config.model_dump(mode="json"))
-            run.work_dir = str(self.settings.runs_dir.resolve() / str(run.id))
-            public = run_public(s, run)
-        self._bus.publish("run_status", public.model_dump(mode="json"))
+            run.work_dir = str(self.settings.runs_dir.resolve() / f"{run.id}-{secrets.token_hex(4)}")
+            run_id = run.id
+        self._recorder.publish_run(run_id)
         self._schedule()
-        return self.get(public.id)
+        return run_id
 
-    def get(self, run_id: int) -> RunPublic:
+    def _status(self, run_id: int) -> str:
         with self._sessions() as s:
             run = run_store.get_run(s, run_id)
             if run is None:
                 raise RunNotFound(f"run {run_id} does not exist")
-            return run_public(s, run)
+            return run.status
 
-    def pause(self, run_id: int) -> RunPublic:
+    def pause(self, run_id: int) -> None:
+        """No new episode (or demo, or pretraining step) starts until resume."""
         with self._lock:
             job = self._jobs.get(run_id)
             with self._sessions.begin() as s:
                 paused = (job is not None and not job.stop_requested
-                          and run_store.transition(s, run_id, "paused", ("running", "waiting_for_reset")))
+                          and run_store.transition(s, run_id, "paused", only_from=("running", "waiting_for_reset")))
             if not paused:
-                raise RunConflict(f"run {run_id} is {self.get(run_id).status}: only a running run can be paused")
-            job.go.clear()
-        return self._publish_run(run_id)
+                raise RunConflict(f"run {run_id} is {self._status(run_id)}"
+                                  f"{' and stopping' if job and job.stop_requested else ''}: "
+                                  "only a running run can be paused")
+            job.worker.send(Control("pause"))
+        self._recorder.publish_run(run_id)
 
-    def resume(self, run_id: int) -> RunPublic:
+    def resume(self, run_id: int) -> None:
         """A paused run goes on; an interrupted one is queued to continue from its last checkpoint."""
         with self._lock:
             job = self._jobs.get(run_id)
-            status = self.get(run_id).status
+            status = self._status(run_id)
             if status == "paused" and job is not None:
-                to = "waiting_for_reset" if job.gate.waiting_for is not None else "running"
+                to = "waiting_for_reset" if job.waiting_reset is not None else "running"
                 with self._sessions.begin() as s:
-                    run_store.transition(s, run_id, to, ("paused",))
-                job.go.set()
+                    run_store.transition(s, run_id, to, only_from=("paused",))
+                job.worker.send(Control("resume"))
             elif status == "interrupted":
                 with self._sessions.begin() as s:
-                    run = run_store.get_run(s, run_id)
-                    checkpoint = run_store.latest_checkpoint(s, run_id)
-                    if run.episodes and checkpoint is None:
-                        raise RunConflict(f"run {run_id} has no checkpoint to resume from "
-                                          f"(episodes 1..{run.episodes} are kept); delete it or start a new run")
-                    if checkpoint is not None:
-                        try:
-                            verify_checkpoint(Path(checkpoint.path))
-                        except CheckpointError as e:
-                            raise RunConflict(f"run {run_id} cannot resume: {e} (the run stays interrupted, "
-                                              f"episodes 1..{run.episodes} are kept)") from None
-                    run_store.transition(s, run_id, "queued", ("interrupted",), error=None, finished_at=None,
-                                         stop_requested=False)
+                    self._check_resumable(s, run_id)
+                    run_store.transition(s, run_id, "queued", error=None, finished_at=None, stop_requested=False)
             else:
                 raise RunConflict(f"run {run_id} is {status}: only a paused or interrupted run can be resumed")
         self._schedule()
-        return self._publish_run(run_id)
+        self._recorder.publish_run(run_id)
 
-    def stop(self, run_id: int) -> RunPublic:
-        """Queued and interrupted runs stop at once; a training run at its next episode boundary
-        (its status turns `stopped` then; `stop_requested` shows the request meanwhile)."""
+    @staticmethod
+    def _check_resumable(session: Session, run_id: int) -> None:
+        run = run_store.get_run(session, run_id)
+        checkpoint = run_store.latest_checkpoint(session, run_id)
+        if run.episodes and checkpoint is None:
+            raise RunConflict(f"run {run_id} has no checkpoint to resume from "
+                              f"(episodes 1..{run.episodes} are kept); delete it or start a new run")
+        if checkpoint is not None:
+            try:
+                verify_checkpoint(Path(checkpoint.path))
+            except CheckpointError as e:
+                raise RunConflict(f"run {run_id} cannot resume: {e} (the run stays interrupted, "
+                                  f"episodes 1..{run.episodes} are kept)") from None
+
+    def stop(self, run_id: int) -> None:
+        """Queued and interrupted runs stop at once; a training run within `STOP_GRACE_S` (its status
+        turns `stopped` then; `stop_requested` shows the request meanwhile), whatever it is doing."""
         with self._lock:
             job = self._jobs.get(run_id)
             with self._sessions.begin() as s:
                 if job is not None:
                     run_store.update_run(s, run_id, stop_requested=True)
-                elif run_store.transition(s, run_id, "stopped", ("queued", "interrupted"), stop_requested=True,
-                                          finished_at=utcnow()):
+                elif run_store.transition(s, run_id, "stopped", only_from=("queued", "interrupted"),
+                                          stop_requested=True, finished_at=utcnow()):
                     resets.cancel_pending(s, run_id)
                 else:
-                    raise RunConflict(f"run {run_id} is {self.get(run_id).status}: it cannot be stopped")
-            if job is not None:
-                job.stop()
-        return self._publish_run(run_id)
+                    raise RunConflict(f"run {run_id} is {self._status(run_id)}: it cannot be stopped")
+            if job is not None and not job.stop_requested:
+                job.stop_requested = True
+                job.worker.send(Control("stop"))
+                threading.Timer(STOP_GRACE_S, job.worker.end).start()
+        self._recorder.publish_run(run_id)
 
     def delete(self, run_id: int) -> None:
         with self._lock:
-            status = self.get(run_id).status
+            status = self._status(run_id)
             if run_id in self._jobs or status not in FINAL_STATUSES:
                 raise RunConflict(f"run {run_id} is {status}: only a finished, stopped, failed or interrupted "
                                   "run can be deleted (stop it first)")
@@ -252,139 +269,105 @@ class JobRunner:
         if work_dir is not None and work_dir.resolve().is_relative_to(runs_dir):
             shutil.rmtree(work_dir, ignore_errors=True)
         self.notify("forget", run_id)
-        self._bus.publish("run_deleted", {"run_id": run_id})
+        self._recorder.publish("run_deleted", {"run_id": run_id})
 
     def acknowledge(self, run_id: int, reset_id: int, by: str) -> AckResult:
         """The operator (or "auto") says the reset is done; the waiting worker goes on."""
-        with self._sessions.begin() as s:
-            result = resets.acknowledge(s, run_id, reset_id, by)
+        result = self._resets.acknowledge(run_id, reset_id, by)
         if result is AckResult.ACKNOWLEDGED:
             with self._lock:
                 job = self._jobs.get(run_id)
+                if job is not None and job.waiting_reset == reset_id:
+                    job.waiting_reset = None
             if job is not None:
-                job.gate.acknowledged(reset_id)
-            with self._sessions() as s:
-                reset = ResetPublic.model_validate(resets.get_reset(s, reset_id))
-            self._bus.publish("reset_acknowledged", reset.model_dump(mode="json"))
-            self._publish_run(run_id)
+                job.worker.send(ResetAcknowledged(reset_id))
         return result
 
-    def live_loop(self, run_id: int) -> Any:
-        """The practice loop of a run training in this process (None before it is built)."""
+    def worker_pid(self, run_id: int) -> int | None:
+        """The process id of the run's worker while it trains (for an operator's `ps`, and the tests)."""
         with self._lock:
             job = self._jobs.get(run_id)
-            return job.loop if job is not None else None
+            return job.worker.pid if job is not None else None
 
-    # -- the worker -----------------------------------------------------------------------------
-    def _work(self, job: _Job) -> None:
-        outcome, error = "failed", None
-        try:
-            loop = self._build(job)
+    def has_policy(self, run_id: int) -> bool:
+        """Whether the run trains now with a built loop that can answer a long-horizon query."""
+        with self._lock:
+            job = self._jobs.get(run_id)
+            return job is not None and job.built and job.ended is None
+
+    def query(self, run_id: int, start: int, goal: int) -> Future[dict[str, Any]] | None:
+        """A long-horizon query on the live policy, answered by the worker (None: no live policy)."""
+        with self._lock:
+            job = self._jobs.get(run_id)
+            if job is None or not job.built or job.ended is not None:
+                return None
+            query_id, self._next_query = self._next_query, self._next_query + 1
+            future: Future[dict[str, Any]] = Future()
+            job.queries[query_id] = future
+        job.worker.send(Query(query_id, start, goal))
+        return future
+
+    # -- what the worker reports (its reader thread) --------------------------------------------
+    def _on_message(self, job: _Job, message: ToServer) -> None:
+        if isinstance(message, Pose):
+            if job.view is not None:
+                job.view.pose(message)
+        elif isinstance(message, LoopEvent):
+            self._recorder.event(job.run_id, message.event, message.state)
+            if job.view is not None:
+                job.view.update(message.state)
+                self.notify("on_event", job.run_id, message.event)
+        elif isinstance(message, Progress):
+            self._recorder.progress(job.run_id, message)
+        elif isinstance(message, ResetAsked):
+            reset_id, status = self._resets.open(job.run_id, message.number, message.request)
             with self._lock:
-                job.loop = loop
-                if job.stop_requested:
-                    loop.request_stop()
-            self._record_built(job.run_id, loop)
-            self.notify("watch", job.run_id, loop)
-            if not job.stop_requested:
-                for event in loop.run():
-                    self._record(job.run_id, loop, event)
-                    self.notify("on_event", job.run_id, event)
-                    job.go.wait()  # paused: no new episode starts until resume or stop
-            outcome = "interrupted" if job.shutting_down else "stopped" if job.stop_requested else "finished"
-        except Exception as e:  # a failed run is shown with its error; the server goes on
-            log.exception("run %s failed", job.run_id)
-            error = f"{type(e).__name__}: {e}"
+                job.waiting_reset = reset_id if status == "pending" else None
+            job.worker.send(ResetOpened(reset_id, status))
+            if status == "pending" and job.config.auto_reset:
+                self.acknowledge(job.run_id, reset_id, by="auto")
+        elif isinstance(message, Built):
+            self._recorder.built(job.run_id, message)
+            job.built = True
+            self._watch(job, message)
+        elif isinstance(message, QueryAnswered):
+            future = job.queries.pop(message.query_id, None)
+            if future is not None:
+                if message.error is None:
+                    future.set_result(message.result)
+                else:
+                    future.set_exception(RuntimeError(message.error))
+        elif isinstance(message, Ended):
+            job.ended = message
+
+    def _watch(self, job: _Job, built: Built) -> None:
+        """Show the run in the 3D view: a kitchen here that mirrors the worker's."""
+        if not self._observers:
+            return
+        from app.viz.remote import RemoteLoop  # MuJoCo, only for a server with a 3D view
+
+        job.view = RemoteLoop(job.config, built)
+        self.notify("watch", job.run_id, job.view)
+
+    def _on_exit(self, job: _Job, exitcode: int | None) -> None:
+        """The worker is gone: the run's final status, from what it said (or did not say) last."""
+        ended, error = job.ended, None
+        if ended is not None and ended.outcome != "stopped":
+            outcome, error = ended.outcome, ended.error
+        elif job.shutting_down:
+            outcome = "interrupted"
+        elif job.stop_requested:
+            outcome = "stopped"
+        else:
+            outcome, error = "failed", f"the run's worker process ended unexpectedly ({_exit_reason(exitcode)})"
         with self._sessions.begin() as s:
-            run_store.transition(s, job.run_id, outcome, ACTIVE_STATUSES, finished_at=utcnow(), progress=None,
-                                 error=error)
+            run_store.transition(s, job.run_id, outcome, finished_at=utcnow(), progress=None, error=error)
             if outcome != "interrupted":  # an interrupted run still owes its pending reset when resumed
                 resets.cancel_pending(s, job.run_id)
         with self._lock:
             self._jobs.pop(job.run_id, None)
-        self._publish_run(job.run_id)
+            queries, job.queries = job.queries, {}
+        for future in queries.values():
+            future.set_exception(RunConflict(f"run {job.run_id} ended before the query was answered"))
+        self._recorder.publish_run(job.run_id)
         self._schedule()
-
-    def _build(self, job: _Job) -> Any:
-        """build_loop from the run's last checkpoint if it has one (a resumed run), else from scratch."""
-        with self._sessions() as s:
-            checkpoint = run_store.latest_checkpoint(s, job.run_id)
-            work_dir = Path(run_store.get_run(s, job.run_id).work_dir)
-        resume = {"resume_from": Path(checkpoint.path)} if checkpoint else {}
-        return build_loop(job.config, work_dir, job.gate, cache_dir=self.settings.cache_dir,
-                          on_progress=self._progress_writer(job.run_id), **resume)
-
-    def _progress_writer(self, run_id: int):
-        last = {"phase": None, "at": 0.0}
-
-        def on_progress(phase: str, done: int, total: int) -> None:
-            now = time.monotonic()
-            if phase == last["phase"] and done < total and now - last["at"] < PROGRESS_INTERVAL_S:
-                return
-            last.update(phase=phase, at=now)
-            progress = {"phase": phase, "done": int(done), "total": int(total)}
-            with self._sessions.begin() as s:
-                run_store.update_run(s, run_id, progress=progress)
-            self._bus.publish("progress", {"run_id": run_id, **progress})
-
-        return on_progress
-
-    def _record_built(self, run_id: int, loop: Any) -> None:
-        """What is known once the loop exists: goal-state labels, the demonstrated task graph, the state."""
-        space = loop.task_space
-        with self._sessions.begin() as s:
-            run_store.update_run(s, run_id, progress=None, current_state=int(loop.current_state),
-                                 goal_labels=[space.label(g) for g in range(space.n_goals)])
-            records.set_graph_edges(s, run_id, loop.graph.edges())
-        self._publish_run(run_id)
-
-    def _record(self, run_id: int, loop: Any, event: Event) -> None:
-        """Store one loop event and tell the subscribers (ResetDue is the gate's: it happens in wait)."""
-        data = {"run_id": run_id, **event.to_dict()}
-        data.pop("type")
-        if isinstance(event, EpisodeEnded):
-            with self._sessions.begin() as s:
-                records.record_episode(s, run_id, data)
-                records.set_graph_edges(s, run_id, loop.graph.edges())
-                run_store.update_run(s, run_id, episodes=event.episode, human_resets=event.human_resets,
-                                     current_state=event.end_state, commanded_goal=event.commanded_goal)
-            self._bus.publish("episode_ended", data)
-        elif isinstance(event, ResetDone):
-            with self._sessions.begin() as s:
-                run_store.update_run(s, run_id, human_resets=event.human_resets, current_state=int(loop.current_state))
-            self._publish_run(run_id)
-        elif isinstance(event, Evaluated):
-            with self._sessions.begin() as s:
-                records.record_evaluation(s, run_id, event.episode, event.success_rate, event.path_length,
-                                          data["tasks"])
-                run_store.update_run(s, run_id, success_rate=event.success_rate, path_length=event.path_length)
-            self._bus.publish("evaluation", data)
-        elif isinstance(event, Checkpointed):
-            with self._sessions.begin() as s:
-                records.record_checkpoint(s, run_id, event.episode, event.path)
-            self._bus.publish("checkpoint", data)
-        elif isinstance(event, Pretrained):
-            with self._sessions.begin() as s:
-                run_store.update_run(s, run_id, pretrain={k: data[k] for k in ("updates", "losses", "wall_s")})
-            self._bus.publish("pretrained", data)
-        elif isinstance(event, Finished):
-            with self._sessions.begin() as s:
-                run_store.update_run(s, run_id, summary=data["summary"])
-
-    def open_reset(self, run_id: int, request: ResetDue) -> ResetPublic:
-        """Record the reset the loop asks for (the run's n-th, n = resets done + 1) and announce it."""
-        number = self.live_loop(run_id).human_resets + 1
-        with self._sessions.begin() as s:
-            reset = ResetPublic.model_validate(resets.request_reset(s, run_id, number, request.episode,
-                                                                    request.episodes_since_last))
-            if reset.status == "pending":
-                run_store.transition(s, run_id, "waiting_for_reset", ("running",))
-        if reset.status == "pending":
-            self._bus.publish("reset_due", reset.model_dump(mode="json"))
-            self._publish_run(run_id)
-        return reset
-
-    def _publish_run(self, run_id: int) -> RunPublic:
-        public = self.get(run_id)
-        self._bus.publish("run_status", public.model_dump(mode="json"))
-        return public

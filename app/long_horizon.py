@@ -1,42 +1,47 @@
 """Operator long-horizon queries (paper, Section 6: command the planner's sub-goals one after the
 other with the goal-conditioned policy): queued from the API, run one at a time on their own thread
-so they never hold up the API or the practice thread, polled by the client, announced on the bus."""
+so they never hold up the API, polled by the client, announced on the bus. A training run's worker
+answers them with its live policy; other runs are restored from their newest checkpoint."""
 from __future__ import annotations
 
 import logging
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import asdict
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING
 
 from sqlalchemy.orm import Session, sessionmaker
 
 from app.api.schemas import LongHorizonJobPublic
-from app.assembly import build_loop
 from app.bus import EventBus
 from app.config import Settings
 from app.jobs import JobRunner, RunConflict
 from core.config import RunConfig
-from core.practice import ImmediateResetGate
 from storage import long_horizon as lh_store
 from storage import runs as run_store
+
+if TYPE_CHECKING:
+    from core.practice import PracticeLoop
 
 log = logging.getLogger(__name__)
 
 
+QUERY_TIMEOUT_S = 600.0  # a worker that has not answered by then fails the query
+
+
 class LongHorizonQueries:
-    """Runs each query on the run's current policy: the live loop's while it trains (a policy
-    snapshot, thread-safe beside practice), else a loop restored from its newest checkpoint (kept
-    for the next query of the same run)."""
+    """Runs each query on the run's current policy: the worker's while it trains (a policy snapshot
+    there, beside practice), else a loop restored here from its newest checkpoint (kept for the next
+    query of the same run)."""
 
     def __init__(self, settings: Settings, sessions: sessionmaker[Session], bus: EventBus, runner: JobRunner) -> None:
         self._settings, self._sessions, self._bus, self._runner = settings, sessions, bus, runner
         self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="long-horizon")
-        self._offline: tuple[int, str, Any] | None = None  # (run, checkpoint, loop) last restored
+        self._offline: tuple[int, str, PracticeLoop] | None = None  # (run, checkpoint, loop) last restored
 
     def submit(self, run_id: int, start: int, goal: int) -> LongHorizonJobPublic:
         with self._sessions.begin() as s:
-            if self._runner.live_loop(run_id) is None and run_store.latest_checkpoint(s, run_id) is None:
+            if not self._runner.has_policy(run_id) and run_store.latest_checkpoint(s, run_id) is None:
                 raise RunConflict(f"run {run_id} has no policy to query yet: it is still preparing, "
                                   "or it ended without a checkpoint")
             job = LongHorizonJobPublic.model_validate(lh_store.create_job(s, run_id, start, goal))
@@ -55,9 +60,11 @@ class LongHorizonQueries:
         with self._sessions.begin() as s:
             lh_store.set_job(s, job_id, "running")
         try:
-            result = self._loop(run_id).long_horizon(start, goal)
+            live = self._runner.query(run_id, start, goal)
+            result = (live.result(QUERY_TIMEOUT_S) if live is not None
+                      else asdict(self._offline_loop(run_id).long_horizon(start, goal)))
             with self._sessions.begin() as s:
-                lh_store.set_job(s, job_id, "done", result=asdict(result))
+                lh_store.set_job(s, job_id, "done", result=result)
         except Exception as e:  # reported on the job; the server goes on
             log.exception("long-horizon query %s of run %s failed", job_id, run_id)
             with self._sessions.begin() as s:
@@ -68,10 +75,10 @@ class LongHorizonQueries:
             if job.path:
                 self._runner.notify("show_path", run_id, job.path)
 
-    def _loop(self, run_id: int) -> Any:
-        live = self._runner.live_loop(run_id)
-        if live is not None:
-            return live
+    def _offline_loop(self, run_id: int) -> PracticeLoop:
+        from app.assembly import build_loop  # torch and MuJoCo, only for a run that is not training
+        from core.practice import ImmediateResetGate
+
         with self._sessions() as s:
             run = run_store.get_run(s, run_id)
             checkpoint = run_store.latest_checkpoint(s, run_id)

@@ -2,7 +2,7 @@
 
 `create_app` builds everything from `Settings`; its lifespan brings the database schema up to date
 (Alembic), recovers runs a dead process left behind (shown `interrupted`), and owns the JobRunner
-whose worker threads train the runs."""
+whose worker processes train the runs."""
 from __future__ import annotations
 
 import logging
@@ -24,6 +24,7 @@ from app.bus import EventBus
 from app.config import Settings
 from app.jobs import JobRunner, RunConflict, RunNotFound
 from app.long_horizon import LongHorizonQueries
+from app.recorder import Recorder
 from app.viz import PracticeViewer
 from storage.db import make_engine, make_session_factory, upgrade
 
@@ -104,7 +105,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         sessions = make_session_factory(engine)
         bus = EventBus()
         viewer = _start_viewer(settings)
-        runner = JobRunner(settings, sessions, bus, observers=[viewer] if viewer else [])
+        runner = JobRunner(settings, sessions, Recorder(sessions, bus), observers=[viewer] if viewer else [])
         queries = LongHorizonQueries(settings, sessions, bus, runner)
         app.state.settings, app.state.sessions, app.state.bus, app.state.runner = settings, sessions, bus, runner
         app.state.viewer, app.state.queries = viewer, queries

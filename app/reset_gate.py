@@ -1,46 +1,42 @@
-"""The server's human reset (paper, Algorithm 2: a reset every `reset_every` episodes), asked of a
-person through the browser: the gate records a pending reset, announces it, and blocks the run's
-worker thread until the operator acknowledges it or the run stops."""
+"""The server's book of human resets (paper, Algorithm 2: a reset every `reset_every` episodes).
+
+A run's reset gate lives in its worker (app/worker.py): when the loop needs a reset the worker asks
+over its pipe, and the runner opens the reset here — recorded pending, the run `waiting_for_reset`,
+announced on SSE — and tells the worker once the operator (or "auto", for `auto_reset` runs)
+acknowledges it."""
 from __future__ import annotations
 
-import threading
-from typing import TYPE_CHECKING
+from sqlalchemy.orm import Session, sessionmaker
 
+from app.recorder import Recorder
 from core.events import ResetDue
+from storage import resets
+from storage import runs as run_store
+from storage.resets import AckResult
 
-if TYPE_CHECKING:
-    from app.jobs import JobRunner
 
+class ResetLedger:
+    def __init__(self, sessions: sessionmaker[Session], recorder: Recorder) -> None:
+        self._sessions, self._recorder = sessions, recorder
 
-class ServerResetGate:
-    """core.interfaces.ResetGate for served runs: the reset is asked of a person, through the UI."""
+    def open(self, run_id: int, number: int, request: ResetDue) -> tuple[int, str]:
+        """The run's `number`-th reset: (its id, its status). A run resumed from a checkpoint that asks
+        again for a reset it had asked for gets the same one (still pending, or already done)."""
+        with self._sessions.begin() as s:
+            reset = resets.request_reset(s, run_id, number, request.episode, request.episodes_since_last)
+            if reset.status == "pending":
+                run_store.transition(s, run_id, "waiting_for_reset", only_from=("running",))
+            reset_id, status = reset.id, reset.status
+        if status == "pending":
+            self._recorder.publish_reset("reset_due", reset_id)
+            self._recorder.publish_run(run_id)
+        return reset_id, status
 
-    def __init__(self, runner: JobRunner, run_id: int, auto_reset: bool) -> None:
-        self._runner, self._run_id, self._auto = runner, run_id, auto_reset
-        self._cond = threading.Condition()
-        self._acknowledged: set[int] = set()
-        self._cancelled = False
-        self.waiting_for: int | None = None  # id of the reset the worker is blocked on
-
-    def wait(self, request: ResetDue) -> bool:
-        reset = self._runner.open_reset(self._run_id, request)
-        if reset.status != "pending":  # asked for before a restart: done already, or the run was stopped
-            return reset.status == "acknowledged"
-        with self._cond:
-            self.waiting_for = reset.id
-        if self._auto:
-            self._runner.acknowledge(self._run_id, reset.id, by="auto")
-        with self._cond:
-            self._cond.wait_for(lambda: reset.id in self._acknowledged or self._cancelled)
-            self.waiting_for = None
-            return reset.id in self._acknowledged
-
-    def acknowledged(self, reset_id: int) -> None:
-        with self._cond:
-            self._acknowledged.add(reset_id)
-            self._cond.notify_all()
-
-    def cancel(self) -> None:
-        with self._cond:
-            self._cancelled = True
-            self._cond.notify_all()
+    def acknowledge(self, run_id: int, reset_id: int, by: str) -> AckResult:
+        """The reset is done (`by` names who did it); a run waiting for it is `running` again."""
+        with self._sessions.begin() as s:
+            result = resets.acknowledge(s, run_id, reset_id, by)
+        if result is AckResult.ACKNOWLEDGED:
+            self._recorder.publish_reset("reset_acknowledged", reset_id)
+            self._recorder.publish_run(run_id)
+        return result

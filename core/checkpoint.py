@@ -62,7 +62,7 @@ def save_agent(path: Path, agent_state: dict) -> None:
 def load_agent(path: Path) -> dict:
     """An agent state written by `save_agent` (CheckpointError if it is unreadable)."""
     try:
-        return torch.load(path, weights_only=False)
+        return torch.load(path, weights_only=True)
     except Exception as e:  # a corrupt file can fail in many ways (zip, pickle)
         raise CheckpointError(f"cannot read the pretrained policy {path}: {e}") from e
 
@@ -97,7 +97,7 @@ def read_checkpoint(path: Path, replay: "ReplayBuffer") -> tuple[dict, dict]:
     """(agent state dict, loop state) of a checkpoint; fills `replay` in place."""
     try:
         state = json.loads((path / "state.json").read_text())
-        agent_state = torch.load(path / "agent.pt", weights_only=False)
+        agent_state = torch.load(path / "agent.pt", weights_only=True)
         replay.load(path / "replay.npz")
     except Exception as e:  # a corrupt file can fail in many ways (zip, pickle, json, shapes)
         raise CheckpointError(f"cannot restore checkpoint {path}: {e}") from e

@@ -27,6 +27,15 @@ def record_episode(session: Session, run_id: int, episode: Mapping[str, Any]) ->
     return True
 
 
+def get_episode(session: Session, run_id: int, index: int) -> Episode | None:
+    return session.scalars(select(Episode).where(Episode.run_id == run_id, Episode.index == index)).first()
+
+
+def episode_fields(episode: Episode) -> dict[str, Any]:
+    """A stored episode as the EpisodeEnded event that recorded it (`episode` is its index)."""
+    return {"episode": episode.index, **{k: getattr(episode, k) for k in _EPISODE_FIELDS}}
+
+
 def set_graph_edges(session: Session, run_id: int, edges: Iterable[Mapping[str, Any]]) -> None:
     """Bring the stored task graph up to the loop's counts (core.graph.TaskGraph.edges())."""
     stored = {(e.source, e.target): e for e in session.scalars(select(GraphEdge).where(GraphEdge.run_id == run_id))}
@@ -54,6 +63,17 @@ def record_evaluation(session: Session, run_id: int, episode: int, success_rate:
     session.add(evaluation)
     session.flush()
     return evaluation
+
+
+def get_evaluation(session: Session, run_id: int, episode: int) -> Evaluation | None:
+    return session.scalars(select(Evaluation).where(Evaluation.run_id == run_id, Evaluation.episode == episode)).first()
+
+
+def evaluation_fields(evaluation: Evaluation) -> dict[str, Any]:
+    """A stored evaluation as the Evaluated event that recorded it."""
+    return {"episode": evaluation.episode, "success_rate": evaluation.success_rate,
+            "path_length": evaluation.path_length,
+            "tasks": [{k: getattr(t, k) for k in _TASK_FIELDS} for t in evaluation.tasks]}
 
 
 def record_checkpoint(session: Session, run_id: int, episode: int, path: str) -> None:

@@ -9,7 +9,8 @@ from enum import Enum
 from sqlalchemy import func, select, update
 from sqlalchemy.orm import Session
 
-from storage.models import Reset, Run, utcnow
+from storage import runs as run_store
+from storage.models import Reset, utcnow
 
 
 class AckResult(Enum):
@@ -38,8 +39,7 @@ def acknowledge(session: Session, run_id: int, reset_id: int, by: str) -> AckRes
         .values(status="acknowledged", acknowledged_at=utcnow(), acknowledged_by=by)
         .execution_options(synchronize_session=False)).rowcount
     if changed == 1:
-        session.execute(update(Run).where(Run.id == run_id, Run.status == "waiting_for_reset").values(status="running")
-                        .execution_options(synchronize_session=False))
+        run_store.transition(session, run_id, "running", only_from=("waiting_for_reset",))
         return AckResult.ACKNOWLEDGED
     exists = session.scalar(select(func.count()).where(Reset.id == reset_id, Reset.run_id == run_id))
     return AckResult.NOT_PENDING if exists else AckResult.NOT_FOUND

@@ -1,7 +1,8 @@
 """Queries on runs: create, read, list, status changes and start-up recovery.
 
-Status changes are conditional UPDATEs (`WHERE status IN (...)`), so a worker thread and an API
-request racing on the same run can never both win (e.g. a stop and a reset acknowledgement)."""
+Every status change goes through `transition`, which allows only the moves in `TRANSITIONS` and is
+a conditional UPDATE (`WHERE status IN (...)`), so the server's runner and an API request racing on
+the same run can never both win (e.g. a stop and a reset acknowledgement)."""
 from __future__ import annotations
 
 from collections.abc import Iterable
@@ -35,9 +36,36 @@ def list_runs(session: Session, *, offset: int, limit: int, status: str | None =
     return list(rows), total
 
 
-def transition(session: Session, run_id: int, to: str, allowed_from: Iterable[str], **fields: Any) -> bool:
-    """Set the run's status to `to` only if it is now one of `allowed_from`; True if it changed."""
-    result = session.execute(update(Run).where(Run.id == run_id, Run.status.in_(tuple(allowed_from)))
+# status -> the statuses it may become. A run is queued, trains (running, waiting for a human reset,
+# paused) and ends stopped, finished or failed; a server that stops under it leaves it interrupted,
+# and resume queues it again. An interrupted run may also end finished or failed: a reproduce suite
+# (app/reproduce) owns its runs outside any server, and a server started meanwhile marks them interrupted.
+_TRAINING_ENDS = {"finished", "stopped", "failed", "interrupted"}
+TRANSITIONS: dict[str, frozenset[str]] = {
+    "queued": frozenset({"running", "stopped"}),
+    "running": frozenset({"waiting_for_reset", "paused", *_TRAINING_ENDS}),
+    "waiting_for_reset": frozenset({"running", "paused", *_TRAINING_ENDS}),
+    "paused": frozenset({"running", "waiting_for_reset", *_TRAINING_ENDS}),
+    "interrupted": frozenset({"queued", "stopped", "finished", "failed"}),
+    "stopped": frozenset(), "finished": frozenset(), "failed": frozenset(),
+}
+
+
+def sources_of(to: str) -> tuple[str, ...]:
+    """Every status a run may leave for `to`."""
+    return tuple(source for source, targets in TRANSITIONS.items() if to in targets)
+
+
+def transition(session: Session, run_id: int, to: str, only_from: Iterable[str] | None = None, **fields: Any) -> bool:
+    """Set the run's status to `to` if `TRANSITIONS` allows it from the status it has now (narrowed to
+    `only_from` when given); True if it changed."""
+    allowed = sources_of(to)
+    if only_from is not None:
+        narrowed = tuple(only_from)
+        if not set(narrowed) <= set(allowed):
+            raise ValueError(f"a run cannot go from {sorted(set(narrowed) - set(allowed))} to {to!r}")
+        allowed = narrowed
+    result = session.execute(update(Run).where(Run.id == run_id, Run.status.in_(allowed))
                              .values(status=to, **fields).execution_options(synchronize_session=False))
     return result.rowcount == 1
 
@@ -55,11 +83,9 @@ def mark_dead_runs_interrupted(session: Session) -> list[int]:
     """At start-up no worker owns any run: those a dead process left running, waiting for a reset or
     paused become `interrupted` (resumable from their last checkpoint, issue 7), and long-horizon
     queries it left unfinished fail. Queued runs stay queued: they had not started and simply start now."""
-    dead = list(session.scalars(select(Run.id).where(Run.status.in_(("running", "waiting_for_reset", "paused")))))
-    if dead:
-        session.execute(update(Run).where(Run.id.in_(dead))
-                        .values(status="interrupted", progress=None, error="the server stopped while the run was active")
-                        .execution_options(synchronize_session=False))
+    dead = list(session.scalars(select(Run.id).where(Run.status.in_(sources_of("interrupted")))))
+    for run_id in dead:
+        transition(session, run_id, "interrupted", progress=None, error="the server stopped while the run was active")
     session.execute(update(LongHorizonJob).where(LongHorizonJob.status.in_(("queued", "running")))
                     .values(status="failed", error="the server stopped before the query finished", finished_at=utcnow())
                     .execution_options(synchronize_session=False))
@@ -67,10 +93,14 @@ def mark_dead_runs_interrupted(session: Session) -> list[int]:
 
 
 def latest_checkpoint(session: Session, run_id: int) -> Checkpoint | None:
-    """The newest checkpoint whose directory still exists (the loop keeps only the last few)."""
+    """The newest checkpoint this database recorded whose directory still exists inside the run's own
+    folder (the loop keeps only the last few). Files it did not record are never taken for the run's."""
+    run = session.get(Run, run_id)
+    work_dir = Path(run.work_dir).resolve() if run is not None and run.work_dir else None
     for checkpoint in session.scalars(select(Checkpoint).where(Checkpoint.run_id == run_id)
                                       .order_by(Checkpoint.episode.desc(), Checkpoint.id.desc())):
-        if Path(checkpoint.path).exists():
+        path = Path(checkpoint.path).resolve()
+        if path.exists() and (work_dir is None or path.is_relative_to(work_dir)):
             return checkpoint
     return None
 

@@ -18,6 +18,7 @@ import uvicorn
 
 from app.config import Settings
 from app.main import create_app
+from app.server import Server
 from storage.db import make_engine, make_session_factory, upgrade
 from storage.tokens import create_token
 
@@ -67,8 +68,8 @@ def free_port() -> int:
 def live_server(settings: Settings) -> Iterator[str]:
     """`create_app(settings)` on a real uvicorn server in a thread; yields its base URL."""
     port = free_port()
-    server = uvicorn.Server(uvicorn.Config(create_app(settings), host="127.0.0.1", port=port, log_level="warning",
-                                           timeout_graceful_shutdown=2))
+    server = Server(uvicorn.Config(create_app(settings), host="127.0.0.1", port=port, log_level="warning",
+                                   timeout_graceful_shutdown=2))
     thread = threading.Thread(target=server.run, daemon=True)
     thread.start()
     wait_for(lambda: server.started, "uvicorn to start", timeout_s=30)

@@ -4,9 +4,9 @@ from __future__ import annotations
 from typing import Annotated
 
 import typer
-import uvicorn
 from pydantic import ValidationError
 
+from app import server
 from app.config import Settings
 from app.main import create_app, validation_message
 
@@ -28,8 +28,8 @@ def serve(
         raise typer.BadParameter(validation_message(e.errors())) from None
     shown_host = "localhost" if settings.host in ("127.0.0.1", "0.0.0.0", "::") else settings.host
     typer.echo(f"dbap supervisor: http://{shown_host}:{settings.port}/  (API docs: /docs, database: {settings.db_url})")
-    uvicorn.run(create_app(settings), host=settings.host, port=settings.port,
-                timeout_graceful_shutdown=SHUTDOWN_GRACE_S, log_level="info")
+    server.run(create_app(settings), host=settings.host, port=settings.port,
+               timeout_graceful_shutdown=SHUTDOWN_GRACE_S, log_level="info")
 
 
 def register(app: typer.Typer) -> None:

@@ -12,10 +12,13 @@ from typing import Any
 
 from sqlalchemy.orm import Session, sessionmaker
 
-from core.events import Checkpointed, EpisodeEnded, Evaluated, Event, Finished, Pretrained, ResetDone, ResetDue
+from app.messages import Built, LoopState
+from app.recorder import store_built, store_event
+from core.events import Event, ResetDue
+from core.practice import PracticeLoop
 from storage import records, resets
 from storage import runs as run_store
-from storage.models import ACTIVE_STATUSES, utcnow
+from storage.models import utcnow
 
 SUITE_USER = "reproduce"  # who acknowledges a suite run's resets (the simulator resets itself)
 ALL = 10**9  # page size that takes every row
@@ -42,39 +45,19 @@ def start_run(sessions: sessionmaker[Session], config: dict[str, Any], work_root
     with sessions.begin() as s:
         run = run_store.create_run(s, config)
         run.work_dir = str(work_root / str(run.id))
-        run_store.transition(s, run.id, "running", ("queued",), started_at=utcnow())
+        run_store.transition(s, run.id, "running", started_at=utcnow())
         return run.id, run.work_dir
 
 
-def record_built(sessions: sessionmaker[Session], run_id: int, loop: Any) -> None:
-    space = loop.task_space
+def record_built(sessions: sessionmaker[Session], run_id: int, loop: PracticeLoop) -> None:
     with sessions.begin() as s:
-        run_store.update_run(s, run_id, current_state=int(loop.current_state),
-                             goal_labels=[space.label(g) for g in range(space.n_goals)])
-        records.set_graph_edges(s, run_id, loop.graph.edges())
+        store_built(s, run_id, Built.of(loop))
 
 
-def record_event(sessions: sessionmaker[Session], run_id: int, loop: Any, event: Event) -> None:
-    """Store one loop event in the tables the server's job runner fills."""
-    data = event.to_dict()
-    data.pop("type")
+def record_event(sessions: sessionmaker[Session], run_id: int, loop: PracticeLoop, event: Event) -> None:
+    """Store one loop event in the tables the server's job runner fills (app/recorder.py)."""
     with sessions.begin() as s:
-        if isinstance(event, EpisodeEnded):
-            records.record_episode(s, run_id, data)
-            records.set_graph_edges(s, run_id, loop.graph.edges())
-            run_store.update_run(s, run_id, episodes=event.episode, human_resets=event.human_resets,
-                                 current_state=event.end_state, commanded_goal=event.commanded_goal)
-        elif isinstance(event, ResetDone):
-            run_store.update_run(s, run_id, human_resets=event.human_resets, current_state=int(loop.current_state))
-        elif isinstance(event, Evaluated):
-            records.record_evaluation(s, run_id, event.episode, event.success_rate, event.path_length, data["tasks"])
-            run_store.update_run(s, run_id, success_rate=event.success_rate, path_length=event.path_length)
-        elif isinstance(event, Checkpointed):
-            records.record_checkpoint(s, run_id, event.episode, event.path)
-        elif isinstance(event, Pretrained):
-            run_store.update_run(s, run_id, pretrain={k: data[k] for k in ("updates", "losses", "wall_s")})
-        elif isinstance(event, Finished):
-            run_store.update_run(s, run_id, summary=data["summary"])
+        store_event(s, run_id, event, LoopState.of(loop))
 
 
 def end_run(sessions: sessionmaker[Session], run_id: int, error: str | None = None, demos: str | None = None) -> None:
@@ -86,8 +69,7 @@ def end_run(sessions: sessionmaker[Session], run_id: int, error: str | None = No
         run = run_store.get_run(s, run_id)
         if demos is not None and run.summary is not None:
             run_store.update_run(s, run_id, summary={**run.summary, "demos": demos})
-        run_store.transition(s, run_id, "failed" if error else "finished", (*ACTIVE_STATUSES, "interrupted"),
-                             finished_at=utcnow(), error=error)
+        run_store.transition(s, run_id, "failed" if error else "finished", finished_at=utcnow(), error=error)
 
 
 def finished_run_id(session: Session, config: dict[str, Any], demos: str) -> int | None:

@@ -2,7 +2,7 @@
 import { h } from "./dom.js";
 
 export const STATUSES = ["queued", "running", "waiting_for_reset", "paused", "stopped", "finished", "failed", "interrupted"];
-const STATUS_TEXT = { waiting_for_reset: "waiting for reset" };
+const STATUS_TEXT = { waiting_for_reset: "waiting for reset", stopping: "stopping…" };
 export const ACTIVE = new Set(["queued", "running", "waiting_for_reset", "paused"]);
 
 export function statusPill(status) {

@@ -5,11 +5,12 @@ import math
 from pathlib import Path
 
 from fastapi import APIRouter, HTTPException, Response, status
+from sqlalchemy.orm import Session
 
 from app.api.deps import Limit, Offset, OperatorDep, RunId, RunnerDep, SessionDep, stored_run
 from app.api.schemas import (DensityPublic, EpisodePublic, EvaluationPublic, GraphEdgePublic, GraphNode, GraphPublic,
                              Message, Page, RunPublic, RunStatus)
-from app.jobs import run_public
+from app.api.public import run_public
 from core.config import RunConfig
 from storage import records
 from storage import runs as run_store
@@ -18,11 +19,17 @@ router = APIRouter(prefix="/runs", tags=["runs"], responses={404: {"model": Mess
 
 @router.post("", status_code=status.HTTP_201_CREATED, response_model=RunPublic,
              responses={422: {"description": "invalid run configuration"}})
-def start_run(config: RunConfig, runner: RunnerDep, _: OperatorDep) -> RunPublic:
+def start_run(config: RunConfig, runner: RunnerDep, session: SessionDep, _: OperatorDep) -> RunPublic:
     """Queue a practice run; it starts training as soon as a training slot is free."""
     if config.dataset is not None and not Path(config.dataset).is_file():
         raise HTTPException(422, f"dataset: no file {config.dataset!r} on the server")
-    return runner.submit(config)
+    return _now(session, runner.submit(config))
+
+
+def _now(session: Session, run_id: int) -> RunPublic:
+    """The run as it is after the runner acted on it."""
+    session.expire_all()
+    return run_public(session, stored_run(session, run_id))
 
 
 @router.get("", response_model=Page[RunPublic])
@@ -39,21 +46,25 @@ def get_run(run_id: RunId, session: SessionDep) -> RunPublic:
 
 
 @router.post("/{run_id}/pause", response_model=RunPublic, responses={409: {"model": Message}})
-def pause_run(run_id: RunId, runner: RunnerDep, _: OperatorDep) -> RunPublic:
+def pause_run(run_id: RunId, runner: RunnerDep, session: SessionDep, _: OperatorDep) -> RunPublic:
     """No new episode starts until resume (the current one finishes)."""
-    return runner.pause(run_id)
+    runner.pause(run_id)
+    return _now(session, run_id)
 
 
 @router.post("/{run_id}/resume", response_model=RunPublic, responses={409: {"model": Message}})
-def resume_run(run_id: RunId, runner: RunnerDep, _: OperatorDep) -> RunPublic:
+def resume_run(run_id: RunId, runner: RunnerDep, session: SessionDep, _: OperatorDep) -> RunPublic:
     """Continue a paused run, or queue an interrupted one to continue from its last checkpoint."""
-    return runner.resume(run_id)
+    runner.resume(run_id)
+    return _now(session, run_id)
 
 
 @router.post("/{run_id}/stop", response_model=RunPublic, responses={409: {"model": Message}})
-def stop_run(run_id: RunId, runner: RunnerDep, _: OperatorDep) -> RunPublic:
-    """End the run at the next episode boundary (status `stopped` then; `stop_requested` until)."""
-    return runner.stop(run_id)
+def stop_run(run_id: RunId, runner: RunnerDep, session: SessionDep, _: OperatorDep) -> RunPublic:
+    """End the run: at the next episode boundary, or within a few seconds in any phase (status
+    `stopped` then; `stop_requested` until)."""
+    runner.stop(run_id)
+    return _now(session, run_id)
 
 
 @router.delete("/{run_id}", status_code=status.HTTP_204_NO_CONTENT, response_class=Response,

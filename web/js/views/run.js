@@ -108,16 +108,17 @@ export function mountRun(root, { id }) {
   }
 
   function drawHead(run) {
-    swap(parts.head, [run.status, run.error], () => h("div", { class: "page-head" },
+    const stopping = run.stop_requested && ACTIVE.has(run.status);  // the worker ends within seconds
+    swap(parts.head, [run.status, run.error, stopping], () => h("div", { class: "page-head" },
       h("div", {},
         h("a", { class: "crumb", href: "#/runs" }, "← Runs"),
-        h("h1", {}, `Run #${run.id} `, statusPill(run.status)),
+        h("h1", {}, `Run #${run.id} `, statusPill(stopping ? "stopping" : run.status)),
         h("p", { class: "subtitle" }, run.started_at ? ["Started ", when(run.started_at)] : ["Created ", when(run.created_at)],
           run.finished_at ? [" · ended ", when(run.finished_at)] : null),
         configChips(run.config)),
       h("div", { class: "head-actions", testid: "run-actions" },
         actionError, viserLink,
-        (ACTIONS[run.status] ?? []).map((action) => h("button", {
+        (stopping ? [] : ACTIONS[run.status] ?? []).map((action) => h("button", {
           class: `btn ${action === "stop" || action === "delete" ? "btn-danger" : ""}`, type: "button", testid: `action-${action}`,
           onclick: (e) => act(action, e.currentTarget) }, ACTION_TEXT[action])))));
     swap(parts.banner, [run.status, run.error], () => run.error

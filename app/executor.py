@@ -1,0 +1,86 @@
+"""Where a run's worker (app/worker.py) executes: a child process of the server, started with the
+`spawn` method (a fresh interpreter: no lock or thread of the server's is inherited).
+
+`LocalWorker` owns the process and its pipe. A reader thread hands each message to the runner and,
+when the pipe closes (the worker ended, however it ended), reports the exit code once.
+"""
+from __future__ import annotations
+
+import logging
+import multiprocessing
+import os
+import threading
+from collections.abc import Callable
+
+from app import worker
+from app.messages import Ended, RunSpec, ToServer, ToWorker
+
+log = logging.getLogger(__name__)
+
+KILL_AFTER_S = 2.0  # after SIGTERM, SIGKILL a worker that still runs this much later
+EXIT_WAIT_S = 10.0  # a worker that reported Ended gets this long to exit before it is ended
+
+
+class LocalWorker:
+    """One run's worker process."""
+
+    def __init__(self, spec: RunSpec, on_message: Callable[[ToServer], None],
+                 on_exit: Callable[[int | None], None]) -> None:
+        self._on_message, self._on_exit = on_message, on_exit
+        context = multiprocessing.get_context("spawn")
+        self._conn, child = context.Pipe()
+        self._send_lock = threading.Lock()
+        self._process = context.Process(target=worker.main, args=(child, spec, os.getpid()),
+                                        name=f"dbap-run-{spec.run_id}", daemon=True)
+        self._process.start()
+        child.close()  # only the worker holds its end now: the pipe reports EOF when the worker dies
+        self._reader = threading.Thread(target=self._read, name=f"run-{spec.run_id}-reader", daemon=True)
+        self._reader.start()
+
+    @property
+    def pid(self) -> int | None:
+        return self._process.pid
+
+    def send(self, message: ToWorker) -> None:
+        """Tell the worker; a worker that is already gone is not an error (its exit is reported)."""
+        try:
+            with self._send_lock:
+                self._conn.send(message)
+        except (BrokenPipeError, EOFError, OSError):
+            pass
+
+    def end(self) -> None:
+        """SIGTERM now, SIGKILL if it still runs `KILL_AFTER_S` later."""
+        if self._process.is_alive():
+            self._process.terminate()
+            threading.Timer(KILL_AFTER_S, self._kill).start()
+
+    def _kill(self) -> None:
+        if self._process.is_alive():
+            self._process.kill()
+
+    def join(self, timeout_s: float) -> bool:
+        """Wait until the worker's exit has been reported; True if it was."""
+        self._reader.join(timeout_s)
+        return not self._reader.is_alive()
+
+    def _read(self) -> None:
+        try:
+            while True:
+                message = self._conn.recv()
+                try:
+                    self._on_message(message)
+                except Exception:  # a bad message must not leave the run without an owner
+                    log.exception("handling %s from worker %s failed", type(message).__name__, self.pid)
+                if isinstance(message, Ended):
+                    break
+        except (EOFError, OSError):
+            pass  # the worker is gone
+        except Exception:  # a message torn by the worker's death
+            log.exception("reading from worker %s failed", self.pid)
+        self._process.join(EXIT_WAIT_S)
+        if self._process.is_alive():
+            self._process.kill()
+            self._process.join()
+        self._conn.close()
+        self._on_exit(self._process.exitcode)

@@ -1,0 +1,105 @@
+"""From a practice loop's events to storage, and from storage to the event bus.
+
+`store_built` and `store_event` are the one mapping of events to tables, used by the server's
+runner and by the reproduction suites (app/reproduce/recording.py). `Recorder` is the server's side:
+it stores, then publishes what it stored — an episode a resumed run replays from its checkpoint
+is published with the values first recorded, as GET /api/runs/{id}/episodes shows it.
+"""
+from __future__ import annotations
+
+from typing import Any
+
+from sqlalchemy.orm import Session, sessionmaker
+
+from app.api.public import reset_public, run_public
+from app.bus import EventBus
+from app.messages import Built, LoopState, Progress
+from core.events import Checkpointed, EpisodeEnded, Evaluated, Event, Finished, Pretrained, ResetDone
+from storage import records, resets
+from storage import runs as run_store
+
+RUN_STATUS = "run_status"  # the SSE event that carries the run itself
+
+
+def store_built(session: Session, run_id: int, built: Built) -> None:
+    """What is known once the loop exists: goal-state labels, the demonstrated task graph, the state."""
+    run_store.update_run(session, run_id, progress=None, current_state=built.state.current_state,
+                         goal_labels=built.goal_labels)
+    records.set_graph_edges(session, run_id, built.state.edges)
+
+
+def store_event(session: Session, run_id: int, event: Event, state: LoopState) -> tuple[str, dict[str, Any]] | None:
+    """Store one loop event; returns the SSE event to publish and its data as stored (RUN_STATUS
+    with no data: publish the run), or None (ResetDue: the reset gate records that one)."""
+    data = event.to_dict()
+    data.pop("type")
+    if isinstance(event, EpisodeEnded):
+        records.record_episode(session, run_id, data)
+        records.set_graph_edges(session, run_id, state.edges)
+        run_store.update_run(session, run_id, episodes=event.episode, human_resets=event.human_resets,
+                             current_state=event.end_state, commanded_goal=event.commanded_goal)
+        session.flush()
+        return "episode_ended", records.episode_fields(records.get_episode(session, run_id, event.episode))
+    if isinstance(event, ResetDone):
+        run_store.update_run(session, run_id, human_resets=event.human_resets, current_state=state.current_state)
+        return RUN_STATUS, {}
+    if isinstance(event, Evaluated):
+        records.record_evaluation(session, run_id, event.episode, event.success_rate, event.path_length, data["tasks"])
+        run_store.update_run(session, run_id, success_rate=event.success_rate, path_length=event.path_length)
+        session.flush()
+        return "evaluation", records.evaluation_fields(records.get_evaluation(session, run_id, event.episode))
+    if isinstance(event, Checkpointed):
+        records.record_checkpoint(session, run_id, event.episode, event.path)
+        return "checkpoint", data
+    if isinstance(event, Pretrained):
+        run_store.update_run(session, run_id, pretrain={k: data[k] for k in ("updates", "losses", "wall_s")})
+        return "pretrained", data
+    if isinstance(event, Finished):
+        run_store.update_run(session, run_id, summary=data["summary"])
+    return None
+
+
+class Recorder:
+    """The server's writer and publisher: every status change and every event of a served run goes
+    through here, so what SSE says is what the database holds."""
+
+    def __init__(self, sessions: sessionmaker[Session], bus: EventBus) -> None:
+        self._sessions, self._bus = sessions, bus
+
+    def publish_run(self, run_id: int) -> None:
+        """The run as GET /api/runs/{id} shows it now (nothing once it is deleted)."""
+        with self._sessions() as s:
+            run = run_store.get_run(s, run_id)
+            public = run_public(s, run) if run is not None else None
+        if public is not None:
+            self._bus.publish(RUN_STATUS, public.model_dump(mode="json"))
+
+    def publish_reset(self, event: str, reset_id: int) -> None:
+        with self._sessions() as s:
+            reset = reset_public(resets.get_reset(s, reset_id))
+        self._bus.publish(event, reset.model_dump(mode="json"))
+
+    def publish(self, event: str, data: dict[str, Any]) -> None:
+        self._bus.publish(event, data)
+
+    def progress(self, run_id: int, progress: Progress) -> None:
+        fields = {"phase": progress.phase, "done": int(progress.done), "total": int(progress.total)}
+        with self._sessions.begin() as s:
+            run_store.update_run(s, run_id, progress=fields)
+        self._bus.publish("progress", {"run_id": run_id, **fields})
+
+    def built(self, run_id: int, built: Built) -> None:
+        with self._sessions.begin() as s:
+            store_built(s, run_id, built)
+        self.publish_run(run_id)
+
+    def event(self, run_id: int, event: Event, state: LoopState) -> None:
+        with self._sessions.begin() as s:
+            published = store_event(s, run_id, event, state)
+        if published is None:
+            return
+        name, data = published
+        if name == RUN_STATUS:
+            self.publish_run(run_id)
+        else:
+            self._bus.publish(name, {"run_id": run_id, **data})

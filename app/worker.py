@@ -1,0 +1,186 @@
+"""A run's worker process: builds the practice loop and iterates it, away from the API's process.
+
+Training holds the GIL for seconds at a time; in its own process it cannot slow the API down, and
+the server can end it at any moment (demo generation and pretraining included). The worker owns no
+database connection: it reports over its pipe (app/messages.py) and the server stores and publishes.
+
+Threads here: the main thread trains; `_Controls` reads the pipe (stop, pause, resume, reset
+acknowledgements, long-horizon queries); the watchdog ends the process when the server is gone (a
+kill -9 leaves no orphan training); with a 3D view open, the pose thread sends the kitchen's pose
+at the view's rate.
+"""
+from __future__ import annotations
+
+import os
+import signal
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import asdict
+from multiprocessing.connection import Connection
+from typing import Any
+
+from app.messages import (Built, Control, Ended, LoopEvent, LoopState, Pose, Progress, Query, QueryAnswered,
+                          ResetAcknowledged, ResetAsked, ResetOpened, RunSpec, ToServer)
+from core.events import ResetDue
+
+PROGRESS_INTERVAL_S = 0.5  # demo/pretrain progress is sent at most this often
+WATCHDOG_S = 0.5  # how often the worker checks that its server still lives
+
+
+class StopRequested(Exception):
+    """Raised inside demo generation or pretraining (through their progress callback) to end the run."""
+
+
+class _Controls:
+    """The operator's side of the pipe, read on a thread of its own."""
+
+    def __init__(self, conn: Connection) -> None:
+        self._conn, self._send_lock = conn, threading.Lock()
+        self._cond = threading.Condition()
+        self.stopping = False
+        self._paused = False
+        self._opened: ResetOpened | None = None  # the answer to the ResetAsked last sent
+        self._acknowledged: set[int] = set()
+        self.loop: Any = None  # core.practice.PracticeLoop, once built
+
+    def send(self, message: ToServer) -> None:
+        with self._send_lock:
+            self._conn.send(message)
+
+    def listen(self) -> None:
+        """Read the server's messages until the pipe closes (the server died: end at once)."""
+        try:
+            while True:
+                self._handle(self._conn.recv())
+        except (EOFError, OSError):
+            os._exit(3)
+
+    def _handle(self, message: Any) -> None:
+        if isinstance(message, Query):
+            threading.Thread(target=self._answer, args=(message,), daemon=True).start()
+            return
+        with self._cond:
+            if isinstance(message, Control):
+                if message.action == "stop":
+                    self.stopping = True
+                    if self.loop is not None:
+                        self.loop.request_stop()
+                self._paused = message.action == "pause"
+            elif isinstance(message, ResetOpened):
+                self._opened = message
+            elif isinstance(message, ResetAcknowledged):
+                self._acknowledged.add(message.reset_id)
+            self._cond.notify_all()
+
+    def _answer(self, query: Query) -> None:
+        try:
+            result = asdict(self.loop.long_horizon(query.start, query.goal))
+            self.send(QueryAnswered(query.query_id, result))
+        except Exception as e:  # reported on the query; the run goes on
+            self.send(QueryAnswered(query.query_id, None, f"{type(e).__name__}: {e}"))
+
+    def wait_while_paused(self) -> bool:
+        """Block while the run is paused; True once a stop came."""
+        with self._cond:
+            self._cond.wait_for(lambda: not self._paused or self.stopping)
+            return self.stopping
+
+    def reset(self, request: ResetDue, number: int) -> bool:
+        """core.interfaces.ResetGate.wait over the pipe: the server records the reset and answers."""
+        with self._cond:
+            self._opened = None
+        self.send(ResetAsked(request, number))
+        with self._cond:
+            self._cond.wait_for(lambda: self._opened is not None or self.stopping)
+            opened = self._opened
+            if opened is None:
+                return False
+            if opened.status != "pending":  # asked for before a restart: done already, or cancelled
+                return opened.status == "acknowledged"
+            self._cond.wait_for(lambda: opened.reset_id in self._acknowledged or self.stopping)
+            return opened.reset_id in self._acknowledged
+
+
+class _PipeResetGate:
+    def __init__(self, controls: _Controls) -> None:
+        self._controls = controls
+
+    def wait(self, request: ResetDue) -> bool:
+        return self._controls.reset(request, self._controls.loop.human_resets + 1)
+
+
+def _progress_sender(controls: _Controls) -> Callable[[str, int, int], None]:
+    """build_loop's progress callback: sends progress (throttled), holds while paused, and ends demo
+    generation or pretraining on a stop."""
+    last = {"phase": None, "at": 0.0}
+
+    def on_progress(phase: str, done: int, total: int) -> None:
+        if controls.wait_while_paused():
+            raise StopRequested
+        now = time.monotonic()
+        if phase == last["phase"] and done < total and now - last["at"] < PROGRESS_INTERVAL_S:
+            return
+        last.update(phase=phase, at=now)
+        controls.send(Progress(phase, int(done), int(total)))
+
+    return on_progress
+
+
+def _watch_parent(parent: int) -> None:
+    """End the worker when the server that started it is gone (its parent changes on a kill -9)."""
+    while os.getppid() == parent:
+        time.sleep(WATCHDOG_S)
+    os._exit(3)
+
+
+def _send_poses(controls: _Controls, loop: Any, rate_hz: float) -> None:
+    """The kitchen's pose at the 3D view's rate (a torn read between steps is drawn and replaced)."""
+    data = loop.env.data
+    while True:
+        time.sleep(1.0 / rate_hz)
+        controls.send(Pose(data.geom_xpos.copy(), data.geom_xmat.copy(), data.qpos.copy(),
+                           int(loop.current_state), loop.commanded_goal))
+
+
+def main(conn: Connection, spec: RunSpec, parent: int) -> None:
+    """The worker's entry point (multiprocessing, spawn): train the run and report how it ended.
+    Ctrl-C in the server's terminal reaches the whole process group: the worker ignores it and
+    stops when the server, shutting down, asks it to (at an episode boundary, checkpointed)."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    threading.Thread(target=_watch_parent, args=(parent,), name="watchdog", daemon=True).start()
+    controls = _Controls(conn)
+    threading.Thread(target=controls.listen, name="controls", daemon=True).start()
+    try:
+        ended = _train(controls, spec)
+    except StopRequested:
+        ended = Ended("stopped")
+    except Exception as e:  # the run fails with its error; the server goes on
+        import traceback
+
+        traceback.print_exc()
+        ended = Ended("failed", f"{type(e).__name__}: {e}")
+    controls.send(ended)
+
+
+def _train(controls: _Controls, spec: RunSpec) -> Ended:
+    import torch
+
+    from app.assembly import build_loop
+    from core.config import RunConfig
+
+    torch.set_num_threads(spec.torch_threads)
+    loop = build_loop(RunConfig.model_validate(spec.config), spec.work_dir, _PipeResetGate(controls),
+                      cache_dir=spec.cache_dir, on_progress=_progress_sender(controls), resume_from=spec.resume_from)
+    with controls._cond:
+        controls.loop = loop
+        if controls.stopping:
+            raise StopRequested
+    controls.send(Built.of(loop))
+    if spec.view_rate_hz:
+        threading.Thread(target=_send_poses, args=(controls, loop, spec.view_rate_hz), name="poses",
+                         daemon=True).start()
+    for event in loop.run():
+        controls.send(LoopEvent(event, LoopState.of(loop)))
+        controls.wait_while_paused()  # paused: no new episode starts until resume or stop (the loop ends then)
+    return Ended("stopped" if controls.stopping else "finished")
