@@ -30,11 +30,16 @@ class LocalWorker:
         context = multiprocessing.get_context("spawn")
         self._conn, child = context.Pipe()
         self._send_lock = threading.Lock()
+        self._child = child
         self._process = context.Process(target=worker.main, args=(child, spec, os.getpid()),
                                         name=f"dbap-run-{spec.run_id}", daemon=True)
-        self._process.start()
-        child.close()  # only the worker holds its end now: the pipe reports EOF when the worker dies
         self._reader = threading.Thread(target=self._read, name=f"run-{spec.run_id}-reader", daemon=True)
+
+    def start(self) -> None:
+        """Start the process and read what it reports (separate from __init__, so the owner holds the
+        handle before the first message arrives)."""
+        self._process.start()
+        self._child.close()  # only the worker holds its end now: the pipe reports EOF when the worker dies
         self._reader.start()
 
     @property

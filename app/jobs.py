@@ -158,6 +158,7 @@ class JobRunner:
                 self._jobs[spec.run_id] = job
                 job.worker = LocalWorker(spec, lambda m, job=job: self._on_message(job, m),
                                          lambda code, job=job: self._on_exit(job, code))
+                job.worker.start()
         for spec in specs:
             self._recorder.publish_run(spec.run_id)
 

@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import threading
 
+import pytest
+
 from alembic.autogenerate import compare_metadata
 from alembic.migration import MigrationContext
 from alembic.script import ScriptDirectory
@@ -13,7 +15,7 @@ from sqlalchemy import text
 from storage import records, resets
 from storage import runs as run_store
 from storage.db import alembic_config, make_engine, make_session_factory, upgrade
-from storage.models import Base
+from storage.models import RUN_STATUSES, Base
 from storage.resets import AckResult
 
 CONFIG = {"elements": ["slider"], "preset": "smoke", "episodes": 4, "reset_every": 2}
@@ -42,11 +44,24 @@ def test_migrations_match_models_and_pragmas_hold(tmp_path):
         assert conn.execute(text("SELECT version_num FROM alembic_version")).scalar() == head
 
 
+def test_status_changes_follow_the_transition_table(tmp_path):
+    _, sessions = _db(tmp_path)
+    with sessions.begin() as s:
+        run_id = run_store.create_run(s, CONFIG).id
+        assert not run_store.transition(s, run_id, "paused")  # a queued run has nothing to pause
+        assert run_store.transition(s, run_id, "running") and run_store.transition(s, run_id, "finished")
+        assert not any(run_store.transition(s, run_id, to) for to in RUN_STATUSES)  # finished is final
+        s.expire_all()
+        assert run_store.get_run(s, run_id).status == "finished"
+        with pytest.raises(ValueError, match="cannot go from"):
+            run_store.transition(s, run_id, "queued", only_from=("finished",))
+
+
 def test_concurrent_acks_acknowledge_once(tmp_path):
     engine, sessions = _db(tmp_path)
     with sessions.begin() as s:
         run_id = run_store.create_run(s, CONFIG).id
-        run_store.transition(s, run_id, "waiting_for_reset", ("queued",))
+        assert run_store.transition(s, run_id, "running") and run_store.transition(s, run_id, "waiting_for_reset")
     for number in range(1, 11):
         with sessions.begin() as s:
             reset_id = resets.request_reset(s, run_id, number, episode=2 * number, episodes_since_last=2).id
