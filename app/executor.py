@@ -58,7 +58,9 @@ class LocalWorker:
         """SIGTERM now, SIGKILL if it still runs `KILL_AFTER_S` later."""
         if self._process.is_alive():
             self._process.terminate()
-            threading.Timer(KILL_AFTER_S, self._kill).start()
+            killer = threading.Timer(KILL_AFTER_S, self._kill)
+            killer.daemon = True
+            killer.start()
 
     def _kill(self) -> None:
         if self._process.is_alive():

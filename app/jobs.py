@@ -253,7 +253,9 @@ class JobRunner:
             if job is not None and not job.stop_requested:
                 job.stop_requested = True
                 job.worker.send(Control("stop"))
-                threading.Timer(STOP_GRACE_S, job.worker.end).start()
+                ender = threading.Timer(STOP_GRACE_S, job.worker.end)
+                ender.daemon = True
+                ender.start()
         self._recorder.publish_run(run_id)
 
     def delete(self, run_id: int) -> None:
@@ -321,8 +323,8 @@ class JobRunner:
         elif isinstance(message, Progress):
             self._recorder.progress(job.run_id, message)
         elif isinstance(message, ResetAsked):
-            reset_id, status = self._resets.open(job.run_id, message.number, message.request)
-            with self._lock:
+            with self._lock:  # an acknowledgement of the reset just opened waits until it is booked here
+                reset_id, status = self._resets.open(job.run_id, message.number, message.request)
                 job.waiting_reset = reset_id if status == "pending" else None
             job.worker.send(ResetOpened(reset_id, status))
             if status == "pending" and job.config.auto_reset:

@@ -12,6 +12,8 @@ from fastapi.testclient import TestClient
 from app.main import create_app
 from tests.api_support import SMOKE_RUN, demo_cache_dir, free_port, operator_headers, settings_for, wait_for
 
+START_S = 180  # a run's worker process imports torch and MuJoCo and builds the run: slow on 2 loaded cores
+
 
 @pytest.fixture
 def client(tmp_path, tmp_path_factory):
@@ -38,7 +40,7 @@ def test_run_waits_for_reset_until_acknowledged(client):
     assert run["status"] in ("queued", "running") and run["config"]["elements"] == ["slider"]
     run_id = run["id"]
 
-    reset = wait_for(lambda: _pending(client, run_id), "the first reset to become pending")[0]
+    reset = wait_for(lambda: _pending(client, run_id), "the first reset to become pending", START_S)[0]
     assert reset["run_id"] == run_id and reset["status"] == "pending" and reset["acknowledged_at"] is None
     assert reset["episode"] == 2 and reset["episodes_since_last"] == 2 and reset["number"] == 1
     run = _run(client, run_id)
@@ -134,7 +136,7 @@ def test_queue_history_pause_stop_and_delete(client):
     assert [r["id"] for r in first_page["items"] + second_page["items"]] == ids[::-1]
     assert client.post(f"/api/runs/{ids[1]}/pause").status_code == 409  # queued: nothing to pause
 
-    reset = wait_for(lambda: _pending(client, ids[0]), "the first reset")[0]
+    reset = wait_for(lambda: _pending(client, ids[0]), "the first reset", START_S)[0]
     paused = client.post(f"/api/runs/{ids[0]}/pause").json()
     assert paused["status"] == "paused" and paused["pending_reset"]["id"] == reset["id"]
     assert client.post(f"/api/runs/{ids[0]}/resets/{reset['id']}/ack").status_code == 200
@@ -143,6 +145,13 @@ def test_queue_history_pause_stop_and_delete(client):
     assert run["status"] == "paused" and run["episodes"] == 2 and run["human_resets"] == 1
     assert client.post(f"/api/runs/{ids[0]}/resume").json()["status"] == "running"
     wait_for(lambda: _run(client, ids[0])["episodes"] > 2, "the resumed run to practice", 120)
+    live = client.post(f"/api/runs/{ids[0]}/long-horizon", json={"start": 1, "goal": 0})  # the worker's policy
+    assert live.status_code == 202, live.text
+    url = f"/api/runs/{ids[0]}/long-horizon/{live.json()['id']}"
+    answered = wait_for(lambda: (j := client.get(url).json())["status"] in ("done", "failed") and j,
+                        "the training run's worker to answer the long-horizon query", 120)
+    assert answered["status"] == "done", answered["error"]
+    assert answered["path"][0] == 1 and answered["path_length"] == len(answered["subgoals"])
 
     stopped = client.post(f"/api/runs/{ids[2]}/stop").json()
     assert stopped["status"] == "stopped"  # a queued run stops at once
@@ -166,7 +175,7 @@ def test_view_link_selects_the_run_in_viser_and_redirects(tmp_path, tmp_path_fac
         update={"viser": True, "viser_port": free_port()})
     with TestClient(create_app(settings), headers=operator_headers(settings)) as c:
         run_id = c.post("/api/runs", json=SMOKE_RUN).json()["id"]
-        wait_for(lambda: _run(c, run_id)["episodes"] >= 1, "the run to practise")
+        wait_for(lambda: _run(c, run_id)["episodes"] >= 1, "the run to practise", START_S)
         response = c.get(f"/api/runs/{run_id}/view", follow_redirects=False)
         assert response.status_code == 307
         assert response.headers["location"].endswith(f":{c.app.state.viewer.port}/")
