@@ -24,7 +24,7 @@ from storage import runs as run_store
 from storage.db import make_engine, make_session_factory
 from tests.api_support import SMOKE_RUN, ServerProcess, demo_cache_dir, operator_headers, settings_for, wait_for
 
-RUN_S = 120  # demos (cached after the first test), pretraining and a few dozen smoke episodes on 2 loaded cores
+RUN_S = 180  # a worker's start, demos (cached after the first test), pretraining, smoke episodes: 2 loaded cores
 
 
 class EpisodeListener:
@@ -92,7 +92,7 @@ def server(tmp_path, tmp_path_factory):
     process.close()
 
 
-@pytest.mark.timeout(240)
+@pytest.mark.timeout(480)
 def test_kill_9_mid_run_loses_nothing_and_resumes_from_the_checkpoint(server):
     headers = server.create_token("night-shift")
     run = {**SMOKE_RUN, "episodes": 16, "reset_every": 3, "auto_reset": True, "checkpoint_every": 2}
@@ -134,7 +134,7 @@ def test_kill_9_mid_run_loses_nothing_and_resumes_from_the_checkpoint(server):
         assert numbers == list(range(1, len(numbers) + 1)) and all(r["status"] == "acknowledged" for r in resets)
 
 
-@pytest.mark.timeout(240)
+@pytest.mark.timeout(480)
 def test_sigterm_stops_at_an_episode_boundary_and_keeps_the_pending_reset(server):
     headers = server.create_token("day-shift")
     run = {**SMOKE_RUN, "episodes": 12, "reset_every": 3}
@@ -181,7 +181,10 @@ def test_damaged_or_missing_checkpoint_refuses_resume_and_keeps_history(tmp_path
                                                 "checkpoint_every": 1}).json()["id"]
         wait_for(lambda: client.get(f"/api/runs/{run_id}").json()["episodes"] >= 2, "two episodes", RUN_S)
     # the server stopped (its lifespan ended): the run is interrupted with a checkpoint
-    checkpoints = Path(settings.data_dir) / "runs" / str(run_id) / "checkpoints"
+    engine = make_engine(settings.db_url)
+    with make_session_factory(engine)() as session:
+        checkpoints = Path(run_store.get_run(session, run_id).work_dir) / "checkpoints"
+    engine.dispose()
     newest = checkpoints / (checkpoints / "latest").read_text().strip()
     agent = newest / "agent.pt"
     agent.write_bytes(agent.read_bytes()[: agent.stat().st_size // 2])  # a torn write
