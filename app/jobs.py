@@ -31,14 +31,14 @@ from sqlalchemy.orm import Session, sessionmaker
 
 from app.config import Settings
 from app.executor import LocalWorker
-from app.messages import (Built, Control, Ended, LoopEvent, Pose, Progress, Query, QueryAnswered,
+from app.messages import (Built, Control, Ended, LoopEvent, Pose, PracticeHistory, Progress, Query, QueryAnswered,
                           ResetAcknowledged, ResetAsked, ResetOpened, RunSpec, ToServer)
 from app.recorder import Recorder
 from app.reset_gate import ResetLedger
 from core.checkpoint import CheckpointError, verify_checkpoint
 from core.config import RunConfig
 from core.events import Event
-from storage import resets
+from storage import records, resets
 from storage import runs as run_store
 from storage.models import FINAL_STATUSES, Run, utcnow
 from storage.resets import AckResult
@@ -94,6 +94,17 @@ def _exit_reason(exitcode: int | None) -> str:
         except ValueError:
             return f"killed by signal {-exitcode}"
     return f"exit code {exitcode}"
+
+
+def _history(session: Session, run: Run) -> PracticeHistory:
+    """A run's stored practice, for a worker that goes on after it without a checkpoint."""
+    episodes, _ = records.list_episodes(session, run.id, offset=0, limit=run.episodes)
+    done, _ = resets.list_resets(session, offset=0, limit=1, status="acknowledged", run_id=run.id)
+    fields = ("index", "start_state", "commanded_goal", "end_state", "reached", "env_steps")
+    evaluated = (run.success_rate, run.path_length) if run.success_rate is not None else None
+    return PracticeHistory([{k: getattr(e, k) for k in fields} for e in episodes], run.human_resets,
+                           run.episodes - (done[0].episode if done else 0),
+                           run.current_state if run.current_state is not None else episodes[-1].end_state, evaluated)
 
 
 class JobRunner:
@@ -163,13 +174,15 @@ class JobRunner:
             self._recorder.publish_run(spec.run_id)
 
     def _spec(self, session: Session, run_id: int) -> RunSpec:
-        """How the worker builds the run: from its last checkpoint if it has one (a resumed run)."""
+        """How the worker builds the run: from its last checkpoint if it has one (a resumed run), else
+        after the episodes it stored, if any (a run ended before its first checkpoint)."""
         run = run_store.get_run(session, run_id)
         checkpoint = run_store.latest_checkpoint(session, run_id)
         rates = [o.rate_hz for o in self._observers]
         return RunSpec(run_id, run.config, Path(run.work_dir), self.settings.cache_dir.resolve(),
                        Path(checkpoint.path) if checkpoint else None, self.settings.torch_threads,
-                       max(rates) if rates else None)
+                       max(rates) if rates else None,
+                       _history(session, run) if checkpoint is None and run.episodes else None)
 
     # -- operator requests ----------------------------------------------------------------------
     def submit(self, config: RunConfig) -> int:
@@ -216,26 +229,30 @@ class JobRunner:
                 job.worker.send(Control("resume"))
             elif status == "interrupted":
                 with self._sessions.begin() as s:
-                    self._check_resumable(s, run_id)
-                    run_store.transition(s, run_id, "queued", error=None, finished_at=None, stop_requested=False)
+                    note = self._check_resumable(s, run_id)
+                    run_store.transition(s, run_id, "queued", error=note, finished_at=None, stop_requested=False)
             else:
                 raise RunConflict(f"run {run_id} is {status}: only a paused or interrupted run can be resumed")
         self._schedule()
         self._recorder.publish_run(run_id)
 
     @staticmethod
-    def _check_resumable(session: Session, run_id: int) -> None:
+    def _check_resumable(session: Session, run_id: int) -> str | None:
+        """RunConflict if the newest checkpoint is damaged; what the resume loses if there is none."""
         run = run_store.get_run(session, run_id)
         checkpoint = run_store.latest_checkpoint(session, run_id)
         if run.episodes and checkpoint is None:
-            raise RunConflict(f"run {run_id} has no checkpoint to resume from "
-                              f"(episodes 1..{run.episodes} are kept); delete it or start a new run")
+            last, _ = records.list_episodes(session, run_id, offset=run.episodes - 1, limit=1)
+            lost = (last[0].updates if last else 0) - (run.pretrain or {}).get("updates", 0)
+            return (f"resumed without a checkpoint, from the pretrained policy: episodes 1..{run.episodes} are "
+                    f"kept, the {lost} updates of practice since pretraining and its replay data are lost")
         if checkpoint is not None:
             try:
                 verify_checkpoint(Path(checkpoint.path))
             except CheckpointError as e:
                 raise RunConflict(f"run {run_id} cannot resume: {e} (the run stays interrupted, "
                                   f"episodes 1..{run.episodes} are kept)") from None
+        return None
 
     def stop(self, run_id: int) -> None:
         """Queued and interrupted runs stop at once; a training run within `STOP_GRACE_S` (its status
@@ -363,8 +380,9 @@ class JobRunner:
             outcome = "stopped"
         else:
             outcome, error = "failed", f"the run's worker process ended unexpectedly ({_exit_reason(exitcode)})"
-        with self._sessions.begin() as s:
-            run_store.transition(s, job.run_id, outcome, finished_at=utcnow(), progress=None, error=error)
+        with self._sessions.begin() as s:  # an error, or the note a resume left (what it lost), stays shown
+            run_store.transition(s, job.run_id, outcome, finished_at=utcnow(), progress=None,
+                                 **({"error": error} if error else {}))
             if outcome != "interrupted":  # an interrupted run still owes its pending reset when resumed
                 resets.cancel_pending(s, job.run_id)
         with self._lock:

@@ -29,6 +29,18 @@ class LoopState:
 
 
 @dataclass(frozen=True)
+class PracticeHistory:
+    """What a run resumed without a checkpoint keeps of its stored practice: the arguments of
+    core.practice.PracticeLoop.continue_after (its episodes as their stored fields)."""
+
+    episodes: list[dict[str, Any]]
+    human_resets: int
+    episodes_since_reset: int
+    current_state: int
+    last_evaluation: tuple[float, float] | None
+
+
+@dataclass(frozen=True)
 class RunSpec:
     """Everything a worker needs to build and run one practice run."""
 
@@ -39,6 +51,7 @@ class RunSpec:
     resume_from: Path | None
     torch_threads: int
     view_rate_hz: float | None  # send poses this often for the 3D view; None: no view is open
+    history: PracticeHistory | None = None  # no checkpoint to resume from: go on after these episodes
 
 
 # -- worker → server ---------------------------------------------------------------------------

@@ -172,6 +172,11 @@ def _train(controls: _Controls, spec: RunSpec) -> Ended:
     torch.set_num_threads(spec.torch_threads)
     loop = build_loop(RunConfig.model_validate(spec.config), spec.work_dir, _PipeResetGate(controls),
                       cache_dir=spec.cache_dir, on_progress=_progress_sender(controls), resume_from=spec.resume_from)
+    if spec.history is not None:  # the pretrained policy (cached), then on after the stored episodes
+        loop.pretrain()
+        history = spec.history
+        loop.continue_after(history.episodes, history.human_resets, history.episodes_since_reset,
+                            history.current_state, history.last_evaluation)
     with controls._cond:
         controls.loop = loop
         if controls.stopping:

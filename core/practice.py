@@ -16,7 +16,7 @@ from __future__ import annotations
 import copy
 import threading
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
@@ -308,6 +308,30 @@ class PracticeLoop:
         self.last_evaluation = tuple(state["last_evaluation"]) if state["last_evaluation"] else None
         self.rng.bit_generator.state = state["rng"]
         self._obs, _ = self.env.reset_to(self.current_state)
+
+    def continue_after(self, episodes: Sequence[Mapping[str, Any]], human_resets: int, episodes_since_reset: int,
+                       current_state: int, last_evaluation: tuple[float, float] | None) -> None:
+        """Go on after practice episodes whose learning is lost (a run ended before its first
+        checkpoint), once `pretrain()` has given back the pretrained policy: the episodes' counts are
+        taken — episode and env-step counters, goal density, per-task counts, practice edges — so
+        numbering goes on after them and task selection sees where practice went; their updates and
+        replay data are not recovered. `episodes` are EpisodeEnded fields in practice order
+        (start_state, commanded_goal, end_state, reached, env_steps); the elements are put back in
+        `current_state`, where the last episode or reset left them."""
+        for ep in episodes:
+            start, goal, end = int(ep["start_state"]), int(ep["commanded_goal"]), int(ep["end_state"])
+            self.density[end] += 1
+            self.commands[start, goal] += 1
+            self.commands_reached[start, goal] += bool(ep["reached"])
+            if end != start:
+                self.graph.add_practice_transition(start, end)
+        if episodes:
+            self.episode, self.env_steps = int(episodes[-1]["index"]), int(episodes[-1]["env_steps"])
+            self.commanded_goal = int(episodes[-1]["commanded_goal"])
+        self.human_resets, self.episodes_since_reset = human_resets, episodes_since_reset
+        self.last_evaluation = last_evaluation
+        self.current_state = current_state
+        self._obs, _ = self.env.reset_to(current_state)
 
 
 class ImmediateResetGate:

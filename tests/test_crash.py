@@ -5,11 +5,13 @@
   continues from the newest checkpoint (episode counter, env steps and updates go on from there);
 - SIGTERM stops a run at an episode boundary with a checkpoint of that very episode, keeps the reset
   it owed pending, and the resumed run asks for that same reset;
-- a damaged or missing checkpoint makes resume answer 409 with the reason and leaves the run's
-  history and status as they were."""
+- a damaged checkpoint makes resume answer 409 with the reason and leaves the run's history and
+  status as they were; with no checkpoint at all the run goes on from its pretrained policy after
+  its stored episodes, saying what was lost."""
 from __future__ import annotations
 
 import json
+import re
 import shutil
 import signal
 import threading
@@ -173,7 +175,7 @@ def test_sigterm_stops_at_an_episode_boundary_and_keeps_the_pending_reset(server
         assert http.get(f"/api/runs/{run_id}").json()["human_resets"] == 3  # after episodes 3, 6 and 9
 
 
-def test_damaged_or_missing_checkpoint_refuses_resume_and_keeps_history(tmp_path, tmp_path_factory):
+def test_damaged_checkpoint_refuses_resume_and_no_checkpoint_resumes_from_pretraining(tmp_path, tmp_path_factory):
     settings = settings_for(tmp_path, demo_cache_dir(tmp_path_factory))
     headers = operator_headers(settings)
     with TestClient(create_app(settings), headers=headers) as client:
@@ -198,9 +200,24 @@ def test_damaged_or_missing_checkpoint_refuses_resume_and_keeps_history(tmp_path
         assert client.get(f"/api/runs/{run_id}").json() == before  # still interrupted, nothing changed
         assert client.get(f"/api/runs/{run_id}/episodes", params={"limit": 1000}).json() == history
 
-        shutil.rmtree(checkpoints)  # every checkpoint gone
-        missing = client.post(f"/api/runs/{run_id}/resume")
-        assert missing.status_code == 409 and "no checkpoint" in missing.json()["detail"]
-        assert client.get(f"/api/runs/{run_id}").json()["status"] == "interrupted"
-        assert client.get(f"/api/runs/{run_id}/episodes", params={"limit": 1000}).json() == history
-        assert client.delete(f"/api/runs/{run_id}").status_code == 204  # it can still be cleared away
+        shutil.rmtree(checkpoints)  # every checkpoint gone: on from the pretrained policy, the episodes kept
+        resumed = client.post(f"/api/runs/{run_id}/resume")
+        assert resumed.status_code == 200, resumed.text
+        note = resumed.json()["error"]
+        assert "without a checkpoint" in note and f"episodes 1..{before['episodes']} are kept" in note
+        lost = int(re.search(r"the (\d+) updates of practice since pretraining", note).group(1))
+        kept = before["episodes"]
+        wait_for(lambda: client.get(f"/api/runs/{run_id}").json()["episodes"] > kept, "the run to go on", RUN_S)
+        client.post(f"/api/runs/{run_id}/stop")
+        stopped = wait_for(lambda: (r := client.get(f"/api/runs/{run_id}").json())["status"] == "stopped" and r,
+                           "the resumed run to stop", 60)
+        assert stopped["error"] == note  # the run still says what the resume lost
+        episodes = client.get(f"/api/runs/{run_id}/episodes", params={"limit": 1000}).json()["items"]
+        assert episodes[:kept] == history["items"]
+        assert [e["index"] for e in episodes] == list(range(1, len(episodes) + 1))  # numbering goes on
+        last_kept, first_new = episodes[kept - 1], episodes[kept]
+        density = client.get(f"/api/runs/{run_id}/density").json()["density"]
+        assert sum(density) == len(episodes)  # rebuilt from the stored episodes, then counted on
+        assert first_new["env_steps"] == last_kept["env_steps"] + first_new["steps"]
+        assert lost == 0 or first_new["updates"] < last_kept["updates"]  # back to the pretrained policy's count
+        assert client.delete(f"/api/runs/{run_id}").status_code == 204

@@ -122,7 +122,7 @@ export function mountRun(root, { id }) {
           class: `btn ${action === "stop" || action === "delete" ? "btn-danger" : ""}`, type: "button", testid: `action-${action}`,
           onclick: (e) => act(action, e.currentTarget) }, ACTION_TEXT[action])))));
     swap(parts.banner, [run.status, run.error], () => run.error
-      ? h("div", { class: "error-box", testid: "run-error" }, h("strong", {}, "The run failed: "), run.error)
+      ? h("div", { class: "error-box", testid: "run-error" }, h("strong", {}, run.status === "failed" ? "The run failed: " : "Note: "), run.error)
       : run.status === "interrupted"
         ? h("div", { class: "info-box" }, "The server stopped while this run was active. Resume continues it from its last checkpoint.")
         : "");
