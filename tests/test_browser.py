@@ -28,7 +28,7 @@ CHROMIUM = Path("/usr/bin/chromium")
 CHROMIUM_ARGS = ["--no-sandbox", "--disable-gpu", "--disable-background-networking", "--disable-component-update",
                  "--disable-sync", "--no-first-run"]
 SERVER_START_S = 60
-RUN_TIMEOUT_MS = 75_000  # demos + pretraining + a few smoke episodes on a loaded 2-core machine
+RUN_TIMEOUT_MS = 180_000  # a worker process's start, demos, pretraining, smoke episodes: 2 loaded cores
 
 
 def create_token(db_url: str, name: str) -> str:
@@ -106,7 +106,7 @@ def stat(page: Page, name: str) -> int:
     return int(page.get_by_test_id(f"stat-{name}").inner_text())
 
 
-@pytest.mark.timeout(120)
+@pytest.mark.timeout(360)
 def test_operator_starts_a_run_and_acknowledges_its_reset(tmp_path: Path) -> None:
     with running_server(tmp_path / "server") as (url, token), chromium() as browser:
         page = browser.new_page(viewport={"width": 1280, "height": 900})
