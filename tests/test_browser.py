@@ -1,4 +1,4 @@
-"""The operator's round trip in a real browser (issue 4): a real `dbap serve` process on a free port
+"""The operator's round trip in a real browser: a real `dbap serve` process on a free port
 with its own SQLite file, headless Debian Chromium driven by Playwright. The operator starts a run
 from the form, the reset banner appears when the run waits, "Reset done" lets the run go on past
 the reset, and the page ends showing the finished run. No part is mocked.
@@ -28,7 +28,7 @@ CHROMIUM = Path("/usr/bin/chromium")
 CHROMIUM_ARGS = ["--no-sandbox", "--disable-gpu", "--disable-background-networking", "--disable-component-update",
                  "--disable-sync", "--no-first-run"]
 SERVER_START_S = 60
-RUN_TIMEOUT_MS = 75_000  # demos + pretraining + a few smoke episodes on a loaded 2-core machine
+RUN_TIMEOUT_MS = 180_000  # a worker process's start, demos, pretraining, smoke episodes: 2 loaded cores
 
 
 def create_token(db_url: str, name: str) -> str:
@@ -106,7 +106,7 @@ def stat(page: Page, name: str) -> int:
     return int(page.get_by_test_id(f"stat-{name}").inner_text())
 
 
-@pytest.mark.timeout(120)
+@pytest.mark.timeout(360)
 def test_operator_starts_a_run_and_acknowledges_its_reset(tmp_path: Path) -> None:
     (tmp_path / "server" / "datasets").mkdir(parents=True)  # the server's datasets folder (DBAP_DATA_DIR/datasets)
     (tmp_path / "server" / "datasets" / "play.npz").write_bytes(b"PK\x03\x04")
@@ -117,7 +117,7 @@ def test_operator_starts_a_run_and_acknowledges_its_reset(tmp_path: Path) -> Non
         changes: list[dict[str, str]] = []  # headers of every state-changing API request the page sends
         page.on("request", lambda r: r.method != "GET" and "/api/" in r.url and changes.append(r.headers))
 
-        # The operator token (issue 7) is given once and kept for the tab.
+        # The operator token is given once and kept for the tab.
         page.goto(f"{url}/#/runs")
         expect(page.get_by_test_id("runs-empty")).to_be_visible()
         page.get_by_test_id("token-button").click()

@@ -1,15 +1,17 @@
-"""Crash safety (issue 7) with a real `dbap serve` process and a real SQLite file:
+"""Crash safety with a real `dbap serve` process and a real SQLite file:
 
 - kill -9 in the middle of a run: after a restart on the same database the run is `interrupted`,
   every episode the server reported as ended (SSE `episode_ended`) is stored, none twice, and resume
   continues from the newest checkpoint (episode counter, env steps and updates go on from there);
 - SIGTERM stops a run at an episode boundary with a checkpoint of that very episode, keeps the reset
   it owed pending, and the resumed run asks for that same reset;
-- a damaged or missing checkpoint makes resume answer 409 with the reason and leaves the run's
-  history and status as they were."""
+- a damaged checkpoint makes resume answer 409 with the reason and leaves the run's history and
+  status as they were; with no checkpoint at all the run goes on from its pretrained policy after
+  its stored episodes, saying what was lost."""
 from __future__ import annotations
 
 import json
+import re
 import shutil
 import signal
 import threading
@@ -24,7 +26,7 @@ from storage import runs as run_store
 from storage.db import make_engine, make_session_factory
 from tests.api_support import SMOKE_RUN, ServerProcess, demo_cache_dir, operator_headers, settings_for, wait_for
 
-RUN_S = 120  # demos (cached after the first test), pretraining and a few dozen smoke episodes on 2 loaded cores
+RUN_S = 180  # a worker's start, demos (cached after the first test), pretraining, smoke episodes: 2 loaded cores
 
 
 class EpisodeListener:
@@ -92,7 +94,7 @@ def server(tmp_path, tmp_path_factory):
     process.close()
 
 
-@pytest.mark.timeout(240)
+@pytest.mark.timeout(480)
 def test_kill_9_mid_run_loses_nothing_and_resumes_from_the_checkpoint(server):
     headers = server.create_token("night-shift")
     run = {**SMOKE_RUN, "episodes": 16, "reset_every": 3, "auto_reset": True, "checkpoint_every": 2}
@@ -134,7 +136,7 @@ def test_kill_9_mid_run_loses_nothing_and_resumes_from_the_checkpoint(server):
         assert numbers == list(range(1, len(numbers) + 1)) and all(r["status"] == "acknowledged" for r in resets)
 
 
-@pytest.mark.timeout(240)
+@pytest.mark.timeout(480)
 def test_sigterm_stops_at_an_episode_boundary_and_keeps_the_pending_reset(server):
     headers = server.create_token("day-shift")
     run = {**SMOKE_RUN, "episodes": 12, "reset_every": 3}
@@ -173,7 +175,7 @@ def test_sigterm_stops_at_an_episode_boundary_and_keeps_the_pending_reset(server
         assert http.get(f"/api/runs/{run_id}").json()["human_resets"] == 3  # after episodes 3, 6 and 9
 
 
-def test_damaged_or_missing_checkpoint_refuses_resume_and_keeps_history(tmp_path, tmp_path_factory):
+def test_damaged_checkpoint_refuses_resume_and_no_checkpoint_resumes_from_pretraining(tmp_path, tmp_path_factory):
     settings = settings_for(tmp_path, demo_cache_dir(tmp_path_factory))
     headers = operator_headers(settings)
     with TestClient(create_app(settings), headers=headers) as client:
@@ -181,7 +183,10 @@ def test_damaged_or_missing_checkpoint_refuses_resume_and_keeps_history(tmp_path
                                                 "checkpoint_every": 1}).json()["id"]
         wait_for(lambda: client.get(f"/api/runs/{run_id}").json()["episodes"] >= 2, "two episodes", RUN_S)
     # the server stopped (its lifespan ended): the run is interrupted with a checkpoint
-    checkpoints = Path(settings.data_dir) / "runs" / str(run_id) / "checkpoints"
+    engine = make_engine(settings.db_url)
+    with make_session_factory(engine)() as session:
+        checkpoints = Path(run_store.get_run(session, run_id).work_dir) / "checkpoints"
+    engine.dispose()
     newest = checkpoints / (checkpoints / "latest").read_text().strip()
     agent = newest / "agent.pt"
     agent.write_bytes(agent.read_bytes()[: agent.stat().st_size // 2])  # a torn write
@@ -195,9 +200,24 @@ def test_damaged_or_missing_checkpoint_refuses_resume_and_keeps_history(tmp_path
         assert client.get(f"/api/runs/{run_id}").json() == before  # still interrupted, nothing changed
         assert client.get(f"/api/runs/{run_id}/episodes", params={"limit": 1000}).json() == history
 
-        shutil.rmtree(checkpoints)  # every checkpoint gone
-        missing = client.post(f"/api/runs/{run_id}/resume")
-        assert missing.status_code == 409 and "no checkpoint" in missing.json()["detail"]
-        assert client.get(f"/api/runs/{run_id}").json()["status"] == "interrupted"
-        assert client.get(f"/api/runs/{run_id}/episodes", params={"limit": 1000}).json() == history
-        assert client.delete(f"/api/runs/{run_id}").status_code == 204  # it can still be cleared away
+        shutil.rmtree(checkpoints)  # every checkpoint gone: on from the pretrained policy, the episodes kept
+        resumed = client.post(f"/api/runs/{run_id}/resume")
+        assert resumed.status_code == 200, resumed.text
+        note = resumed.json()["error"]
+        assert "without a checkpoint" in note and f"episodes 1..{before['episodes']} are kept" in note
+        lost = int(re.search(r"the (\d+) updates of practice since pretraining", note).group(1))
+        kept = before["episodes"]
+        wait_for(lambda: client.get(f"/api/runs/{run_id}").json()["episodes"] > kept, "the run to go on", RUN_S)
+        client.post(f"/api/runs/{run_id}/stop")
+        stopped = wait_for(lambda: (r := client.get(f"/api/runs/{run_id}").json())["status"] == "stopped" and r,
+                           "the resumed run to stop", 60)
+        assert stopped["error"] == note  # the run still says what the resume lost
+        episodes = client.get(f"/api/runs/{run_id}/episodes", params={"limit": 1000}).json()["items"]
+        assert episodes[:kept] == history["items"]
+        assert [e["index"] for e in episodes] == list(range(1, len(episodes) + 1))  # numbering goes on
+        last_kept, first_new = episodes[kept - 1], episodes[kept]
+        density = client.get(f"/api/runs/{run_id}/density").json()["density"]
+        assert sum(density) == len(episodes)  # rebuilt from the stored episodes, then counted on
+        assert first_new["env_steps"] == last_kept["env_steps"] + first_new["steps"]
+        assert lost == 0 or first_new["updates"] < last_kept["updates"]  # back to the pretrained policy's count
+        assert client.delete(f"/api/runs/{run_id}").status_code == 204

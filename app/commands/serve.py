@@ -9,6 +9,7 @@ from typing import Annotated
 import typer
 from pydantic import ValidationError
 
+from app import server
 from app.config import Settings
 
 SHUTDOWN_GRACE_S = 5  # open event streams get this long to close before the server stops anyway
@@ -33,8 +34,8 @@ def serve(
         raise typer.BadParameter(validation_message(e.errors())) from None
     shown_host = "localhost" if settings.host in ("127.0.0.1", "0.0.0.0", "::") else settings.host
     typer.echo(f"dbap supervisor: http://{shown_host}:{settings.port}/  (API docs: /docs, database: {settings.db_url})")
-    uvicorn.run(create_app(settings), host=settings.host, port=settings.port,
-                timeout_graceful_shutdown=SHUTDOWN_GRACE_S, log_level="info")
+    server.run(create_app(settings), host=settings.host, port=settings.port,
+               timeout_graceful_shutdown=SHUTDOWN_GRACE_S, log_level="info")
 
 
 def register(app: typer.Typer) -> None:
