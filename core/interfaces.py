@@ -1,4 +1,4 @@
-"""The small seams between core and the rest (see shared/docs/ARCHITECTURE.md).
+"""The small seams between core and the rest (docs/architecture.md).
 
 core never imports MuJoCo, SQL or the web: it sees the simulator through `PracticeEnv` and
 `TaskSpace`, picks goals through a `GoalSelector`, plans through a `Planner`, and asks for human
