@@ -15,7 +15,6 @@ worker, and the worker's reports into stored rows and published events (app/reco
 from __future__ import annotations
 
 import logging
-import secrets
 import shutil
 import signal
 import threading
@@ -185,12 +184,9 @@ class JobRunner:
 
     # -- operator requests ----------------------------------------------------------------------
     def submit(self, config: RunConfig) -> int:
-        """Queue a run; its id. Its files go to a folder of its own that no other database names (the
-        id with a random suffix), so a run never finds another run's checkpoints in it."""
+        """Queue a run; its id. Its files go to a folder of its own (storage.runs.create_run)."""
         with self._sessions.begin() as s:
-            run = run_store.create_run(s, config.model_dump(mode="json"))
-            run.work_dir = str(self.settings.runs_dir.resolve() / f"{run.id}-{secrets.token_hex(4)}")
-            run_id = run.id
+            run_id = run_store.create_run(s, config.model_dump(mode="json"), self.settings.runs_dir).id
         self._recorder.publish_run(run_id)
         self._schedule()
         return run_id

@@ -80,6 +80,13 @@ class _Controls:
         except Exception as e:  # reported on the query; the run goes on
             self.send(QueryAnswered(query.query_id, None, f"{type(e).__name__}: {e}"))
 
+    def adopt(self, loop: Any) -> None:
+        """The loop is built: stops and queries reach it from now on (StopRequested if one came first)."""
+        with self._cond:
+            self.loop = loop
+            if self.stopping:
+                raise StopRequested
+
     def wait_while_paused(self) -> bool:
         """Block while the run is paused; True once a stop came."""
         with self._cond:
@@ -177,10 +184,7 @@ def _train(controls: _Controls, spec: RunSpec) -> Ended:
         history = spec.history
         loop.continue_after(history.episodes, history.human_resets, history.episodes_since_reset,
                             history.current_state, history.last_evaluation)
-    with controls._cond:
-        controls.loop = loop
-        if controls.stopping:
-            raise StopRequested
+    controls.adopt(loop)
     controls.send(Built.of(loop))
     if spec.view_rate_hz:
         threading.Thread(target=_send_poses, args=(controls, loop, spec.view_rate_hz), name="poses",

@@ -74,11 +74,10 @@ class RunConfig(BaseModel):
     @field_validator("device")
     @classmethod
     def _device_present(cls, v: str) -> str:
-        if v == "cuda":
-            import torch  # only here: the config module stays light for the API and the CLI
+        if v == "cuda":  # torch only here: the config module stays light for the API and the CLI
+            from core.agents.common import resolve_device
 
-            if not torch.cuda.is_available():
-                raise ValueError("device 'cuda': torch sees no CUDA device on this machine; use 'auto' or 'cpu'")
+            resolve_device(v)  # the agents' own check: a ValueError where torch sees no GPU
         return v
 
     @field_validator("offline_updates")

@@ -5,6 +5,8 @@ a conditional UPDATE (`WHERE status IN (...)`), so the server's runner and an AP
 the same run can never both win (e.g. a stop and a reset acknowledgement)."""
 from __future__ import annotations
 
+import secrets
+
 from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
@@ -15,10 +17,15 @@ from sqlalchemy.orm import Session
 from storage.models import Checkpoint, LongHorizonJob, Reset, Run, utcnow
 
 
-def create_run(session: Session, config: dict[str, Any]) -> Run:
+def create_run(session: Session, config: dict[str, Any], runs_dir: Path | None = None) -> Run:
+    """A new queued run. With `runs_dir`, its files go to a folder of its own there that no other
+    database names (the id with a random suffix), so a run never finds another run's checkpoints in
+    it — the server's runs and the reproduction suites' alike."""
     run = Run(status="queued", config=config)
     session.add(run)
     session.flush()
+    if runs_dir is not None:
+        run.work_dir = str(Path(runs_dir).resolve() / f"{run.id}-{secrets.token_hex(4)}")
     return run
 
 

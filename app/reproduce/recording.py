@@ -8,6 +8,7 @@ invocation, so a resumed suite and a fresh one compute their figures from the sa
 """
 from __future__ import annotations
 
+from pathlib import Path
 from typing import Any
 
 from sqlalchemy.orm import Session, sessionmaker
@@ -41,11 +42,10 @@ class RecordingResetGate:
         return True
 
 
-def start_run(sessions: sessionmaker[Session], config: dict[str, Any], work_root) -> tuple[int, str]:
+def start_run(sessions: sessionmaker[Session], config: dict[str, Any], work_root: Path) -> tuple[int, str]:
     """A new run row, already running (no queue: the suite's worker owns it); returns (id, work_dir)."""
     with sessions.begin() as s:
-        run = run_store.create_run(s, config)
-        run.work_dir = str(work_root / str(run.id))
+        run = run_store.create_run(s, config, work_root)
         run_store.transition(s, run.id, "running", started_at=utcnow())
         return run.id, run.work_dir
 

@@ -16,7 +16,7 @@ def resolve_device(name: str | torch.device = "cpu") -> torch.device:
         return torch.device("cuda" if torch.cuda.is_available() else "cpu")
     device = torch.device(name)
     if device.type == "cuda" and not torch.cuda.is_available():
-        raise ValueError(f"device {str(name)!r}: torch sees no CUDA device on this machine")
+        raise ValueError(f"device {str(name)!r}: torch sees no CUDA device on this machine; use 'auto' or 'cpu'")
     return device
 
 
