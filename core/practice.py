@@ -92,7 +92,8 @@ class PracticeLoop:
         self.work_dir = Path(work_dir)
         self.task_space = env.task_space
         self._eval_env_factory = eval_env_factory
-        self._on_progress = on_progress  # ("pretrain", done, total) while pretraining, for progress bars
+        # (stage, done, total) for progress bars: "pretrain", "offline" (the offline-RL control's updates), "evaluate"
+        self._on_progress = on_progress
         self.pretrained_cache = pretrained_cache
         self._eval_env: PracticeEnv | None = None
         self._eval_lock = threading.Lock()
@@ -128,7 +129,7 @@ class PracticeLoop:
         yield from self._offline_training()
         while self.episode < s.episodes and not self._stop.is_set():
             if self.episodes_since_reset >= s.reset_every:
-                if not (yield from self._human_reset()):
+                if not (yield from self._human_reset(f"scheduled: every {s.reset_every} episodes")):
                     break
             try:
                 goal = self.selector.next_goal(self.current_state, self.density)
@@ -225,9 +226,9 @@ class PracticeLoop:
                             density=self.density.tolist(), human_resets=self.human_resets,
                             env_steps=self.env_steps, updates=self.updates, wall_s=self.wall_s)
 
-    def _human_reset(self) -> Iterator[Event]:
-        """Ask for a reset through the gate; returns (via StopIteration) whether it happened."""
-        request = ResetDue(episode=self.episode, episodes_since_last=self.episodes_since_reset)
+    def _human_reset(self, reason: str | None = None) -> Iterator[Event]:
+        """Ask for a reset through the gate, saying why; returns (via StopIteration) whether it happened."""
+        request = ResetDue(episode=self.episode, episodes_since_last=self.episodes_since_reset, reason=reason)
         yield request
         if not self.reset_gate.wait(request) or self._stop.is_set():
             return False
@@ -267,9 +268,15 @@ class PracticeLoop:
         passes its episode equivalents)."""
         act = self._policy_snapshot()
         s = self.settings
+        tasks: list[TaskResult] = []
         with self._eval_lock:
-            tasks = [task for _ in range(s.eval_trials) for task in evaluate_long_horizon(
-                self._evaluation_env(), act, self.planner, s.max_episode_steps, s.max_high_level_steps)]
+            for trial in range(s.eval_trials):
+                if self._on_progress:  # ("evaluate", passes done, passes)
+                    self._on_progress("evaluate", trial, s.eval_trials)
+                tasks += evaluate_long_horizon(self._evaluation_env(), act, self.planner, s.max_episode_steps,
+                                               s.max_high_level_steps)
+        if self._on_progress:
+            self._on_progress("evaluate", s.eval_trials, s.eval_trials)
         self.last_evaluation = summarize(tasks)
         return Evaluated(episode=self.episode if episode is None else episode, success_rate=self.last_evaluation[0],
                          path_length=self.last_evaluation[1], tasks=tasks)

@@ -126,8 +126,8 @@ def _progress_printer():
             bars[stage] = tqdm(total=total, desc=stage, leave=False)
         bar = bars[stage]
         bar.update(done - bar.n)
-        if done >= total:
-            bar.close()
+        if done >= total:  # a stage that comes again (every evaluation) gets a new bar
+            bars.pop(stage).close()
 
     return on_progress
 
