@@ -60,6 +60,8 @@ class RunObserver(Protocol):
 
     def show_path(self, run_id: str, path: Sequence[int]) -> None: ...
 
+    def rename(self, run_id: str, name: str | None) -> None: ...
+
 
 class RunNotFound(LookupError):
     """No run with that id (the API answers 404)."""
@@ -288,6 +290,19 @@ class JobRunner:
         self.notify("forget", run_id)
         self._recorder.publish("run_deleted", {"run_id": run_id})
 
+    def annotate(self, run_id: int, fields: dict[str, str | None]) -> None:
+        """Set the run's name and/or notes (blank clears); the 3D view's run picker shows the name."""
+        cleaned = {k: (v.strip() or None) if v is not None else None for k, v in fields.items()}
+        with self._sessions.begin() as s:
+            run = run_store.get_run(s, run_id)
+            if run is None:
+                raise RunNotFound(f"run {run_id} does not exist")
+            name = cleaned.get("name", run.name)
+            if cleaned:
+                run_store.update_run(s, run_id, **cleaned)
+        self.notify("rename", run_id, name)
+        self._recorder.publish_run(run_id)
+
     def acknowledge(self, run_id: int, reset_id: int, by: str) -> AckResult:
         """The operator (or "auto") says the reset is done; the waiting worker goes on."""
         result = self._resets.acknowledge(run_id, reset_id, by)
@@ -365,6 +380,8 @@ class JobRunner:
 
         job.view = RemoteLoop(job.config, built)
         self.notify("watch", job.run_id, job.view)
+        with self._sessions() as s:
+            self.notify("rename", job.run_id, run_store.get_run(s, job.run_id).name)
 
     def _on_exit(self, job: _Job, exitcode: int | None) -> None:
         """The worker is gone: the run's final status, from what it said (or did not say) last."""

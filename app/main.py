@@ -15,6 +15,7 @@ from fastapi.concurrency import run_in_threadpool
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 from fastapi.staticfiles import StaticFiles
+from fastapi_offline import FastAPIOffline
 from starlette.middleware.trustedhost import TrustedHostMiddleware
 
 from app.api.routes import datasets, events, info, planning, resets, runs
@@ -126,8 +127,9 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             viewer.stop()
         engine.dispose()
 
-    app = FastAPI(title="dbap supervisor", version="0.1.0", lifespan=lifespan,
-                  description="Practice runs (DBAP), their history, and the operator's resets.")
+    # /docs and /redoc from the assets fastapi-offline ships, not a CDN: they work on a machine offline.
+    app = FastAPIOffline(title="dbap supervisor", version="0.1.0", lifespan=lifespan,
+                         description="Practice runs (DBAP), their history, and the operator's resets.")
     # Reads need the token only with auth_reads; the schema then says so (state changes always do).
     guard = [Depends(require_reader)] if settings.auth_reads else []
     for module in (runs, datasets, resets, planning, events, info):

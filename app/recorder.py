@@ -14,6 +14,7 @@ from sqlalchemy.orm import Session, sessionmaker
 from app.api.public import reset_public, run_public
 from app.bus import EventBus
 from app.messages import Built, LoopState, Progress
+from app.phases import STAGE_PHASE, progress_fields
 from core.events import Checkpointed, EpisodeEnded, Evaluated, Event, Finished, Pretrained, ResetDone
 from storage import records, resets
 from storage import runs as run_store
@@ -28,6 +29,19 @@ def store_built(session: Session, run_id: int, built: Built) -> None:
     records.set_graph_edges(session, run_id, built.state.edges)
 
 
+def store_phase(session: Session, run_id: int, phase: str, done: int, total: int) -> dict[str, Any]:
+    """The run's current phase and its progress (app/phases.py), as stored."""
+    run = run_store.get_run(session, run_id)
+    fields = progress_fields(run.progress if run is not None else None, phase, done, total)
+    run_store.update_run(session, run_id, progress=fields)
+    return fields
+
+
+def _practising(session: Session, run_id: int, episodes: int) -> None:
+    run = run_store.get_run(session, run_id)
+    store_phase(session, run_id, "practising", episodes, int(run.config.get("episodes", episodes)))
+
+
 def store_event(session: Session, run_id: int, event: Event, state: LoopState) -> tuple[str, dict[str, Any]] | None:
     """Store one loop event; returns the SSE event to publish and its data as stored (RUN_STATUS
     with no data: publish the run), or None (ResetDue: the reset gate records that one)."""
@@ -38,6 +52,7 @@ def store_event(session: Session, run_id: int, event: Event, state: LoopState) -
         records.set_graph_edges(session, run_id, state.edges)
         run_store.update_run(session, run_id, episodes=event.episode, human_resets=event.human_resets,
                              current_state=event.end_state, commanded_goal=event.commanded_goal)
+        _practising(session, run_id, event.episode)
         session.flush()
         return "episode_ended", records.episode_fields(records.get_episode(session, run_id, event.episode))
     if isinstance(event, ResetDone):
@@ -46,6 +61,7 @@ def store_event(session: Session, run_id: int, event: Event, state: LoopState) -
     if isinstance(event, Evaluated):
         records.record_evaluation(session, run_id, event.episode, event.success_rate, event.path_length, data["tasks"])
         run_store.update_run(session, run_id, success_rate=event.success_rate, path_length=event.path_length)
+        _practising(session, run_id, run_store.get_run(session, run_id).episodes)
         session.flush()
         return "evaluation", records.evaluation_fields(records.get_evaluation(session, run_id, event.episode))
     if isinstance(event, Checkpointed):
@@ -53,6 +69,7 @@ def store_event(session: Session, run_id: int, event: Event, state: LoopState) -
         return "checkpoint", data
     if isinstance(event, Pretrained):
         run_store.update_run(session, run_id, pretrain={k: data[k] for k in ("updates", "losses", "wall_s")})
+        _practising(session, run_id, 0)
         return "pretrained", data
     if isinstance(event, Finished):
         run_store.update_run(session, run_id, summary=data["summary"])
@@ -83,10 +100,11 @@ class Recorder:
         self._bus.publish(event, data)
 
     def progress(self, run_id: int, progress: Progress) -> None:
-        fields = {"phase": progress.phase, "done": int(progress.done), "total": int(progress.total)}
+        """A stage of the worker's loop (demos, pretraining, evaluation) as the run's phase; the run's
+        own event carries phase, elapsed time and estimate, so a page that listens need not refetch."""
         with self._sessions.begin() as s:
-            run_store.update_run(s, run_id, progress=fields)
-        self._bus.publish("progress", {"run_id": run_id, **fields})
+            store_phase(s, run_id, STAGE_PHASE.get(progress.phase, progress.phase), progress.done, progress.total)
+        self.publish_run(run_id)
 
     def built(self, run_id: int, built: Built) -> None:
         with self._sessions.begin() as s:

@@ -23,7 +23,8 @@ class ResetLedger:
         """The run's `number`-th reset: (its id, its status). A run resumed from a checkpoint that asks
         again for a reset it had asked for gets the same one (still pending, or already done)."""
         with self._sessions.begin() as s:
-            reset = resets.request_reset(s, run_id, number, request.episode, request.episodes_since_last)
+            reset = resets.request_reset(s, run_id, number, request.episode, request.episodes_since_last,
+                                         request.reason)
             if reset.status == "pending":
                 run_store.transition(s, run_id, "waiting_for_reset", only_from=("running",))
             reset_id, status = reset.id, reset.status

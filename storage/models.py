@@ -15,6 +15,8 @@ ACTIVE_STATUSES = ("queued", "running", "waiting_for_reset", "paused")  # a work
 FINAL_STATUSES = ("stopped", "finished", "failed", "interrupted")  # no worker: the run may be deleted
 RESET_STATUSES = ("pending", "acknowledged", "cancelled")
 JOB_STATUSES = ("queued", "running", "done", "failed")
+NAME_MAX, NOTES_MAX = 100, 4000  # a run's name and notes, as the operator gives them
+REASON_MAX = 200  # why a reset was asked for (core.events.ResetDue.reason)
 
 
 def utcnow() -> datetime:
@@ -58,11 +60,13 @@ class Run(Base):
     path_length: Mapped[float | None]
     stop_requested: Mapped[bool] = mapped_column(default=False)
     error: Mapped[str | None] = mapped_column(Text)
-    progress: Mapped[dict[str, Any] | None]  # {"phase": "demos"|"pretrain", "done", "total"} while building
+    progress: Mapped[dict[str, Any] | None]  # what the worker does now: {"phase", "done", "total", "since", "done_since"}
     pretrain: Mapped[dict[str, Any] | None]  # the Pretrained event: updates, final losses, wall time
     summary: Mapped[dict[str, Any] | None]  # the Finished event's summary
     goal_labels: Mapped[list[Any] | None]  # task_space.label(g) for every goal id, once the run is built
     work_dir: Mapped[str | None] = mapped_column(String(4096))
+    name: Mapped[str | None] = mapped_column(String(NAME_MAX))  # the operator's label for the run
+    notes: Mapped[str | None] = mapped_column(Text)  # the operator's notes (at most NOTES_MAX characters)
 
 
 class Episode(Base):
@@ -105,6 +109,7 @@ class Reset(Base):
     requested_at: Mapped[datetime] = mapped_column(default=utcnow)
     acknowledged_at: Mapped[datetime | None]
     acknowledged_by: Mapped[str | None] = mapped_column(String(200))
+    reason: Mapped[str | None] = mapped_column(String(REASON_MAX))  # None: asked for before reasons were kept
 
 
 class GraphEdge(Base):

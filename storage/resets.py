@@ -10,7 +10,7 @@ from sqlalchemy import func, select, update
 from sqlalchemy.orm import Session
 
 from storage import runs as run_store
-from storage.models import Reset, utcnow
+from storage.models import REASON_MAX, Reset, utcnow
 
 
 class AckResult(Enum):
@@ -19,14 +19,16 @@ class AckResult(Enum):
     NOT_PENDING = "not_pending"
 
 
-def request_reset(session: Session, run_id: int, number: int, episode: int, episodes_since_last: int) -> Reset:
+def request_reset(session: Session, run_id: int, number: int, episode: int, episodes_since_last: int,
+                  reason: str | None = None) -> Reset:
     """The run's `number`-th reset: created pending, or the existing row if a run resumed from a
-    checkpoint asks for a reset it had already asked for (never a second record)."""
+    checkpoint asks for a reset it had already asked for (never a second record). `reason` is kept
+    to its column's length."""
     existing = session.scalars(select(Reset).where(Reset.run_id == run_id, Reset.number == number)).first()
     if existing is not None:
         return existing
     reset = Reset(run_id=run_id, number=number, status="pending", episode=episode,
-                  episodes_since_last=episodes_since_last)
+                  episodes_since_last=episodes_since_last, reason=reason[:REASON_MAX] if reason else None)
     session.add(reset)
     session.flush()
     return reset

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import hashlib
 import hmac
+import re
 import secrets
 
 from sqlalchemy import delete, select
@@ -43,6 +44,13 @@ def operator_for(session: Session, token: str) -> str | None:
         if hmac.compare_digest(presented, stored):
             found = name
     return found
+
+
+def local_operator_name(user: str) -> str:
+    """A token name for the login `user` (the local operator): its characters that NAME_PATTERN
+    allows, or "operator"."""
+    name = re.sub(r"[^A-Za-z0-9_.@-]", "", user).lstrip("_.@-")[:64]
+    return name or "operator"
 
 
 def list_tokens(session: Session) -> list[OperatorToken]:

@@ -4,6 +4,7 @@ ack, validation and not-found answers, history pagination and filters, delete ru
 long-horizon queries."""
 from __future__ import annotations
 
+import re
 import time
 
 import pytest
@@ -43,8 +44,12 @@ def test_run_waits_for_reset_until_acknowledged(client):
     reset = wait_for(lambda: _pending(client, run_id), "the first reset to become pending", START_S)[0]
     assert reset["run_id"] == run_id and reset["status"] == "pending" and reset["acknowledged_at"] is None
     assert reset["episode"] == 2 and reset["episodes_since_last"] == 2 and reset["number"] == 1
+    assert reset["reason"] == "scheduled: every 2 episodes" and reset["waited_s"] >= 0
     run = _run(client, run_id)
     assert run["status"] == "waiting_for_reset" and run["pending_reset"]["id"] == reset["id"]
+    assert run["pending_reset"]["reason"] == "scheduled: every 2 episodes"
+    assert (run["phase"], run["phase_progress"], run["eta_s"]) == ("waiting_for_reset", {"done": 2, "total": 4}, None)
+    assert run["elapsed_s"] > 0
     episodes = client.get(f"/api/runs/{run_id}/episodes").json()
     assert episodes["total"] == 2 and [e["index"] for e in episodes["items"]] == [1, 2]
     time.sleep(1.0)  # the run really waits: no episode without the operator
@@ -55,7 +60,8 @@ def test_run_waits_for_reset_until_acknowledged(client):
     assert ack.status_code == 200, ack.text
     assert ack.json()["status"] == "acknowledged" and ack.json()["acknowledged_by"] == "tester"  # the token's name
     again = client.post(f"/api/runs/{run_id}/resets/{reset['id']}/ack")
-    assert again.status_code == 409 and "already acknowledged" in again.json()["detail"]
+    assert again.status_code == 409  # the losing tab is told who won, and when
+    assert re.search(r"already acknowledged by tester at \d{4}-\d\d-\d\dT", again.json()["detail"]), again.text
 
     run = wait_for(lambda: (r := _run(client, run_id))["status"] == "finished" and r, "the run to finish", 120)
     assert run["episodes"] == 4 and run["human_resets"] == 1 and run["pending_reset"] is None
@@ -63,6 +69,12 @@ def test_run_waits_for_reset_until_acknowledged(client):
     assert _pending(client, run_id) == []
     all_resets = client.get("/api/resets", params={"run_id": run_id}).json()
     assert all_resets["total"] == 1 and all_resets["items"][0]["acknowledged_at"]
+    history = client.get(f"/api/runs/{run_id}/resets").json()
+    assert history["total"] == 1 and history["items"][0]["acknowledged_by"] == "tester"
+    assert history["items"][0]["waited_s"] >= 1.0  # the run waited (at least the second slept above)
+    assert client.get(f"/api/runs/{run_id}/resets", params={"offset": 1}).json() == {"items": [], "total": 1}
+    assert client.get("/api/runs/999/resets").status_code == 404
+    assert (run["phase"], run["phase_progress"], run["eta_s"]) == ("finished", None, None)
 
     episodes = client.get(f"/api/runs/{run_id}/episodes", params={"offset": 1, "limit": 2}).json()
     assert episodes["total"] == 4 and [e["index"] for e in episodes["items"]] == [2, 3]
@@ -130,6 +142,7 @@ def test_queue_history_pause_stop_and_delete(client):
     assert [r["id"] for r in running] == [ids[0]]
     queued = client.get("/api/runs", params={"status": "queued"}).json()
     assert queued["total"] == 2 and [r["id"] for r in queued["items"]] == [ids[2], ids[1]]  # newest first
+    assert {r["phase"] for r in queued["items"]} == {"queued"}
     first_page = client.get("/api/runs", params={"limit": 2}).json()
     second_page = client.get("/api/runs", params={"limit": 2, "offset": 2}).json()
     assert first_page["total"] == second_page["total"] == 3
@@ -138,7 +151,7 @@ def test_queue_history_pause_stop_and_delete(client):
 
     reset = wait_for(lambda: _pending(client, ids[0]), "the first reset", START_S)[0]
     paused = client.post(f"/api/runs/{ids[0]}/pause").json()
-    assert paused["status"] == "paused" and paused["pending_reset"]["id"] == reset["id"]
+    assert paused["status"] == paused["phase"] == "paused" and paused["pending_reset"]["id"] == reset["id"]
     assert client.post(f"/api/runs/{ids[0]}/resets/{reset['id']}/ack").status_code == 200
     time.sleep(2.0)  # acknowledged, but paused: the reset happens and no episode starts
     run = _run(client, ids[0])

@@ -55,16 +55,20 @@ def test_stop_and_pause_while_demonstrations_are_generated(tmp_path, tmp_path_fa
     with TestClient(create_app(settings), headers=operator_headers(settings)) as client:
         run_id = client.post("/api/runs", json={"elements": ["slider"], "preset": "quick", "seed": 3}).json()["id"]
         queued = client.post("/api/runs", json=SMOKE_RUN).json()["id"]
-        wait_for(lambda: (_run(client, run_id)["progress"] or {}).get("phase") == "demos", "demo generation", START_S)
-        assert client.post(f"/api/runs/{run_id}/pause").json()["status"] == "paused"
-        held = _run(client, run_id)["progress"]["done"]
+        demos = wait_for(lambda: (r := _run(client, run_id))["phase"] == "demos" and r, "demo generation", START_S)
+        assert demos["phase_progress"]["total"] == 1500 and demos["elapsed_s"] > 0
+        paused = client.post(f"/api/runs/{run_id}/pause").json()
+        assert (paused["status"], paused["phase"]) == ("paused", "paused")
+        held = _run(client, run_id)["phase_progress"]["done"]
         time.sleep(3)
-        assert _run(client, run_id)["progress"]["done"] <= held + 1  # at most the toggle under way
+        assert _run(client, run_id)["phase_progress"]["done"] <= held + 1  # at most the toggle under way
         assert client.post(f"/api/runs/{run_id}/resume").json()["status"] == "running"
-        wait_for(lambda: _run(client, run_id)["progress"]["done"] > held + 1, "demo generation to go on", 120)
+        wait_for(lambda: _run(client, run_id)["phase_progress"]["done"] > held + 1, "demo generation to go on", 120)
+        assert _run(client, run_id)["eta_s"] is not None  # toggles done at a pace: an estimate
 
         asked = time.monotonic()
-        assert client.post(f"/api/runs/{run_id}/stop").json()["stop_requested"] is True
+        stopping = client.post(f"/api/runs/{run_id}/stop").json()
+        assert stopping["stop_requested"] is True and stopping["phase"] == "stopping"
         wait_for(lambda: _run(client, run_id)["status"] == "stopped", "the stop", 15)
         assert time.monotonic() - asked < 15
         assert client.post(f"/api/runs/{run_id}/resume").status_code == 409

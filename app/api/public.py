@@ -4,18 +4,26 @@ from __future__ import annotations
 
 from sqlalchemy.orm import Session
 
-from app.api.schemas import ResetPublic, RunPublic
+from app.api.schemas import PhaseProgress, ResetPublic, RunPublic
+from app.phases import timing
 from storage import runs as run_store
-from storage.models import Reset, Run
+from storage.models import Reset, Run, utcnow
 
 
 def run_public(session: Session, run: Run) -> RunPublic:
-    """A run with its pending reset if one waits for the operator."""
+    """A run with its phase, timing and pending reset, if one waits for the operator."""
     pending = run_store.pending_reset(session, run.id)
     public = RunPublic.model_validate(run)
-    public.pending_reset = ResetPublic.model_validate(pending) if pending else None
+    now = timing(run)
+    public.phase, public.elapsed_s, public.eta_s = now["phase"], now["elapsed_s"], now["eta_s"]
+    public.phase_progress = PhaseProgress(**now["phase_progress"]) if now["phase_progress"] else None
+    public.pending_reset = reset_public(pending) if pending else None
     return public
 
 
 def reset_public(reset: Reset) -> ResetPublic:
-    return ResetPublic.model_validate(reset)
+    """A reset with how long the robot waited for it (so far, while it is pending)."""
+    public = ResetPublic.model_validate(reset)
+    if reset.status != "cancelled":
+        public.waited_s = max(0.0, ((reset.acknowledged_at or utcnow()) - reset.requested_at).total_seconds())
+    return public

@@ -8,6 +8,7 @@ from typing import Generic, Literal, TypeVar
 from pydantic import BaseModel, ConfigDict, Field
 
 from core.config import RunConfig
+from storage.models import NAME_MAX, NOTES_MAX
 
 T = TypeVar("T")
 
@@ -27,8 +28,13 @@ class Public(BaseModel):
     model_config = ConfigDict(from_attributes=True)
 
 
-class Progress(BaseModel):
-    phase: str  # "demos" (scripted demonstrations) or "pretrain" (offline AWAC)
+RunPhase = Literal["queued", "starting", "demos", "pretraining", "practising", "evaluating", "waiting_for_reset",
+                   "paused", "stopping", "stopped", "finished", "failed", "interrupted"]
+
+
+class PhaseProgress(BaseModel):
+    """demos: toggles played; pretraining: AWAC updates; practising: episodes; evaluating: passes over the tasks."""
+
     done: int
     total: int
 
@@ -43,6 +49,10 @@ class ResetPublic(Public):
     requested_at: datetime
     acknowledged_at: datetime | None
     acknowledged_by: str | None = Field(description='operator name, or "auto" for auto_reset runs')
+    reason: str | None = Field(None, description='why the run asked, e.g. "scheduled: every 10 episodes" '
+                               "(null: asked for before reasons were kept)")
+    waited_s: float | None = Field(None, description="seconds from the request to its acknowledgement "
+                                   "(so far, while pending; null when cancelled)")
 
 
 class RunPublic(Public):
@@ -60,8 +70,31 @@ class RunPublic(Public):
     path_length: float | None = Field(description="latest evaluation's mean sub-goals commanded")
     stop_requested: bool
     error: str | None
-    progress: Progress | None = Field(description="demo generation / pretraining progress while the run prepares")
+    name: str | None = Field(None, description="the operator's name for the run (PATCH /api/runs/{id})")
+    notes: str | None = Field(None, description="the operator's notes on the run")
+    phase: RunPhase = Field("queued", description="what the run does now: starting (its worker process starts), "
+                            "demos, pretraining, practising, evaluating, waiting_for_reset, paused, stopping, "
+                            "or its final status")
+    phase_progress: PhaseProgress | None = Field(None, description="how far the current (or, paused or waiting, "
+                                                 "the last) phase has come")
+    elapsed_s: float | None = Field(None, description="seconds since the run started (to its end, once ended)")
+    eta_s: float | None = Field(None, description="about how many seconds the current phase has left, at the pace "
+                                "it has gone so far (null: no pace yet, or the run is not moving)")
     pending_reset: ResetPublic | None = None
+
+
+
+class RunAnnotation(BaseModel):
+    """PATCH /api/runs/{id}: the fields given are set; an empty string or null clears one."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    name: str | None = Field(None, max_length=NAME_MAX, description=f"at most {NAME_MAX} characters")
+    notes: str | None = Field(None, max_length=NOTES_MAX, description=f"at most {NOTES_MAX} characters")
+
+
+class Operator(BaseModel):
+    name: str = Field(description="the name the token was created for (`dbap token create NAME`)")
 
 
 class EpisodePublic(Public):

@@ -36,7 +36,8 @@ class RecordingResetGate:
 
     def wait(self, request: ResetDue) -> bool:
         with self._sessions.begin() as s:
-            reset = resets.request_reset(s, self._run_id, self.done + 1, request.episode, request.episodes_since_last)
+            reset = resets.request_reset(s, self._run_id, self.done + 1, request.episode, request.episodes_since_last,
+                                         request.reason)
             resets.acknowledge(s, self._run_id, reset.id, SUITE_USER)
         self.done += 1
         return True

@@ -1,4 +1,4 @@
-"""What the browser UI needs to know about this server (e.g. where the viser 3D view is)."""
+"""What the browser UI needs to know about this server (e.g. where the viser 3D view is) and who signs in."""
 from __future__ import annotations
 
 from importlib.metadata import version
@@ -6,8 +6,8 @@ from importlib.metadata import version
 from fastapi import APIRouter, HTTPException, Request
 from fastapi.responses import RedirectResponse
 
-from app.api.deps import RunId, SessionDep, SettingsDep, stored_run
-from app.api.schemas import Message, ServerInfo
+from app.api.deps import OperatorDep, RunId, SessionDep, SettingsDep, stored_run
+from app.api.schemas import Message, Operator, ServerInfo
 
 router = APIRouter(tags=["info"])
 
@@ -18,6 +18,12 @@ def info(request: Request, settings: SettingsDep) -> ServerInfo:
     port = viewer.port if viewer is not None else settings.viser_port
     return ServerInfo(version=version("dbap"), viser=viewer is not None, viser_port=port,
                       viser_url=settings.viser_address(port), max_concurrent_runs=settings.max_concurrent_runs)
+
+
+@router.get("/me", response_model=Operator, responses={401: {"model": Message, "description": "no valid token"}})
+def me(operator: OperatorDep) -> Operator:
+    """Who the bearer token signs in (the page's header shows "signed in as NAME"); 401 if it signs in no one."""
+    return Operator(name=operator)
 
 
 @router.get("/runs/{run_id}/view", response_class=RedirectResponse, status_code=307,

@@ -9,7 +9,7 @@ from sqlalchemy.orm import Session
 from app import datasets
 from app.api.deps import Limit, Offset, OperatorDep, RunId, RunnerDep, SessionDep, SettingsDep, stored_run
 from app.api.schemas import (DensityPublic, EpisodePublic, EvaluationPublic, GraphEdgePublic, GraphNode, GraphPublic,
-                             Message, Page, RunPublic, RunStatus)
+                             Message, Page, RunAnnotation, RunPublic, RunStatus)
 from app.api.public import run_public
 from core.config import RunConfig
 from storage import records
@@ -49,6 +49,14 @@ def list_runs(session: SessionDep, offset: Offset = 0, limit: Limit = 50,
 @router.get("/{run_id}", response_model=RunPublic)
 def get_run(run_id: RunId, session: SessionDep) -> RunPublic:
     return run_public(session, stored_run(session, run_id))
+
+
+@router.patch("/{run_id}", response_model=RunPublic, responses={422: {"description": "a field too long, or unknown"}})
+def annotate_run(run_id: RunId, annotation: RunAnnotation, runner: RunnerDep, session: SessionDep,
+                 _: OperatorDep) -> RunPublic:
+    """Name a run or write notes on it, in any status; only the fields sent change ("" or null clears)."""
+    runner.annotate(run_id, annotation.model_dump(exclude_unset=True))
+    return _now(session, run_id)
 
 
 @router.post("/{run_id}/pause", response_model=RunPublic, responses={409: {"model": Message}})

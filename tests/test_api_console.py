@@ -1,0 +1,104 @@
+"""The operator's console over the API, on a real SQLite file with FastAPI's TestClient: who a token
+signs in (GET /api/me), naming and annotating a run (PATCH /api/runs/{id}), a run's phase, elapsed
+time and estimate as app/phases.py computes them, and /docs served from local assets."""
+from __future__ import annotations
+
+import re
+from datetime import timedelta
+
+import pytest
+from fastapi.testclient import TestClient
+
+from app.main import create_app
+from app.phases import progress_fields, timing
+from storage import runs as run_store
+from storage.db import make_engine, make_session_factory
+from storage.models import Run, utcnow
+from storage.tokens import local_operator_name
+from tests.api_support import SMOKE_RUN, demo_cache_dir, operator_headers, settings_for
+
+
+@pytest.fixture(scope="module")
+def console(tmp_path_factory):
+    """A server with two runs stored (no worker trains them) and an operator token for "carol"."""
+    tmp = tmp_path_factory.mktemp("console")
+    settings = settings_for(tmp, demo_cache_dir(tmp_path_factory))
+    headers = operator_headers(settings, "carol")
+    engine = make_engine(settings.db_url)
+    with make_session_factory(engine).begin() as s:
+        ids = [run_store.create_run(s, {**SMOKE_RUN, "selector": "graph_search"}).id for _ in range(2)]
+        for run_id in ids:
+            run_store.transition(s, run_id, "stopped")
+    engine.dispose()
+    with TestClient(create_app(settings)) as client:
+        yield client, headers, ids
+
+
+def test_me_names_the_operator_of_a_valid_token_only(console):
+    client, headers, _ = console
+    assert client.get("/api/me", headers=headers).json() == {"name": "carol"}
+    assert client.get("/api/me").status_code == 401
+    wrong = client.get("/api/me", headers={"Authorization": "Bearer not-a-token"})
+    assert wrong.status_code == 401 and "not valid" in wrong.json()["detail"]
+
+
+def test_a_run_is_named_and_annotated(console):
+    client, headers, (first, second) = console
+    named = client.patch(f"/api/runs/{first}", json={"name": "  slider baseline ", "notes": "door sticks"},
+                         headers=headers)
+    assert named.status_code == 200, named.text
+    assert (named.json()["name"], named.json()["notes"]) == ("slider baseline", "door sticks")
+    # only the fields sent change; an empty string clears one
+    assert client.patch(f"/api/runs/{first}", json={"notes": ""}, headers=headers).json()["notes"] is None
+    assert client.get(f"/api/runs/{first}").json()["name"] == "slider baseline"
+    listed = {r["id"]: r["name"] for r in client.get("/api/runs").json()["items"]}
+    assert listed == {first: "slider baseline", second: None}
+
+    assert client.patch(f"/api/runs/{first}", json={"name": "x"}).status_code == 401
+    too_long = client.patch(f"/api/runs/{first}", json={"name": "n" * 101}, headers=headers)
+    assert too_long.status_code == 422 and too_long.json()["detail"].startswith("name: ")
+    assert client.patch(f"/api/runs/{first}", json={"notes": "n" * 4001}, headers=headers).status_code == 422
+    assert client.patch(f"/api/runs/{first}", json={"status": "finished"}, headers=headers).status_code == 422
+    assert client.patch("/api/runs/999", json={"name": "x"}, headers=headers).status_code == 404
+    assert client.get(f"/api/runs/{first}").json()["status"] == "stopped"
+
+
+def test_docs_are_served_from_this_server_only(console):
+    client, _, _ = console
+    page = client.get("/docs")
+    assert page.status_code == 200
+    sources = re.findall(r'(?:src|href)="([^"]+)"', page.text)
+    assert sources and all(s.startswith("/") for s in sources), sources  # no other host
+    for source in sources:
+        assert client.get(source).status_code == 200, source
+    assert "https://" not in re.sub(r"https://[^\"']*swagger[^\"']*LICENSE[^\"']*", "", page.text)
+
+
+def _run(status: str, **fields) -> Run:
+    return Run(status=status, config={"episodes": 10}, **{"episodes": 0, "stop_requested": False, **fields})
+
+
+def test_phase_follows_status_and_the_workers_stage():
+    now = utcnow()
+    assert timing(_run("queued"))["phase"] == "queued"
+    assert timing(_run("running", started_at=now))["phase"] == "starting"  # the worker process starts
+    demos = progress_fields(None, "demos", 10, 40, now - timedelta(seconds=20))
+    demos = progress_fields(demos, "demos", 30, 40, now - timedelta(seconds=10))  # the phase goes on: same start
+    shown = timing(_run("running", started_at=now - timedelta(seconds=60), progress=demos), now)
+    assert shown["phase"] == "demos" and shown["phase_progress"] == {"done": 30, "total": 40}
+    assert shown["elapsed_s"] == pytest.approx(60)
+    assert shown["eta_s"] == pytest.approx(10 * 20 / 20)  # 20 toggles in 20 s, 10 to go
+    waiting = timing(_run("waiting_for_reset", started_at=now, progress=demos), now)
+    assert (waiting["phase"], waiting["eta_s"]) == ("waiting_for_reset", None)  # not moving: no estimate
+    assert timing(_run("running", stop_requested=True, started_at=now))["phase"] == "stopping"
+    practising = progress_fields(demos, "practising", 0, 10, now)  # a new phase starts its own clock
+    assert practising["since"] == now.isoformat() and practising["done_since"] == 0
+    assert timing(_run("running", started_at=now, progress=practising), now)["eta_s"] is None  # no pace yet
+    ended = timing(_run("finished", started_at=now - timedelta(seconds=5), finished_at=now, progress=practising))
+    assert ended == {"phase": "finished", "elapsed_s": 5.0, "eta_s": None, "phase_progress": None}
+
+
+def test_the_local_operators_token_name_is_plain():
+    assert local_operator_name("alice") == "alice"
+    assert local_operator_name("DOMAIN\\bob smith") == "DOMAINbobsmith"
+    assert local_operator_name("") == local_operator_name("__") == "operator"
