@@ -19,7 +19,7 @@ $(STAMP): pyproject.toml
 venv: $(STAMP)
 
 run: $(STAMP)
-	@echo "dbap: sign in with an operator token: $(VENV)/bin/dbap token create NAME"
+	@echo "dbap: a fresh database prints a sign-in URL below; more operators: $(VENV)/bin/dbap token create NAME"
 	@$(VENV)/bin/dbap serve
 
 test: $(STAMP)

@@ -33,9 +33,40 @@ def serve(
     except ValidationError as e:
         raise typer.BadParameter(validation_message(e.errors())) from None
     shown_host = "localhost" if settings.host in ("127.0.0.1", "0.0.0.0", "::") else settings.host
-    typer.echo(f"dbap supervisor: http://{shown_host}:{settings.port}/  (API docs: /docs, database: {settings.db_url})")
+    address = f"http://{shown_host}:{settings.port}/"
+    typer.echo(f"dbap supervisor: {address}  (API docs: /docs, database: {settings.db_url})")
+    first = _first_operator(settings.db_url)
+    if first is not None:
+        name, token = first
+        typer.echo(f"No operator had a token: one was created for {name}. Sign in by opening\n"
+                   f"    {address}#token={token}\n"
+                   f"(shown once; more with `dbap token create NAME`)")
     server.run(create_app(settings), host=settings.host, port=settings.port,
                timeout_graceful_shutdown=SHUTDOWN_GRACE_S, log_level="info")
+
+
+def _first_operator(db_url: str) -> tuple[str, str] | None:
+    """As Jupyter does: a database without any operator token gets one for the local operator (the
+    login name), so the first sign-in needs no second terminal. (name, token), or None if one existed."""
+    import getpass
+
+    from storage.db import make_engine, make_session_factory, upgrade
+    from storage.tokens import create_token, list_tokens, local_operator_name
+
+    engine = make_engine(db_url)
+    try:
+        upgrade(engine)
+        with make_session_factory(engine).begin() as session:
+            if list_tokens(session):
+                return None
+            try:
+                user = getpass.getuser()
+            except OSError:  # no login name (a container's arbitrary uid)
+                user = ""
+            name = local_operator_name(user)
+            return name, create_token(session, name)
+    finally:
+        engine.dispose()
 
 
 def register(app: typer.Typer) -> None:
