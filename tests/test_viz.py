@@ -142,8 +142,10 @@ def test_events_feed_curves_graph_and_path(watched):
 def test_run_picker_switches_the_shown_run(watched):
     viewer, _ = watched
     viewer.watch("r2", _loop_like("slider,cabinet,knob"))
-    assert viewer._picker.options == ("r1", "r2") and viewer.shown == "r1"
-    viewer._picker.value = "r2"  # what a click in the GUI does
+    assert viewer._picker.options == ("run r1", "run r2") and viewer.shown == "r1"
+    viewer.rename("r2", "three elements")  # PATCH /api/runs/{id} names it: the picker lists it by its name
+    assert viewer._picker.options == ("run r1", "run r2 · three elements")
+    viewer._picker.value = "run r2 · three elements"  # what a click in the GUI does
     _wait(viewer, lambda: viewer.graph is not None and len(viewer.graph.nodes) == 8)
     assert viewer.shown == "r2"
     assert "knob" in viewer.kitchen.element_slots
@@ -183,7 +185,7 @@ def test_runs_watched_before_start_are_in_the_picker():
     viewer.watch("early", _loop_like("slider,cabinet"))
     viewer.start()
     try:
-        assert viewer._picker.options == ("early",) and viewer._picker.value == "early"
+        assert viewer._picker.options == ("run early",) and viewer._picker.value == "run early"
         _wait(viewer, lambda: viewer.kitchen is not None)
     finally:
         viewer.stop()

@@ -39,6 +39,12 @@ class _Run:
     path: list[int] = field(default_factory=list)
     status: str = "practising"
     version: int = 0  # bumped by every event; the update thread redraws when it changes
+    name: str | None = None  # the operator's name for the run (PATCH /api/runs/{id})
+
+    @property
+    def label(self) -> str:
+        """How the run picker lists the run: by its id, and its name once it has one."""
+        return f"run {self.run_id}" + (f" · {self.name}" if self.name else "")
 
 
 def _target_elements(elements: Sequence[str], current: int | None, goal: int | None) -> list[str]:
@@ -80,9 +86,9 @@ class PracticeViewer:
         self.server.initial_camera.look_at = (1.2, 0.6, 1.3)
         gui = self.server.gui
         with self._lock:
-            runs, shown = tuple(self._runs) or (NO_RUN,), self._shown or NO_RUN
+            runs, shown = self._picker_state()
         self._picker = gui.add_dropdown("Run", runs, initial_value=shown, hint="which practice run the views show")
-        self._picker.on_update(lambda _: self.select(self._picker.value) if self._picker.value != NO_RUN else None)
+        self._picker.on_update(lambda _: self._picked(self._picker.value))
         self._status = gui.add_markdown("Waiting for a run to start.")
         self._rate = gui.add_slider("Update rate (Hz)", min=1, max=60, step=1, initial_value=self.rate_hz)
         self._rate.on_update(lambda _: setattr(self, "rate_hz", float(self._rate.value)))
@@ -123,14 +129,9 @@ class PracticeViewer:
                    [int(x) for x in getattr(loop_like, "density", np.zeros(loop_like.task_space.n_goals))])
         with self._lock:
             self._runs[run_id] = run
-            first = self._shown is None
-            if first:
+            if self._shown is None:
                 self._shown = run_id
-            options = tuple(self._runs)
-        if self.server is not None:
-            self._picker.options = options
-            if first:
-                self._picker.value = run_id
+        self._refresh_picker()
 
     def forget(self, run_id: str) -> None:
         """Drop a run (deleted); the picker falls back to another watched run."""
@@ -138,10 +139,16 @@ class PracticeViewer:
             self._runs.pop(str(run_id), None)
             if self._shown == str(run_id):
                 self._shown = next(iter(self._runs), None)
-            options, shown = tuple(self._runs) or (NO_RUN,), self._shown
-        if self.server is not None:
-            self._picker.options = options
-            self._picker.value = shown or NO_RUN
+        self._refresh_picker()
+
+    def rename(self, run_id: str, name: str | None) -> None:
+        """The operator named the run: the picker lists it by that name (unknown runs are ignored)."""
+        with self._lock:
+            run = self._runs.get(str(run_id))
+            if run is None:
+                return
+            run.name = name
+        self._refresh_picker()
 
     def select(self, run_id: str) -> None:
         """Show `run_id` (the GUI picker calls this; so can a web-UI link)."""
@@ -149,8 +156,30 @@ class PracticeViewer:
             if str(run_id) not in self._runs:
                 raise KeyError(f"run {run_id} is not watched by the viewer")
             self._shown = str(run_id)
-        if self.server is not None and self._picker.value != str(run_id):
-            self._picker.value = str(run_id)
+        self._refresh_picker()
+
+    def _picker_state(self) -> tuple[tuple[str, ...], str]:
+        """The picker's options (one label per watched run) and the label of the run shown; under the lock."""
+        labels = tuple(run.label for run in self._runs.values()) or (NO_RUN,)
+        shown = self._runs[self._shown].label if self._shown in self._runs else NO_RUN
+        return labels, shown
+
+    def _refresh_picker(self) -> None:
+        if self.server is None:
+            return
+        with self._lock:
+            options, shown = self._picker_state()
+        if tuple(self._picker.options) != options:
+            self._picker.options = options
+        if self._picker.value != shown:
+            self._picker.value = shown
+
+    def _picked(self, label: str) -> None:
+        """A click in the picker: show the run listed under `label`."""
+        with self._lock:
+            run_id = next((run.run_id for run in self._runs.values() if run.label == label), None)
+        if run_id is not None and run_id != self._shown:
+            self.select(run_id)
 
     @property
     def shown(self) -> str | None:
