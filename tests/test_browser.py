@@ -1,7 +1,9 @@
-"""The operator's round trip in a real browser: a real `dbap serve` process on a free port
-with its own SQLite file, headless Debian Chromium driven by Playwright. The operator starts a run
-from the form, the reset banner appears when the run waits, "Reset done" lets the run go on past
-the reset, and the page ends showing the finished run. No part is mocked.
+"""The operator's round trip in a real browser: one real `dbap serve` process per module on a free
+port with its own SQLite file, one headless Debian Chromium driven by Playwright. The operator signs
+in with the URL the server printed, starts a run from the form, the reset banner appears when the
+run waits, "Reset done" lets the run go on past the reset (a second tab that clicks too is told who
+won), the page ends showing the finished run with its reset history, the operator names the run and
+deletes it; /docs loads from the server alone. No part is mocked.
 
 Chromium comes from Debian's package (`.ci/run` installs it); `playwright install` is never used, and
 a missing browser fails this test instead of skipping it."""
@@ -46,13 +48,15 @@ def free_port() -> int:
 
 
 @contextmanager
-def running_server(data_dir: Path, *extra: str) -> Iterator[tuple[str, str]]:
+def running_server(data_dir: Path, *extra: str, operator: str | None = "browser-operator") -> Iterator[tuple[str, str]]:
     """`dbap serve` as a subprocess on a free loopback port, its database and run data under
     `data_dir`; yields the base URL and an operator token once the API answers, and stops the
-    server (SIGTERM) after."""
+    server (SIGTERM) after. With `operator`, the token is made by `dbap token create`; without, the
+    server starts with no token and the one it makes for the local operator comes from the sign-in
+    URL it prints."""
     data_dir.mkdir(parents=True, exist_ok=True)
     db_url = f"sqlite:///{data_dir / 'db.sqlite'}"
-    token = create_token(db_url, "browser-operator")
+    token = create_token(db_url, operator) if operator else None
     port = free_port()
     dbap = Path(sys.executable).with_name("dbap")
     log_path = data_dir / "server.log"
@@ -74,6 +78,10 @@ def running_server(data_dir: Path, *extra: str) -> Iterator[tuple[str, str]]:
             if time.monotonic() > deadline:
                 raise RuntimeError(f"dbap serve did not answer within {SERVER_START_S} s:\n{log_path.read_text()}")
             time.sleep(0.25)
+        if token is None:
+            signin = re.search(rf"http://localhost:{port}/#token=([A-Za-z0-9_-]+)", log_path.read_text())
+            assert signin, f"no sign-in URL printed:\n{log_path.read_text()}"
+            token = signin.group(1)
         yield url, token
     finally:
         proc.terminate()
@@ -106,68 +114,163 @@ def stat(page: Page, name: str) -> int:
     return int(page.get_by_test_id(f"stat-{name}").inner_text())
 
 
-@pytest.mark.timeout(360)
-def test_operator_starts_a_run_and_acknowledges_its_reset(tmp_path: Path) -> None:
-    (tmp_path / "server" / "datasets").mkdir(parents=True)  # the server's datasets folder (DBAP_DATA_DIR/datasets)
-    (tmp_path / "server" / "datasets" / "play.npz").write_bytes(b"PK\x03\x04")
-    with running_server(tmp_path / "server") as (url, token), chromium() as browser:
-        page = browser.new_page(viewport={"width": 1280, "height": 900})
-        page_errors: list[str] = []
-        page.on("pageerror", lambda error: page_errors.append(str(error)))
-        changes: list[dict[str, str]] = []  # headers of every state-changing API request the page sends
-        page.on("request", lambda r: r.method != "GET" and "/api/" in r.url and changes.append(r.headers))
 
-        # The operator token is given once and kept for the tab.
-        page.goto(f"{url}/#/runs")
-        expect(page.get_by_test_id("runs-empty")).to_be_visible()
-        page.get_by_test_id("token-button").click()
-        page.get_by_test_id("token-input").fill(token)
-        page.get_by_test_id("token-save").click()
-        expect(page.get_by_test_id("token-button")).to_contain_text("✓")
+@pytest.fixture(scope="module")
+def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[str, str]]:
+    """One `dbap serve` for the module, started with no operator token: the token comes from the
+    sign-in URL it prints. Its datasets folder holds one file, for the form's suggestions."""
+    data_dir = tmp_path_factory.mktemp("browser") / "server"
+    (data_dir / "datasets").mkdir(parents=True)  # the server's datasets folder (DBAP_DATA_DIR/datasets)
+    (data_dir / "datasets" / "play.npz").write_bytes(b"PK\x03\x04")
+    with running_server(data_dir, operator=None) as running:
+        yield running
 
-        # The form shows the server's 422 next to the field, and starts nothing.
-        page.goto(f"{url}/#/new")
-        options = page.get_by_test_id("dataset-options").locator("option")
-        expect(options).to_have_count(1)  # the dataset field suggests the server's datasets
-        assert options.get_attribute("value") == "play.npz"
-        page.get_by_test_id("element-cabinet").uncheck()
-        page.get_by_test_id("input-reset_every").fill("0")
-        page.get_by_test_id("start-run").click()
-        expect(page.get_by_test_id("error-reset_every")).to_contain_text("greater than or equal to 1")
-        assert httpx.get(f"{url}/api/runs").json()["total"] == 0
 
-        # One element, a reset after every 2 episodes, 3 episodes: exactly one human reset.
-        page.get_by_test_id("input-reset_every").fill("2")
-        page.get_by_test_id("input-episodes").fill("3")
-        page.get_by_test_id("input-preset").select_option("smoke")
-        page.get_by_test_id("start-run").click()
-        expect(page).to_have_url(re.compile(r"#/runs/\d+$"))
-        run_id = int(page.url.rsplit("/", 1)[1])
+@pytest.fixture(scope="module")
+def browser() -> Iterator[Browser]:
+    with chromium() as b:
+        yield b
 
-        banner = page.get_by_test_id("reset-banner")
-        expect(banner).to_be_visible(timeout=RUN_TIMEOUT_MS)
-        expect(banner.get_by_test_id("reset-episode")).to_have_text("After episode 2")
-        expect(page.get_by_test_id("run-status")).to_have_text("waiting for reset")
-        assert page.title().startswith("(1) Reset needed")
-        # the banner comes with the reset_due event; the run's figures follow with its refetch
-        expect(page.get_by_test_id("stat-episodes")).to_have_text("2")
-        assert stat(page, "resets") == 0
 
-        banner.get_by_test_id("reset-done").click()
-        expect(banner).to_have_count(0)
-        expect(page.get_by_test_id("run-status")).to_have_text("finished", timeout=RUN_TIMEOUT_MS)
-        expect(page.get_by_test_id("stat-episodes")).to_have_text("3")
-        expect(page.get_by_test_id("stat-resets")).to_have_text("1")
-        expect(page.get_by_test_id("episode-row")).to_have_count(3)
-        expect(page.get_by_test_id("entropy-plot").locator("path.line")).to_have_count(1)
-        expect(page.get_by_test_id("task-graph").get_by_test_id("graph-edge").first).to_be_attached()
+def signed_in_page(browser: Browser, url: str, token: str) -> Page:
+    """A new tab opened on the sign-in URL, as the operator opens the one `dbap serve` printed."""
+    page = browser.new_context(viewport={"width": 1280, "height": 900}).new_page()
+    page.goto(f"{url}/#token={token}")
+    return page
 
-        resets = httpx.get(f"{url}/api/resets", params={"run_id": run_id}).json()["items"]
-        assert [(r["status"], r["episode"]) for r in resets] == [("acknowledged", 2)]
-        assert resets[0]["acknowledged_by"] == "browser-operator"  # the token's name
 
-        shot = tmp_path / "run.png"
-        page.screenshot(path=str(shot), full_page=True)
-        assert distinct_colours(shot) > 200, "the screenshot looks blank or unstyled"
-        assert page_errors == []
-        assert len(changes) >= 3 and all(h.get("authorization") == f"Bearer {token}" for h in changes)
+@pytest.mark.timeout(420)
+def test_operator_starts_a_run_and_acknowledges_its_reset(server: tuple[str, str], browser: Browser,
+                                                          tmp_path: Path) -> None:
+    url, token = server
+    operator = httpx.get(f"{url}/api/me", headers={"Authorization": f"Bearer {token}"}).json()["name"]
+    page = signed_in_page(browser, url, token)
+    page_errors: list[str] = []
+    page.on("pageerror", lambda error: page_errors.append(str(error)))
+    changes: list[dict[str, str]] = []  # headers of every state-changing API request the page sends
+    page.on("request", lambda r: r.method != "GET" and "/api/" in r.url and changes.append(r.headers))
+
+    # The sign-in URL's token is kept for the tab and leaves the address bar; the header names the operator.
+    expect(page.get_by_test_id("runs-empty")).to_be_visible()
+    expect(page.get_by_test_id("token-button")).to_have_text(f"signed in as {operator}")
+    assert "token" not in page.url
+    page.get_by_test_id("token-button").click()
+    page.get_by_test_id("token-input").fill("mistyped")
+    page.get_by_test_id("token-save").click()
+    expect(page.get_by_test_id("token-button")).to_have_text("token not valid")
+    page.get_by_test_id("token-button").click()
+    page.get_by_test_id("token-input").fill(token)
+    page.get_by_test_id("token-save").click()
+    expect(page.get_by_test_id("token-button")).to_have_text(f"signed in as {operator}")
+
+    # The form says what a preset costs, counts resets as the loop asks for them, and shows the
+    # server's 422 next to the field, starting nothing.
+    page.goto(f"{url}/#/new")
+    options = page.get_by_test_id("dataset-options").locator("option")
+    expect(options).to_have_count(1)  # the dataset field suggests the server's datasets
+    assert options.get_attribute("value") == "play.npz"
+    expect(page.get_by_test_id("preset-cost")).to_contain_text("22 minutes on 2 cores")  # quick, the default
+    page.get_by_test_id("input-episodes").fill("15")
+    page.get_by_test_id("input-reset_every").fill("5")
+    expect(page.get_by_test_id("resets-estimate")).to_contain_text("2 human resets for you to do over 15 episodes")
+    page.get_by_test_id("input-episodes").fill("")
+    expect(page.get_by_test_id("resets-estimate")).to_have_text("")
+    page.get_by_test_id("element-cabinet").uncheck()
+    page.get_by_test_id("input-episodes").fill("3")
+    page.get_by_test_id("input-reset_every").fill("0")
+    page.get_by_test_id("start-run").click()
+    expect(page.get_by_test_id("error-reset_every")).to_contain_text("greater than or equal to 1")
+    assert httpx.get(f"{url}/api/runs").json()["total"] == 0
+
+    # One element, a reset after every 2 episodes, 3 episodes: exactly one human reset.
+    page.get_by_test_id("input-reset_every").fill("2")
+    expect(page.get_by_test_id("resets-estimate")).to_contain_text("1 human reset for you to do over 3 episodes")
+    page.get_by_test_id("input-preset").select_option("smoke")
+    expect(page.get_by_test_id("preset-cost")).to_contain_text("does not learn")
+    page.get_by_test_id("start-run").click()
+    expect(page).to_have_url(re.compile(r"#/runs/\d+$"))
+    run_id = int(page.url.rsplit("/", 1)[1])
+    expect(page.get_by_test_id("smoke-note")).to_contain_text("does not learn")
+
+    banner = page.get_by_test_id("reset-banner")
+    expect(banner).to_be_visible(timeout=RUN_TIMEOUT_MS)
+    expect(banner.get_by_test_id("reset-episode")).to_have_text("After episode 2")
+    expect(banner.get_by_test_id("reset-reason")).to_have_text("scheduled: every 2 episodes")
+    expect(page.get_by_test_id("run-status")).to_have_text("waiting for reset")
+    assert page.title().startswith("(1) Reset needed")
+    # the banner comes with the reset_due event; the run's figures follow with its refetch
+    expect(page.get_by_test_id("stat-episodes")).to_have_text("2")
+    assert stat(page, "resets") == 0
+    expect(page.get_by_test_id("reset-row")).to_have_count(1)
+    expect(page.get_by_test_id("reset-by")).to_have_text("pending")
+    # Times tick between events: the run's elapsed time counts on while the run waits.
+    elapsed = page.get_by_test_id("run-elapsed")
+    before = elapsed.inner_text()
+    expect(elapsed).not_to_have_text(before, timeout=10_000)
+
+    # A second tab that has not heard of the acknowledgement yet: its click loses, and it says to whom.
+    other = signed_in_page(browser, url, token)
+    other.goto(f"{url}/#/runs/{run_id}")
+    other_banner = other.get_by_test_id("reset-banner")
+    expect(other_banner).to_be_visible()
+    stale = httpx.get(f"{url}/api/resets", params={"status": "pending"}).text
+    pending = re.compile(r"/api/resets\?status=pending$")
+    other.route(pending, lambda route: route.fulfill(body=stale, content_type="application/json"))
+    banner.get_by_test_id("reset-done").click()
+    expect(banner).to_have_count(0)
+    other.unroute(pending)
+    other_banner.get_by_test_id("reset-done").click()
+    notice = other.get_by_test_id("reset-notice")
+    expect(notice).to_contain_text(re.compile(rf"already acknowledged by {operator} at \d{{4}}-"))
+    expect(other_banner).to_have_count(0)
+    other.get_by_test_id("dismiss-notice").click()
+    expect(notice).to_have_count(0)
+    other.context.close()
+
+    expect(page.get_by_test_id("run-status")).to_have_text("finished", timeout=RUN_TIMEOUT_MS)
+    expect(page.get_by_test_id("stat-episodes")).to_have_text("3")
+    expect(page.get_by_test_id("stat-resets")).to_have_text("1")
+    expect(page.get_by_test_id("episode-row")).to_have_count(3)
+    expect(page.get_by_test_id("entropy-plot").locator("path.line")).to_have_count(1)
+    expect(page.get_by_test_id("task-graph").get_by_test_id("graph-edge").first).to_be_attached()
+    expect(page.get_by_test_id("reset-by")).to_have_text(operator)  # the reset history, as the operator did it
+    expect(page.get_by_test_id("reset-waited")).to_have_text(re.compile(r"^\d+ s$|min"))
+
+    resets = httpx.get(f"{url}/api/runs/{run_id}/resets").json()["items"]
+    assert [(r["status"], r["episode"], r["acknowledged_by"]) for r in resets] == [("acknowledged", 2, operator)]
+
+    # The operator names the run and writes a note; the list shows the name.
+    page.get_by_test_id("action-edit").click()
+    page.get_by_test_id("input-run-name").fill("slider wiring check")
+    page.get_by_test_id("input-run-notes").fill("first run on this machine")
+    page.get_by_test_id("save-annotation").click()
+    expect(page.get_by_test_id("run-title")).to_have_text("slider wiring check")
+    expect(page.get_by_test_id("run-notes")).to_have_text("first run on this machine")
+    shot = tmp_path / "run.png"
+    page.screenshot(path=str(shot), full_page=True)
+    assert distinct_colours(shot) > 200, "the screenshot looks blank or unstyled"
+    page.goto(f"{url}/#/runs")
+    expect(page.get_by_test_id("run-name")).to_have_text("slider wiring check")
+
+    # Delete goes back to the runs list (not to "There is no run").
+    page.goto(f"{url}/#/runs/{run_id}")
+    page.once("dialog", lambda dialog: dialog.accept())
+    page.get_by_test_id("action-delete").click()
+    expect(page.get_by_test_id("runs-empty")).to_be_visible()
+    page.wait_for_timeout(1500)  # a refetch the deleted run's page had under way must not draw over the list
+    expect(page.get_by_test_id("run-missing")).to_have_count(0)
+    assert page.url.endswith("#/runs")
+    assert page_errors == []
+    assert len(changes) >= 5 and all(h.get("authorization") == f"Bearer {token}" for h in changes)
+
+
+def test_api_docs_load_from_this_server_alone(server: tuple[str, str], browser: Browser) -> None:
+    url, _ = server
+    page = browser.new_page()
+    requested: list[str] = []
+    page.on("request", lambda r: requested.append(r.url))
+    page.goto(f"{url}/docs")
+    expect(page.locator(".swagger-ui .opblock-summary-path", has_text="/api/me").first).to_be_visible(timeout=30_000)
+    foreign = [u for u in requested if not u.startswith(url) and not u.startswith("data:")]
+    assert foreign == [], foreign
+    page.close()

@@ -1,7 +1,8 @@
 // The operator's browser UI: a hash router over three views, the reset banners above them, the
 // live connection and the operator-token dialog. Plain ES modules, no build step, no CDN.
-import { onTokenRequired, operatorToken } from "./js/api.js";
+import { api, onTokenRequired, operatorToken } from "./js/api.js";
 import { h } from "./js/dom.js";
+import { startTicking } from "./js/format.js";
 import { onConnectionState, start, subscribe } from "./js/live.js";
 import { mountResetBanners } from "./js/resets.js";
 import { mountNewRun } from "./js/views/newrun.js";
@@ -23,6 +24,7 @@ function route() {
   for (const link of document.querySelectorAll("[data-nav]")) {
     link.classList.toggle("active", link.getAttribute("href") === (hash.startsWith("#/new") ? "#/new" : "#/runs"));
   }
+  current?.close?.(); // a view's requests still under way must not draw over the next view
   if (!mount) {
     main.replaceChildren(h("div", { class: "empty" }, h("h2", {}, "Nothing here"), h("a", { class: "btn", href: "#/runs" }, "Back to runs")));
     current = null;
@@ -38,10 +40,29 @@ const tokenInput = document.getElementById("token-input");
 const tokenReason = document.getElementById("token-reason");
 const tokenButton = document.getElementById("token-button");
 
-function showTokenState() {
-  const set = Boolean(operatorToken.get());
-  tokenButton.textContent = set ? "Operator token ✓" : "Operator token";
-  tokenButton.classList.toggle("token-set", set);
+/** The header says who the token signs in ("signed in as NAME"), or that it is not valid. */
+async function showTokenState() {
+  const token = operatorToken.get();
+  let operator = null;
+  if (token) {
+    try {
+      operator = (await api("/me", { ask: false })).name;
+    } catch (error) {
+      if (error.status !== 401 && error.status !== 403) return; // server unreachable: keep what is shown
+    }
+  }
+  if (token !== operatorToken.get()) return; // changed meanwhile: that change redraws
+  tokenButton.textContent = !token ? "Sign in" : operator ? `signed in as ${operator}` : "token not valid";
+  tokenButton.dataset.state = !token ? "none" : operator ? "valid" : "invalid";
+}
+
+/** A sign-in link (`#token=…`, printed by `dbap serve` for the local operator, as Jupyter does): the
+ *  token is kept for the tab and taken out of the address bar and the history at once. */
+function takeTokenFromUrl() {
+  const match = location.hash.match(/^#token=([A-Za-z0-9_-]+)$/);
+  if (!match) return;
+  operatorToken.set(match[1]);
+  history.replaceState(null, "", `${location.pathname}${location.search}`);
 }
 
 function askForToken(reason) {
@@ -59,9 +80,11 @@ function askForToken(reason) {
   });
 }
 
+takeTokenFromUrl();
 tokenButton.addEventListener("click", () => askForToken(null));
 onTokenRequired(askForToken);
 showTokenState();
+startTicking();
 
 const connection = document.getElementById("connection");
 onConnectionState((state) => {

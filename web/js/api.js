@@ -45,9 +45,9 @@ export function onTokenRequired(ask) {
   askForToken = ask;
 }
 
-/** fetch('/api' + path) with JSON in and out; throws ApiError on a non-2xx answer. A mutating request
- *  refused for want of a token asks the operator once and is retried with the token they give. */
-export async function api(path, { method = "GET", body, retried = false } = {}) {
+/** fetch('/api' + path) with JSON in and out; throws ApiError on a non-2xx answer. A request refused
+ *  for want of a token asks the operator once (unless `ask` is false) and is retried with the token they give. */
+export async function api(path, { method = "GET", body, retried = false, ask = true } = {}) {
   const headers = { Accept: "application/json" };
   if (body !== undefined) headers["Content-Type"] = "application/json";
   const token = operatorToken.get();
@@ -61,7 +61,7 @@ export async function api(path, { method = "GET", body, retried = false } = {}) 
   const data = response.status === 204 ? null : await response.json().catch(() => null);
   if (response.ok) return data;
   const error = new ApiError(response.status, data);
-  if ((response.status === 401 || response.status === 403) && !retried) {
+  if ((response.status === 401 || response.status === 403) && !retried && ask) {
     if (method === "GET") sessionStorage.setItem(READS_KEY, "1");
     if (await askForToken(error.message)) return api(path, { method, body, retried: true });
   }

@@ -36,13 +36,67 @@ export function number(x, digits = 2) {
 const RELATIVE = new Intl.RelativeTimeFormat(undefined, { numeric: "auto" });
 const STEPS = [["year", 31536000], ["month", 2592000], ["day", 86400], ["hour", 3600], ["minute", 60], ["second", 1]];
 
-/** "3 minutes ago", with the exact local time as a tooltip. */
+function relative(date) {
+  const seconds = (date.getTime() - Date.now()) / 1000;
+  const [unit, size] = STEPS.find(([, size]) => Math.abs(seconds) >= size) ?? ["second", 1];
+  return RELATIVE.format(Math.round(seconds / size), unit);
+}
+
+/** "3 minutes ago", with the exact local time as a tooltip; it ticks (see `tick`). */
 export function when(iso) {
   if (!iso) return h("span", { class: "muted" }, "—");
   const date = new Date(iso);
-  const seconds = (date.getTime() - Date.now()) / 1000;
-  const [unit, size] = STEPS.find(([, size]) => Math.abs(seconds) >= size) ?? ["second", 1];
-  return h("time", { datetime: iso, title: date.toLocaleString() }, RELATIVE.format(Math.round(seconds / size), unit));
+  return h("time", { datetime: iso, title: date.toLocaleString(), "data-tick": "when" }, relative(date));
+}
+
+/** 75 → "1 min 15 s", 4000 → "1 h 7 min". */
+export function duration(seconds) {
+  const s = Math.max(0, Math.round(seconds));
+  if (s < 60) return `${s} s`;
+  if (s < 3600) return `${Math.floor(s / 60)} min${s % 60 ? ` ${s % 60} s` : ""}`;
+  return `${Math.floor(s / 3600)} h${Math.floor((s % 3600) / 60) ? ` ${Math.floor((s % 3600) / 60)} min` : ""}`;
+}
+
+/** A run's elapsed time, counting on while the run is active (the server's elapsed_s when fetched). */
+export function elapsed(run) {
+  if (run.elapsed_s === null || run.elapsed_s === undefined) return null;
+  if (!ACTIVE.has(run.status)) return h("span", { testid: "run-elapsed" }, duration(run.elapsed_s));
+  return h("span", { testid: "run-elapsed", "data-tick": "since", "data-at": Date.now() - run.elapsed_s * 1000 },
+    duration(run.elapsed_s));
+}
+
+/** "about 3 min left" for the current phase, counting down (nothing without an estimate). */
+export function eta(run) {
+  if (run.eta_s === null || run.eta_s === undefined) return null;
+  return h("span", { testid: "run-eta", "data-tick": "until", "data-at": Date.now() + run.eta_s * 1000 },
+    `about ${duration(run.eta_s)} left`);
+}
+
+const TICKS = {
+  when: (el) => relative(new Date(el.getAttribute("datetime"))),
+  since: (el) => duration((Date.now() - Number(el.dataset.at)) / 1000),
+  until: (el) => `about ${duration(Math.max(0, Number(el.dataset.at) - Date.now()) / 1000)} left`,
+};
+
+/** Relative times, elapsed times and estimates on the page move on by themselves, once a second. */
+export function startTicking() {
+  setInterval(() => {
+    for (const el of document.querySelectorAll("[data-tick]")) el.textContent = TICKS[el.dataset.tick](el);
+  }, 1000);
+}
+
+const PHASE_TEXT = {
+  starting: "starting", demos: "generating demos", pretraining: "pretraining", practising: "practising",
+  evaluating: "evaluating", waiting_for_reset: "waiting for reset", paused: "paused", stopping: "stopping…",
+};
+const PHASE_UNIT = { demos: "toggles", pretraining: "updates", practising: "episodes", evaluating: "passes" };
+
+/** What the run does now, e.g. "pretraining 120 / 400 updates" (null for a status that says it all). */
+export function phaseText(run) {
+  const text = PHASE_TEXT[run.phase];
+  if (!text || run.phase === run.status) return null;
+  const p = run.phase_progress;
+  return p && PHASE_UNIT[run.phase] ? `${text} ${p.done} / ${p.total} ${PHASE_UNIT[run.phase]}` : text;
 }
 
 export function plural(n, word) {

@@ -12,6 +12,9 @@ let container = null;
 let pending = [];
 const announced = new Set();
 const failures = new Map(); // reset id -> message of a failed acknowledgement
+// Resets this tab tried to acknowledge and another (a second tab, a colleague) already had: the
+// banner goes, and this notice says who did it and when, until dismissed.
+const handled = new Map(); // reset id -> {reset, message}
 
 function notify(reset) {
   if (announced.has(reset.id)) return;
@@ -36,9 +39,17 @@ async function acknowledge(reset, button) {
     await api(`/runs/${reset.run_id}/resets/${reset.id}/ack`, { method: "POST" });
     failures.delete(reset.id);
   } catch (error) {
-    failures.set(reset.id, error.status === 409 ? `Already handled: ${error.message}` : error.message);
+    if (error.status === 409) handled.set(reset.id, { reset, message: error.message });
+    else failures.set(reset.id, error.message);
   }
-  await refresh();
+  await refresh(true);
+}
+
+function notice({ reset, message }) {
+  return h("section", { class: "reset-notice", role: "status", testid: "reset-notice", "data-reset-id": reset.id },
+    h("p", {}, h("strong", {}, `Run #${reset.run_id}'s reset after episode ${reset.episode} was already handled: `), message),
+    h("button", { class: "btn btn-small", type: "button", testid: "dismiss-notice",
+      onclick: () => { handled.delete(reset.id); render(); } }, "Dismiss"));
 }
 
 function notificationOffer() {
@@ -59,27 +70,29 @@ function banner(reset) {
       h("h2", {}, "Reset needed — ", h("a", { href: `#/runs/${reset.run_id}` }, `run #${reset.run_id}`), " is waiting for you"),
       h("p", {},
         h("strong", { testid: "reset-episode" }, `After episode ${reset.episode}`),
-        ` (${plural(reset.episodes_since_last, "episode")} since the last reset, asked `, when(reset.requested_at), "). ",
+        ` (${plural(reset.episodes_since_last, "episode")} since the last reset, asked `, when(reset.requested_at),
+        reset.reason && [", ", h("span", { testid: "reset-reason" }, reset.reason)], "). ",
         "Put every element back closed and the arm home, then click ", h("em", {}, "Reset done"), "."),
       failures.has(reset.id) && h("p", { class: "reset-error", testid: "reset-error" }, failures.get(reset.id))),
     h("div", { class: "reset-actions" }, done, notificationOffer()));
 }
 
 function render() {
-  container.replaceChildren(...pending.map(banner));
+  const shown = new Set(pending.map((r) => r.id));
+  container.replaceChildren(...pending.map(banner), ...[...handled].filter(([id]) => !shown.has(id)).map(([, n]) => notice(n)));
   document.title = pending.length ? `(${pending.length}) Reset needed · ${BASE_TITLE}` : BASE_TITLE;
   document.body.classList.toggle("has-pending-reset", pending.length > 0);
 }
 
-/** Refetch the pending resets and redraw the banners (only when they changed). */
-export async function refresh() {
+/** Refetch the pending resets and redraw the banners (only when they changed, or `force`). */
+export async function refresh(force = false) {
   try {
     const page = await api("/resets?status=pending");
     const next = page.items;
     const changed = JSON.stringify(next.map((r) => r.id)) !== JSON.stringify(pending.map((r) => r.id));
     pending = next;
     for (const reset of pending) notify(reset);
-    if (changed || failures.size) render();
+    if (changed || force || failures.size) render();
   } catch {
     // the connection indicator already tells the operator the server is unreachable
   }

@@ -2,12 +2,22 @@
 // messages are shown beside the field they name.
 import { api } from "../api.js";
 import { h } from "../dom.js";
+import { plural } from "../format.js";
 
 const ELEMENTS = ["slider", "cabinet", "knob", "microwave", "light"];
 const PRESETS = {
-  smoke: "smoke — seconds, for checking the plumbing",
-  quick: "quick — minutes on a laptop",
-  paper: "paper — the paper's network and batch sizes",
+  smoke: "smoke — seconds, a wiring check",
+  quick: "quick — learns, about 22 min",
+  paper: "paper — the appendix's sizes, hours",
+};
+// What each preset costs, measured on this project's 2-core machine (README, "An operator's first ten minutes").
+const PRESET_COST = {
+  smoke: "Finishes in seconds. Tiny networks, a few demonstrations and updates: it checks that demos, pretraining, "
+    + "practice, resets and evaluation are wired together. Its policy does not learn (episodes miss, the entropy stays flat).",
+  quick: "About 22 minutes on 2 cores for a first run (10 min of scripted play, 9 min of pretraining); a few minutes "
+    + "once the play and the pretrained policy of these elements and this seed are cached.",
+  paper: "The paper appendix's network and batch sizes: hours on a CPU (about an hour of pretraining alone); "
+    + "a GPU server runs it much faster.",
 };
 const SELECTORS = {
   graph_search: "graph search (DBAP, max-entropy practice)",
@@ -55,7 +65,7 @@ export function mountNewRun(root) {
       field("episodes", "Episodes", numberInput("episodes", 200, 1, 100000), "Practice episodes after pretraining."),
       field("seed", "Seed", numberInput("seed", 0, 0, 2 ** 31 - 1), "Demonstrations, networks and environment noise.")),
     h("div", { class: "grid-2" },
-      field("preset", "Preset", select("preset", PRESETS, "quick")),
+      field("preset", "Preset", select("preset", PRESETS, "quick"), h("span", { testid: "preset-cost" })),
       field("selector", "Practice goal selector", select("selector", SELECTORS, "graph_search"))),
     field("dataset", "Demonstrations file (optional)",
       h("input", { id: "f-dataset", name: "dataset", type: "text", list: "f-dataset-list", placeholder: "leave empty to generate them with the scripted demonstrator", testid: "input-dataset" }),
@@ -71,12 +81,11 @@ export function mountNewRun(root) {
       h("button", { class: "btn btn-primary", type: "submit", testid: "start-run" }, "Start run")));
 
   const estimate = form.querySelector('[data-testid="resets-estimate"]');
+  const cost = form.querySelector('[data-testid="preset-cost"]');
   const updateEstimate = () => {
-    const { episodes, reset_every: every, auto_reset: auto } = readConfig(form);
-    const resets = every > 0 ? Math.floor(episodes / every) : 0;
-    estimate.textContent = Number.isFinite(resets) && resets >= 0
-      ? `About ${resets} reset${resets === 1 ? "" : "s"} ${auto ? "acknowledged automatically" : "for you to do"} over ${episodes} episodes.`
-      : "";
+    const { episodes, reset_every: every, auto_reset: auto, preset } = readConfig(form);
+    cost.textContent = PRESET_COST[preset];
+    estimate.textContent = episodes > 0 && every > 0 ? resetsEstimate(episodes, every, auto) : "";
   };
   form.addEventListener("input", updateEstimate);
   updateEstimate();
@@ -92,6 +101,14 @@ export function mountNewRun(root) {
     form);
   form.querySelector('input[name="reset_every"]').focus();
   return {};
+}
+
+/** The resets the loop asks for (core/practice.py): one before every episode that follows `every`
+ *  episodes without a reset; none at the start, none after the last episode. */
+function resetsEstimate(episodes, every, auto) {
+  const resets = Math.floor((episodes - 1) / every);
+  return `${plural(resets, "human reset")} ${auto ? "acknowledged automatically" : "for you to do"} over `
+    + `${plural(episodes, "episode")} (after every ${every}, not after the last), and one more whenever practice gets stuck.`;
 }
 
 function readConfig(form) {

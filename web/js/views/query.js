@@ -15,8 +15,9 @@ function pathChips(run, path, testid) {
 /**
  * @param {() => object} getRun   the latest run (labels change once the run is built)
  * @param {(path: number[]) => void} onPlan  highlight a planned path in the task graph
+ * @param {boolean} executable  whether the run has a policy to execute with (else only planning is offered)
  */
-export function queryPanel(getRun, onPlan) {
+export function queryPanel(getRun, onPlan, executable) {
   const run = getRun();
   const n = goalCount(run);
   const options = (selected) => Array.from({ length: n }, (_, g) => h("option", { value: g, selected: g === selected }, `${g} · ${goalLabel(run, g)}`));
@@ -74,6 +75,7 @@ export function queryPanel(getRun, onPlan) {
     h("div", { class: "query-form" },
       h("label", {}, h("span", { class: "label" }, "From"), start),
       h("label", {}, h("span", { class: "label" }, "To"), goal)),
-    h("div", { class: "query-actions" }, planBtn, runBtn),
+    h("div", { class: "query-actions" }, planBtn, executable
+      ? runBtn : h("span", { class: "muted", testid: "execute-unavailable" }, "Executing needs the pretrained policy.")),
     out);
 }

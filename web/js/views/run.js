@@ -3,12 +3,15 @@
 import { api, query } from "../api.js";
 import { h, swap } from "../dom.js";
 import { taskGraph } from "../graph.js";
-import { ACTIVE, goalLabel, number, percent, plural, statusPill, when } from "../format.js";
+import { ACTIVE, duration, elapsed, eta, goalLabel, number, percent, phaseText, plural, statusPill, when } from "../format.js";
 import { throttle } from "../live.js";
 import { lineChart } from "../plots.js";
 import { queryPanel } from "./query.js";
 
 const EPISODES_PAGE = 15;
+const RESETS_PAGE = 10;
+const SMOKE_NOTE = "its networks and data are tiny and it trains for seconds, so its policy does not learn: "
+  + "missed episodes and a flat entropy are expected. Use the quick preset to see the robot learn.";
 const ACTIONS = {
   queued: ["stop"],
   running: ["pause", "stop"],
@@ -45,15 +48,39 @@ function configChips(cfg) {
       cfg.dataset && `demos: ${cfg.dataset}`].filter(Boolean).map((t) => h("li", {}, t)));
 }
 
+const PHASE_BAR = {
+  demos: "Generating demonstrations", pretraining: "Pretraining on demonstrations", evaluating: "Evaluating the long-horizon tasks",
+};
+
+/** The current phase's bar (demos, pretraining, evaluation), else the practice episodes'; with the
+ *  run's elapsed time and the phase's estimate, both ticking. */
 function progress(run) {
-  const building = run.progress && run.episodes === 0 && ACTIVE.has(run.status);
-  const [done, total, text] = building
-    ? [run.progress.done, run.progress.total, run.progress.phase === "demos" ? "Generating demonstrations" : "Pretraining on demonstrations"]
-    : [run.episodes, run.config.episodes, "Practice episodes"];
+  const p = run.phase_progress;
+  const building = Boolean(PHASE_BAR[run.phase] && p);
+  const [done, total, text] = building ? [p.done, p.total, PHASE_BAR[run.phase]] : [run.episodes, run.config.episodes, "Practice episodes"];
   const share = total ? Math.min(1, done / total) : 0;
+  const time = elapsed(run);
   return h("div", { class: "progress-wrap", testid: "run-progress" },
-    h("div", { class: "progress-text" }, h("span", {}, text), h("span", { class: "muted" }, `${done} / ${total}`)),
+    h("div", { class: "progress-text" }, h("span", { testid: "progress-label" }, text),
+      h("span", { class: "muted" }, `${done} / ${total}`, time && [" · ", time, " so far"], eta(run) && [" · ", eta(run)])),
     h("div", { class: "progress" }, h("div", { class: `progress-bar ${building ? "building" : ""}`, style: `width:${(share * 100).toFixed(1)}%` })));
+}
+
+function resetRow(r) {
+  const waited = r.waited_s === null || r.waited_s === undefined ? "—" : duration(r.waited_s);
+  return h("tr", { testid: "reset-row" },
+    h("td", { class: "num" }, r.number),
+    h("td", { class: "num" }, r.episode),
+    h("td", { class: "muted" }, r.reason ?? "—"),
+    h("td", {}, when(r.requested_at)),
+    h("td", { testid: "reset-by" }, r.status === "acknowledged" ? r.acknowledged_by : h("span", { class: `pill pill-${r.status}` }, r.status)),
+    h("td", {}, when(r.acknowledged_at)),
+    h("td", { class: "num", testid: "reset-waited" }, waited));
+}
+
+/** Who may query the policy: a run that has one (practising, or paused or ended after it practised). */
+function hasPolicy(run) {
+  return ["practising", "evaluating", "waiting_for_reset"].includes(run.phase) || run.episodes > 0;
 }
 
 function stats(run, maxEntropy, lastEntropy) {
@@ -86,8 +113,8 @@ function episodeRow(run, e) {
 }
 
 export function mountRun(root, { id }) {
-  const view = { run: null, path: [], episodesPage: 0, graph: null, density: null };
-  const parts = Object.fromEntries(["head", "banner", "progress", "stats", "entropy", "success", "graph", "episodes"]
+  const view = { run: null, path: [], episodesPage: 0, resetsOffset: 0, graph: null, density: null, closed: false, editing: false };
+  const parts = Object.fromEntries(["head", "banner", "progress", "stats", "entropy", "success", "graph", "resets", "episodes"]
     .map((name) => [name, h("div", { class: `part part-${name}` })]));
   const queryHost = h("div", {});
   root.replaceChildren(h("div", { class: "loading" }, "Loading run…"));
@@ -104,28 +131,58 @@ export function mountRun(root, { id }) {
             h("span", { class: "lg lg-demo" }, "demos only"), h("span", { class: "lg lg-practice" }, "practised"),
             h("span", { class: "lg lg-planned" }, "planned / executed"), h("span", { class: "lg lg-off" }, "not planned on"), h("span", { class: "lg lg-current" }, "now"), h("span", { class: "lg lg-commanded" }, "commanded goal"))),
         card("Long-horizon query", "query-card", queryHost)),
+      card("Human resets", "resets-card", h("p", { class: "card-sub" }, "Every reset the run asked for: why, who did it and when, and how long the robot waited."), parts.resets),
       card("Episodes", "episodes-card", parts.episodes));
   }
 
   function drawHead(run) {
-    const stopping = run.stop_requested && ACTIVE.has(run.status);  // the worker ends within seconds
-    swap(parts.head, [run.status, run.error, stopping], () => h("div", { class: "page-head" },
+    const stopping = run.phase === "stopping";  // the worker ends within seconds
+    const phase = phaseText(run);
+    swap(parts.head, [run.status, run.error, stopping, run.name, run.notes, phase, view.editing], () => h("div", { class: "page-head" },
       h("div", {},
         h("a", { class: "crumb", href: "#/runs" }, "← Runs"),
-        h("h1", {}, `Run #${run.id} `, statusPill(stopping ? "stopping" : run.status)),
+        h("h1", {}, `Run #${run.id} `, run.name && h("span", { class: "run-title", testid: "run-title" }, run.name, " "),
+          statusPill(stopping ? "stopping" : run.status)),
+        phase && h("p", { class: "phase", testid: "run-phase" }, phase),
         h("p", { class: "subtitle" }, run.started_at ? ["Started ", when(run.started_at)] : ["Created ", when(run.created_at)],
           run.finished_at ? [" · ended ", when(run.finished_at)] : null),
-        configChips(run.config)),
+        configChips(run.config),
+        view.editing ? annotationForm(run) : run.notes && h("p", { class: "run-notes", testid: "run-notes" }, run.notes)),
       h("div", { class: "head-actions", testid: "run-actions" },
         actionError, viserLink,
+        h("button", { class: "btn btn-ghost", type: "button", testid: "action-edit", hidden: view.editing,
+          onclick: () => { view.editing = true; drawHead(view.run); } }, "Name & notes"),
         (stopping ? [] : ACTIONS[run.status] ?? []).map((action) => h("button", {
           class: `btn ${action === "stop" || action === "delete" ? "btn-danger" : ""}`, type: "button", testid: `action-${action}`,
           onclick: (e) => act(action, e.currentTarget) }, ACTION_TEXT[action])))));
-    swap(parts.banner, [run.status, run.error], () => run.error
-      ? h("div", { class: "error-box", testid: "run-error" }, h("strong", {}, run.status === "failed" ? "The run failed: " : "Note: "), run.error)
-      : run.status === "interrupted"
-        ? h("div", { class: "info-box" }, "The server stopped while this run was active. Resume continues it from its last checkpoint.")
-        : "");
+    swap(parts.banner, [run.status, run.error, run.config.preset], () => h("div", { class: "notes-stack" },
+      run.config.preset === "smoke" && h("div", { class: "info-box", testid: "smoke-note" },
+        h("strong", {}, "A smoke run checks the wiring: "), SMOKE_NOTE),
+      run.error
+        ? h("div", { class: "error-box", testid: "run-error" }, h("strong", {}, run.status === "failed" ? "The run failed: " : "Note: "), run.error)
+        : run.status === "interrupted"
+          && h("div", { class: "info-box" }, "The server stopped while this run was active. Resume continues it from its last checkpoint.")));
+  }
+
+  function annotationForm(run) {
+    const name = h("input", { type: "text", maxlength: 100, value: run.name ?? "", testid: "input-run-name", "aria-label": "run name", placeholder: "a name for this run" });
+    const notes = h("textarea", { maxlength: 4000, rows: 3, testid: "input-run-notes", "aria-label": "notes", placeholder: "notes: what you tried, what you saw" }, run.notes ?? "");
+    const error = h("p", { class: "error-text", testid: "annotation-error" });
+    const save = async (event) => {
+      event.preventDefault();
+      try {
+        view.run = await api(`/runs/${id}`, { method: "PATCH", body: { name: name.value, notes: notes.value } });
+        view.editing = false;
+        load();
+      } catch (e) {
+        error.textContent = e.message;
+      }
+    };
+    return h("form", { class: "annotation", testid: "annotation-form", onsubmit: save },
+      name, notes, error,
+      h("div", { class: "form-actions" },
+        h("button", { class: "btn", type: "button", onclick: () => { view.editing = false; drawHead(view.run); } }, "Cancel"),
+        h("button", { class: "btn btn-primary", type: "submit", testid: "save-annotation" }, "Save")));
   }
 
   const actionError = h("span", { class: "error-text", testid: "action-error", role: "status" });
@@ -158,6 +215,11 @@ export function mountRun(root, { id }) {
   function drawGraph() {
     const run = view.run;
     if (!run || !view.graph) return;
+    if (!run.goal_labels) {
+      swap(parts.graph, "unbuilt", () => h("div", { class: "empty small", testid: "graph-empty" },
+        "The task graph appears once the run has its demonstrations."));
+      return;
+    }
     const density = view.density?.density ?? [];
     swap(parts.graph, [view.graph, density, run.current_state, run.commanded_goal, view.path, run.goal_labels],
       () => taskGraph(run, view.graph.edges, density, view.path));
@@ -197,17 +259,36 @@ export function mountRun(root, { id }) {
     });
   }
 
+  function drawResets(page) {
+    swap(parts.resets, [page, view.resetsOffset], () => {
+      if (!page.items.length) return h("div", { class: "empty small", testid: "resets-empty" }, "No reset asked for yet.");
+      const go = (offset) => () => { view.resetsOffset = offset; load(); };
+      const last = view.resetsOffset + page.items.length;
+      return h("div", {},
+        h("div", { class: "table-scroll" }, h("table", { testid: "resets-table" },
+          h("thead", {}, h("tr", {}, ["#", "After episode", "Why", "Asked", "Done by", "Done", "Waited"].map((t) => h("th", {}, t)))),
+          h("tbody", {}, page.items.map(resetRow)))),
+        page.total > RESETS_PAGE && h("div", { class: "pager" },
+          h("span", { class: "muted" }, `${view.resetsOffset + 1}–${last} of ${plural(page.total, "reset")}, newest first`),
+          h("button", { class: "btn btn-small", type: "button", disabled: view.resetsOffset === 0, onclick: go(Math.max(0, view.resetsOffset - RESETS_PAGE)) }, "← Newer"),
+          h("button", { class: "btn btn-small", type: "button", disabled: last >= page.total, onclick: go(view.resetsOffset + RESETS_PAGE) }, "Older →")));
+    });
+  }
+
   async function load() {
+    if (view.closed) return;
     let run;
     let graph;
     try {
       [run, graph] = await Promise.all([api(`/runs/${id}`), api(`/runs/${id}/graph`)]);
     } catch (error) {
+      if (view.closed) return;  // the operator left (a deleted run's page goes back to the list)
       root.replaceChildren(h("div", { class: "empty", testid: "run-missing" }, h("h2", {}, error.status === 404 ? `There is no run #${id}` : "Cannot load this run"),
         h("p", {}, error.message), h("a", { class: "btn", href: "#/runs" }, "Back to runs")));
       view.run = null;
       return;
     }
+    if (view.closed) return;
     const labels = graph.nodes.map((node) => node.label);
     run.goal_labels = labels.every(Boolean) ? labels : null;
     const first = view.run === null;
@@ -215,17 +296,22 @@ export function mountRun(root, { id }) {
     view.graph = graph;
     if (first) layout();
     drawHead(run);
-    swap(queryHost, [run.goal_labels, run.config.elements], () => queryPanel(() => view.run, (path) => { view.path = path; drawGraph(); }));
-    swap(parts.progress, [run.status, run.episodes, run.progress], () => progress(run));
+    // The query panel once there is a task graph to plan on; "Execute" only where a policy can run it.
+    swap(queryHost, [run.goal_labels, run.config.elements, Boolean(run.goal_labels) && hasPolicy(run)], () => run.goal_labels
+      ? queryPanel(() => view.run, (path) => { view.path = path; drawGraph(); }, hasPolicy(run))
+      : h("div", { class: "empty small", testid: "query-unavailable" }, "Planning needs the task graph: it is built from the demonstrations."));
+    swap(parts.progress, [run.status, run.phase, run.episodes, run.phase_progress, run.eta_s === null], () => progress(run));
     drawGraph();
     const slice = newestFirst(run.episodes, view.episodesPage);
-    const [episodes, density, evaluations] = await Promise.all([
+    const [episodes, density, evaluations, resets] = await Promise.all([
       api(`/runs/${id}/episodes${query(slice)}`),
-      api(`/runs/${id}/density`), api(`/runs/${id}/evaluations?limit=1000`)]).catch(() => []);
-    if (!episodes) return;
+      api(`/runs/${id}/density`), api(`/runs/${id}/evaluations?limit=1000`),
+      api(`/runs/${id}/resets${query({ offset: view.resetsOffset, limit: RESETS_PAGE })}`)]).catch(() => []);
+    if (!episodes || view.closed) return;
     view.density = density;
     drawPlots(evaluations.items);
     drawGraph();
+    drawResets(resets);
     drawEpisodes(episodes, slice.offset);
   }
 
@@ -233,5 +319,5 @@ export function mountRun(root, { id }) {
   const soon = throttle(load, 600);
   // run_status events carry the run itself (its id is `id`); the others name it as `run_id`.
   const concerns = (event) => event.type === "poll" || (event.type === "run_status" ? event.id : event.run_id) === id;
-  return { onEvent: (event) => concerns(event) && soon() };
+  return { onEvent: (event) => concerns(event) && soon(), close: () => { view.closed = true; } };
 }

@@ -1,7 +1,7 @@
 // The runs list: the history of practice runs, newest first, filterable by status.
 import { api, query } from "../api.js";
 import { h, swap } from "../dom.js";
-import { STATUSES, percent, statusPill, when } from "../format.js";
+import { STATUSES, elapsed, eta, percent, phaseText, statusPill, when } from "../format.js";
 import { throttle } from "../live.js";
 
 const PAGE = 20;
@@ -11,14 +11,17 @@ function row(run) {
   const cfg = run.config;
   const open = () => (location.hash = `#/runs/${run.id}`);
   return h("tr", { class: "clickable", testid: "run-row", "data-run-id": run.id, onclick: open },
-    h("td", { class: "num" }, h("a", { href: `#/runs/${run.id}`, onclick: (e) => e.stopPropagation() }, `#${run.id}`)),
-    h("td", {}, statusPill(run.status)),
+    h("td", {}, h("a", { href: `#/runs/${run.id}`, onclick: (e) => e.stopPropagation() }, `#${run.id}`),
+      run.name && h("div", { class: "run-name", testid: "run-name" }, run.name)),
+    h("td", {}, statusPill(run.phase === "stopping" ? "stopping" : run.status),
+      h("div", { class: "phase muted", testid: "run-phase" }, phaseText(run), phaseText(run) && eta(run) && " · ", eta(run))),
     h("td", {}, h("span", { class: "elements" }, cfg.elements.join(" · "))),
     h("td", { class: "muted" }, `${cfg.preset} · ${cfg.selector.replaceAll("_", " ")}`),
     h("td", { class: "num" }, h("span", { testid: "run-episodes" }, run.episodes), h("span", { class: "muted" }, ` / ${cfg.episodes}`)),
     h("td", { class: "num", testid: "run-resets" }, run.human_resets),
     h("td", { class: "num" }, percent(run.success_rate)),
-    h("td", { class: "muted" }, when(run.created_at)));
+    h("td", { class: "muted" }, when(run.started_at ?? run.created_at),
+      run.started_at && h("div", {}, "for ", elapsed(run))));
 }
 
 function emptyState(status) {
