@@ -49,8 +49,10 @@ def test_sse_stream_delivers_run_events(tmp_path, tmp_path_factory):
         assert [d["episode"] for name, d, _ in seen if name == "episode_ended"][:1] == [2]
         acknowledged = seen[-1][1]
         assert acknowledged["acknowledged_by"] == "auto"
-        assert ("reset_due", acknowledged | {"status": "pending", "acknowledged_at": None, "acknowledged_by": None}) in [
-            (name, data) for name, data, _ in seen]
+        assert acknowledged["reason"] == "scheduled: every 2 episodes" and acknowledged["waited_s"] >= 0
+        pending = acknowledged | {"status": "pending", "acknowledged_at": None, "acknowledged_by": None}
+        due = [data for name, data, _ in seen if name == "reset_due"]  # as it was, waiting: only its wait differs
+        assert [d | {"waited_s": None} for d in due] == [pending | {"waited_s": None}]
         wait_for(lambda: http.get(f"/api/runs/{run_id}").json()["status"] == "finished", "the run to finish", 120)
 
 
