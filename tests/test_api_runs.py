@@ -182,8 +182,8 @@ def test_queue_history_pause_stop_and_delete(client):
 
 
 def test_view_link_selects_the_run_in_viser_and_redirects(tmp_path, tmp_path_factory):
-    """The run page's "3D view" link: 307 to the viser port with the run shown in its picker; 404 with a
-    message for an unknown run, or on a server started --no-viser."""
+    """The run page's "3D view" link: 307 to the viser port with the run shown in its picker (by the
+    name the operator gave it); 404 with a message for an unknown run, or on a server started --no-viser."""
     settings = settings_for(tmp_path, demo_cache_dir(tmp_path_factory)).model_copy(
         update={"viser": True, "viser_port": free_port()})
     with TestClient(create_app(settings), headers=operator_headers(settings)) as c:
@@ -193,6 +193,8 @@ def test_view_link_selects_the_run_in_viser_and_redirects(tmp_path, tmp_path_fac
         assert response.status_code == 307
         assert response.headers["location"] == f"http://127.0.0.1:{c.app.state.viewer.port}/"
         assert c.app.state.viewer.shown == str(run_id)
+        assert c.patch(f"/api/runs/{run_id}", json={"name": "picked by name"}).status_code == 200
+        assert c.app.state.viewer._picker.options == (f"run {run_id} · picked by name",)  # viser's picker names it
         # the configured address, whatever host the request named
         response = c.get(f"/api/runs/{run_id}/view", follow_redirects=False, headers={"host": "localhost"})
         assert response.headers["location"] == f"http://127.0.0.1:{c.app.state.viewer.port}/"
