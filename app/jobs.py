@@ -330,7 +330,7 @@ class JobRunner:
             if job.view is not None:
                 job.view.pose(message)
         elif isinstance(message, LoopEvent):
-            self._recorder.event(job.run_id, message.event, message.state)
+            self._recorder.event(job.run_id, message)
             if job.view is not None:
                 job.view.update(message.state)
                 self.notify("on_event", job.run_id, message.event)

@@ -78,8 +78,12 @@ class Built:
 
 @dataclass(frozen=True)
 class LoopEvent:
+    """A loop event; an EpisodeEnded comes without its states, made compact into `trajectory`
+    (app.trajectories.Trajectory) by the worker, so the pipe carries a few kB per episode."""
+
     event: Event
     state: LoopState
+    trajectory: Any = None
 
 
 @dataclass(frozen=True)

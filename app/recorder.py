@@ -13,7 +13,8 @@ from sqlalchemy.orm import Session, sessionmaker
 
 from app.api.public import reset_public, run_public
 from app.bus import EventBus
-from app.messages import Built, LoopState, Progress
+from app.messages import Built, LoopEvent, LoopState, Progress
+from app.trajectories import Trajectory
 from core.events import Checkpointed, EpisodeEnded, Evaluated, Event, Finished, Pretrained, ResetDone
 from storage import records, resets
 from storage import runs as run_store
@@ -28,13 +29,16 @@ def store_built(session: Session, run_id: int, built: Built) -> None:
     records.set_graph_edges(session, run_id, built.state.edges)
 
 
-def store_event(session: Session, run_id: int, event: Event, state: LoopState) -> tuple[str, dict[str, Any]] | None:
-    """Store one loop event; returns the SSE event to publish and its data as stored (RUN_STATUS
-    with no data: publish the run), or None (ResetDue: the reset gate records that one)."""
+def store_event(session: Session, run_id: int, event: Event, state: LoopState,
+                trajectory: Trajectory | None = None) -> tuple[str, dict[str, Any]] | None:
+    """Store one loop event (an EpisodeEnded with its replay `trajectory`); returns the SSE event to
+    publish and its data as stored (RUN_STATUS with no data: publish the run), or None (ResetDue:
+    the reset gate records that one)."""
     data = event.to_dict()
     data.pop("type")
     if isinstance(event, EpisodeEnded):
-        records.record_episode(session, run_id, data)
+        records.record_episode(session, run_id, data,
+                               None if trajectory is None else (trajectory.stride, trajectory.to_bytes()))
         records.set_graph_edges(session, run_id, state.edges)
         run_store.update_run(session, run_id, episodes=event.episode, human_resets=event.human_resets,
                              current_state=event.end_state, commanded_goal=event.commanded_goal)
@@ -93,9 +97,9 @@ class Recorder:
             store_built(s, run_id, built)
         self.publish_run(run_id)
 
-    def event(self, run_id: int, event: Event, state: LoopState) -> None:
+    def event(self, run_id: int, message: LoopEvent) -> None:
         with self._sessions.begin() as s:
-            published = store_event(s, run_id, event, state)
+            published = store_event(s, run_id, message.event, message.state, message.trajectory)
         if published is None:
             return
         name, data = published

@@ -16,13 +16,14 @@ import signal
 import threading
 import time
 from collections.abc import Callable
-from dataclasses import asdict
+from dataclasses import asdict, replace
 from multiprocessing.connection import Connection
 from typing import Any
 
 from app.messages import (Built, Control, Ended, LoopEvent, LoopState, Pose, Progress, Query, QueryAnswered,
                           ResetAcknowledged, ResetAsked, ResetOpened, RunSpec, ToServer)
-from core.events import ResetDue
+from app.trajectories import episode_trajectory
+from core.events import Event, ResetDue
 
 PROGRESS_INTERVAL_S = 0.5  # demo/pretrain progress is sent at most this often
 WATCHDOG_S = 0.5  # how often the worker checks that its server still lives
@@ -170,6 +171,14 @@ def main(conn: Connection, spec: RunSpec, parent: int) -> None:
     controls.send(ended)
 
 
+def _loop_event(event: Event, state: LoopState, k: int) -> LoopEvent:
+    """An event as it crosses the pipe: an episode's states become its compact replay trajectory."""
+    trajectory = episode_trajectory(event, k)
+    if trajectory is not None:
+        return LoopEvent(replace(event, states=None), state, trajectory)
+    return LoopEvent(event, state)
+
+
 def _train(controls: _Controls, spec: RunSpec) -> Ended:
     import torch
 
@@ -189,7 +198,8 @@ def _train(controls: _Controls, spec: RunSpec) -> Ended:
     if spec.view_rate_hz:
         threading.Thread(target=_send_poses, args=(controls, loop, spec.view_rate_hz), name="poses",
                          daemon=True).start()
+    k = len(loop.task_space.elements)
     for event in loop.run():
-        controls.send(LoopEvent(event, LoopState.of(loop)))
+        controls.send(_loop_event(event, LoopState.of(loop), k))
         controls.wait_while_paused()  # paused: no new episode starts until resume or stop (the loop ends then)
     return Ended("stopped" if controls.stopping else "finished")

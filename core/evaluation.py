@@ -46,6 +46,12 @@ class Rollout:
     def ret(self) -> float:
         return float(self.rewards.sum())
 
+    def states(self) -> np.ndarray:
+        """The state observations the episode went through, its start first ((steps + 1, D) float32):
+        the policy inputs without the commanded goal's encoding appended (policy_input)."""
+        dim = self.last_obs["observation"].shape[0]
+        return np.concatenate([self.observations[:1, :dim], self.next_observations[:, :dim]]).astype(np.float32)
+
 
 def rollout(env: PracticeEnv, obs: dict[str, np.ndarray], goal: int, act: Act, max_steps: int,
             stop_on_reach: bool) -> Rollout:

@@ -5,6 +5,8 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
+import numpy as np
+
 
 @dataclass(frozen=True)
 class Event:
@@ -35,6 +37,15 @@ class EpisodeEnded(Event):
     env_steps: int
     updates: int
     wall_s: float
+    # The episode's state observations, its start state first then one per step ((steps + 1, D)
+    # float32): what an episode replay is made of. Not part of to_dict(): JSON consumers (the CLI's
+    # JSONL, the stored episode fields) keep the episode's figures, the server keeps a compact replay.
+    states: np.ndarray | None = field(default=None, compare=False, repr=False)
+
+    def to_dict(self) -> dict[str, Any]:
+        data = super().to_dict()
+        del data["states"]
+        return data
 
 
 @dataclass(frozen=True)

@@ -223,7 +223,8 @@ class PracticeLoop:
         return EpisodeEnded(episode=self.episode, commanded_goal=goal, start_state=start, end_state=ep.end_state,
                             reached=ep.reached, ret=ep.ret, steps=ep.steps, entropy=self.entropy,
                             density=self.density.tolist(), human_resets=self.human_resets,
-                            env_steps=self.env_steps, updates=self.updates, wall_s=self.wall_s)
+                            env_steps=self.env_steps, updates=self.updates, wall_s=self.wall_s,
+                            states=ep.states())
 
     def _human_reset(self) -> Iterator[Event]:
         """Ask for a reset through the gate; returns (via StopIteration) whether it happened."""

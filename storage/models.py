@@ -7,7 +7,7 @@ from __future__ import annotations
 from datetime import UTC, datetime
 from typing import Any
 
-from sqlalchemy import JSON, DateTime, ForeignKey, String, Text, TypeDecorator, UniqueConstraint
+from sqlalchemy import JSON, DateTime, ForeignKey, LargeBinary, String, Text, TypeDecorator, UniqueConstraint, false
 from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column, relationship
 
 RUN_STATUSES = ("queued", "running", "waiting_for_reset", "paused", "stopped", "finished", "failed", "interrupted")
@@ -87,6 +87,21 @@ class Episode(Base):
     updates: Mapped[int]
     wall_s: Mapped[float]
     created_at: Mapped[datetime] = mapped_column(default=utcnow)
+    flagged: Mapped[bool] = mapped_column(default=False, server_default=false())  # an operator marked it
+    note: Mapped[str | None] = mapped_column(Text)  # the operator's note on it
+
+
+class EpisodeTrajectory(Base):
+    """What a replay of an episode draws: the arm's 9 joint positions and the elements' k positions
+    at every `stride`-th state (its start first, its last state always), float32 as .npy bytes
+    (app/trajectories.py). A row of its own, so listing episodes never reads these bytes; it lives
+    and dies with its episode (ON DELETE CASCADE), in the same transaction as the episode's row."""
+
+    __tablename__ = "episode_trajectories"
+
+    episode_id: Mapped[int] = mapped_column(ForeignKey("episodes.id", ondelete="CASCADE"), primary_key=True)
+    stride: Mapped[int]
+    frames: Mapped[bytes] = mapped_column(LargeBinary)
 
 
 class Reset(Base):

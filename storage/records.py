@@ -1,5 +1,6 @@
 """What a practice run leaves behind, written as its events arrive and read back for the API:
-episodes (with the goal density after each), task-graph edges, evaluations and checkpoints.
+episodes (with the goal density after each, their replay trajectories and the operator's flags),
+task-graph edges, evaluations and checkpoints.
 
 Writes are idempotent on their natural keys (run, episode index / edge / evaluation episode), so a
 run resumed from a checkpoint that replays an episode already recorded stores it once."""
@@ -11,20 +12,38 @@ from typing import Any
 from sqlalchemy import func, select
 from sqlalchemy.orm import Session
 
-from storage.models import Checkpoint, Episode, Evaluation, EvaluationTask, GraphEdge
+from storage.models import Checkpoint, Episode, EpisodeTrajectory, Evaluation, EvaluationTask, GraphEdge
 
 _EPISODE_FIELDS = ("commanded_goal", "start_state", "end_state", "reached", "ret", "steps", "entropy", "density",
                    "human_resets", "env_steps", "updates", "wall_s")
 _TASK_FIELDS = ("start", "goal", "success", "path", "subgoals", "path_length")
 
 
-def record_episode(session: Session, run_id: int, episode: Mapping[str, Any]) -> bool:
-    """Store one EpisodeEnded (its `episode` field is the index); False if it was already stored."""
+def record_episode(session: Session, run_id: int, episode: Mapping[str, Any],
+                   trajectory: tuple[int, bytes] | None = None) -> bool:
+    """Store one EpisodeEnded (its `episode` field is the index) with its replay trajectory
+    (stride, frames; app/trajectories.py) when there is one; False if it was already stored."""
     index = int(episode["episode"])
     if session.scalar(select(Episode.id).where(Episode.run_id == run_id, Episode.index == index)) is not None:
         return False
-    session.add(Episode(run_id=run_id, index=index, **{k: episode[k] for k in _EPISODE_FIELDS}))
+    row = Episode(run_id=run_id, index=index, **{k: episode[k] for k in _EPISODE_FIELDS})
+    session.add(row)
+    if trajectory is not None:
+        session.flush()
+        session.add(EpisodeTrajectory(episode_id=row.id, stride=trajectory[0], frames=trajectory[1]))
     return True
+
+
+def get_trajectory(session: Session, episode: Episode) -> EpisodeTrajectory | None:
+    return session.get(EpisodeTrajectory, episode.id)
+
+
+def mark_episode(session: Session, episode: Episode, **fields: Any) -> None:
+    """An operator's `flagged` and / or `note` on a stored episode (the fields given change)."""
+    for key, value in fields.items():
+        if key not in ("flagged", "note"):
+            raise ValueError(f"an operator marks an episode's flagged and note, not {key!r}")
+        setattr(episode, key, value)
 
 
 def get_episode(session: Session, run_id: int, index: int) -> Episode | None:
@@ -90,9 +109,13 @@ def _page(session: Session, query: Any, order: Any, offset: int, limit: int) -> 
     return list(session.scalars(query.order_by(order).offset(offset).limit(limit))), total
 
 
-def list_episodes(session: Session, run_id: int, *, offset: int, limit: int) -> tuple[list[Episode], int]:
-    """In practice order (episode 1 first)."""
-    return _page(session, select(Episode).where(Episode.run_id == run_id), Episode.index, offset, limit)
+def list_episodes(session: Session, run_id: int, *, offset: int, limit: int,
+                  flagged: bool | None = None) -> tuple[list[Episode], int]:
+    """In practice order (episode 1 first); `flagged` keeps only the (un)flagged ones."""
+    query = select(Episode).where(Episode.run_id == run_id)
+    if flagged is not None:
+        query = query.where(Episode.flagged == flagged)
+    return _page(session, query, Episode.index, offset, limit)
 
 
 def list_evaluations(session: Session, run_id: int, *, offset: int, limit: int) -> tuple[list[Evaluation], int]:

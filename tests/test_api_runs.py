@@ -66,6 +66,10 @@ def test_run_waits_for_reset_until_acknowledged(client):
 
     episodes = client.get(f"/api/runs/{run_id}/episodes", params={"offset": 1, "limit": 2}).json()
     assert episodes["total"] == 4 and [e["index"] for e in episodes["items"]] == [2, 3]
+    replay = client.get(f"/api/runs/{run_id}/episodes/4").json()  # the worker sent each episode's replay
+    frames = -(-(replay["steps"] + 1) // replay["trajectory"]["stride"])
+    assert len(replay["trajectory"]["arm_qpos"]) in (frames, frames + 1)
+    assert replay["trajectory"]["commanded_goal"] == replay["commanded_goal"]
     density = client.get(f"/api/runs/{run_id}/density").json()
     assert density["episodes"] == [1, 2, 3, 4] and len(density["entropy"]) == 4
     assert density["max_entropy"] == 1.0 and sum(density["density"]) == 4

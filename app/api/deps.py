@@ -69,6 +69,7 @@ def _decimal(value: object) -> object:
 
 Digits = BeforeValidator(_decimal)
 RunId = Annotated[int, Path(ge=1, le=ID_MAX, description="run id"), Digits]
+EpisodeIndex = Annotated[int, Path(ge=1, le=ID_MAX, description="1-based practice episode number"), Digits]
 ResetId = Annotated[int, Path(ge=1, le=ID_MAX, description="reset id"), Digits]
 JobId = Annotated[int, Path(ge=1, le=ID_MAX, description="long-horizon query id"), Digits]
 RunFilter = Annotated[int | None, Query(ge=1, le=ID_MAX, description="only this run's"), Digits]

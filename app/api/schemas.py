@@ -78,6 +78,33 @@ class EpisodePublic(Public):
     updates: int
     wall_s: float
     created_at: datetime
+    flagged: bool = Field(description="an operator flagged it (PATCH …/episodes/{n})")
+    note: str | None = Field(description="the operator's note on it")
+
+
+class TrajectoryPublic(BaseModel):
+    """What a replay draws: frame i is the state after i·stride environment steps of `step_s`
+    seconds (the last frame is the episode's last state)."""
+
+    commanded_goal: int
+    elements: list[str] = Field(description="the run's elements, in the order of `element_qpos`'s columns")
+    stride: int = Field(description="environment steps between frames")
+    step_s: float = Field(description="seconds one environment step takes in the simulation")
+    arm_qpos: list[list[float]] = Field(description="per frame: the arm's 7 joint and 2 finger positions")
+    element_qpos: list[list[float]] = Field(description="per frame: each element's joint position")
+
+
+class EpisodeDetail(EpisodePublic):
+    trajectory: TrajectoryPublic | None = Field(default=None, description="null for an episode recorded without one")
+
+
+class EpisodeMark(BaseModel):
+    """An operator's flag and note on an episode; the fields given change (a null note clears it)."""
+
+    model_config = ConfigDict(extra="forbid", strict=True)
+
+    flagged: bool | None = None
+    note: str | None = Field(default=None, max_length=2000)
 
 
 class GraphNode(BaseModel):

@@ -16,6 +16,7 @@ from sqlalchemy.orm import Session, sessionmaker
 from app.messages import Built, LoopState
 from app.recorder import store_built, store_event
 from app.reproduce.provenance import UNKNOWN, code_commit
+from app.trajectories import episode_trajectory
 from core.events import Event, ResetDue
 from core.practice import PracticeLoop
 from storage import records, resets
@@ -56,9 +57,11 @@ def record_built(sessions: sessionmaker[Session], run_id: int, loop: PracticeLoo
 
 
 def record_event(sessions: sessionmaker[Session], run_id: int, loop: PracticeLoop, event: Event) -> None:
-    """Store one loop event in the tables the server's job runner fills (app/recorder.py)."""
+    """Store one loop event in the tables the server's job runner fills (app/recorder.py), an
+    episode with its replay trajectory."""
+    trajectory = episode_trajectory(event, len(loop.task_space.elements))
     with sessions.begin() as s:
-        store_event(s, run_id, event, LoopState.of(loop))
+        store_event(s, run_id, event, LoopState.of(loop), trajectory)
 
 
 def end_run(sessions: sessionmaker[Session], run_id: int, error: str | None = None, demos: str | None = None) -> None:

@@ -14,7 +14,7 @@ from core.config import RunConfig
 from sim.env import make_env
 
 
-class _Edges:
+class Edges:
     """The task graph as far as the viewer reads it: `edges()`."""
 
     def __init__(self, edges: list[dict[str, Any]]) -> None:
@@ -29,13 +29,13 @@ class RemoteLoop:
         self.env = make_env(config.elements, goal_encoding=config.goal_encoding, seed=config.seed,
                             action_mode=config.action_mode)
         self.task_space = self.env.task_space
-        self.graph = _Edges(built.state.edges)
+        self.graph = Edges(built.state.edges)
         self.current_state: int = built.state.current_state
         self.commanded_goal: int | None = None
 
     def update(self, state: LoopState) -> None:
         """After each of the worker's events: the graph and the goal state it reports."""
-        self.graph = _Edges(state.edges)
+        self.graph = Edges(state.edges)
         self.current_state = state.current_state
 
     def pose(self, pose: Pose) -> None:

@@ -20,6 +20,7 @@ import viser
 
 from app.viz.graph_view import COLUMN_WIDTH, TaskGraphView, layout
 from app.viz.plots import CurveData, PracticeCurves
+from app.viz.replay import EpisodeReplay, ReplayControls
 from app.viz.scene import KitchenScene
 from sim.elements import ELEMENTS
 
@@ -70,6 +71,7 @@ class PracticeViewer:
         self._thread: threading.Thread | None = None
         self._view: tuple[_Run, int] | None = None  # the run drawn and the version drawn
         self._states: tuple[int | None, int | None] = (None, None)
+        self._replay: ReplayControls | None = None  # the episode replay shown beside the runs, if any
 
     # -- lifecycle ------------------------------------------------------------------------------
     def start(self) -> None:
@@ -142,6 +144,21 @@ class PracticeViewer:
         if self.server is not None:
             self._picker.options = options
             self._picker.value = shown or NO_RUN
+
+    def replay(self, key: str, replay: EpisodeReplay) -> None:
+        """Show an episode's replay, picked under `key` in the run picker like a run, with its
+        play / pause and scrubber controls; it replaces the replay shown before."""
+        if self.server is None:
+            raise RuntimeError("the viewer is not started")
+        previous, self._replay = self._replay, None
+        if previous is not None:
+            previous.remove()
+            self.forget(previous.key)
+        self.watch(key, replay)
+        with self._lock:
+            self._runs[key].status = "replay"
+        self.select(key)
+        self._replay = ReplayControls(self.server.gui, key, replay)
 
     def select(self, run_id: str) -> None:
         """Show `run_id` (the GUI picker calls this; so can a web-UI link)."""
@@ -221,6 +238,9 @@ class PracticeViewer:
             self._build(run)
         assert self.kitchen is not None and self.graph is not None and self.server is not None
         loop = run.loop
+        replay = self._replay
+        if replay is not None and replay.replay is loop:
+            replay.tick(time.monotonic())
         with self.server.atomic():
             self.kitchen.update(loop.env.data)
             states = (getattr(loop, "current_state", None), getattr(loop, "commanded_goal", None))

@@ -8,7 +8,7 @@ from sqlalchemy.orm import Session
 
 from app import datasets
 from app.api.deps import Limit, Offset, OperatorDep, RunId, RunnerDep, SessionDep, SettingsDep, stored_run
-from app.api.schemas import (DensityPublic, EpisodePublic, EvaluationPublic, GraphEdgePublic, GraphNode, GraphPublic,
+from app.api.schemas import (DensityPublic, EvaluationPublic, GraphEdgePublic, GraphNode, GraphPublic,
                              Message, Page, RunPublic, RunStatus)
 from app.api.public import run_public
 from core.config import RunConfig
@@ -79,14 +79,6 @@ def delete_run(run_id: RunId, runner: RunnerDep, _: OperatorDep) -> Response:
     """Delete a finished, stopped, failed or interrupted run with its history and checkpoints."""
     runner.delete(run_id)
     return Response(status_code=status.HTTP_204_NO_CONTENT)
-
-
-@router.get("/{run_id}/episodes", response_model=Page[EpisodePublic])
-def list_episodes(run_id: RunId, session: SessionDep, offset: Offset = 0, limit: Limit = 100) -> Page[EpisodePublic]:
-    """Practice episodes in order (episode 1 first)."""
-    stored_run(session, run_id)
-    rows, total = records.list_episodes(session, run_id, offset=offset, limit=limit)
-    return Page(items=[EpisodePublic.model_validate(e) for e in rows], total=total)
 
 
 @router.get("/{run_id}/graph", response_model=GraphPublic)

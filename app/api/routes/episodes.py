@@ -1,0 +1,85 @@
+"""A run's practice episodes: the list (flagged ones on their own), one episode with its replay
+trajectory, an operator's flag and note, and the replay in the viser 3D view."""
+from __future__ import annotations
+
+from fastapi import APIRouter, HTTPException, Request
+from fastapi.responses import RedirectResponse
+from sqlalchemy.orm import Session
+
+from app.api.deps import EpisodeIndex, Limit, Offset, OperatorDep, RunId, SessionDep, SettingsDep, stored_run
+from app.api.schemas import EpisodeDetail, EpisodeMark, EpisodePublic, Message, Page, TrajectoryPublic
+from app.trajectories import STEP_S, Trajectory
+from core.config import RunConfig
+from storage import records
+from storage.models import Episode
+
+router = APIRouter(prefix="/runs/{run_id}/episodes", tags=["episodes"], responses={404: {"model": Message}})
+
+
+def _episode(session: Session, run_id: int, index: int) -> tuple[RunConfig, Episode]:
+    """The run's config and its episode `index`, or a 404 naming what is missing."""
+    config = RunConfig.model_validate(stored_run(session, run_id).config)
+    episode = records.get_episode(session, run_id, index)
+    if episode is None:
+        raise HTTPException(404, f"run {run_id} has no episode {index}")
+    return config, episode
+
+
+def stored_trajectory(session: Session, episode: Episode) -> Trajectory | None:
+    row = records.get_trajectory(session, episode)
+    return None if row is None else Trajectory.from_bytes(row.stride, row.frames)
+
+
+@router.get("", response_model=Page[EpisodePublic])
+def list_episodes(run_id: RunId, session: SessionDep, offset: Offset = 0, limit: Limit = 100,
+                  flagged: bool | None = None) -> Page[EpisodePublic]:
+    """Practice episodes in order (episode 1 first); `?flagged=true` lists the flagged ones."""
+    stored_run(session, run_id)
+    rows, total = records.list_episodes(session, run_id, offset=offset, limit=limit, flagged=flagged)
+    return Page(items=[EpisodePublic.model_validate(e) for e in rows], total=total)
+
+
+@router.get("/{index}", response_model=EpisodeDetail)
+def get_episode(run_id: RunId, index: EpisodeIndex, session: SessionDep) -> EpisodeDetail:
+    """One episode with its trajectory: the arm's and the elements' joint positions per frame."""
+    config, episode = _episode(session, run_id, index)
+    detail = EpisodeDetail.model_validate(episode)
+    trajectory = stored_trajectory(session, episode)
+    if trajectory is not None:
+        detail.trajectory = TrajectoryPublic(commanded_goal=episode.commanded_goal, elements=config.elements,
+                                             stride=trajectory.stride, step_s=STEP_S, arm_qpos=trajectory.arm.tolist(),
+                                             element_qpos=trajectory.elements.tolist())
+    return detail
+
+
+@router.patch("/{index}", response_model=EpisodePublic, responses={422: {"description": "invalid flag or note"}})
+def mark_episode(run_id: RunId, index: EpisodeIndex, mark: EpisodeMark, session: SessionDep,
+                 _: OperatorDep) -> EpisodePublic:
+    """Flag an episode (to come back to it) and / or note on it."""
+    _, episode = _episode(session, run_id, index)
+    records.mark_episode(session, episode, **mark.model_dump(exclude_unset=True))
+    session.commit()
+    return EpisodePublic.model_validate(episode)
+
+
+@router.get("/{index}/replay", response_class=RedirectResponse, status_code=307,
+            responses={307: {"description": "to the viser 3D view, playing this episode"},
+                       404: {"model": Message, "description": "unknown run or episode, no trajectory, or no 3D view"}})
+def replay_episode(run_id: RunId, index: EpisodeIndex, request: Request, session: SessionDep,
+                   settings: SettingsDep) -> RedirectResponse:
+    """The episodes table's "Replay": loads the episode into viser's kitchen (play / pause and a
+    scrubber there), then redirects to the 3D view."""
+    config, episode = _episode(session, run_id, index)
+    viewer = request.app.state.viewer
+    if viewer is None:
+        raise HTTPException(404, "the 3D view is off on this server (started with --no-viser)")
+    trajectory = stored_trajectory(session, episode)
+    if trajectory is None:
+        raise HTTPException(404, f"episode {index} of run {run_id} was recorded without a trajectory")
+    from app.viz.replay import EpisodeReplay
+
+    edges = [{k: getattr(e, k) for k in ("source", "target", "demo_count", "practice_count", "in_graph")}
+             for e in records.graph_edges(session, run_id)]
+    viewer.replay(f"run {run_id} · episode {index} (replay)",
+                  EpisodeReplay(config.elements, trajectory, episode.commanded_goal, edges, episode.density))
+    return RedirectResponse(settings.viser_address(viewer.port), status_code=307)

@@ -1,0 +1,102 @@
+"""An episode replayed in the 3D view: the kitchen posed from a stored trajectory
+(app/trajectories.py), with play / pause and a scrubber as viser GUI controls.
+
+`EpisodeReplay` is what `PracticeViewer.watch` reads of a live loop (env, task space, graph,
+states), so the viewer draws a replay as it draws a run; `ReplayControls` moves it frame by frame:
+the scrubber holds the frame shown, playing moves the scrubber on at the episode's own pace.
+"""
+from __future__ import annotations
+
+import time
+from collections.abc import Sequence
+from typing import Any
+
+import viser
+
+from app.trajectories import STEP_S, Trajectory
+from app.viz.remote import Edges
+from sim.env import make_env
+
+
+class EpisodeReplay:
+    """A kitchen of the run's elements whose MjData shows one frame of the episode at a time."""
+
+    def __init__(self, elements: Sequence[str], trajectory: Trajectory, commanded_goal: int,
+                 edges: list[dict[str, Any]], density: list[int]) -> None:
+        self.env = make_env(list(elements))
+        self.task_space = self.env.task_space
+        self.trajectory = trajectory
+        self.graph = Edges(edges)
+        self.density = list(density)
+        self.commanded_goal: int | None = commanded_goal
+        self.current_state = 0
+        self.frame = -1
+        self.show(0)
+
+    @property
+    def n_frames(self) -> int:
+        return len(self.trajectory.frames)
+
+    @property
+    def frame_s(self) -> float:
+        """Simulated seconds between two frames: playing takes as long as the episode did."""
+        return self.trajectory.stride * STEP_S
+
+    def show(self, frame: int) -> None:
+        """Pose the kitchen at `frame` (clipped to the episode); the goal state follows the elements."""
+        frame = min(max(int(frame), 0), self.n_frames - 1)
+        scene = self.env.scene
+        arm, thetas = self.trajectory.arm[frame], self.trajectory.elements[frame]
+        scene.set_qpos(scene.qpos_with(thetas, arm))
+        self.current_state = self.task_space.discretize(scene.observe(arm))
+        self.frame = frame
+
+
+class ReplayControls:
+    """The replay's GUI folder: a play / pause button, the frame scrubber and where it is in time.
+    The viewer's update thread calls `tick` every frame it draws while the replay is shown."""
+
+    def __init__(self, gui: viser.GuiApi, key: str, replay: EpisodeReplay) -> None:
+        self.key, self.replay = key, replay
+        self.playing = True
+        self._next_at = time.monotonic() + replay.frame_s
+        last = max(replay.n_frames - 1, 1)  # a slider needs max > min; a 1-frame episode clips to frame 0
+        self.folder = gui.add_folder("Episode replay")
+        with self.folder:
+            self._where = gui.add_markdown(self._where_text())
+            self.button = gui.add_button("Pause", hint="play or pause the episode")
+            self.scrubber = gui.add_slider("Frame", min=0, max=last, step=1, initial_value=0,
+                                           hint="the frame shown; drag to move through the episode")
+        self.button.on_click(lambda _: self.toggle())
+        self.scrubber.on_update(lambda _: self._show(int(self.scrubber.value)))
+
+    def _where_text(self) -> str:
+        r = self.replay
+        return (f"**{self.key}**  \nframe {r.frame + 1} / {r.n_frames} · "
+                f"{r.frame * r.frame_s:.2f} s of {(r.n_frames - 1) * r.frame_s:.2f} s")
+
+    def _show(self, frame: int) -> None:
+        self.replay.show(frame)
+        self._where.content = self._where_text()
+
+    def toggle(self) -> None:
+        """Play (from the start again once at the end) or pause."""
+        self.playing = not self.playing
+        if self.playing and self.replay.frame >= self.replay.n_frames - 1:
+            self.scrubber.value = 0
+        self._next_at = time.monotonic() + self.replay.frame_s
+        self.button.label = "Pause" if self.playing else "Play"
+
+    def tick(self, now: float) -> None:
+        """Move on one frame when its time has come; pause at the last."""
+        if not self.playing or now < self._next_at:
+            return
+        self._next_at = now + self.replay.frame_s
+        if self.replay.frame < self.replay.n_frames - 1:
+            self.scrubber.value = self.replay.frame + 1
+        else:
+            self.playing = False
+            self.button.label = "Play"
+
+    def remove(self) -> None:
+        self.folder.remove()

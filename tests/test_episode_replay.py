@@ -1,0 +1,152 @@
+"""Episode replay: a real rollout in the real kitchen made compact, stored through storage/ on a
+real SQLite file, served by the API (TestClient) with the operator's flag and note, and played in a
+real viser server's kitchen with its play / pause and scrubber controls."""
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import pytest
+from fastapi.testclient import TestClient
+
+from app.main import create_app
+from app.messages import LoopState
+from app.recorder import store_event
+from app.trajectories import MAX_FRAMES, STEP_S, Trajectory, episode_trajectory
+from app.viz import PracticeViewer
+from app.viz.replay import EpisodeReplay
+from core.evaluation import rollout
+from core.events import EpisodeEnded
+from sim.env import make_env
+from storage import runs as run_store
+from storage.db import make_engine, make_session_factory, upgrade
+from tests.api_support import demo_cache_dir, operator_headers, settings_for
+
+ELEMENTS = ["slider", "cabinet"]
+STEPS = 200  # T, the appendix's episode length
+
+
+@pytest.fixture(scope="module")
+def episode() -> EpisodeEnded:
+    """A full-length episode of a random policy toward goal 3, as the practice loop emits it."""
+    env = make_env(ELEMENTS, seed=0)
+    rng = np.random.default_rng(0)
+    obs = {"observation": env.state.astype(np.float32), "desired_goal": env.task_space.encode_goal(0)}
+    ep = rollout(env, obs, 3, lambda x: rng.uniform(-1, 1, 9).astype(np.float32), STEPS, stop_on_reach=False)
+    return EpisodeEnded(episode=1, commanded_goal=3, start_state=0, end_state=ep.end_state, reached=ep.reached,
+                        ret=ep.ret, steps=ep.steps, entropy=0.0, density=[1, 0, 0, 0], human_resets=0,
+                        env_steps=ep.steps, updates=0, wall_s=0.1, states=ep.states())
+
+
+def test_a_trajectory_keeps_the_poses_in_a_few_kilobytes(episode):
+    assert episode.states.shape == (STEPS + 1, 24 + 4 * len(ELEMENTS))
+    assert "states" not in episode.to_dict()  # JSON consumers get the figures only
+    trajectory = episode_trajectory(episode, len(ELEMENTS))
+    assert trajectory.frames.dtype == np.float32 and trajectory.frames.shape[1] == 9 + len(ELEMENTS)
+    assert len(trajectory.frames) <= MAX_FRAMES and trajectory.stride == 3
+    np.testing.assert_array_equal(trajectory.frames[-1], np.r_[episode.states[-1, :9], episode.states[-1, 24:26]])
+    np.testing.assert_array_equal(trajectory.arm[1], episode.states[3, :9])
+    stored = trajectory.to_bytes()
+    assert len(stored) < 4096, len(stored)
+    again = Trajectory.from_bytes(trajectory.stride, stored)
+    np.testing.assert_array_equal(again.frames, trajectory.frames)
+    assert make_env(ELEMENTS).dt == pytest.approx(STEP_S)
+
+
+@pytest.fixture(scope="module")
+def api(tmp_path_factory, episode):
+    """A real SQLite file holding one run with two episodes, written as the server writes them
+    (store_event): episode 1 with its trajectory, episode 2 without one (an older server's)."""
+    tmp_path = tmp_path_factory.mktemp("replay-api")
+    settings = settings_for(tmp_path, demo_cache_dir(tmp_path_factory))
+    engine = make_engine(settings.db_url)
+    upgrade(engine)
+    sessions = make_session_factory(engine)
+    state = LoopState(current_state=episode.end_state, edges=[])
+    with sessions.begin() as s:
+        run_id = run_store.create_run(s, {"elements": ELEMENTS, "preset": "smoke", "episodes": 2}).id
+        run_store.transition(s, run_id, "running")
+        store_event(s, run_id, episode, state, episode_trajectory(episode, len(ELEMENTS)))
+        store_event(s, run_id, _renumbered(episode, 2), state)
+        run_store.transition(s, run_id, "finished")
+    engine.dispose()
+    with TestClient(create_app(settings)) as client:
+        yield client, operator_headers(settings), run_id
+
+
+def _renumbered(episode: EpisodeEnded, index: int) -> EpisodeEnded:
+    data = episode.to_dict()
+    data.pop("type")
+    return EpisodeEnded(**{**data, "episode": index})
+
+
+def test_the_api_serves_an_episode_with_its_trajectory(api, episode):
+    client, _, run_id = api
+    detail = client.get(f"/api/runs/{run_id}/episodes/1").json()
+    assert (detail["index"], detail["steps"], detail["flagged"], detail["note"]) == (1, STEPS, False, None)
+    trajectory = detail["trajectory"]
+    assert trajectory["commanded_goal"] == 3 and trajectory["elements"] == ELEMENTS
+    assert trajectory["stride"] == 3 and trajectory["step_s"] == pytest.approx(0.08)
+    assert len(trajectory["arm_qpos"]) == len(trajectory["element_qpos"]) == 68
+    np.testing.assert_allclose(trajectory["element_qpos"][-1], episode.states[-1, 24:26], rtol=1e-6)
+    assert client.get(f"/api/runs/{run_id}/episodes/2").json()["trajectory"] is None
+    missing = client.get(f"/api/runs/{run_id}/episodes/3")
+    assert missing.status_code == 404 and missing.json()["detail"] == f"run {run_id} has no episode 3"
+    assert client.get("/api/runs/999/episodes/1").json()["detail"] == "run 999 does not exist"
+    assert client.get(f"/api/runs/{run_id}/episodes/0").status_code == 422
+    replay = client.get(f"/api/runs/{run_id}/episodes/1/replay", follow_redirects=False)
+    assert replay.status_code == 404 and "3D view is off" in replay.json()["detail"]
+
+
+def test_an_operator_flags_an_episode_and_filters_the_flagged(api):
+    client, headers, run_id = api
+    url = f"/api/runs/{run_id}/episodes/2"
+    assert client.patch(url, json={"flagged": True}).status_code == 401  # a change needs the token
+    for bad in ({"flagged": "yes"}, {"note": "x" * 2001}, {"colour": "red"}):
+        refused = client.patch(url, json=bad, headers=headers)
+        assert refused.status_code == 422 and refused.json()["detail"], bad
+    marked = client.patch(url, json={"flagged": True, "note": "arm hit the cabinet"}, headers=headers)
+    assert marked.status_code == 200 and (marked.json()["flagged"], marked.json()["note"]) == (True, "arm hit the cabinet")
+    flagged = client.get(f"/api/runs/{run_id}/episodes", params={"flagged": "true"}).json()
+    assert flagged["total"] == 1 and flagged["items"][0]["index"] == 2
+    assert [e["index"] for e in client.get(f"/api/runs/{run_id}/episodes?flagged=false").json()["items"]] == [1]
+    kept = client.patch(url, json={"flagged": False}, headers=headers).json()  # the note stays
+    assert (kept["flagged"], kept["note"]) == (False, "arm hit the cabinet")
+    assert client.get(f"/api/runs/{run_id}/episodes", params={"flagged": "true"}).json()["total"] == 0
+    assert client.patch(f"/api/runs/{run_id}/episodes/9", json={"flagged": True}, headers=headers).status_code == 404
+
+
+def test_viser_plays_pauses_and_scrubs_a_replay(episode):
+    trajectory = episode_trajectory(episode, len(ELEMENTS))
+    viewer = PracticeViewer(port=0, rate_hz=30)
+    viewer.start()
+    try:
+        replay = EpisodeReplay(ELEMENTS, trajectory, 3, [], [1, 0, 0, 0])
+        viewer.replay("run 1 · episode 1 (replay)", replay)
+        assert viewer.shown == "run 1 · episode 1 (replay)"
+        controls = viewer._replay
+        deadline = time.monotonic() + 20
+        while replay.frame < 3:  # playing: a frame every 3 × 0.08 s
+            assert time.monotonic() < deadline, "the replay did not play"
+            time.sleep(0.05)
+        controls.toggle()
+        paused_at = replay.frame
+        time.sleep(4 * replay.frame_s)
+        assert replay.frame == paused_at and controls.button.label == "Play"
+        controls.scrubber.value = 40
+        np.testing.assert_allclose(replay.env.data.qpos[:9], trajectory.arm[40], atol=1e-6)
+        theta = [replay.env.data.qpos[e.qpos] for e in replay.task_space.element_specs]
+        np.testing.assert_allclose(theta, trajectory.elements[40], atol=1e-6)
+        moved = viewer.frames
+        while viewer.frames < moved + 2:
+            time.sleep(0.02)
+        np.testing.assert_allclose(viewer.kitchen._sent_pos, replay.env.data.geom_xpos[viewer.kitchen.geom_ids],
+                                   atol=1e-4)  # the scene shows the scrubbed frame
+        controls.scrubber.value = replay.n_frames - 1
+        controls.toggle()  # at the end, play starts over
+        assert replay.frame == 0 and controls.playing
+        second = EpisodeReplay(ELEMENTS, trajectory, 1, [], [1, 0, 0, 0])
+        viewer.replay("run 1 · episode 2 (replay)", second)  # one replay at a time
+        assert "run 1 · episode 1 (replay)" not in viewer._runs and viewer.shown == "run 1 · episode 2 (replay)"
+    finally:
+        viewer.stop()
