@@ -17,7 +17,7 @@ from fastapi.responses import JSONResponse
 from fastapi.staticfiles import StaticFiles
 from starlette.middleware.trustedhost import TrustedHostMiddleware
 
-from app.api.routes import datasets, episodes, events, info, planning, resets, runs
+from app.api.routes import datasets, episodes, events, export, info, planning, resets, runs
 from app.api.body_limit import BodyLimit
 from app.api.schemas import Message
 from app.auth import require_reader
@@ -130,7 +130,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                   description="Practice runs (DBAP), their history, and the operator's resets.")
     # Reads need the token only with auth_reads; the schema then says so (state changes always do).
     guard = [Depends(require_reader)] if settings.auth_reads else []
-    for module in (runs, episodes, datasets, resets, planning, events, info):
+    for module in (runs, episodes, export, datasets, resets, planning, events, info):
         app.include_router(module.router, prefix="/api", dependencies=guard, responses=ERROR_RESPONSES)
     app.add_middleware(BodyLimit, max_bytes=settings.max_body_bytes,
                        larger={"/api/datasets": settings.max_dataset_bytes})

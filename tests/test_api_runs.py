@@ -4,7 +4,10 @@ ack, validation and not-found answers, history pagination and filters, delete ru
 long-horizon queries."""
 from __future__ import annotations
 
+import io
+import json
 import time
+import zipfile
 
 import pytest
 from fastapi.testclient import TestClient
@@ -70,6 +73,15 @@ def test_run_waits_for_reset_until_acknowledged(client):
     frames = -(-(replay["steps"] + 1) // replay["trajectory"]["stride"])
     assert len(replay["trajectory"]["arm_qpos"]) in (frames, frames + 1)
     assert replay["trajectory"]["commanded_goal"] == replay["commanded_goal"]
+    export = client.get(f"/api/runs/{run_id}/export", params={"checkpoint": "true"})
+    assert export.status_code == 200, export.text
+    with zipfile.ZipFile(io.BytesIO(export.content)) as archive:  # the latest checkpoint's files come along
+        names = archive.namelist()
+        assert {"checkpoint/ep_000004/agent.pt", "checkpoint/ep_000004/replay.npz", "checkpoint/ep_000004/state.json",
+                "resets.jsonl", "episodes.jsonl"} <= set(names)
+        assert json.loads(archive.read("checkpoint/ep_000004/state.json"))["episode"] == 4
+        assert len(archive.read("episodes.jsonl").splitlines()) == 4
+        assert json.loads(archive.read("resets.jsonl"))["acknowledged_by"] == "tester"
     density = client.get(f"/api/runs/{run_id}/density").json()
     assert density["episodes"] == [1, 2, 3, 4] and len(density["entropy"]) == 4
     assert density["max_entropy"] == 1.0 and sum(density["density"]) == 4

@@ -3,7 +3,10 @@ real SQLite file, served by the API (TestClient) with the operator's flag and no
 real viser server's kitchen with its play / pause and scrubber controls."""
 from __future__ import annotations
 
+import io
+import json
 import time
+import zipfile
 
 import numpy as np
 import pytest
@@ -150,3 +153,26 @@ def test_viser_plays_pauses_and_scrubs_a_replay(episode):
         assert "run 1 · episode 1 (replay)" not in viewer._runs and viewer.shown == "run 1 · episode 2 (replay)"
     finally:
         viewer.stop()
+
+
+def test_the_export_zips_what_the_run_recorded(api):
+    client, headers, run_id = api
+    for index, note in ((1, "first"), (2, "arm hit the cabinet")):
+        client.patch(f"/api/runs/{run_id}/episodes/{index}", json={"note": note}, headers=headers)
+    response = client.get(f"/api/runs/{run_id}/export")
+    assert response.status_code == 200 and response.headers["content-type"] == "application/zip"
+    assert f'filename="dbap-run-{run_id}.zip"' in response.headers["content-disposition"]
+    with zipfile.ZipFile(io.BytesIO(response.content)) as archive:
+        assert sorted(archive.namelist()) == ["config.json", "density.json", "episodes.jsonl", "evaluations.jsonl",
+                                              "graph.json", "resets.jsonl", "summary.json"]
+        assert json.loads(archive.read("config.json"))["elements"] == ELEMENTS
+        summary = json.loads(archive.read("summary.json"))
+        assert (summary["id"], summary["status"]) == (run_id, "finished")
+        episodes = [json.loads(line) for line in archive.read("episodes.jsonl").splitlines()]
+        assert [(e["index"], e["note"]) for e in episodes] == [(1, "first"), (2, "arm hit the cabinet")]
+        assert json.loads(archive.read("density.json"))["episodes"] == [1, 2]
+        assert archive.read("evaluations.jsonl") == b"" and archive.read("resets.jsonl") == b""
+    refused = client.get(f"/api/runs/{run_id}/export", params={"checkpoint": "true"})
+    assert refused.status_code == 404 and refused.json()["detail"] == f"run {run_id} has no checkpoint on disk"
+    assert client.get("/api/runs/999/export").status_code == 404
+    assert not list((client.app.state.settings.data_dir / "exports").iterdir())  # each temporary zip is deleted

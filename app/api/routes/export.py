@@ -1,0 +1,40 @@
+"""A run's download: its history as a zip (app/export.py), optionally with its latest checkpoint."""
+from __future__ import annotations
+
+from pathlib import Path
+
+from fastapi import APIRouter, HTTPException
+from fastapi.responses import FileResponse
+from starlette.background import BackgroundTask
+
+from app.api.deps import RunId, SessionDep, SettingsDep, stored_run
+from app.api.routes.runs import get_density, get_graph
+from app.api.schemas import Message
+from app.export import export_file, write_export
+from storage import runs as run_store
+
+router = APIRouter(prefix="/runs", tags=["runs"], responses={404: {"model": Message}})
+
+
+@router.get("/{run_id}/export", response_class=FileResponse,
+            responses={200: {"content": {"application/zip": {}}, "description": "the run's zip"},
+                       404: {"model": Message, "description": "unknown run, or no checkpoint to include"},
+                       409: {"model": Message, "description": "the checkpoint was replaced while it was read"}})
+def export_run(run_id: RunId, session: SessionDep, settings: SettingsDep, checkpoint: bool = False) -> FileResponse:
+    """config.json, summary.json, episodes.jsonl, evaluations.jsonl, resets.jsonl, graph.json and
+    density.json; with `?checkpoint=true` also the latest checkpoint's files under checkpoint/."""
+    run = stored_run(session, run_id)
+    latest = None
+    if checkpoint:
+        row = run_store.latest_checkpoint(session, run_id)
+        if row is None:
+            raise HTTPException(404, f"run {run_id} has no checkpoint on disk")
+        latest = Path(row.path)
+    graph, density = get_graph(run_id, session), get_density(run_id, session)
+    try:
+        path = export_file(lambda out: write_export(session, run, graph, density, latest, out),
+                           settings.data_dir / "exports")
+    except FileNotFoundError:  # a training run rotated its checkpoints meanwhile (core/checkpoint.py keeps 2)
+        raise HTTPException(409, f"run {run_id}'s checkpoint was replaced while it was exported; try again") from None
+    return FileResponse(path, media_type="application/zip", filename=f"dbap-run-{run_id}.zip",
+                        background=BackgroundTask(path.unlink, missing_ok=True))

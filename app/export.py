@@ -1,0 +1,89 @@
+"""A run's export: one zip an operator downloads (GET /api/runs/{id}/export) with everything the
+server recorded about the run, as the API shows it, and on request its latest checkpoint.
+
+    config.json         the RunConfig as submitted
+    summary.json        the run (status, figures, pending reset) with its pretraining and final summary
+    episodes.jsonl      every practice episode, one JSON object a line (flag and note included)
+    evaluations.jsonl   every long-horizon evaluation with its tasks
+    resets.jsonl        every human reset, oldest first
+    graph.json          the task graph (nodes and counted edges)
+    density.json        the goal density's entropy curve and the latest density
+    checkpoint/NAME/…   with ?checkpoint=true: the latest checkpoint's files (policy, replay, state)
+
+The zip is written to a temporary file that the response then streams: rows are read a page at a
+time and checkpoint files are copied in chunks (zipfile.write), so no part is ever held in memory
+whole, however large the replay buffer is.
+"""
+from __future__ import annotations
+
+import json
+import tempfile
+import zipfile
+from collections.abc import Callable, Iterable, Iterator
+from pathlib import Path
+from typing import IO, Any
+
+from pydantic import BaseModel
+from sqlalchemy.orm import Session
+
+from app.api.public import run_public
+from app.api.schemas import DensityPublic, EpisodePublic, EvaluationPublic, GraphPublic, ResetPublic
+from storage import records, resets
+from storage.models import Run
+
+PAGE = 1000  # rows read at a time
+
+
+def _pages(fetch: Callable[[int, int], tuple[list[Any], int]]) -> Iterator[Any]:
+    offset = 0
+    while True:
+        rows, total = fetch(offset, PAGE)
+        yield from rows
+        offset += len(rows)
+        if not rows or offset >= total:
+            return
+
+
+def _write_json(archive: zipfile.ZipFile, name: str, data: Any) -> None:
+    archive.writestr(name, json.dumps(data, indent=2))
+
+
+def _write_lines(archive: zipfile.ZipFile, name: str, models: Iterable[BaseModel]) -> None:
+    with archive.open(name, "w") as out:
+        for model in models:
+            out.write(model.model_dump_json().encode() + b"\n")
+
+
+def write_export(session: Session, run: Run, graph: GraphPublic, density: DensityPublic,
+                 checkpoint: Path | None, out: IO[bytes]) -> None:
+    """The run's zip into `out` (a checkpoint directory's files under checkpoint/ when given)."""
+    with zipfile.ZipFile(out, "w", compression=zipfile.ZIP_DEFLATED, compresslevel=6) as archive:
+        _write_json(archive, "config.json", run.config)
+        _write_json(archive, "summary.json", {**run_public(session, run).model_dump(mode="json"),
+                                              "pretrain": run.pretrain, "summary": run.summary})
+        _write_lines(archive, "episodes.jsonl", (EpisodePublic.model_validate(e) for e in _pages(
+            lambda offset, limit: records.list_episodes(session, run.id, offset=offset, limit=limit))))
+        _write_lines(archive, "evaluations.jsonl", (EvaluationPublic.model_validate(e) for e in _pages(
+            lambda offset, limit: records.list_evaluations(session, run.id, offset=offset, limit=limit))))
+        _write_lines(archive, "resets.jsonl", reversed([ResetPublic.model_validate(r) for r in _pages(
+            lambda offset, limit: resets.list_resets(session, run_id=run.id, offset=offset, limit=limit))]))
+        _write_json(archive, "graph.json", graph.model_dump(mode="json"))
+        _write_json(archive, "density.json", density.model_dump(mode="json"))
+        if checkpoint is not None:
+            for path in sorted(p for p in checkpoint.rglob("*") if p.is_file()):
+                archive.write(path, f"checkpoint/{checkpoint.name}/{path.relative_to(checkpoint)}",
+                              compress_type=zipfile.ZIP_STORED)  # tensors and arrays: deflate gains little
+
+
+def export_file(write: Callable[[IO[bytes]], None], directory: Path) -> Path:
+    """Run `write` into a new temporary file in `directory`; the caller streams and deletes it
+    (a failed write leaves nothing behind)."""
+    directory.mkdir(parents=True, exist_ok=True)
+    with tempfile.NamedTemporaryFile(dir=directory, prefix=".export-", suffix=".zip", delete=False) as out:
+        try:
+            write(out)
+        except BaseException:
+            out.close()
+            Path(out.name).unlink(missing_ok=True)
+            raise
+    return Path(out.name)
