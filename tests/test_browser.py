@@ -46,10 +46,10 @@ def free_port() -> int:
 
 
 @contextmanager
-def running_server(data_dir: Path, *extra: str) -> Iterator[tuple[str, str]]:
+def running_server(data_dir: Path, *extra: str, viser: bool = False) -> Iterator[tuple[str, str]]:
     """`dbap serve` as a subprocess on a free loopback port, its database and run data under
     `data_dir`; yields the base URL and an operator token once the API answers, and stops the
-    server (SIGTERM) after."""
+    server (SIGTERM) after. With `viser`, its 3D view runs too (on another free port)."""
     data_dir.mkdir(parents=True, exist_ok=True)
     db_url = f"sqlite:///{data_dir / 'db.sqlite'}"
     token = create_token(db_url, "browser-operator")
@@ -59,7 +59,7 @@ def running_server(data_dir: Path, *extra: str) -> Iterator[tuple[str, str]]:
     env = {**os.environ, "DBAP_DATA_DIR": str(data_dir)}
     with open(log_path, "wb") as log:
         proc = subprocess.Popen([str(dbap), "serve", "--port", str(port), "--db", db_url,
-                                 "--no-viser", *extra], env=env, stdout=log, stderr=subprocess.STDOUT)
+                                 *(("--viser-port", str(free_port())) if viser else ("--no-viser",)), *extra], env=env, stdout=log, stderr=subprocess.STDOUT)
     url = f"http://127.0.0.1:{port}"
     try:
         deadline = time.monotonic() + SERVER_START_S

@@ -13,17 +13,14 @@ import pytest
 from fastapi.testclient import TestClient
 
 from app.main import create_app
-from app.messages import LoopState
-from app.recorder import store_event
 from app.trajectories import MAX_FRAMES, STEP_S, Trajectory, episode_trajectory
 from app.viz import PracticeViewer
 from app.viz.replay import EpisodeReplay
-from core.evaluation import rollout
 from core.events import EpisodeEnded
 from sim.env import make_env
-from storage import runs as run_store
 from storage.db import make_engine, make_session_factory, upgrade
 from tests.api_support import demo_cache_dir, operator_headers, settings_for
+from tests.episode_rows import finished_run, random_episode, renumbered
 
 ELEMENTS = ["slider", "cabinet"]
 STEPS = 200  # T, the appendix's episode length
@@ -32,13 +29,7 @@ STEPS = 200  # T, the appendix's episode length
 @pytest.fixture(scope="module")
 def episode() -> EpisodeEnded:
     """A full-length episode of a random policy toward goal 3, as the practice loop emits it."""
-    env = make_env(ELEMENTS, seed=0)
-    rng = np.random.default_rng(0)
-    obs = {"observation": env.state.astype(np.float32), "desired_goal": env.task_space.encode_goal(0)}
-    ep = rollout(env, obs, 3, lambda x: rng.uniform(-1, 1, 9).astype(np.float32), STEPS, stop_on_reach=False)
-    return EpisodeEnded(episode=1, commanded_goal=3, start_state=0, end_state=ep.end_state, reached=ep.reached,
-                        ret=ep.ret, steps=ep.steps, entropy=0.0, density=[1, 0, 0, 0], human_resets=0,
-                        env_steps=ep.steps, updates=0, wall_s=0.1, states=ep.states())
+    return random_episode(ELEMENTS, steps=STEPS)
 
 
 def test_a_trajectory_keeps_the_poses_in_a_few_kilobytes(episode):
@@ -58,29 +49,18 @@ def test_a_trajectory_keeps_the_poses_in_a_few_kilobytes(episode):
 
 @pytest.fixture(scope="module")
 def api(tmp_path_factory, episode):
-    """A real SQLite file holding one run with two episodes, written as the server writes them
-    (store_event): episode 1 with its trajectory, episode 2 without one (an older server's)."""
+    """A real SQLite file holding one run with two episodes, written as the server writes them:
+    episode 1 with its trajectory, episode 2 without one (an older server's)."""
     tmp_path = tmp_path_factory.mktemp("replay-api")
     settings = settings_for(tmp_path, demo_cache_dir(tmp_path_factory))
     engine = make_engine(settings.db_url)
     upgrade(engine)
-    sessions = make_session_factory(engine)
-    state = LoopState(current_state=episode.end_state, edges=[])
-    with sessions.begin() as s:
-        run_id = run_store.create_run(s, {"elements": ELEMENTS, "preset": "smoke", "episodes": 2}).id
-        run_store.transition(s, run_id, "running")
-        store_event(s, run_id, episode, state, episode_trajectory(episode, len(ELEMENTS)))
-        store_event(s, run_id, _renumbered(episode, 2), state)
-        run_store.transition(s, run_id, "finished")
+    with make_session_factory(engine).begin() as s:
+        run_id = finished_run(s, {"elements": ELEMENTS, "preset": "smoke", "episodes": 2},
+                              [episode, renumbered(episode, 2)])
     engine.dispose()
     with TestClient(create_app(settings)) as client:
         yield client, operator_headers(settings), run_id
-
-
-def _renumbered(episode: EpisodeEnded, index: int) -> EpisodeEnded:
-    data = episode.to_dict()
-    data.pop("type")
-    return EpisodeEnded(**{**data, "episode": index})
 
 
 def test_the_api_serves_an_episode_with_its_trajectory(api, episode):

@@ -1,9 +1,10 @@
-// The operator's browser UI: a hash router over three views, the reset banners above them, the
+// The operator's browser UI: a hash router over four views, the reset banners above them, the
 // live connection and the operator-token dialog. Plain ES modules, no build step, no CDN.
 import { onTokenRequired, operatorToken } from "./js/api.js";
 import { h } from "./js/dom.js";
 import { onConnectionState, start, subscribe } from "./js/live.js";
 import { mountResetBanners } from "./js/resets.js";
+import { comparedIds, mountCompare } from "./js/views/compare.js";
 import { mountNewRun } from "./js/views/newrun.js";
 import { mountRun } from "./js/views/run.js";
 import { mountRuns } from "./js/views/runs.js";
@@ -11,6 +12,7 @@ import { mountRuns } from "./js/views/runs.js";
 const ROUTES = [
   [/^#\/runs\/(\d+)$/, (root, m) => mountRun(root, { id: Number(m[1]) })],
   [/^#\/new$/, (root) => mountNewRun(root)],
+  [/^#\/compare(\?.*)?$/, (root, m) => mountCompare(root, { ids: comparedIds(m[0]) })],
   [/^(#\/?(runs)?)?$/, (root) => mountRuns(root)],
 ];
 

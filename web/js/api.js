@@ -71,8 +71,15 @@ export async function api(path, { method = "GET", body, retried = false } = {}) 
 /** The event stream's URL. EventSource cannot send headers, so where reads need the token it goes
  *  as ?access_token= (only then: a URL can end up in logs). */
 export function eventsUrl() {
+  return readUrl("/events");
+}
+
+/** The URL of a read the browser makes itself (the event stream, a download link), with the token
+ *  as ?access_token= only where reads need it. */
+export function readUrl(path, params = {}) {
   const token = operatorToken.get();
-  return sessionStorage.getItem(READS_KEY) && token ? `/api/events${query({ access_token: token })}` : "/api/events";
+  const auth = sessionStorage.getItem(READS_KEY) && token ? { access_token: token } : {};
+  return `/api${path}${query({ ...params, ...auth })}`;
 }
 
 /** A query string from an object, leaving out empty values. */

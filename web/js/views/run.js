@@ -1,6 +1,7 @@
 // One run's page: live status, controls, the entropy and success curves, the task graph, the
-// long-horizon query and the episodes table. Every part refetches on the events that touch it.
-import { api, query } from "../api.js";
+// long-horizon query and the episodes table (flag, note, replay in viser). Every part refetches on
+// the events that touch it.
+import { api, query, readUrl } from "../api.js";
 import { h, swap } from "../dom.js";
 import { taskGraph } from "../graph.js";
 import { ACTIVE, goalLabel, number, percent, plural, statusPill, when } from "../format.js";
@@ -73,8 +74,12 @@ function newestFirst(total, p) {
   return { offset, limit: Math.max(1, end - offset) };
 }
 
-function episodeRow(run, e) {
-  return h("tr", { testid: "episode-row" },
+/** One episode. `mark` PATCHes its flag or note; `replay` is the viser link (null: no 3D view). */
+function episodeRow(run, e, mark, replay) {
+  return h("tr", { testid: "episode-row", "data-episode": e.index },
+    h("td", {}, h("button", { class: "flag", type: "button", testid: "episode-flag", "aria-pressed": String(e.flagged),
+      title: e.flagged ? "flagged: click to unflag" : "flag this episode", onclick: () => mark(e.index, { flagged: !e.flagged }) },
+    e.flagged ? "★" : "☆")),
     h("td", { class: "num" }, e.index),
     h("td", {}, goalLabel(run, e.commanded_goal)),
     h("td", { class: "muted" }, goalLabel(run, e.start_state)),
@@ -82,11 +87,16 @@ function episodeRow(run, e) {
     h("td", {}, h("span", { class: e.reached ? "yes" : "no" }, e.reached ? "✓ reached" : "✗ missed")),
     h("td", { class: "num" }, number(e.ret)),
     h("td", { class: "num" }, e.steps),
-    h("td", { class: "num" }, number(e.entropy)));
+    h("td", { class: "num" }, number(e.entropy)),
+    h("td", {}, h("input", { class: "note-input", testid: "episode-note", value: e.note ?? "", placeholder: "note…",
+      "aria-label": `note on episode ${e.index}`, maxlength: 2000,
+      onchange: (event) => mark(e.index, { note: event.currentTarget.value.trim() || null }) })),
+    h("td", {}, replay && h("a", { class: "btn btn-small btn-ghost", testid: "episode-replay", target: "_blank", rel: "noopener",
+      href: replay(e.index), title: "play this episode in the 3D view" }, "Replay ↗")));
 }
 
 export function mountRun(root, { id }) {
-  const view = { run: null, path: [], episodesPage: 0, graph: null, density: null };
+  const view = { run: null, path: [], episodesPage: 0, graph: null, density: null, flaggedOnly: false, viser: false };
   const parts = Object.fromEntries(["head", "banner", "progress", "stats", "entropy", "success", "graph", "episodes"]
     .map((name) => [name, h("div", { class: `part part-${name}` })]));
   const queryHost = h("div", {});
@@ -117,7 +127,7 @@ export function mountRun(root, { id }) {
           run.finished_at ? [" · ended ", when(run.finished_at)] : null),
         configChips(run.config)),
       h("div", { class: "head-actions", testid: "run-actions" },
-        actionError, viserLink,
+        actionError, viserLink, exportTools,
         (stopping ? [] : ACTIONS[run.status] ?? []).map((action) => h("button", {
           class: `btn ${action === "stop" || action === "delete" ? "btn-danger" : ""}`, type: "button", testid: `action-${action}`,
           onclick: (e) => act(action, e.currentTarget) }, ACTION_TEXT[action])))));
@@ -134,8 +144,17 @@ export function mountRun(root, { id }) {
     if (url) {
       viserLink.href = `/api/runs/${id}/view`;  // selects this run in viser's picker, then redirects to it
       viserLink.hidden = false;
+      view.viser = true;
+      if (view.run) load();
     }
   });
+  // The run's zip (app/export.py); the box adds its latest checkpoint.
+  const withCheckpoint = h("input", { type: "checkbox", testid: "export-checkpoint", onchange: () => exportHref() });
+  const exportLink = h("a", { class: "btn btn-ghost", testid: "export-link", download: "" }, "Download ↓");
+  const exportHref = () => (exportLink.href = readUrl(`/runs/${id}/export`, withCheckpoint.checked ? { checkpoint: "true" } : {}));
+  exportHref();
+  const exportTools = h("span", { class: "export" }, exportLink,
+    h("label", { class: "muted", title: "include the latest checkpoint (policy, replay buffer): can be large" }, withCheckpoint, " with checkpoint"));
 
   async function act(action, button) {
     if (action === "delete" && !confirm(`Delete run #${id} and its whole history?`)) return;
@@ -179,19 +198,37 @@ export function mountRun(root, { id }) {
       () => stats(run, maxEntropy, entropy.at(-1) ?? null));
   }
 
+  async function mark(index, change) {
+    actionError.textContent = "";
+    try {
+      await api(`/runs/${id}/episodes/${index}`, { method: "PATCH", body: change });
+    } catch (error) {
+      actionError.textContent = error.message;
+    }
+    load();
+  }
+
+  const flaggedFilter = h("input", { type: "checkbox", testid: "flagged-filter",
+    onchange: () => { view.flaggedOnly = flaggedFilter.checked; view.episodesPage = 0; load(); } });
+  const replay = (index) => `/api/runs/${id}/episodes/${index}/replay`; // loads it into viser, then redirects there
+
   function drawEpisodes(page, offset) {
     const run = view.run;
-    swap(parts.episodes, [page, offset, run.goal_labels, ACTIVE.has(run.status)], () => {
-      if (!page.items.length) return h("div", { class: "empty small", testid: "episodes-empty" },
-        ACTIVE.has(run.status) ? "No episode yet — the run is preparing (demonstrations, then pretraining)." : "This run has no practice episode.");
+    if (document.activeElement?.matches(".note-input") && parts.episodes.contains(document.activeElement)) return; // a note is being typed: redraw once it is saved
+    swap(parts.episodes, [page, offset, run.goal_labels, ACTIVE.has(run.status), view.flaggedOnly, view.viser], () => {
+      const tools = h("div", { class: "table-tools" }, h("label", {}, flaggedFilter, " Flagged only"),
+        view.flaggedOnly && h("span", { class: "muted", testid: "flagged-count" }, plural(page.total, "flagged episode")));
+      if (!page.items.length) return h("div", {}, tools, h("div", { class: "empty small", testid: "episodes-empty" },
+        view.flaggedOnly ? "No episode is flagged: ☆ in a row flags it."
+          : ACTIVE.has(run.status) ? "No episode yet — the run is preparing (demonstrations, then pretraining)." : "This run has no practice episode."));
       const first = page.total - offset - page.items.length + 1; // rank of the newest shown, 1 = latest
       const go = (p) => () => { view.episodesPage = p; load(); };
-      return h("div", {},
+      return h("div", {}, tools,
         h("div", { class: "table-scroll" }, h("table", { testid: "episodes-table" },
-          h("thead", {}, h("tr", {}, ["#", "Commanded goal", "Start", "End", "Outcome", "Return", "Steps", "Entropy"].map((t) => h("th", {}, t)))),
-          h("tbody", {}, [...page.items].reverse().map((e) => episodeRow(run, e))))),
+          h("thead", {}, h("tr", {}, ["", "#", "Commanded goal", "Start", "End", "Outcome", "Return", "Steps", "Entropy", "Note", ""].map((t) => h("th", {}, t)))),
+          h("tbody", {}, [...page.items].reverse().map((e) => episodeRow(run, e, mark, view.viser ? replay : null))))),
         h("div", { class: "pager" },
-          h("span", { class: "muted" }, `${first}–${first + page.items.length - 1} of ${plural(page.total, "episode")}, newest first`),
+          h("span", { class: "muted" }, `${first}–${first + page.items.length - 1} of ${plural(page.total, view.flaggedOnly ? "flagged episode" : "episode")}, newest first`),
           h("button", { class: "btn btn-small", type: "button", disabled: view.episodesPage === 0, onclick: go(view.episodesPage - 1) }, "← Newer"),
           h("button", { class: "btn btn-small", type: "button", disabled: offset === 0, onclick: go(view.episodesPage + 1) }, "Older →")));
     });
@@ -218,9 +255,11 @@ export function mountRun(root, { id }) {
     swap(queryHost, [run.goal_labels, run.config.elements], () => queryPanel(() => view.run, (path) => { view.path = path; drawGraph(); }));
     swap(parts.progress, [run.status, run.episodes, run.progress], () => progress(run));
     drawGraph();
-    const slice = newestFirst(run.episodes, view.episodesPage);
+    const flagged = view.flaggedOnly ? { flagged: "true" } : {};
+    const total = view.flaggedOnly ? (await api(`/runs/${id}/episodes${query({ ...flagged, limit: 1 })}`).catch(() => null))?.total ?? 0 : run.episodes;
+    const slice = newestFirst(total, view.episodesPage);
     const [episodes, density, evaluations] = await Promise.all([
-      api(`/runs/${id}/episodes${query(slice)}`),
+      api(`/runs/${id}/episodes${query({ ...slice, ...flagged })}`),
       api(`/runs/${id}/density`), api(`/runs/${id}/evaluations?limit=1000`)]).catch(() => []);
     if (!episodes) return;
     view.density = density;

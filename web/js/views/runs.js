@@ -1,16 +1,21 @@
-// The runs list: the history of practice runs, newest first, filterable by status.
+// The runs list: the history of practice runs, newest first, filterable by status; runs ticked in
+// it are compared on one page (views/compare.js).
 import { api, query } from "../api.js";
 import { h, swap } from "../dom.js";
 import { STATUSES, percent, statusPill, when } from "../format.js";
 import { throttle } from "../live.js";
+import { MAX_COMPARED } from "./compare.js";
 
 const PAGE = 20;
 const RUN_EVENTS = new Set(["run_status", "episode_ended", "reset_due", "reset_acknowledged", "evaluation", "run_deleted", "poll"]);
 
-function row(run) {
+function row(run, picked, onPick) {
   const cfg = run.config;
   const open = () => (location.hash = `#/runs/${run.id}`);
   return h("tr", { class: "clickable", testid: "run-row", "data-run-id": run.id, onclick: open },
+    h("td", { class: "pick", onclick: (e) => e.stopPropagation() }, h("input", {
+      type: "checkbox", testid: "compare-pick", "aria-label": `compare run #${run.id}`, checked: picked.has(run.id),
+      onchange: (e) => onPick(run.id, e.currentTarget.checked) })),
     h("td", { class: "num" }, h("a", { href: `#/runs/${run.id}`, onclick: (e) => e.stopPropagation() }, `#${run.id}`)),
     h("td", {}, statusPill(run.status)),
     h("td", {}, h("span", { class: "elements" }, cfg.elements.join(" · "))),
@@ -38,10 +43,19 @@ export function mountRuns(root) {
   h("option", { value: "" }, "All statuses"),
   STATUSES.map((st) => h("option", { value: st }, st.replaceAll("_", " "))));
   const body = h("div", { class: "card table-card" }, h("div", { class: "loading" }, "Loading runs…"));
+  const picked = new Set(); // run ids ticked for comparison, kept across pages and refreshes
+  const compare = h("button", { class: "btn", type: "button", testid: "compare-runs", disabled: true,
+    title: `tick 2 to ${MAX_COMPARED} runs to compare them`,
+    onclick: () => (location.hash = `#/compare?runs=${[...picked].sort((a, b) => a - b).join(",")}`) }, "Compare");
+  const onPick = (id, on) => {
+    if (on) picked.add(id); else picked.delete(id);
+    compare.disabled = picked.size < 2 || picked.size > MAX_COMPARED;
+    compare.textContent = picked.size ? `Compare ${picked.size}` : "Compare";
+  };
   root.replaceChildren(
     h("div", { class: "page-head" },
       h("div", {}, h("h1", {}, "Practice runs"), h("p", { class: "subtitle" }, "Every run this server has kept, newest first.")),
-      h("div", { class: "head-actions" }, filter, h("a", { class: "btn btn-primary", href: "#/new", testid: "new-run-link" }, "New run"))),
+      h("div", { class: "head-actions" }, filter, compare, h("a", { class: "btn btn-primary", href: "#/new", testid: "new-run-link" }, "New run"))),
     body);
 
   async function load() {
@@ -58,9 +72,9 @@ export function mountRuns(root) {
     }
     swap(body, { ...page, ...state }, () => page.items.length === 0 ? emptyState(state.status) : h("div", {},
       h("div", { class: "table-scroll" }, h("table", { testid: "runs-table" },
-        h("thead", {}, h("tr", {}, ["Run", "Status", "Elements", "Preset · selector", "Episodes", "Human resets", "Success", "Started"]
+        h("thead", {}, h("tr", {}, h("th", { class: "pick", title: "compare" }, "⇆"), ["Run", "Status", "Elements", "Preset · selector", "Episodes", "Human resets", "Success", "Started"]
           .map((t) => h("th", {}, t)))),
-        h("tbody", {}, page.items.map(row)))),
+        h("tbody", {}, page.items.map((run) => row(run, picked, onPick))))),
       pager(page.total)));
   }
 

@@ -1,0 +1,122 @@
+"""The operator's console in a real browser: flag and note an episode, show the flagged ones, replay
+one in the viser 3D view, download a run's zip, and compare runs' curves. One real `dbap serve`
+(with viser) and one headless Chromium for the module; the runs are rows written as the server
+writes them (tests/episode_rows.py), so no run trains here."""
+from __future__ import annotations
+
+import io
+import re
+import zipfile
+from collections.abc import Iterator
+from pathlib import Path
+
+import httpx
+import pytest
+from playwright.sync_api import Browser, Page, expect
+
+from storage.db import make_engine, make_session_factory, upgrade
+from tests.api_support import wait_for
+from tests.episode_rows import finished_run, random_episode, renumbered
+from tests.test_browser import chromium, running_server
+
+pytestmark = pytest.mark.timeout(300)
+ELEMENTS = ["slider", "cabinet"]
+VISER_MS = 60_000  # viser's page loads its client bundle and connects on loaded cores
+
+
+@pytest.fixture(scope="module")
+def server(tmp_path_factory) -> Iterator[tuple[str, str, list[int]]]:
+    data_dir = tmp_path_factory.mktemp("console")
+    engine = make_engine(f"sqlite:///{data_dir / 'db.sqlite'}")
+    upgrade(engine)
+    episode = random_episode(ELEMENTS, steps=60)
+    with make_session_factory(engine).begin() as s:
+        runs = [finished_run(s, {"elements": ELEMENTS, "preset": "smoke", "episodes": 3, "seed": seed},
+                             [renumbered(episode, 1), renumbered(episode, 2, entropy=0.5 + seed / 4),
+                              random_episode(ELEMENTS, index=3, steps=60, seed=seed)],
+                             [(0, 0.25 * seed, 6.0 - seed), (3, 0.5 + 0.25 * seed, 4.0 - seed)]) for seed in (0, 1)]
+    engine.dispose()
+    with running_server(data_dir, viser=True) as (url, token):
+        yield url, token, runs
+
+
+@pytest.fixture(scope="module")
+def browser() -> Iterator[Browser]:
+    with chromium() as b:
+        yield b
+
+
+@pytest.fixture
+def page(browser: Browser, server) -> Iterator[Page]:
+    """A fresh tab with the operator's token given; fails the test on any page error."""
+    url, token, _ = server
+    context = browser.new_context(viewport={"width": 1280, "height": 900}, accept_downloads=True)
+    context.add_init_script(f"sessionStorage.setItem('dbap.operatorToken', {token!r})")
+    tab = context.new_page()
+    errors: list[str] = []
+    tab.on("pageerror", lambda error: errors.append(str(error)))
+    yield tab
+    context.close()
+    assert errors == []
+
+
+def test_an_operator_flags_notes_filters_replays_and_downloads(page: Page, server, tmp_path: Path) -> None:
+    url, _, (run_id, _) = server
+    page.goto(f"{url}/#/runs/{run_id}")
+    rows = page.get_by_test_id("episode-row")
+    expect(rows).to_have_count(3)
+    second = page.locator('[data-testid="episode-row"][data-episode="2"]')
+    second.get_by_test_id("episode-flag").click()
+    expect(second.get_by_test_id("episode-flag")).to_have_attribute("aria-pressed", "true")
+    second.get_by_test_id("episode-note").fill("gripper slipped")
+    second.get_by_test_id("episode-note").press("Enter")
+    stored = wait_for(lambda: (e := httpx.get(f"{url}/api/runs/{run_id}/episodes/2").json())["note"] and e,
+                      "the note to be saved", timeout_s=30)
+    assert (stored["flagged"], stored["note"]) == (True, "gripper slipped")
+
+    page.get_by_test_id("flagged-filter").check()
+    expect(rows).to_have_count(1)
+    expect(page.get_by_test_id("flagged-count")).to_have_text("1 flagged episode")
+    page.get_by_test_id("flagged-filter").uncheck()
+    expect(rows).to_have_count(3)
+
+    replay = page.locator('[data-testid="episode-row"][data-episode="3"]').get_by_test_id("episode-replay")
+    expect(replay).to_be_visible()  # the server runs viser
+    viser_url = httpx.get(f"{url}/api/info").json()["viser_url"]
+    with page.expect_popup() as opened:
+        replay.click()
+    viser = opened.value
+    viser.wait_for_load_state()
+    assert viser.url.rstrip("/") == viser_url.rstrip("/")
+    expect(viser.get_by_text("Episode replay")).to_be_visible(timeout=VISER_MS)
+    expect(viser.get_by_text(f"run {run_id} · episode 3 (replay)").first).to_be_visible(timeout=VISER_MS)
+    viser.close()
+
+    page.get_by_test_id("export-checkpoint").check()
+    assert page.get_by_test_id("export-link").get_attribute("href") == f"/api/runs/{run_id}/export?checkpoint=true"
+    page.get_by_test_id("export-checkpoint").uncheck()
+    with page.expect_download() as downloaded:
+        page.get_by_test_id("export-link").click()
+    saved = tmp_path / "run.zip"
+    downloaded.value.save_as(saved)
+    assert downloaded.value.suggested_filename == f"dbap-run-{run_id}.zip"
+    with zipfile.ZipFile(io.BytesIO(saved.read_bytes())) as archive:
+        assert "episodes.jsonl" in archive.namelist() and b"gripper slipped" in archive.read("episodes.jsonl")
+
+
+def test_an_operator_compares_two_runs(page: Page, server) -> None:
+    url, _, runs = server
+    page.goto(f"{url}/#/runs")
+    compare = page.get_by_test_id("compare-runs")
+    expect(compare).to_be_disabled()
+    for run_id in runs:
+        page.locator(f'[data-testid="run-row"][data-run-id="{run_id}"]').get_by_test_id("compare-pick").check()
+    expect(compare).to_have_text("Compare 2")
+    compare.click()
+    expect(page).to_have_url(re.compile(rf"#/compare\?runs={runs[0]},{runs[1]}$"))
+    for plot in ("compare-success", "compare-path-length", "compare-entropy"):
+        expect(page.get_by_test_id(plot).get_by_test_id("overlay-series")).to_have_count(2)
+        expect(page.get_by_test_id(plot).locator(".legend span")).to_have_count(2)
+    expect(page.get_by_test_id("compare-success").locator("circle.marker")).to_have_count(4)
+    page.goto(f"{url}/#/compare?runs={runs[0]}")
+    expect(page.get_by_test_id("compare-error")).to_contain_text("Pick 2 to 6 runs")
