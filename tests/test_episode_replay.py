@@ -85,7 +85,7 @@ def test_an_operator_flags_an_episode_and_filters_the_flagged(api):
     client, headers, run_id = api
     url = f"/api/runs/{run_id}/episodes/2"
     assert client.patch(url, json={"flagged": True}).status_code == 401  # a change needs the token
-    for bad in ({"flagged": "yes"}, {"note": "x" * 2001}, {"colour": "red"}):
+    for bad in ({"flagged": "yes"}, {"flagged": None}, {"note": "x" * 2001}, {"colour": "red"}, [True]):
         refused = client.patch(url, json=bad, headers=headers)
         assert refused.status_code == 422 and refused.json()["detail"], bad
     marked = client.patch(url, json={"flagged": True, "note": "arm hit the cabinet"}, headers=headers)
@@ -105,9 +105,8 @@ def test_viser_plays_pauses_and_scrubs_a_replay(episode):
     viewer.start()
     try:
         replay = EpisodeReplay(ELEMENTS, trajectory, 3, [], [1, 0, 0, 0])
-        viewer.replay("run 1 · episode 1 (replay)", replay)
+        controls = viewer.replay("run 1 · episode 1 (replay)", replay)
         assert viewer.shown == "run 1 · episode 1 (replay)"
-        controls = viewer._replay
         deadline = time.monotonic() + 20
         while replay.frame < 3:  # playing: a frame every 3 × 0.08 s
             assert time.monotonic() < deadline, "the replay did not play"
@@ -130,7 +129,9 @@ def test_viser_plays_pauses_and_scrubs_a_replay(episode):
         assert replay.frame == 0 and controls.playing
         second = EpisodeReplay(ELEMENTS, trajectory, 1, [], [1, 0, 0, 0])
         viewer.replay("run 1 · episode 2 (replay)", second)  # one replay at a time
-        assert "run 1 · episode 1 (replay)" not in viewer._runs and viewer.shown == "run 1 · episode 2 (replay)"
+        assert viewer.shown == "run 1 · episode 2 (replay)"
+        with pytest.raises(KeyError):
+            viewer.select("run 1 · episode 1 (replay)")
     finally:
         viewer.stop()
 

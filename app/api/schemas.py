@@ -99,11 +99,13 @@ class EpisodeDetail(EpisodePublic):
 
 
 class EpisodeMark(BaseModel):
-    """An operator's flag and note on an episode; the fields given change (a null note clears it)."""
+    """An operator's flag and note on an episode; the fields given change (a null note clears it,
+    a null flag is refused: the flag is true or false)."""
 
     model_config = ConfigDict(extra="forbid", strict=True)
 
-    flagged: bool | None = None
+    # Omitted: unchanged. Not `bool | None`: null is no flag; the schema leaves out the None default.
+    flagged: bool = Field(default=None, json_schema_extra=lambda schema: schema.pop("default"))  # type: ignore[assignment]
     note: str | None = Field(default=None, max_length=2000)
 
 

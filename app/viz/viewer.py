@@ -145,9 +145,9 @@ class PracticeViewer:
             self._picker.options = options
             self._picker.value = shown or NO_RUN
 
-    def replay(self, key: str, replay: EpisodeReplay) -> None:
+    def replay(self, key: str, replay: EpisodeReplay) -> ReplayControls:
         """Show an episode's replay, picked under `key` in the run picker like a run, with its
-        play / pause and scrubber controls; it replaces the replay shown before."""
+        play / pause and scrubber controls (returned); it replaces the replay shown before."""
         if self.server is None:
             raise RuntimeError("the viewer is not started")
         previous, self._replay = self._replay, None
@@ -159,6 +159,7 @@ class PracticeViewer:
             self._runs[key].status = "replay"
         self.select(key)
         self._replay = ReplayControls(self.server.gui, key, replay)
+        return self._replay
 
     def select(self, run_id: str) -> None:
         """Show `run_id` (the GUI picker calls this; so can a web-UI link)."""

@@ -1,0 +1,46 @@
+"""The README's replay screenshot (docs/img/replay.png): one toggle of the scripted demonstrator's
+play (the arm reaches for the slider and opens it) stored as a practice episode's replay would be
+(app/trajectories.py), shown in the viser view with its Episode replay controls, paused mid-way.
+
+    .venv/bin/python bench/screenshot_replay.py [--out docs/img/replay.png] [--frame 0.6]
+"""
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import numpy as np
+
+from app.trajectories import Trajectory
+from app.viz import PracticeViewer
+from app.viz.replay import EpisodeReplay
+from app.viz.snapshot import capture
+from sim.demos import generate_demos
+
+ELEMENTS = ["slider", "cabinet"]
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--out", type=Path, default=Path("docs/img/replay.png"))
+    parser.add_argument("--frame", type=float, default=0.6, help="where to pause, as a share of the episode")
+    args = parser.parse_args()
+    demos = generate_demos(ELEMENTS, toggles=1, seed=0)
+    start, end, target = int(demos.seg_start[0]), int(demos.seg_end[0]), int(demos.seg_target[0])
+    states = np.concatenate([demos.observations[start:start + 1], demos.next_observations[start:end]])
+    trajectory = Trajectory.of_states(states, len(ELEMENTS))
+    viewer = PracticeViewer(port=0)
+    viewer.start()
+    replay = EpisodeReplay(ELEMENTS, trajectory, target, [], [0] * 2 ** len(ELEMENTS))
+    controls = viewer.replay("run 1 · episode 1 (replay)", replay)
+    controls.toggle()  # paused, then put where the picture shows the arm at work
+    controls.scrubber.value = int(args.frame * (replay.n_frames - 1))
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    shot = capture(viewer.url, args.out, settle_s=6.0, timeout_s=120.0)
+    viewer.stop()
+    print(f"wrote {args.out} ({len(shot.png)} bytes, {replay.n_frames} frames, stride {trajectory.stride}); "
+          f"requests blocked as non-local: {len(shot.blocked)}")
+
+
+if __name__ == "__main__":
+    main()
