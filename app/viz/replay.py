@@ -56,12 +56,12 @@ class ReplayControls:
     """The replay's GUI folder: a play / pause button, the frame scrubber and where it is in time.
     The viewer's update thread calls `tick` every frame it draws while the replay is shown."""
 
-    def __init__(self, gui: viser.GuiApi, key: str, replay: EpisodeReplay) -> None:
+    def __init__(self, gui: viser.GuiApi, key: str, replay: EpisodeReplay, order: float | None = None) -> None:
         self.key, self.replay = key, replay
         self.playing = True
         self._next_at = time.monotonic() + replay.frame_s
         last = max(replay.n_frames - 1, 1)  # a slider needs max > min; a 1-frame episode clips to frame 0
-        self.folder = gui.add_folder("Episode replay")
+        self.folder = gui.add_folder("Episode replay", order=order)  # `order`: where in the panel
         with self.folder:
             self._where = gui.add_markdown(self._where_text())
             self.button = gui.add_button("Pause", hint="play or pause the episode")

@@ -158,7 +158,7 @@ class PracticeViewer:
         with self._lock:
             self._runs[key].status = "replay"
         self.select(key)
-        self._replay = ReplayControls(self.server.gui, key, replay)
+        self._replay = ReplayControls(self.server.gui, key, replay, order=self._status.order + 0.5)  # under the status
         return self._replay
 
     def select(self, run_id: str) -> None:
@@ -287,6 +287,9 @@ class PracticeViewer:
         self.graph.set_density(run.density)
         self.graph.show_path(run.path)
         self.curves.show(run.curves)
+        if run.status == "replay":
+            self._status.content = f"**{run.run_id}**: an episode played back from its stored joint positions"
+            return
         c = run.curves
         entropy = f"{c.entropy_bits[-1]:.2f}" if c.entropy_bits else "–"
         success = f"{c.success_rate[-1]:.0%}" if c.success_rate else "–"
