@@ -4,8 +4,11 @@ ack, validation and not-found answers, history pagination and filters, delete ru
 long-horizon queries."""
 from __future__ import annotations
 
+import io
+import json
 import re
 import time
+import zipfile
 
 import pytest
 from fastapi.testclient import TestClient
@@ -78,6 +81,19 @@ def test_run_waits_for_reset_until_acknowledged(client):
 
     episodes = client.get(f"/api/runs/{run_id}/episodes", params={"offset": 1, "limit": 2}).json()
     assert episodes["total"] == 4 and [e["index"] for e in episodes["items"]] == [2, 3]
+    replay = client.get(f"/api/runs/{run_id}/episodes/4").json()  # the worker sent each episode's replay
+    frames = -(-(replay["steps"] + 1) // replay["trajectory"]["stride"])
+    assert len(replay["trajectory"]["arm_qpos"]) in (frames, frames + 1)
+    assert replay["trajectory"]["commanded_goal"] == replay["commanded_goal"]
+    export = client.get(f"/api/runs/{run_id}/export", params={"checkpoint": "true"})
+    assert export.status_code == 200, export.text
+    with zipfile.ZipFile(io.BytesIO(export.content)) as archive:  # the latest checkpoint's files come along
+        names = archive.namelist()
+        assert {"checkpoint/ep_000004/agent.pt", "checkpoint/ep_000004/replay.npz", "checkpoint/ep_000004/state.json",
+                "resets.jsonl", "episodes.jsonl"} <= set(names)
+        assert json.loads(archive.read("checkpoint/ep_000004/state.json"))["episode"] == 4
+        assert len(archive.read("episodes.jsonl").splitlines()) == 4
+        assert json.loads(archive.read("resets.jsonl"))["acknowledged_by"] == "tester"
     density = client.get(f"/api/runs/{run_id}/density").json()
     assert density["episodes"] == [1, 2, 3, 4] and len(density["entropy"]) == 4
     assert density["max_entropy"] == 1.0 and sum(density["density"]) == 4

@@ -20,6 +20,7 @@ import viser
 
 from app.viz.graph_view import COLUMN_WIDTH, TaskGraphView, layout
 from app.viz.plots import CurveData, PracticeCurves
+from app.viz.replay import EpisodeReplay, ReplayControls
 from app.viz.scene import KitchenScene
 from sim.elements import ELEMENTS
 
@@ -76,6 +77,7 @@ class PracticeViewer:
         self._thread: threading.Thread | None = None
         self._view: tuple[_Run, int] | None = None  # the run drawn and the version drawn
         self._states: tuple[int | None, int | None] = (None, None)
+        self._replay: ReplayControls | None = None  # the episode replay shown beside the runs, if any
 
     # -- lifecycle ------------------------------------------------------------------------------
     def start(self) -> None:
@@ -149,6 +151,22 @@ class PracticeViewer:
                 return
             run.name = name
         self._refresh_picker()
+
+    def replay(self, key: str, replay: EpisodeReplay) -> ReplayControls:
+        """Show an episode's replay, picked under `key` in the run picker like a run, with its
+        play / pause and scrubber controls (returned); it replaces the replay shown before."""
+        if self.server is None:
+            raise RuntimeError("the viewer is not started")
+        previous, self._replay = self._replay, None
+        if previous is not None:
+            previous.remove()
+            self.forget(previous.key)
+        self.watch(key, replay)
+        with self._lock:
+            self._runs[key].status = "replay"
+        self.select(key)
+        self._replay = ReplayControls(self.server.gui, key, replay, order=self._status.order + 0.5)  # under the status
+        return self._replay
 
     def select(self, run_id: str) -> None:
         """Show `run_id` (the GUI picker calls this; so can a web-UI link)."""
@@ -250,6 +268,9 @@ class PracticeViewer:
             self._build(run)
         assert self.kitchen is not None and self.graph is not None and self.server is not None
         loop = run.loop
+        replay = self._replay
+        if replay is not None and replay.replay is loop:
+            replay.tick(time.monotonic())
         with self.server.atomic():
             self.kitchen.update(loop.env.data)
             states = (getattr(loop, "current_state", None), getattr(loop, "commanded_goal", None))
@@ -295,6 +316,9 @@ class PracticeViewer:
         self.graph.set_density(run.density)
         self.graph.show_path(run.path)
         self.curves.show(run.curves)
+        if run.status == "replay":
+            self._status.content = f"**{run.run_id}**: an episode played back from its stored joint positions"
+            return
         c = run.curves
         entropy = f"{c.entropy_bits[-1]:.2f}" if c.entropy_bits else "–"
         success = f"{c.success_rate[-1]:.0%}" if c.success_rate else "–"

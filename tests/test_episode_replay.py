@@ -1,0 +1,159 @@
+"""Episode replay: a real rollout in the real kitchen made compact, stored through storage/ on a
+real SQLite file, served by the API (TestClient) with the operator's flag and note, and played in a
+real viser server's kitchen with its play / pause and scrubber controls."""
+from __future__ import annotations
+
+import io
+import json
+import time
+import zipfile
+
+import numpy as np
+import pytest
+from fastapi.testclient import TestClient
+
+from app.main import create_app
+from app.trajectories import MAX_FRAMES, STEP_S, Trajectory, episode_trajectory
+from app.viz import PracticeViewer
+from app.viz.replay import EpisodeReplay
+from core.events import EpisodeEnded
+from sim.env import make_env
+from storage.db import make_engine, make_session_factory, upgrade
+from tests.api_support import demo_cache_dir, operator_headers, settings_for
+from tests.episode_rows import finished_run, random_episode, renumbered
+
+ELEMENTS = ["slider", "cabinet"]
+STEPS = 200  # T, the appendix's episode length
+
+
+@pytest.fixture(scope="module")
+def episode() -> EpisodeEnded:
+    """A full-length episode of a random policy toward goal 3, as the practice loop emits it."""
+    return random_episode(ELEMENTS, steps=STEPS)
+
+
+def test_a_trajectory_keeps_the_poses_in_a_few_kilobytes(episode):
+    assert episode.states.shape == (STEPS + 1, 24 + 4 * len(ELEMENTS))
+    assert "states" not in episode.to_dict()  # JSON consumers get the figures only
+    trajectory = episode_trajectory(episode, len(ELEMENTS))
+    assert trajectory.frames.dtype == np.float32 and trajectory.frames.shape[1] == 9 + len(ELEMENTS)
+    assert len(trajectory.frames) <= MAX_FRAMES and trajectory.stride == 3
+    np.testing.assert_array_equal(trajectory.frames[-1], np.r_[episode.states[-1, :9], episode.states[-1, 24:26]])
+    np.testing.assert_array_equal(trajectory.arm[1], episode.states[3, :9])
+    stored = trajectory.to_bytes()
+    assert len(stored) < 4096, len(stored)
+    again = Trajectory.from_bytes(trajectory.stride, stored)
+    np.testing.assert_array_equal(again.frames, trajectory.frames)
+    assert make_env(ELEMENTS).dt == pytest.approx(STEP_S)
+
+
+@pytest.fixture(scope="module")
+def api(tmp_path_factory, episode):
+    """A real SQLite file holding one run with two episodes, written as the server writes them:
+    episode 1 with its trajectory, episode 2 without one (an older server's)."""
+    tmp_path = tmp_path_factory.mktemp("replay-api")
+    settings = settings_for(tmp_path, demo_cache_dir(tmp_path_factory))
+    engine = make_engine(settings.db_url)
+    upgrade(engine)
+    with make_session_factory(engine).begin() as s:
+        run_id = finished_run(s, {"elements": ELEMENTS, "preset": "smoke", "episodes": 2},
+                              [episode, renumbered(episode, 2)])
+    engine.dispose()
+    with TestClient(create_app(settings)) as client:
+        yield client, operator_headers(settings), run_id
+
+
+def test_the_api_serves_an_episode_with_its_trajectory(api, episode):
+    client, _, run_id = api
+    detail = client.get(f"/api/runs/{run_id}/episodes/1").json()
+    assert (detail["index"], detail["steps"], detail["flagged"], detail["note"]) == (1, STEPS, False, None)
+    trajectory = detail["trajectory"]
+    assert trajectory["commanded_goal"] == 3 and trajectory["elements"] == ELEMENTS
+    assert trajectory["stride"] == 3 and trajectory["step_s"] == pytest.approx(0.08)
+    assert len(trajectory["arm_qpos"]) == len(trajectory["element_qpos"]) == 68
+    np.testing.assert_allclose(trajectory["element_qpos"][-1], episode.states[-1, 24:26], rtol=1e-6)
+    assert client.get(f"/api/runs/{run_id}/episodes/2").json()["trajectory"] is None
+    missing = client.get(f"/api/runs/{run_id}/episodes/3")
+    assert missing.status_code == 404 and missing.json()["detail"] == f"run {run_id} has no episode 3"
+    assert client.get("/api/runs/999/episodes/1").json()["detail"] == "run 999 does not exist"
+    assert client.get(f"/api/runs/{run_id}/episodes/0").status_code == 422
+    replay = client.get(f"/api/runs/{run_id}/episodes/1/replay", follow_redirects=False)
+    assert replay.status_code == 404 and "3D view is off" in replay.json()["detail"]
+
+
+def test_an_operator_flags_an_episode_and_filters_the_flagged(api):
+    client, headers, run_id = api
+    url = f"/api/runs/{run_id}/episodes/2"
+    assert client.patch(url, json={"flagged": True}).status_code == 401  # a change needs the token
+    for bad in ({"flagged": "yes"}, {"flagged": None}, {"note": "x" * 2001}, {"colour": "red"}, [True]):
+        refused = client.patch(url, json=bad, headers=headers)
+        assert refused.status_code == 422 and refused.json()["detail"], bad
+    marked = client.patch(url, json={"flagged": True, "note": "arm hit the cabinet"}, headers=headers)
+    assert marked.status_code == 200 and (marked.json()["flagged"], marked.json()["note"]) == (True, "arm hit the cabinet")
+    flagged = client.get(f"/api/runs/{run_id}/episodes", params={"flagged": "true"}).json()
+    assert flagged["total"] == 1 and flagged["items"][0]["index"] == 2
+    assert [e["index"] for e in client.get(f"/api/runs/{run_id}/episodes?flagged=false").json()["items"]] == [1]
+    kept = client.patch(url, json={"flagged": False}, headers=headers).json()  # the note stays
+    assert (kept["flagged"], kept["note"]) == (False, "arm hit the cabinet")
+    assert client.get(f"/api/runs/{run_id}/episodes", params={"flagged": "true"}).json()["total"] == 0
+    assert client.patch(f"/api/runs/{run_id}/episodes/9", json={"flagged": True}, headers=headers).status_code == 404
+
+
+def test_viser_plays_pauses_and_scrubs_a_replay(episode):
+    trajectory = episode_trajectory(episode, len(ELEMENTS))
+    viewer = PracticeViewer(port=0, rate_hz=30)
+    viewer.start()
+    try:
+        replay = EpisodeReplay(ELEMENTS, trajectory, 3, [], [1, 0, 0, 0])
+        controls = viewer.replay("run 1 · episode 1 (replay)", replay)
+        assert viewer.shown == "run 1 · episode 1 (replay)"
+        deadline = time.monotonic() + 20
+        while replay.frame < 3:  # playing: a frame every 3 × 0.08 s
+            assert time.monotonic() < deadline, "the replay did not play"
+            time.sleep(0.05)
+        controls.toggle()
+        paused_at = replay.frame
+        time.sleep(4 * replay.frame_s)
+        assert replay.frame == paused_at and controls.button.label == "Play"
+        controls.scrubber.value = 40
+        np.testing.assert_allclose(replay.env.data.qpos[:9], trajectory.arm[40], atol=1e-6)
+        theta = [replay.env.data.qpos[e.qpos] for e in replay.task_space.element_specs]
+        np.testing.assert_allclose(theta, trajectory.elements[40], atol=1e-6)
+        moved = viewer.frames
+        while viewer.frames < moved + 2:
+            time.sleep(0.02)
+        np.testing.assert_allclose(viewer.kitchen._sent_pos, replay.env.data.geom_xpos[viewer.kitchen.geom_ids],
+                                   atol=1e-4)  # the scene shows the scrubbed frame
+        controls.scrubber.value = replay.n_frames - 1
+        controls.toggle()  # at the end, play starts over
+        assert replay.frame == 0 and controls.playing
+        second = EpisodeReplay(ELEMENTS, trajectory, 1, [], [1, 0, 0, 0])
+        viewer.replay("run 1 · episode 2 (replay)", second)  # one replay at a time
+        assert viewer.shown == "run 1 · episode 2 (replay)"
+        with pytest.raises(KeyError):
+            viewer.select("run 1 · episode 1 (replay)")
+    finally:
+        viewer.stop()
+
+
+def test_the_export_zips_what_the_run_recorded(api):
+    client, headers, run_id = api
+    for index, note in ((1, "first"), (2, "arm hit the cabinet")):
+        client.patch(f"/api/runs/{run_id}/episodes/{index}", json={"note": note}, headers=headers)
+    response = client.get(f"/api/runs/{run_id}/export")
+    assert response.status_code == 200 and response.headers["content-type"] == "application/zip"
+    assert f'filename="dbap-run-{run_id}.zip"' in response.headers["content-disposition"]
+    with zipfile.ZipFile(io.BytesIO(response.content)) as archive:
+        assert sorted(archive.namelist()) == ["config.json", "density.json", "episodes.jsonl", "evaluations.jsonl",
+                                              "graph.json", "resets.jsonl", "summary.json"]
+        assert json.loads(archive.read("config.json"))["elements"] == ELEMENTS
+        summary = json.loads(archive.read("summary.json"))
+        assert (summary["id"], summary["status"]) == (run_id, "finished")
+        episodes = [json.loads(line) for line in archive.read("episodes.jsonl").splitlines()]
+        assert [(e["index"], e["note"]) for e in episodes] == [(1, "first"), (2, "arm hit the cabinet")]
+        assert json.loads(archive.read("density.json"))["episodes"] == [1, 2]
+        assert archive.read("evaluations.jsonl") == b"" and archive.read("resets.jsonl") == b""
+    refused = client.get(f"/api/runs/{run_id}/export", params={"checkpoint": "true"})
+    assert refused.status_code == 404 and refused.json()["detail"] == f"run {run_id} has no checkpoint on disk"
+    assert client.get("/api/runs/999/export").status_code == 404
+    assert not list((client.app.state.settings.data_dir / "exports").iterdir())  # each temporary zip is deleted
