@@ -52,7 +52,7 @@ def test_a_0001_database_opens_upgraded_with_its_rows(tmp_path, tmp_path_factory
                                                                                                    ["slider"])
         episodes = client.get("/api/runs/1/episodes").json()["items"]
         assert [(e["index"], e["env_steps"]) for e in episodes] == [(1, 12), (2, 24), (3, 36)]
-        assert [(e["flagged"], e["note"]) for e in episodes] == [(False, None)] * 3  # 0003's columns
+        assert [(e["flagged"], e["note"]) for e in episodes] == [(False, None)] * 3  # 0004's columns
         assert client.get("/api/runs/1/episodes/1").json()["trajectory"] is None  # recorded before replays
         reset = client.get("/api/resets", params={"run_id": 1}).json()["items"][0]
         assert (reset["status"], reset["acknowledged_by"]) == ("acknowledged", "operator")
