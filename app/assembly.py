@@ -119,10 +119,14 @@ def build_loop(config: RunConfig, work_dir: Path, reset_gate, cache_dir: Path | 
                    action_mode=config.action_mode)
     task_space = env.task_space
     demos = demonstrations(config, preset, cache_dir, on_progress)
-    graph = TaskGraph.from_demos(demos, task_space.n_goals)
+    graph = TaskGraph.from_demos(demos, task_space.n_goals, weights=config.graph_weights)
     goal_sequence = demos.goal_sequence
+    # On demand, a human is asked once every first step has failed stuck_after times in a row; graph
+    # search with patience 0 (Algorithm 1) would repeat one failing step and never try the others, so
+    # it is patient for as long (RunConfig.stuck_after).
+    patience = config.patience or (config.stuck_after if config.reset_policy == "on_demand" else 0)
     selector = make_selector(config.selector, graph, goal_sequence, task_space.n_goals, config.seed,
-                             patience=config.patience)
+                             patience=patience)
     planner = make_planner(config.selector, graph, goal_sequence, task_space.n_goals, config.seed)
 
     obs_dim = task_space.dim + task_space.goal_dim

@@ -9,6 +9,8 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationInfo, field_validat
 ELEMENTS = ("slider", "cabinet", "knob", "microwave", "light")
 PresetName = Literal["smoke", "quick", "paper"]
 SelectorName = Literal["graph_search", "random", "bc", "reset_controller"]
+ResetPolicyName = Literal["every", "on_demand"]
+GraphWeights = Literal["unit", "learned"]
 
 
 class RunConfig(BaseModel):
@@ -22,6 +24,19 @@ class RunConfig(BaseModel):
     elements: list[str] = Field(default_factory=lambda: ["slider", "cabinet"], min_length=1, max_length=5,
                                 description="articulated elements; goal id bit i = elements[i]")
     reset_every: int = Field(10, ge=1, le=10_000, description="episodes between human resets (the paper's n)")
+    reset_policy: ResetPolicyName = Field("every", description="every = a human reset every reset_every episodes "
+                                          "(the paper); on_demand = only when practice is stuck: no goal reachable, "
+                                          "every first step from here failed stuck_after times in a row, a scene "
+                                          "the task space cannot label or a hand out of its workspace, or "
+                                          "max_episodes_without_reset episodes since the last (core/resets.py)")
+    stuck_after: int = Field(5, ge=1, le=1_000, description="on_demand: failed commands in a row of every first "
+                             "step from the current goal state before a human is asked; with patience 0 the "
+                             "graph-search selector moves on to another first step after as many")
+    max_episodes_without_reset: int = Field(200, ge=1, le=100_000, description="on_demand: a human reset at the "
+                                            "latest after this many episodes")
+    graph_weights: GraphWeights = Field("unit", description="task-graph edge weights for practice paths and the "
+                                        "test-time planner: unit = the paper; learned = -log of each edge's "
+                                        "posterior practice success (core/graph.py)")
     episodes: int = Field(200, ge=1, le=100_000, description="practice episodes after pretraining")
     seed: int = Field(0, ge=0, le=2**31 - 1)
     preset: PresetName = "quick"

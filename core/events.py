@@ -41,6 +41,7 @@ class EpisodeEnded(Event):
 class ResetDue(Event):
     episode: int
     episodes_since_last: int
+    reason: str | None = None  # why a human is asked, for the operator; None = the fixed schedule
 
 
 @dataclass(frozen=True)

@@ -38,6 +38,10 @@ class TaskSpace(Protocol):
     def label(self, goal: int) -> str:
         """Human-readable goal state, e.g. 'slider open · cabinet closed'."""
 
+    def scene_problem(self, state: np.ndarray) -> str | None:
+        """Why a human must look at the scene, in words: a state it cannot label (not finite, an
+        element outside its range) or a hand outside its workspace; None when the scene is fine."""
+
 
 class PracticeEnv(Protocol):
     """A reset-free goal-conditioned environment. Observations are dicts

@@ -4,7 +4,8 @@
     ρ = 0
     per episode: g ← selector.next_goal(s, ρ); roll π toward g for ≤ T steps; add the data to the
                  replay buffer; update AWAC; ρ[goal state reached] += 1
-                 every `reset_every` episodes a human reset (ResetDue → ResetGate.wait → env.reset)
+                 a human reset when the reset policy says so (ResetDue → ResetGate.wait → env.reset):
+                 every `reset_every` episodes (the paper), or only when practice is stuck (core/resets.py)
                  every `eval_every` episodes the long-horizon evaluation, every `checkpoint_every` a checkpoint
 
 The loop owns no I/O beyond its checkpoints: whoever iterates `run()` decides what to do with the
@@ -31,6 +32,7 @@ from core.events import (Checkpointed, EpisodeEnded, Evaluated, Event, Finished,
 from core.graph import TaskGraph
 from core.interfaces import GoalSelector, Planner, PracticeEnv, ResetGate
 from core.replay import ReplayBuffer, n_step_returns
+from core.resets import make_reset_policy
 from core.selection import NoReachableGoal
 
 
@@ -39,7 +41,11 @@ class PracticeSettings:
     """The loop's knobs. Defaults follow the paper's appendix where it gives one."""
 
     episodes: int = 200  # practice episodes after pretraining
-    reset_every: int = 10  # the paper's n: one human reset every n episodes
+    reset_every: int = 10  # the paper's n: one human reset every n episodes (reset_policy "every")
+    # core.config.ResetPolicyName and its knobs (core/resets.py)
+    reset_policy: str = "every"
+    stuck_after: int = 5
+    max_episodes_without_reset: int = 200
     max_episode_steps: int = 200  # T, the appendix "Path Length"
     # End an episode as soon as the commanded goal is reached (default on): the next goal is chosen
     # from where the robot is, instead of letting the policy drift away from a reached goal for the
@@ -100,12 +106,12 @@ class PracticeLoop:
         self._stop = threading.Event()
         self.rng = np.random.default_rng(settings.seed)
         self.density = np.zeros(self.task_space.n_goals, dtype=np.int64)
-        # Practice per task: commands[i, j] episodes commanded goal j from goal state i, and
-        # commands_reached[i, j] of them reached it. ρ says where practice went; these say which tasks
-        # it neglected or kept failing at (docs/design.md).
-        n = self.task_space.n_goals
-        self.commands = np.zeros((n, n), dtype=np.int64)
-        self.commands_reached = np.zeros((n, n), dtype=np.int64)
+        # Practice per task (how often goal j was commanded from goal state i, how often reached) is
+        # counted in the task graph: ρ says where practice went, these say which tasks it neglected or
+        # kept failing at (docs/design.md), and learned edge weights are made of them (core/graph.py).
+        self.resets = make_reset_policy(settings.reset_policy, self.task_space.n_goals, self.task_space.label,
+                                        reset_every=settings.reset_every, stuck_after=settings.stuck_after,
+                                        max_episodes_without_reset=settings.max_episodes_without_reset)
         self.episode = 0
         self.human_resets = 0
         self.episodes_since_reset = 0
@@ -127,13 +133,17 @@ class PracticeLoop:
                 yield self.evaluate()
         yield from self._offline_training()
         while self.episode < s.episodes and not self._stop.is_set():
-            if self.episodes_since_reset >= s.reset_every:
-                if not (yield from self._human_reset()):
-                    break
+            call = self.resets.due(self.episodes_since_reset, self.current_state,
+                                   self.graph.successors(self.current_state),
+                                   self.task_space.scene_problem(self._obs["observation"]))
+            if call is not None and not (yield from self._human_reset(call.reason)):
+                break
             try:
                 goal = self.selector.next_goal(self.current_state, self.density)
             except NoReachableGoal:  # stuck where the graph leads nowhere: only a human can help
-                if not (yield from self._human_reset()):
+                reason = (f"no goal state is reachable from {self.task_space.label(self.current_state)} in the "
+                          "task graph")
+                if not (yield from self._human_reset(reason)):
                     break
                 continue
             yield self._practice_episode(goal)
@@ -214,8 +224,8 @@ class PracticeLoop:
                 self._update()
         self._obs, self.current_state = ep.last_obs, ep.end_state
         self.density[ep.end_state] += 1
-        self.commands[start, goal] += 1
-        self.commands_reached[start, goal] += ep.reached
+        self.graph.add_practice_command(start, goal, ep.reached)
+        self.resets.observe(start, goal, ep.reached)
         if ep.end_state != start:
             self.graph.add_practice_transition(start, ep.end_state)
         self.episode += 1
@@ -225,9 +235,10 @@ class PracticeLoop:
                             density=self.density.tolist(), human_resets=self.human_resets,
                             env_steps=self.env_steps, updates=self.updates, wall_s=self.wall_s)
 
-    def _human_reset(self) -> Iterator[Event]:
-        """Ask for a reset through the gate; returns (via StopIteration) whether it happened."""
-        request = ResetDue(episode=self.episode, episodes_since_last=self.episodes_since_reset)
+    def _human_reset(self, reason: str | None) -> Iterator[Event]:
+        """Ask for a reset through the gate, saying why (None: the fixed schedule); returns (via
+        StopIteration) whether it happened."""
+        request = ResetDue(episode=self.episode, episodes_since_last=self.episodes_since_reset, reason=reason)
         yield request
         if not self.reset_gate.wait(request) or self._stop.is_set():
             return False
@@ -235,6 +246,7 @@ class PracticeLoop:
         self.current_state = self.task_space.discretize(self._obs["observation"])
         self.human_resets += 1
         self.episodes_since_reset = 0
+        self.resets.reset_done()
         yield ResetDone(episode=self.episode, human_resets=self.human_resets)
         return True
 
@@ -298,8 +310,7 @@ class PracticeLoop:
 
     def practice_tasks(self) -> list[dict[str, Any]]:
         """Every (start goal state, commanded goal) practised so far: how often, how often reached."""
-        return [{"start": int(i), "goal": int(j), "commanded": int(self.commands[i, j]),
-                 "reached": int(self.commands_reached[i, j])} for i, j in zip(*np.nonzero(self.commands))]
+        return self.graph.practice_tasks()
 
     def summary(self) -> dict[str, Any]:
         success, path_length = self.last_evaluation or (0.0, 0.0)
@@ -313,8 +324,7 @@ class PracticeLoop:
 
     def checkpoint(self) -> Checkpointed:
         state = {k: getattr(self, k) for k in self._COUNTERS}
-        state.update(density=self.density.tolist(), commands=self.commands.tolist(),
-                     commands_reached=self.commands_reached.tolist(), graph=self.graph.to_dict(),
+        state.update(density=self.density.tolist(), graph=self.graph.to_dict(), reset_policy=self.resets.state_dict(),
                      last_evaluation=self.last_evaluation, rng=self.rng.bit_generator.state)
         with self._agent_lock:
             agent_state = self.agent.state_dict()
@@ -323,18 +333,22 @@ class PracticeLoop:
 
     def restore(self, path: Path) -> None:
         """Continue from a checkpoint written by `checkpoint()`: policy, critic, optimizers, replay
-        buffer, density, counters and practice edges. In simulation the elements are put back in the
-        checkpoint's goal state (arm at home), as a robot would simply be where it was."""
+        buffer, density, counters, the task graph's counts and the reset policy's streaks. In
+        simulation the elements are put back in the checkpoint's goal state (arm at home), as a robot
+        would simply be where it was."""
         agent_state, state = read_checkpoint(Path(path), self.replay)
         self.agent.load_state_dict(agent_state)
         for key in self._COUNTERS:
             setattr(self, key, state[key])
         self.density = np.asarray(state["density"], dtype=np.int64)
-        # Checkpoints written before the per-task counts existed start them at zero.
-        for key in ("commands", "commands_reached"):
+        graph = dict(state["graph"])
+        # Checkpoints that keep the per-task counts beside the graph rather than in it; without either,
+        # they start at zero.
+        for key, name in (("commands", "commanded_counts"), ("commands_reached", "reached_counts")):
             if key in state:
-                getattr(self, key)[:] = np.asarray(state[key], dtype=np.int64)
-        self.graph.load_counts(state["graph"])
+                graph.setdefault(name, state[key])
+        self.graph.load_counts(graph)
+        self.resets.load_state_dict(state.get("reset_policy", {}))
         self.last_evaluation = tuple(state["last_evaluation"]) if state["last_evaluation"] else None
         self.rng.bit_generator.state = state["rng"]
         self._obs, _ = self.env.reset_to(self.current_state)
@@ -343,7 +357,8 @@ class PracticeLoop:
                        current_state: int, last_evaluation: tuple[float, float] | None) -> None:
         """Go on after practice episodes whose learning is lost (a run ended before its first
         checkpoint), once `pretrain()` has given back the pretrained policy: the episodes' counts are
-        taken — episode and env-step counters, goal density, per-task counts, practice edges — so
+        taken — episode and env-step counters, goal density, per-task counts, practice edges, the reset
+        policy's streaks since the last reset — so
         numbering goes on after them and task selection sees where practice went; their updates and
         replay data are not recovered. `episodes` are EpisodeEnded fields in practice order
         (start_state, commanded_goal, end_state, reached, env_steps); the elements are put back in
@@ -351,10 +366,11 @@ class PracticeLoop:
         for ep in episodes:
             start, goal, end = int(ep["start_state"]), int(ep["commanded_goal"]), int(ep["end_state"])
             self.density[end] += 1
-            self.commands[start, goal] += 1
-            self.commands_reached[start, goal] += bool(ep["reached"])
+            self.graph.add_practice_command(start, goal, bool(ep["reached"]))
             if end != start:
                 self.graph.add_practice_transition(start, end)
+        for ep in episodes[len(episodes) - episodes_since_reset:] if episodes_since_reset else ():
+            self.resets.observe(int(ep["start_state"]), int(ep["commanded_goal"]), bool(ep["reached"]))
         if episodes:
             self.episode, self.env_steps = int(episodes[-1]["index"]), int(episodes[-1]["env_steps"])
             self.commanded_goal = int(episodes[-1]["commanded_goal"])

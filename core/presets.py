@@ -32,6 +32,8 @@ class Preset:
         imitation = config.low_level == "bc"
         return PracticeSettings(
             episodes=config.episodes if config.practice else 0, reset_every=config.reset_every,
+            reset_policy=config.reset_policy, stuck_after=config.stuck_after,
+            max_episodes_without_reset=config.max_episodes_without_reset,
             max_episode_steps=self.max_episode_steps,
             pretrain_steps=(self.bc_steps if imitation else self.pretrain_steps) if config.pretrain else 0,
             batch_size=self.batch_size, updates_per_step=self.updates_per_step, practice_updates=not imitation,

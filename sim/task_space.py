@@ -22,6 +22,11 @@ all of them and x_element is the handle of the first element of M (in element or
 of its goal, so the reach term leads from one handle to the next; once all of M is within ε the reach
 term is dropped. When none differ (goal == start), M is every element and there is no reach term:
 the task is to keep the scene where it is. The reward is ≤ 0 and exactly 0 at the goal configuration.
+
+`scene_problem` (core.interfaces.TaskSpace) is what the state can tell a human-reset policy
+(core/resets.py): a state that is not finite, an element θ more than half its travel beyond its
+closed or open value (no joint range allows it: the simulation or the sensor is broken), or a hand
+outside `WORKSPACE`.
 """
 from __future__ import annotations
 
@@ -32,6 +37,11 @@ from sim.layout import EE_POS, handles_slice, state_dim, theta_slice
 from sim.scene import KitchenScene
 
 REWARD_SCALE = 20.0
+# The hand's workspace, world m (x, y, z rows: low, high): the box around every hand position of the
+# scripted demonstrator's play on slider, cabinet and knob (30 toggles, seed 0: x -0.73..0.37, y
+# -0.47..0.61, z 1.92..2.79) and every handle of the five elements (the microwave's lowest, z 1.79),
+# widened by 0.1 m. A flailing untrained policy leaves it (its hand went down to z 1.40).
+WORKSPACE = np.array([[-0.85, 0.47], [-0.58, 0.75], [1.69, 2.90]])
 
 
 class KitchenTaskSpace:
@@ -110,6 +120,21 @@ class KitchenTaskSpace:
             handle = state[self.handles][3 * i: 3 * i + 3]
             r -= REWARD_SCALE * float(np.linalg.norm(state[EE_POS] - handle))
         return r
+
+    def scene_problem(self, state: np.ndarray) -> str | None:
+        state = np.asarray(state, dtype=np.float64)
+        if not np.isfinite(state).all():
+            return "the scene cannot be labelled: the state observation holds non-finite values"
+        theta, span = state[self.theta], np.abs(self._open - self._closed)
+        low, high = np.minimum(self._open, self._closed) - span / 2, np.maximum(self._open, self._closed) + span / 2
+        for name, t, lo, hi in zip(self.elements, theta, low, high):
+            if not lo <= t <= hi:
+                return f"the scene cannot be labelled: {name} at {t:.3f}, outside {lo:.3f}..{hi:.3f}"
+        hand = state[EE_POS]
+        for axis, v, (lo, hi) in zip("xyz", hand, WORKSPACE):
+            if not lo <= v <= hi:
+                return f"the hand left its workspace: {axis} = {v:.2f} m, outside {lo:.2f}..{hi:.2f} m"
+        return None
 
     def label(self, goal: int) -> str:
         names = {"knob": ("off", "turned"), "light": ("off", "on")}

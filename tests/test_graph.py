@@ -34,8 +34,10 @@ def test_counting_a_known_demo_sequence_gives_the_known_graph_and_counts(tmp_pat
     assert graph.n_goals == 4
     np.testing.assert_array_equal(graph.counts_matrix("demo"), expected)
     np.testing.assert_array_equal(graph.adjacency, expected > 0)
+    # p̂ before practice: the prior mean (1 + min(d, 4)) / (2 + min(d, 4)), d demonstrations
     assert graph.edges() == [
-        {"source": i, "target": j, "demo_count": int(expected[i, j]), "practice_count": 0, "in_graph": True}
+        {"source": i, "target": j, "demo_count": int(expected[i, j]), "practice_count": 0, "in_graph": True,
+         "p_hat": round((1 + min(expected[i, j], 4)) / (2 + min(expected[i, j], 4)), 6)}
         for i, j in zip(*np.nonzero(expected))]
     assert graph.successors(0) == [1, 2] and graph.successors(2) == [0]
 
@@ -43,7 +45,8 @@ def test_counting_a_known_demo_sequence_gives_the_known_graph_and_counts(tmp_pat
 def test_self_transitions_are_counted_but_never_edges():
     graph = TaskGraph.from_goal_sequence([0, 0, 1], 2)
     assert graph.counts_matrix()[0, 0] == 1 and not graph.adjacency[0, 0]
-    assert graph.edges() == [{"source": 0, "target": 1, "demo_count": 1, "practice_count": 0, "in_graph": True}]
+    assert graph.edges() == [{"source": 0, "target": 1, "demo_count": 1, "practice_count": 0, "in_graph": True,
+                              "p_hat": round(2 / 3, 6)}]
 
 
 def test_practice_transitions_are_counted_and_add_edges_only_when_asked():
@@ -51,7 +54,8 @@ def test_practice_transitions_are_counted_and_add_edges_only_when_asked():
     counted = TaskGraph.from_goal_sequence(demo, 4)
     counted.add_practice_transition(2, 0)
     assert counted.counts_matrix("practice")[2, 0] == 1 and counted.reachable_from(2) == []
-    assert {"source": 2, "target": 0, "demo_count": 0, "practice_count": 1, "in_graph": False} in counted.edges()
+    assert {"source": 2, "target": 0, "demo_count": 0, "practice_count": 1, "in_graph": False,
+            "p_hat": 0.5} in counted.edges()
 
     learning = TaskGraph.from_goal_sequence(demo, 4, practice_edges=True)
     assert learning.reachable_from(2) == []  # computes and caches the distances first
@@ -146,3 +150,69 @@ def test_labels_either_side_of_a_failed_toggle_are_not_an_edge():
     assert demos.goal_sequences == [[0, 1], [2, 0]]
     graph = TaskGraph.from_demos(demos)
     assert {(e["source"], e["target"]) for e in graph.edges() if e["demo_count"]} == {(0, 1), (2, 0)}
+
+
+def test_learned_weights_route_around_an_edge_practice_keeps_failing():
+    square = [0, 1, 3, 2, 0, 2, 3, 1, 0] * 4  # 0-1-3-2-0 both directions, every edge demonstrated 4 times
+    unit = TaskGraph.from_goal_sequence(square, 4)
+    learned = TaskGraph.from_goal_sequence(square, 4, weights="learned")
+    assert learned.path(0, 3) == unit.path(0, 3) == [0, 1, 3]  # before practice: the paper's planner
+    for _ in range(3):
+        learned.add_practice_command(0, 1, reached=False)
+        unit.add_practice_command(0, 1, reached=False)
+    # p̂(0 → 1) = 5 / 9: −log p̂ + −log 5/6 > 2 · −log 5/6, so the plan goes through 2
+    assert learned.edges()[0] == {"source": 0, "target": 1, "demo_count": 4, "practice_count": 0, "in_graph": True,
+                                  "p_hat": round(5 / 9, 6)}
+    assert learned.path(0, 3) == [0, 2, 3] and unit.path(0, 3) == [0, 1, 3]
+    assert learned.distance(0, 3) == pytest.approx(-2 * np.log(5 / 6))
+    learned.add_practice_command(0, 1, reached=True)
+    for _ in range(3):
+        learned.add_practice_command(0, 2, reached=False)
+    assert learned.path(0, 3) == [0, 1, 3]  # 0 → 1 has the better record now: 6 / 10 against 5 / 9
+    assert TaskGraph.from_dict(json.loads(json.dumps(learned.to_dict()))).edges() == learned.edges()
+
+
+def test_a_practice_transition_seen_three_times_becomes_a_learned_edge():
+    learned = TaskGraph.from_goal_sequence([0, 1, 3], 4, weights="learned")
+    for n in range(1, 4):
+        assert learned.reachable_from(0) == [1, 3]
+        learned.add_practice_transition(0, 2)
+    assert learned.reachable_from(0) == [1, 2, 3] and learned.successors(0) == [1, 2]
+    assert {"source": 0, "target": 2, "demo_count": 0, "practice_count": 3, "in_graph": True,
+            "p_hat": 0.5} in learned.edges()
+    unit = TaskGraph.from_goal_sequence([0, 1, 3], 4)
+    for _ in range(3):
+        unit.add_practice_transition(0, 2)
+    assert unit.reachable_from(0) == [1, 3]
+    with pytest.raises(ValueError, match="weights"):
+        TaskGraph(4, weights="heavy")
+
+
+def test_learned_paths_are_the_cheapest_and_ties_take_the_smallest_ids():
+    """scipy's Dijkstra and the tie rule against every simple path, on random graphs and records."""
+    rng = np.random.default_rng(1)
+    for _ in range(25):
+        n = int(rng.integers(3, 7))
+        graph = TaskGraph.from_goal_sequence(rng.integers(n, size=3 * n).tolist(), n, weights="learned")
+        for _ in range(4 * n):
+            graph.add_practice_command(int(rng.integers(n)), int(rng.integers(n)), bool(rng.integers(2)))
+        cost = -np.log(graph.success)
+        adj = graph.adjacency
+        for s in range(n):
+            for g in graph.reachable_from(s):
+                paths = simple_paths(adj, s, g)
+                best = min(sum(cost[a, b] for a, b in zip(p, p[1:])) for p in paths)
+                assert graph.distance(s, g) == pytest.approx(best)
+                cheapest = [p for p in paths if sum(cost[a, b] for a, b in zip(p, p[1:])) <= best + 1e-9]
+                assert graph.path(s, g) == min(cheapest)
+
+
+def simple_paths(adj: np.ndarray, s: int, g: int) -> list[list[int]]:
+    out, stack = [], [[s]]
+    while stack:
+        p = stack.pop()
+        if p[-1] == g:
+            out.append(p)
+            continue
+        stack.extend(p + [int(j)] for j in np.flatnonzero(adj[p[-1]]) if j not in p)
+    return out

@@ -164,7 +164,11 @@ def test_dbap_practice_goal_encoding_vector_feeds_the_goal_observation(tmp_path,
                                                 ("--eval-trials", "0", "eval_trials"),
                                                 ("--actor-ema", "1.0", "actor_ema"), ("--n-step", "0", "n_step"),
                                                 ("--device", "tpu", "--device"),
-                                                ("--offline-updates", "5", "--offline-updates")])
+                                                ("--offline-updates", "5", "--offline-updates"),
+                                                ("--reset-policy", "sometimes", "--reset-policy"),
+                                                ("--stuck-after", "0", "--stuck-after"),
+                                                ("--max-episodes-without-reset", "0", "--max-episodes-without-reset"),
+                                                ("--graph-weights", "heavy", "--graph-weights")])
 def test_dbap_practice_bad_flag_names_it(tmp_path, flag, value, named):
     result = CliRunner().invoke(app, ["practice", flag, value, "--out", str(tmp_path)])
     assert result.exit_code != 0

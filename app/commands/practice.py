@@ -38,7 +38,15 @@ def _config(**fields) -> RunConfig:
 
 def practice(
     elements: ElementsOpt = "slider,cabinet",
-    reset_every: Annotated[int, typer.Option(help="episodes between human resets")] = 10,
+    reset_every: Annotated[int, typer.Option(help="episodes between human resets (--reset-policy every)")] = 10,
+    reset_policy: Annotated[str, typer.Option(help="every (a reset every --reset-every episodes, the paper) | "
+                                                   "on_demand (only when practice is stuck)")] = "every",
+    stuck_after: Annotated[int, typer.Option(help="on_demand: failed commands in a row of every first step "
+                                                  "from here before a human is asked")] = 5,
+    max_episodes_without_reset: Annotated[int, typer.Option(help="on_demand: a reset at the latest after this "
+                                                                 "many episodes")] = 200,
+    graph_weights: Annotated[str, typer.Option(help="unit (the paper) | learned (-log of each edge's practice "
+                                                    "success)")] = "unit",
     episodes: Annotated[int, typer.Option(help="practice episodes")] = 200,
     seed: int = 0,
     preset: Annotated[str, typer.Option(help="smoke | quick | paper")] = "quick",
@@ -66,7 +74,8 @@ def practice(
     out: Annotated[Path, typer.Option(help="run directory")] = Path("runs/practice"),
     json_out: Annotated[bool, typer.Option("--json", help="print the summary as the last line")] = False,
 ) -> None:
-    """Pretrain on demonstrations, then practice autonomously with a reset every N episodes."""
+    """Pretrain on demonstrations, then practice autonomously with a human reset every N episodes or
+    only when practice is stuck."""
     from tqdm import tqdm
 
     from app.assembly import build_loop
@@ -74,6 +83,8 @@ def practice(
     from core.practice import ImmediateResetGate
 
     config = _config(elements=[e.strip() for e in elements.split(",") if e.strip()], reset_every=reset_every,
+                     reset_policy=reset_policy, stuck_after=stuck_after,
+                     max_episodes_without_reset=max_episodes_without_reset, graph_weights=graph_weights,
                      episodes=episodes, seed=seed, preset=preset, selector=selector, patience=patience,
                      actor_ema=actor_ema, n_step=n_step, eval_trials=eval_trials, action_mode=action_mode,
                      goal_encoding=goal_encoding, dataset=str(dataset) if dataset else None, auto_reset=True,
