@@ -109,7 +109,8 @@ class Reset(Base):
 
 class GraphEdge(Base):
     """A counted transition of the task graph (paper, "Task Sequencing via Graph Search");
-    in_graph says whether the planner uses it (demonstrated, or practiced with practice_edges)."""
+    in_graph says whether the planner uses it (demonstrated, or practiced with practice_edges or learned
+    weights); p_hat is its posterior practice success, the learned weight's −log."""
 
     __tablename__ = "graph_edges"
     __table_args__ = (UniqueConstraint("run_id", "source", "target", name="uq_graph_edges_run_edge"),)
@@ -121,6 +122,7 @@ class GraphEdge(Base):
     demo_count: Mapped[int] = mapped_column(default=0)
     practice_count: Mapped[int] = mapped_column(default=0)
     in_graph: Mapped[bool] = mapped_column(default=False)
+    p_hat: Mapped[float | None]  # posterior practice success (core.graph); null in rows stored without it
 
 
 class Evaluation(Base):

@@ -45,7 +45,7 @@ def set_graph_edges(session: Session, run_id: int, edges: Iterable[Mapping[str, 
             row = GraphEdge(run_id=run_id, source=edge["source"], target=edge["target"])
             session.add(row)
         row.demo_count, row.practice_count = edge["demo_count"], edge["practice_count"]
-        row.in_graph = edge["in_graph"]
+        row.in_graph, row.p_hat = edge["in_graph"], edge.get("p_hat")
 
 
 def graph_edges(session: Session, run_id: int) -> list[GraphEdge]:

@@ -191,3 +191,31 @@ def test_view_link_selects_the_run_in_viser_and_redirects(tmp_path, tmp_path_fac
         response = c.get(f"/api/runs/{run_id}/view", follow_redirects=False)
         assert response.status_code == 404 and "--no-viser" in response.json()["detail"]
         c.post(f"/api/runs/{run_id}/stop")
+
+
+def test_plans_follow_the_runs_edge_weights_and_the_graph_shows_p_hat(client):
+    """Two stored runs with one square task graph in which practice keeps failing 0 → 1: the unit-weight
+    run plans through it, the learned-weight run around it, from the p̂ stored with each edge."""
+    from core.config import RunConfig
+    from core.graph import TaskGraph
+    from storage import records
+    from storage import runs as run_store
+    from storage.db import make_engine, make_session_factory
+
+    graph = TaskGraph.from_goal_sequence([0, 1, 3, 2, 0, 2, 3, 1, 0] * 4, 4, weights="learned")
+    for _ in range(3):
+        graph.add_practice_command(0, 1, reached=False)
+    sessions = make_session_factory(make_engine(client.app.state.settings.db_url))
+    ids = {}
+    for weights in ("unit", "learned"):
+        config = RunConfig(elements=["slider", "cabinet"], preset="smoke", graph_weights=weights)
+        with sessions.begin() as s:
+            run = run_store.create_run(s, config.model_dump(mode="json"))
+            run_store.transition(s, run.id, "finished")
+            run_store.update_run(s, run.id, goal_labels=[str(g) for g in range(4)])
+            records.set_graph_edges(s, run.id, graph.edges())
+            ids[weights] = run.id
+    plans = {w: client.post(f"/api/runs/{i}/plan", json={"start": 0, "goal": 3}).json() for w, i in ids.items()}
+    assert plans["unit"]["subgoals"] == [1, 3] and plans["learned"]["subgoals"] == [2, 3] == graph.plan(0, 3)
+    edges = client.get(f"/api/runs/{ids['learned']}/graph").json()["edges"]
+    assert {(e["source"], e["target"]): e["p_hat"] for e in edges}[(0, 1)] == pytest.approx(5 / 9, abs=1e-6)

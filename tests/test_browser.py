@@ -140,6 +140,7 @@ def test_operator_starts_a_run_and_acknowledges_its_reset(tmp_path: Path) -> Non
         page.get_by_test_id("input-reset_every").fill("2")
         page.get_by_test_id("input-episodes").fill("3")
         page.get_by_test_id("input-preset").select_option("smoke")
+        page.get_by_test_id("input-graph_weights").select_option("learned")  # the graph then shows p̂ per edge
         page.get_by_test_id("start-run").click()
         expect(page).to_have_url(re.compile(r"#/runs/\d+$"))
         run_id = int(page.url.rsplit("/", 1)[1])
@@ -161,6 +162,7 @@ def test_operator_starts_a_run_and_acknowledges_its_reset(tmp_path: Path) -> Non
         expect(page.get_by_test_id("episode-row")).to_have_count(3)
         expect(page.get_by_test_id("entropy-plot").locator("path.line")).to_have_count(1)
         expect(page.get_by_test_id("task-graph").get_by_test_id("graph-edge").first).to_be_attached()
+        expect(page.get_by_test_id("task-graph").get_by_test_id("edge-p-hat").first).to_contain_text("p̂ 0.")
 
         resets = httpx.get(f"{url}/api/resets", params={"run_id": run_id}).json()["items"]
         assert [(r["status"], r["episode"]) for r in resets] == [("acknowledged", 2)]

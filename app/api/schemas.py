@@ -91,6 +91,9 @@ class GraphEdgePublic(Public):
     demo_count: int
     practice_count: int
     in_graph: bool = Field(description="whether the planner uses this edge")
+    p_hat: float | None = Field(None, description="posterior mean success of the practice commands along this "
+                                "edge under a Beta prior from its demonstrations (core/graph.py); with "
+                                "graph_weights learned the planner's weight is -log p_hat")
 
 
 class GraphPublic(BaseModel):

@@ -1,7 +1,9 @@
 // The task graph as a picture (paper, "Task Sequencing via Graph Search"): nodes are goal states,
 // a directed edge i → j is a transition seen in the demonstrations or in practice, drawn wider the
 // more often it was seen. Columns hold goal states with the same number of open elements, so the
-// all-closed state (where a human reset leaves the scene) sits on the left.
+// all-closed state (where a human reset leaves the scene) sits on the left. With learned edge weights
+// (config.graph_weights "learned") each edge is labelled with p̂, the posterior practice success its
+// weight −log p̂ is made of (core/graph.py).
 import { s } from "./dom.js";
 import { goalLabel, isOpen } from "./format.js";
 
@@ -67,7 +69,7 @@ function onPath(path, source, target) {
 
 /**
  * @param {object} run     the run (config.elements, goal_labels, current_state, commanded_goal)
- * @param {{source, target, demo_count, practice_count}[]} edges
+ * @param {{source, target, demo_count, practice_count, in_graph, p_hat}[]} edges
  * @param {number[]} density  visit counts per goal state (ρ), may be empty
  * @param {number[]} path     goal states of a planned path to highlight, may be empty
  */
@@ -79,19 +81,23 @@ export function taskGraph(run, edges, density, path) {
   const maxCount = Math.max(1, ...edges.map((e) => e.demo_count + e.practice_count));
   const maxDensity = Math.max(1, ...(density ?? []));
   const showCounts = k <= 2; // beyond, the counts are in each edge's tooltip
+  const showSuccess = run.config.graph_weights === "learned" && k <= 3; // beyond, p̂ is in the tooltip
 
   const edgeEls = edges.filter((e) => e.source !== e.target && e.demo_count + e.practice_count > 0).map((e) => {
     const total = e.demo_count + e.practice_count;
     const { d, mid } = edgePath(pos[e.source], pos[e.target], size);
     const kind = onPath(path, e.source, e.target) ? "planned" : e.practice_count > 0 ? "practice" : "demo";
     const width = 1.25 + (size.maxWidth * Math.log1p(total)) / Math.log1p(maxCount);
-    const title = `${goalLabel(run, e.source)} → ${goalLabel(run, e.target)}: ${e.demo_count} in demos, ${e.practice_count} in practice${e.in_graph ? "" : " (not used by the planner)"}`;
+    const success = e.p_hat === null || e.p_hat === undefined ? "" : `, p̂ ${e.p_hat.toFixed(2)}`;
+    const title = `${goalLabel(run, e.source)} → ${goalLabel(run, e.target)}: ${e.demo_count} in demos, ${e.practice_count} in practice${success}${e.in_graph ? "" : " (not used by the planner)"}`;
     return s("g", { class: `edge edge-${kind}${e.in_graph ? "" : " off-graph"}`, testid: "graph-edge" },
       s("path", { d, "stroke-width": width.toFixed(2), "marker-end": `url(#arrow-${kind})` }),
       s("title", {}, title),
       showCounts && s("text", { class: "edge-count", x: mid.x, y: mid.y + 4, "text-anchor": "middle" },
         s("tspan", { class: "demo-count" }, e.demo_count), s("tspan", { class: "sep", dx: 4 }, "·"),
-        s("tspan", { class: "practice-count", dx: 4 }, e.practice_count)));
+        s("tspan", { class: "practice-count", dx: 4 }, e.practice_count)),
+      showSuccess && success && s("text", { class: "edge-success", testid: "edge-p-hat", x: mid.x, y: mid.y + (showCounts ? 18 : 4),
+        "text-anchor": "middle" }, `p̂ ${e.p_hat.toFixed(2)}`));
   });
 
   const nodeEls = Array.from({ length: n }, (_, g) => {

@@ -9,7 +9,7 @@ from sqlalchemy.orm import Session
 from app.api.deps import JobId, OperatorDep, QueriesDep, RunId, SessionDep, stored_run
 from app.api.schemas import GoalQuery, LongHorizonJobPublic, Message, PlanPublic
 from core.config import RunConfig
-from core.graph import TaskGraph, Unreachable
+from core.graph import ShortestPaths, Unreachable, edge_weights
 from storage import records
 from storage.models import Run
 
@@ -26,25 +26,30 @@ def _checked(run: Run, query: GoalQuery) -> None:
                                      f"run {run.id} has goal states 0..{n_goals - 1}")
 
 
-def _planner_graph(session: Session, run: Run) -> TaskGraph:
-    """The graph the run's planner uses now: its stored edges marked in_graph (a path depends only on
-    which edges exist, so this plans exactly as the live loop's TaskGraph does)."""
+def _planner(session: Session, run: Run) -> ShortestPaths:
+    """The run's planner now, from its stored edges: those marked in_graph, weighted as the run's
+    graph_weights say (learned: −log of each edge's stored p̂), so this plans exactly as the live
+    loop's TaskGraph does."""
     if run.goal_labels is None:
         raise HTTPException(409, f"run {run.id} has no task graph yet: it is still preparing its demonstrations")
-    n_goals = RunConfig.model_validate(run.config).n_goals
-    adjacency = np.zeros((n_goals, n_goals), dtype=np.int64)
+    config = RunConfig.model_validate(run.config)
+    adjacency = np.zeros((config.n_goals, config.n_goals), dtype=bool)
+    p_hat = np.ones(adjacency.shape)
     for edge in records.graph_edges(session, run.id):
         adjacency[edge.source, edge.target] = edge.in_graph
-    return TaskGraph.from_dict({"n_goals": n_goals, "demo_counts": adjacency.tolist()})
+        if edge.p_hat is not None:
+            p_hat[edge.source, edge.target] = edge.p_hat
+    return ShortestPaths(edge_weights(adjacency, p_hat if config.graph_weights == "learned" else None))
 
 
 @router.post("/{run_id}/plan", response_model=PlanPublic)
 def plan(run_id: RunId, query: GoalQuery, session: SessionDep) -> PlanPublic:
-    """The shortest sub-goal sequence from `start` to `goal` (start excluded, goal included)."""
+    """The shortest sub-goal sequence from `start` to `goal` (start excluded, goal included), in the
+    run's edge weights."""
     run = stored_run(session, run_id)
     _checked(run, query)
     try:
-        subgoals = _planner_graph(session, run).plan(query.start, query.goal)
+        subgoals = _planner(session, run).plan(query.start, query.goal)
     except Unreachable as e:
         raise HTTPException(409, f"{e} of run {run_id}") from None
     return PlanPublic(start=query.start, goal=query.goal, subgoals=subgoals, path_length=len(subgoals))

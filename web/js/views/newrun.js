@@ -9,6 +9,14 @@ const PRESETS = {
   quick: "quick — minutes on a laptop",
   paper: "paper — the paper's network and batch sizes",
 };
+const RESET_POLICIES = {
+  every: "every n episodes (the paper)",
+  on_demand: "on demand — only when practice is stuck",
+};
+const GRAPH_WEIGHTS = {
+  unit: "unit edges (the paper)",
+  learned: "learned from practice successes",
+};
 const SELECTORS = {
   graph_search: "graph search (DBAP, max-entropy practice)",
   random: "random goals",
@@ -50,8 +58,13 @@ export function mountNewRun(root) {
       h("div", { class: "checks", id: "f-elements" }, elementBoxes),
       h("p", { class: "hint" }, "Articulated parts of the kitchen to practise with; n elements give 2ⁿ goal states."),
       h("p", { class: "field-error", testid: "error-elements", hidden: true })),
+    h("div", { class: "grid-2" },
+      field("reset_policy", "Human resets", select("reset_policy", RESET_POLICIES, "every"),
+        "On demand asks only when no goal is reachable, every first step failed 5 times in a row, the scene is off, or after 200 episodes."),
+      field("graph_weights", "Task-graph weights", select("graph_weights", GRAPH_WEIGHTS, "unit"),
+        "Learned: plans avoid the edges practice keeps failing at.")),
     h("div", { class: "grid-3" },
-      field("reset_every", "Reset every", numberInput("reset_every", 10, 1, 10000), "Episodes between human resets (the paper's n)."),
+      field("reset_every", "Reset every", numberInput("reset_every", 10, 1, 10000), "Episodes between human resets, when they come every n episodes (the paper's n)."),
       field("episodes", "Episodes", numberInput("episodes", 200, 1, 100000), "Practice episodes after pretraining."),
       field("seed", "Seed", numberInput("seed", 0, 0, 2 ** 31 - 1), "Demonstrations, networks and environment noise.")),
     h("div", { class: "grid-2" },
@@ -72,11 +85,12 @@ export function mountNewRun(root) {
 
   const estimate = form.querySelector('[data-testid="resets-estimate"]');
   const updateEstimate = () => {
-    const { episodes, reset_every: every, auto_reset: auto } = readConfig(form);
+    const { episodes, reset_every: every, auto_reset: auto, reset_policy: policy } = readConfig(form);
     const resets = every > 0 ? Math.floor(episodes / every) : 0;
-    estimate.textContent = Number.isFinite(resets) && resets >= 0
-      ? `About ${resets} reset${resets === 1 ? "" : "s"} ${auto ? "acknowledged automatically" : "for you to do"} over ${episodes} episodes.`
-      : "";
+    const who = auto ? "acknowledged automatically" : "for you to do";
+    estimate.textContent = policy === "on_demand"
+      ? `Resets ${who} only when practice is stuck, each with its reason.`
+      : Number.isFinite(resets) && resets >= 0 ? `About ${resets} reset${resets === 1 ? "" : "s"} ${who} over ${episodes} episodes.` : "";
   };
   form.addEventListener("input", updateEstimate);
   updateEstimate();
@@ -100,6 +114,8 @@ function readConfig(form) {
   return {
     elements: data.getAll("elements"),
     reset_every: int("reset_every"),
+    reset_policy: data.get("reset_policy"),
+    graph_weights: data.get("graph_weights"),
     episodes: int("episodes"),
     seed: int("seed"),
     preset: data.get("preset"),

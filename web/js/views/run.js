@@ -38,10 +38,16 @@ function stat(label, value, testid, sub) {
     h("div", { class: "stat-value", testid }, value), sub && h("div", { class: "stat-sub" }, sub));
 }
 
+/** When the run asks for a human reset (RunConfig.reset_policy). */
+function resetSchedule(cfg) {
+  return cfg.reset_policy === "on_demand" ? "resets on demand" : `reset every ${cfg.reset_every}`;
+}
+
 function configChips(cfg) {
   return h("ul", { class: "chips", testid: "run-config" },
-    [cfg.elements.join(" · "), `reset every ${cfg.reset_every}`, `${cfg.episodes} episodes`, `seed ${cfg.seed}`,
-      cfg.preset, cfg.selector.replaceAll("_", " "), cfg.auto_reset ? "auto reset" : "human resets",
+    [cfg.elements.join(" · "), resetSchedule(cfg), `${cfg.episodes} episodes`, `seed ${cfg.seed}`,
+      cfg.preset, cfg.selector.replaceAll("_", " "), cfg.graph_weights === "learned" && "learned graph",
+      cfg.auto_reset ? "auto reset" : "human resets",
       cfg.dataset && `demos: ${cfg.dataset}`].filter(Boolean).map((t) => h("li", {}, t)));
 }
 
@@ -59,7 +65,7 @@ function progress(run) {
 function stats(run, maxEntropy, lastEntropy) {
   return h("div", { class: "stats" },
     stat("Episodes", run.episodes, "stat-episodes", `of ${run.config.episodes}`),
-    stat("Human resets", run.human_resets, "stat-resets", run.config.auto_reset ? "acknowledged automatically" : `every ${run.config.reset_every} episodes`),
+    stat("Human resets", run.human_resets, "stat-resets", run.config.auto_reset ? "acknowledged automatically" : run.config.reset_policy === "on_demand" ? "when practice is stuck" : `every ${run.config.reset_every} episodes`),
     stat("Current state", goalLabel(run, run.current_state), "stat-state",
       run.commanded_goal !== null && run.commanded_goal !== undefined ? `commanded: ${goalLabel(run, run.commanded_goal)}` : null),
     stat("Practice entropy", lastEntropy === null ? "—" : `${number(lastEntropy)} bits`, "stat-entropy", `max ${number(maxEntropy)} bits`),
