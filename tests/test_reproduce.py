@@ -153,11 +153,13 @@ def stored_runs(ctx: UnitContext) -> list:
 # Each smoke unit costs ~10 s on this CPU (mostly the evaluation's failed 200-step sub-goals), so the
 # smoke form runs the methods that wire the loop differently; the selector-only baselines (random, BC
 # task selection, reset controller) differ from dbap only by `make_selector`, tested in test_selection;
-# dbap itself runs in the three `resets` units.
-SMOKE_METHODS = {"sim2": ["no_pretrain", "imitation", "relay", "offline_rl"], "real3": ["offline_rl"], "resets": None}
+# dbap itself runs in the three `resets` units; `ondemand` runs the method that changes both the reset
+# policy and the graph's weights (reset50 is dbap with another reset_every).
+SMOKE_METHODS = {"sim2": ["no_pretrain", "imitation", "relay", "offline_rl"], "real3": ["offline_rl"], "resets": None,
+                 "ondemand": ["on_demand_learned"]}
 
 
-@pytest.mark.parametrize("suite", ["sim2", "real3", "resets"])
+@pytest.mark.parametrize("suite", ["sim2", "real3", "resets", "ondemand"])
 def test_practice_suite_smoke_runs_through_the_loop_and_storage(tmp_path, ctx, suite):
     before = len(stored_runs(ctx))
     from core.presets import PRESETS
@@ -180,12 +182,19 @@ def test_practice_suite_smoke_runs_through_the_loop_and_storage(tmp_path, ctx, s
         if run.config["offline_updates"]:  # the offline-RL control: as many updates as 2 episodes can make
             assert run.config["offline_updates"] == run.config["episodes"] * 3  # smoke: T 60 × 0.05 per step
             assert run.summary["updates"] == PRESETS["smoke"].pretrain_steps + run.config["offline_updates"]
-    n_tasks = (trials or 1) * 2 ** len(spec.settings[0].params["elements"])
-    assert all(m["success_rate"]["tasks"] == n_tasks for m in document["methods"].values())
+    for setting in spec.settings:  # every task of each setting's 2^k, once per pass
+        n_tasks = (trials or 1) * 2 ** len(setting.params["elements"])
+        assert all(m["success_rate"]["tasks"] == n_tasks for key, m in document["methods"].items()
+                   if key.endswith(setting.label))
     for metrics in document["methods"].values():
         assert 0.0 <= metrics["success_rate"]["mean"] <= 1.0
         assert 0.0 <= metrics["path_length"]["mean"] <= 6.0
-    assert {p.name for p in outcome.plots} == {f"{suite}_training.png", f"{suite}_summary.png"}
+    assert {p.name for p in outcome.plots} == ({f"{suite}_training.png", f"{suite}_summary.png"}
+                                               | {f"{suite}_{name}.png" for name in spec.plots})
+    if suite == "ondemand":  # every run resets on demand and plans on learned weights, as its method says
+        assert "human resets to first reach 0.9" in outcome.markdown_path.read_text()
+        assert all((r.config["reset_policy"], r.config["graph_weights"]) == ("on_demand", "learned") for r in runs)
+        assert {tuple(r.config["elements"]) for r in runs} == {("slider", "cabinet"), ("slider", "cabinet", "knob")}
     # resume from the database: without its unit file a finished unit is read back, not run again
     unit_file = next((tmp_path / suite / "units").glob("*.json"))
     unit_file.unlink()
@@ -213,7 +222,7 @@ def test_suites_evaluate_with_three_passes_unless_told_otherwise():
     from app.reproduce.suites import Unit, units
     from app.reproduce.units import unit_config
 
-    for name in ("sim2", "real3", "resets"):
+    for name in ("sim2", "real3", "resets", "ondemand"):
         suite = SUITES[name]
         assert {unit_config(u).eval_trials for u in units(suite, [0], "quick", 3)} == {3}
     with pytest.raises(ReproduceError, match="eval trials"):
@@ -221,6 +230,19 @@ def test_suites_evaluate_with_three_passes_unless_told_otherwise():
     # the offline-RL control gets the most updates DBAP's practice could make: 200 episodes × 200 steps × 0.5
     offline = unit_config(Unit("sim2", "practice", "offline_rl", SUITES["sim2"].settings[0], 0, "quick", 3))
     assert (offline.practice, offline.offline_updates, offline.episodes) == (False, 20_000, 200)
+
+
+def test_human_resets_to_first_reach_the_target_success_are_read_from_the_curves():
+    from app.reproduce.report import _resets_to_target, resets_at_evaluations
+
+    # evaluations [episode, success, path length]; human resets after every episode
+    curves = [{"evaluations": [[0, 0.5, 4.0], [2, 0.95, 2.0], [4, 1.0, 2.0]], "human_resets": [0, 1, 1, 3]},
+              {"evaluations": [[0, 0.9, 2.0], [4, 0.5, 3.0]], "human_resets": [1, 1, 2, 2]},
+              {"evaluations": [[0, 0.2, 6.0], [4, 0.8, 3.0]], "human_resets": [0, 0, 0, 0]}]
+    assert resets_at_evaluations(curves[0]) == [(0, 0.5), (1, 0.95), (3, 1.0)]
+    results = [{"method_key": "m", "curves": c} for c in curves]
+    assert _resets_to_target(results, "m") == "0.5 ± 0.5 (2/3 seeds)"  # 1 reset and none (at episode 0)
+    assert _resets_to_target(results[2:], "m") == "never (0/1 seeds)"
 
 
 def git(*args: str) -> str:

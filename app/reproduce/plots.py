@@ -12,6 +12,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402  (the backend must be chosen first)
 import numpy as np  # noqa: E402
 
+from app.reproduce.report import resets_at_evaluations  # noqa: E402
 from app.reproduce.suites import Suite, method_keys  # noqa: E402
 from core.density import max_entropy_bits  # noqa: E402
 
@@ -22,7 +23,7 @@ def write_plots(suite: Suite, results: Results, out: Path) -> list[Path]:
     """out/SUITE_NAME.png beside SUITE.json and SUITE.md (the unit files below out/SUITE/ are not
     meant to be committed; the figures are)."""
     draw = {"chain": [_chain_entropy], "ideal": [_ideal_bars], "demos": [_demo_heatmaps],
-            "practice": [_training_curves, _summary_bars]}[suite.kind]
+            "practice": [_training_curves, _summary_bars]}[suite.kind] + [EXTRA_PLOTS[p] for p in suite.plots]
     paths = []
     for fn in draw:
         fig, name = fn(suite, _by_key(suite, results))
@@ -129,3 +130,25 @@ def _summary_bars(suite: Suite, results: dict[str, Results]):
         ax.set_xticks(range(len(keys)), keys, rotation=45, ha="right")
         ax.set(ylabel=label, title=f"{suite.name}: {label}")
     return fig, "summary"
+
+
+def _success_against_resets(suite: Suite, results: dict[str, Results]):
+    """Long-horizon success at every evaluation against the human resets used by then (mean over
+    seeds), one panel per setting: what a reset policy buys for the human's work."""
+    fig, axes = plt.subplots(1, len(suite.settings), figsize=(5.5 * len(suite.settings), 4), squeeze=False)
+    for ax, setting in zip(axes[0], suite.settings):
+        for method in suite.methods:
+            runs = results.get(f"{method}_{setting.label}" if setting.label else method, [])
+            if not runs:
+                continue
+            points = [resets_at_evaluations(r["curves"]) for r in runs]
+            length = min(len(p) for p in points)
+            curve = np.array([p[:length] for p in points], dtype=float).mean(axis=0)
+            ax.plot(curve[:, 0], curve[:, 1], marker="o", ms=3, label=method)
+        ax.set(xlabel="human resets", ylabel="long-horizon success rate", ylim=(-0.05, 1.05),
+               title=f"{suite.name} {setting.label}".strip())
+        ax.legend(fontsize=8)
+    return fig, "resets"
+
+
+EXTRA_PLOTS = {"resets": _success_against_resets}

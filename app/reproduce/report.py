@@ -17,6 +17,7 @@ from core.chain import seed_summary
 from core.highlevel_bc import DEFAULT_WINDOW
 
 METRICS = ("success_rate", "path_length", "human_resets", "final_entropy")
+TARGET_SUCCESS = 0.9  # the success a reset policy is measured to first reach (resets_at_evaluations)
 HEADERS = {"success_rate": "success rate", "path_length": "path length", "human_resets": "human resets",
            "final_entropy": "final entropy (bits)"}
 
@@ -89,7 +90,9 @@ def write_markdown(suite: Suite, document: dict[str, Any], results: list[dict[st
     methods = document["methods"]
     metrics = [m for m in METRICS if any(m in v for v in methods.values())]
     first_eval = suite.kind == "practice"
+    to_target = "resets" in suite.plots  # the human's work a reset policy needs to reach TARGET_SUCCESS
     head = ["method", *(HEADERS[m] for m in metrics)] + (["success after pretraining"] if first_eval else [])
+    head += [f"human resets to first reach {TARGET_SUCCESS}"] if to_target else []
     head += ["paper"] if suite.paper or suite.kind in ("practice", "chain", "ideal") else []
     protocol = "mean ± std over seeds, std with ddof 0"
     if document["eval_trials"] is not None:
@@ -107,6 +110,8 @@ def write_markdown(suite: Suite, document: dict[str, Any], results: list[dict[st
         row = [f"`{key}` — {METHOD_DESCRIPTIONS[method_of[key]]}", *(cell(summary.get(m)) for m in metrics)]
         if first_eval:
             row.append(_first_evaluation(results, key))
+        if to_target:
+            row.append(_resets_to_target(results, key))
         if len(head) > len(row):
             row.append(suite.paper.get(key, "—"))
         lines.append("| " + " | ".join(row) + " |")
@@ -126,3 +131,23 @@ def _first_evaluation(results: list[dict[str, Any]], key: str) -> str:
     firsts = [r["curves"]["evaluations"][0][1] for r in results if r["method_key"] == key
               and r["curves"].get("evaluations") and r["curves"]["evaluations"][0][0] == 0]
     return cell(seed_summary(firsts)) if firsts else "—"
+
+
+def resets_at_evaluations(curves: dict[str, Any]) -> list[tuple[int, float]]:
+    """(human resets done by the evaluated episode, success) per evaluation of a practice unit
+    (episode 0, right after pretraining: none)."""
+    resets = curves["human_resets"]
+    return [(resets[int(episode) - 1] if episode else 0, success) for episode, success, _ in curves["evaluations"]]
+
+
+def _resets_to_target(results: list[dict[str, Any]], key: str) -> str:
+    """Mean ± std over the seeds whose success reached TARGET_SUCCESS of the human resets used by the
+    first evaluation that did, and how many seeds did."""
+    runs = [r for r in results if r["method_key"] == key]
+    firsts = [next((n for n, success in resets_at_evaluations(r["curves"]) if success >= TARGET_SUCCESS), None)
+              for r in runs]
+    reached = [float(n) for n in firsts if n is not None]
+    if not reached:
+        return f"never (0/{len(runs)} seeds)"
+    summary = seed_summary(reached)
+    return f"{summary['mean']:.1f} ± {summary['std']:.1f} ({len(reached)}/{len(runs)} seeds)"

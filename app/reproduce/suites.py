@@ -32,6 +32,10 @@ PRACTICE_METHODS: dict[str, dict[str, Any]] = {
     # as the practice of DBAP's run could make (units.unit_config sets offline_updates): more training
     # alone is the control that shows whether practice earns DBAP's rise
     "offline_rl": {"practice": False},
+    # resets on demand against the paper's fixed schedule (docs/design.md, "Resets on demand")
+    "reset50": {"reset_every": 50},
+    "on_demand": {"reset_policy": "on_demand"},
+    "on_demand_learned": {"reset_policy": "on_demand", "graph_weights": "learned"},
 }
 
 METHOD_DESCRIPTIONS = {
@@ -44,6 +48,9 @@ METHOD_DESCRIPTIONS = {
     "relay": "(vi) relay policy learning, fully relabelled (BC low and high level, offline)",
     "offline_rl": "AWAC pretrained, then as many more AWAC updates on the demos alone as DBAP's practice "
                   "can make; no practice",
+    "reset50": "DBAP, a human reset every 50 episodes (the paper's schedule)",
+    "on_demand": "DBAP, a human reset only when practice is stuck",
+    "on_demand_learned": "DBAP, resets on demand, planning on learned edge weights",
     "graph_search": "graph search (Algorithm 1 / shortest paths), perfect low level",
     "random_walk": "random walk on tasks, perfect low level",
     "bc": "relabelled-BC high level (sampled), perfect low level",
@@ -68,6 +75,7 @@ class Suite:
     description: str
     paper: dict[str, str] = field(default_factory=dict)  # method key -> the paper's figure
     paper_note: str = ""
+    plots: tuple[str, ...] = ()  # figures beyond its kind's (app.reproduce.plots.EXTRA_PLOTS)
 
 
 def _practice(name: str, methods: tuple[str, ...], elements: tuple[str, ...], resets: tuple[int, ...],
@@ -93,6 +101,13 @@ SUITES: dict[str, Suite] = {s.name: s for s in (
               {"dbap_reset50": "0.96 success (appendix)"},
               "Paper: no significant degradation from 10 to 20 episodes per reset; the appendix reports 96% "
               "success with a reset every 50."),
+    Suite("ondemand", "practice", ("reset50", "on_demand", "on_demand_learned"),
+          (Setting("2el", {"elements": list(SIM2_ELEMENTS)}), Setting("3el", {"elements": list(REAL3_ELEMENTS)})),
+          "human resets on demand against a reset every 50 episodes, on 2 and 3 elements",
+          {"reset50_2el": "0.96 success (appendix, sim, a reset every 50)",
+           "reset50_3el": "0.95 ± 0.05 / 3.37 (real robot, a reset every 50)"},
+          "Beyond the paper: on demand should need fewer human resets than a reset every 50 episodes at a "
+          "success within 0.05 of it. The paper resets on a fixed schedule only.", plots=("resets",)),
     Suite("chain", "chain", ("graph_search", "random_walk"), (Setting("", {"n_states": 32}),),
           "32-state chain MDP, perfect low level: entropy (bits) of the visitation density",
           {"graph_search": "much higher than the random walk's", "random_walk": "—"},
