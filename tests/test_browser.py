@@ -188,6 +188,7 @@ def test_operator_starts_a_run_and_acknowledges_its_reset(server: tuple[str, str
     expect(page.get_by_test_id("resets-estimate")).to_contain_text("1 human reset for you to do over 3 episodes")
     page.get_by_test_id("input-preset").select_option("smoke")
     expect(page.get_by_test_id("preset-cost")).to_contain_text("does not learn")
+    page.get_by_test_id("input-graph_weights").select_option("learned")  # the graph then shows p̂ per edge
     page.get_by_test_id("start-run").click()
     expect(page).to_have_url(re.compile(r"#/runs/\d+$"))
     run_id = int(page.url.rsplit("/", 1)[1])
@@ -234,6 +235,7 @@ def test_operator_starts_a_run_and_acknowledges_its_reset(server: tuple[str, str
     expect(page.get_by_test_id("episode-row")).to_have_count(3)
     expect(page.get_by_test_id("entropy-plot").locator("path.line")).to_have_count(1)
     expect(page.get_by_test_id("task-graph").get_by_test_id("graph-edge").first).to_be_attached()
+    expect(page.get_by_test_id("task-graph").get_by_test_id("edge-p-hat").first).to_contain_text("p̂ 0.")
     expect(page.get_by_test_id("reset-by")).to_have_text(operator)  # the reset history, as the operator did it
     expect(page.get_by_test_id("reset-waited")).to_have_text(re.compile(r"^\d+ s$|min"))
 
