@@ -34,6 +34,9 @@ class RunConfig(BaseModel):
     n_step: int | None = Field(None, ge=1, le=100, description="AWAC learns from practice episodes through "
                                "n-step returns (1 = one-step targets, the paper); null = the preset's (quick 20, "
                                "paper 1); the demonstrations stay one-step")
+    arm_home: Literal["never", "after_failure", "always"] | None = Field(
+        None, description="after which practice episodes the robot drives its arm home by itself (no human, the "
+        "scene stays as it is): never (the paper), after_failure, always; null = the preset's")
     eval_trials: int = Field(1, ge=1, le=20, description="passes over the 2^k long-horizon tasks per evaluation, "
                              "each with its own reset noise (1 = the paper's protocol; more = a steadier curve)")
     auto_reset: bool = Field(False, description="acknowledge resets automatically (unattended simulation)")

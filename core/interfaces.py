@@ -59,6 +59,10 @@ class PracticeEnv(Protocol):
     def reset_to(self, goal: int) -> tuple[dict[str, np.ndarray], dict]:
         """Put the elements in goal state `goal` (for evaluation)."""
 
+    def home_arm(self) -> tuple[dict[str, np.ndarray], int]:
+        """The robot drives its arm to its home posture by itself (no human; the scene is not reset):
+        returns the last observation and the steps it took."""
+
 
 class GoalSelector(Protocol):
     """High-level practice policy: which goal to command next (Algorithm 1 is one of these)."""

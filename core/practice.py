@@ -53,6 +53,9 @@ class PracticeSettings:
     n_step: int = 1
     gamma: float = 0.99
     practice_updates: bool = True  # False: the low level is frozen (offline-only baselines)
+    # After which practice episodes the robot drives its arm home by itself (PracticeEnv.home_arm; no
+    # human, the scene stays): "never" (the paper), "after_failure" or "always" (docs/design.md, "Arm home").
+    arm_home: str = "never"
     # The offline-RL control (RunConfig.offline_updates): this many more updates on the replay buffer
     # after pretraining, with no environment interaction (`episodes` is then 0, so the buffer holds the
     # demonstrations alone), made in chunks of `max_updates_per_episode` and evaluated where practice
@@ -213,6 +216,10 @@ class PracticeLoop:
             for _ in range(int(round(ep.steps * s.updates_per_step))):
                 self._update()
         self._obs, self.current_state = ep.last_obs, ep.end_state
+        if s.arm_home == "always" or (s.arm_home == "after_failure" and not ep.reached):
+            self._obs, ticks = self.env.home_arm()
+            self.env_steps += ticks
+            self.current_state = self.task_space.discretize(self._obs["observation"])  # the arm may drag an element
         self.density[ep.end_state] += 1
         self.commands[start, goal] += 1
         self.commands_reached[start, goal] += ep.reached

@@ -22,6 +22,7 @@ class Preset:
     batch_size: int = 1024  # appendix "RL Batch Size"
     updates_per_step: float = 1.0  # gradient updates per environment step while practicing
     n_step: int = 1  # practice transitions' n-step returns (1: one-step targets, the paper)
+    arm_home: str = "never"  # PracticeSettings.arm_home (never: the paper)
     eval_every: int = 50  # episodes between long-horizon evaluations
     checkpoint_every: int = 50  # episodes between checkpoints
     max_episode_steps: int = 200  # T, appendix "Path Length"
@@ -36,6 +37,7 @@ class Preset:
             pretrain_steps=(self.bc_steps if imitation else self.pretrain_steps) if config.pretrain else 0,
             batch_size=self.batch_size, updates_per_step=self.updates_per_step, practice_updates=not imitation,
             n_step=self.n_step if config.n_step is None else config.n_step, gamma=self.awac.gamma,
+            arm_home=self.arm_home if config.arm_home is None else config.arm_home,
             eval_every=self.eval_every, eval_trials=config.eval_trials,
             checkpoint_every=self.checkpoint_every if config.checkpoint_every is None else config.checkpoint_every,
             max_high_level_steps=self.max_high_level_steps, seed=config.seed)

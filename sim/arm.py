@@ -57,6 +57,30 @@ class ArmKinematics:
         return self._bias[ARM] / self.kp
 
 
+# rad/s: an approaching arm moves its fastest joint at 0.7–1.0, a blocked one at 0.03–0.3
+ARM_STILL = 0.2
+HOME_TOL = 0.03  # rad: a move home ends within this of HOME_ARM in every arm joint (and at rest)
+
+
+def joint_action(dq: np.ndarray, gravity: np.ndarray, grip: float, dt: float) -> np.ndarray:
+    """The joint-mode kitchen action whose position target is q_observed + dq + `gravity` (sim/env.py:
+    target = q + 2·a·dt), the fingers at `grip`; not yet clipped to [-1, 1], so a caller can add noise first."""
+    a = np.empty(9)
+    a[:7] = np.clip(dq + gravity, -0.15, 0.15) / (2.0 * dt)
+    a[7:] = grip
+    return a
+
+
+def home_step(qpos: np.ndarray, q_goal: np.ndarray = HOME_ARM[ARM]) -> np.ndarray:
+    """One tick's joint offset of a joint-space move toward `q_goal`: at most 0.1 rad per joint."""
+    return np.clip(q_goal - np.asarray(qpos)[ARM], -0.1, 0.1)
+
+
+def at_rest_home(qpos: np.ndarray, qvel: np.ndarray, q_goal: np.ndarray = HOME_ARM[ARM], tol: float = HOME_TOL) -> bool:
+    """Every arm joint within `tol` of `q_goal` and slower than ARM_STILL."""
+    return bool(np.abs(np.asarray(qpos)[ARM] - q_goal).max() < tol and np.abs(np.asarray(qvel)[ARM]).max() < ARM_STILL)
+
+
 def dls_step(jac: np.ndarray, twist: np.ndarray, damping: float, q: np.ndarray, null_gain: float) -> np.ndarray:
     """Joint step for an end-effector displacement `twist` (3 m, 3 rad) by damped least squares, plus a
     pull toward the home posture in the Jacobian's null space (keeps the redundant 7th DoF from drifting)."""

@@ -32,7 +32,7 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-from sim.arm import ArmKinematics, dls_step
+from sim.arm import ARM_STILL, ArmKinematics, dls_step, home_step, joint_action
 from sim.env import KitchenPracticeEnv
 from sim.scene import HOME_ARM
 from sim.task_space import KitchenTaskSpace
@@ -88,7 +88,6 @@ GRASPS: dict[str, Grasp] = {
 # finger travels 0–0.04 m and opens or closes at ≈ 0.1 m/s; closed on a handle it stops short of 0.
 FINGER_OPEN = 0.036
 FINGER_STILL = 0.01
-ARM_STILL = 0.2  # rad/s: an approaching arm moves its fastest joint at 0.7–1.0, a blocked one at 0.03–0.3
 
 
 def repair_toggles(task_space: KitchenTaskSpace, state: np.ndarray) -> list[int]:
@@ -172,9 +171,7 @@ class ScriptedDemonstrator:
         """The kitchen action whose position target is q_observed + dq + `gravity` (the gravity offset at
         the current joints, sim/env.py), plus action noise: a function of the current observation and the
         demonstrator's phase only, so a policy can imitate it."""
-        a = np.empty(9)
-        a[:7] = np.clip(dq + gravity, -0.15, 0.15) / (2.0 * self.env.dt)
-        a[7:] = grip
+        a = joint_action(dq, gravity, grip, self.env.dt)
         a += (self.cfg.action_noise if noise is None else noise) * self.rng.standard_normal(9)
         return np.clip(a, -1.0, 1.0).astype(np.float32)
 
@@ -261,7 +258,7 @@ class ScriptedDemonstrator:
         for _ in range(max_ticks):
             if np.abs(d.qpos[:7] - q_goal).max() < tol and not (still and np.abs(d.qvel[:7]).max() >= ARM_STILL):
                 return
-            yield self._emit(np.clip(q_goal - d.qpos[:7], -0.1, 0.1), self._gravity_offset(), 1.0,
+            yield self._emit(home_step(d.qpos, q_goal), self._gravity_offset(), 1.0,
                              self.cfg.transit_noise)
 
     def _target(self, element: int, bit: int) -> float:

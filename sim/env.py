@@ -24,7 +24,8 @@ import mujoco
 import numpy as np
 from gymnasium import spaces
 
-from sim.arm import EE_DAMPING, EE_NULL_GAIN, EE_POS_SCALE, EE_ROT_SCALE, ArmKinematics, dls_step
+from sim.arm import (EE_DAMPING, EE_NULL_GAIN, EE_POS_SCALE, EE_ROT_SCALE, ArmKinematics, at_rest_home, dls_step,
+                     ee_action_from_joint, home_step, joint_action)
 from sim.scene import HOME_ARM, KitchenScene
 from sim.task_space import KitchenTaskSpace
 
@@ -36,6 +37,10 @@ ROBOT_POS_BOUNDS = np.array([
 # franka_config.xml pos_noise_amp (0.1) × the kitchen's default robot_noise_ratio (0.01).
 ROBOT_OBS_NOISE = 0.001
 ACTION_MODES = ("joint", "ee")
+# The arm's move home (KitchenPracticeEnv.home_arm): the fingers open in ≈ 5 ticks (0.04 m at 0.1 m/s, 80 ms a
+# tick); the demonstrator's longest move home (from the slider, ≈ 3 rad in joint 3) needs up to 150.
+FINGER_OPEN_TICKS = 8
+HOME_TICKS = 160
 
 
 class KitchenPracticeEnv(gym.Env):
@@ -99,6 +104,32 @@ class KitchenPracticeEnv(gym.Env):
     def reset_to(self, goal: int) -> tuple[dict[str, np.ndarray], dict]:
         """Elements placed in goal state `goal`, arm at home (with noise); the commanded goal is kept."""
         return self._reset_elements(goal, self.goal)
+
+    def home_arm(self) -> tuple[dict[str, np.ndarray], int]:
+        """The robot's own way back to its home posture, no human and no change to the scene: open the
+        fingers for FINGER_OPEN_TICKS ticks holding the arm, then a joint-space move until every arm
+        joint is within HOME_TOL of home and at rest (at most HOME_TICKS) — the scripted demonstrator's
+        move home between toggles, without its noise. Elements stay where they are unless the arm drags
+        one on its way. Returns the last observation and the ticks it took.
+
+        Why: a failed practice episode leaves the arm anywhere (hooked on a handle, pushed past one),
+        a posture neither play nor evaluation shows, and every later command fails from there; from
+        home, where play leaves the arm between toggles, they succeed (docs/design.md, "Arm home")."""
+        obs, ticks = self._obs(), 0
+        for _ in range(FINGER_OPEN_TICKS):
+            obs = self._home_tick(np.zeros(7))
+            ticks += 1
+        while ticks < HOME_TICKS and not at_rest_home(self.data.qpos, self.data.qvel):
+            obs = self._home_tick(home_step(self.data.qpos))
+            ticks += 1
+        return obs, ticks
+
+    def _home_tick(self, dq: np.ndarray) -> dict[str, np.ndarray]:
+        self.arm.set(self.data.qpos)
+        action = joint_action(dq, self.arm.gravity_offset(), 1.0, self.dt)
+        if self.action_mode == "ee":
+            action = ee_action_from_joint(self.arm, self.data.qpos[:9], action, self.dt)
+        return self.step(np.clip(action, -1.0, 1.0))[0]
 
     def position_target(self, action: np.ndarray) -> np.ndarray:
         """The servos' position target for `action`, relative to the observed joints.

@@ -299,3 +299,19 @@ def test_offline_control_trains_on_the_demos_alone_at_episode_equivalents(cache_
     for bad in ({}, {"practice": False, "pretrain": False}):  # it replaces practice; it needs the demos
         with pytest.raises(ValidationError, match="offline_updates"):
             smoke_config(offline_updates=7, **bad)
+
+
+@pytest.mark.parametrize("arm_home", ["always", "after_failure"])
+def test_arm_home_drives_the_arm_home_between_practice_episodes(cache_dir, tmp_path, arm_home):
+    """With arm_home the next episode starts from the home posture (after every episode, or after the failed
+    ones: the smoke policy fails them all), and the move's ticks count as environment steps."""
+    from sim.scene import HOME_ARM
+
+    loop = build_loop(smoke_config(episodes=3, reset_every=10, arm_home=arm_home), tmp_path, ImmediateResetGate(),
+                      cache_dir=cache_dir)
+    assert loop.settings.arm_home == arm_home
+    episodes = [e for e in loop.run() if isinstance(e, EpisodeEnded)]
+    assert [e.reached for e in episodes] == [False] * 3
+    assert np.abs(loop.env.data.qpos[:7] - HOME_ARM[:7]).max() < 0.03
+    assert episodes[-1].env_steps > sum(e.steps for e in episodes)  # the homing ticks are counted
+    assert PRESETS["smoke"].practice_settings(smoke_config()).arm_home == "never"  # the paper's loop by default

@@ -29,6 +29,25 @@ def test_arm_held_away_leaves_elements_in_place():
     assert info["state"] == 0b111 and np.abs(env.data.qpos[:7] - HOME_ARM[:7]).max() < 0.1
 
 
+@pytest.mark.parametrize("action_mode", ["joint", "ee"])
+def test_home_arm_brings_the_arm_home_from_anywhere_and_leaves_the_scene(action_mode):
+    """Fling the arm away with full-scale actions, then home_arm: every arm joint ends within 0.03 rad of
+    home and at rest, the fingers open, the elements where they were, and the ticks are counted."""
+    env = make_env("slider,cabinet,knob", seed=3, action_mode=action_mode)
+    env.reset_to(0b101)
+    rng = np.random.default_rng(0)
+    for _ in range(15):
+        env.step(rng.choice([-1.0, 1.0], size=env.action_space.shape))
+    assert np.abs(env.data.qpos[:7] - HOME_ARM[:7]).max() > 0.2  # really away
+    before = env.state[env.task_space.theta]
+    obs, ticks = env.home_arm()
+    assert 8 < ticks <= 160
+    assert np.abs(env.data.qpos[:7] - HOME_ARM[:7]).max() < 0.03 and np.abs(env.data.qvel[:7]).max() < 0.2
+    assert env.data.qpos[7:9].min() > 0.03  # fingers open
+    assert np.allclose(env.state[env.task_space.theta], before, atol=0.02)
+    assert env.task_space.discretize(obs["observation"]) == 0b101
+
+
 def test_observation_goal_and_reward_follow_set_goal():
     env = make_env("slider,cabinet", seed=0)
     obs, info = env.reset()

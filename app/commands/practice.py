@@ -50,6 +50,9 @@ def practice(
                                                          "default: the preset's, quick 0.999)")] = None,
     n_step: Annotated[int | None, typer.Option(help="learn from practice episodes through n-step returns (1 = "
                                                     "one-step, the paper; default: the preset's, quick 20)")] = None,
+    arm_home: Annotated[str | None, typer.Option(help="never | after_failure | always: after which practice episodes "
+                                                      "the robot drives its arm home by itself (no human; "
+                                                      "default: the preset's)")] = None,
     eval_trials: Annotated[int, typer.Option(help="passes over the long-horizon tasks per evaluation "
                                                   "(1 = the paper's protocol)")] = 1,
     action_mode: Annotated[str, typer.Option(help="joint (the stock kitchen's joint velocities) | ee (end-effector "
@@ -75,7 +78,7 @@ def practice(
 
     config = _config(elements=[e.strip() for e in elements.split(",") if e.strip()], reset_every=reset_every,
                      episodes=episodes, seed=seed, preset=preset, selector=selector, patience=patience,
-                     actor_ema=actor_ema, n_step=n_step, eval_trials=eval_trials, action_mode=action_mode,
+                     actor_ema=actor_ema, n_step=n_step, arm_home=arm_home, eval_trials=eval_trials, action_mode=action_mode,
                      goal_encoding=goal_encoding, dataset=str(dataset) if dataset else None, auto_reset=True,
                      practice=not no_practice, offline_updates=offline_updates, device=device)
     out.mkdir(parents=True, exist_ok=True)
