@@ -1,11 +1,15 @@
 """One lever of the three-element kitchen, measured: the `quick` preset with other play or pretraining
 sizes, on slider, cabinet and knob with a human reset every 50 episodes, 3 passes over the 8 tasks per
 evaluation. Prints and appends one JSON line per phase to OUT/log.jsonl: the play's size, the
-evaluation after pretraining (with the tasks that failed and how often), practice progress every 25
-episodes, every evaluation and the per-task practice counts.
+evaluation after pretraining (with the tasks that failed and how often), optionally every single
+demonstrated toggle from a reset (`--edge-trials`), practice progress every 25 episodes, every
+evaluation and the per-task practice counts.
 
     OMP_NUM_THREADS=1 python bench/real3_levers.py --seed 0 --toggles 4500 --pretrain 60000 \\
-        --episodes 150 --out var/exp/r3-s0
+        --episodes 150 --arm-home after_failure --out var/exp/r3-s0
+
+`--offline-updates N` runs the offline-RL control instead of practice: the same pretrained policy, N
+more updates on the play alone (150 episodes × T × updates per step = 15,000 for the line above).
 
 It goes through `app.assembly.build_loop` like `dbap practice`; the variant preset is registered under
 the name `quick`, so its play and pretrained policy are cached under their own keys (toggles and
@@ -24,7 +28,8 @@ import torch
 import core.presets as presets
 from app.assembly import build_loop
 from core.config import RunConfig
-from core.events import EpisodeEnded, Evaluated
+from core.evaluation import evaluate_edges
+from core.events import EpisodeEnded, Evaluated, Pretrained
 
 
 class AutoReset:
@@ -42,6 +47,16 @@ def failed_tasks(event: Evaluated) -> dict[str, int]:
     return fails
 
 
+def edge_check(loop, trials: int) -> dict[str, float]:
+    """Success rate of every demonstrated toggle i → j, the sim put in i with the arm at home."""
+    edges = [(i, j) for i in range(loop.task_space.n_goals) for j in loop.graph.successors(i)]
+    act, env, hits = loop._policy_snapshot(), loop._evaluation_env(), dict.fromkeys(edges, 0)
+    for _ in range(trials):
+        for edge, reached in evaluate_edges(env, act, edges, loop.settings.max_episode_steps).items():
+            hits[edge] += reached
+    return {f"{i}->{j}": n / trials for (i, j), n in hits.items()}
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--seed", type=int, default=0)
@@ -50,6 +65,11 @@ def main() -> None:
     parser.add_argument("--episodes", type=int, default=150, help="practice episodes (a reset every 50)")
     parser.add_argument("--eval-every", type=int, default=50)
     parser.add_argument("--capacity", type=int, default=1_000_000, help="replay capacity (4,500 toggles are ≈ 510k steps)")
+    parser.add_argument("--arm-home", choices=["never", "after_failure", "always"], default="never",
+                        help="RunConfig.arm_home: after which episodes and sub-goals the arm is driven home")
+    parser.add_argument("--offline-updates", type=int, default=0, help="the offline-RL control instead of practice")
+    parser.add_argument("--edge-trials", type=int, default=0, help="check every demonstrated toggle from a reset "
+                                                                   "this many times after pretraining")
     parser.add_argument("--out", type=Path, required=True)
     args = parser.parse_args()
     torch.set_num_threads(1)
@@ -65,7 +85,9 @@ def main() -> None:
             print(record, flush=True)
 
         config = RunConfig(elements=["slider", "cabinet", "knob"], reset_every=50, episodes=args.episodes,
-                           seed=args.seed, preset="quick", eval_trials=3, checkpoint_every=0)
+                           seed=args.seed, preset="quick", eval_trials=3, checkpoint_every=0,
+                           arm_home=args.arm_home, practice=not args.offline_updates,
+                           offline_updates=args.offline_updates)
         def progress(phase: str, done: int, total: int) -> None:  # every 5 % of play and pretraining
             if done % max(1, total // 20) == 0:
                 emit({"phase": phase, "done": done, "total": total})
@@ -74,7 +96,9 @@ def main() -> None:
         emit({"demos_transitions": len(loop.replay), "edges": int((loop.graph.adjacency > 0).sum())})
         reached = 0
         for event in loop.run():
-            if isinstance(event, EpisodeEnded):
+            if isinstance(event, Pretrained) and args.edge_trials:
+                emit({"edges_from_reset": edge_check(loop, args.edge_trials)})
+            elif isinstance(event, EpisodeEnded):
                 reached += event.reached
                 if event.episode % 25 == 0:
                     emit({"episode": event.episode, "reached": reached, "entropy": event.entropy})

@@ -11,6 +11,10 @@ PresetName = Literal["smoke", "quick", "paper"]
 SelectorName = Literal["graph_search", "random", "bc", "reset_controller"]
 
 
+# After which episodes the robot drives its arm home by itself (core.evaluation.homes_after).
+ArmHome = Literal["never", "after_failure", "always"]
+
+
 class RunConfig(BaseModel):
     """A practice run as the operator asks for it.
 
@@ -34,7 +38,7 @@ class RunConfig(BaseModel):
     n_step: int | None = Field(None, ge=1, le=100, description="AWAC learns from practice episodes through "
                                "n-step returns (1 = one-step targets, the paper); null = the preset's (quick 20, "
                                "paper 1); the demonstrations stay one-step")
-    arm_home: Literal["never", "after_failure", "always"] | None = Field(
+    arm_home: ArmHome | None = Field(
         None, description="after which practice episodes the robot drives its arm home by itself (no human, the "
         "scene stays as it is): never (the paper), after_failure, always; null = the preset's")
     eval_trials: int = Field(1, ge=1, le=20, description="passes over the 2^k long-horizon tasks per evaluation, "

@@ -13,6 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from core.config import ArmHome
 from core.events import TaskResult
 from core.graph import Unreachable
 from core.interfaces import Planner, PracticeEnv
@@ -76,14 +77,22 @@ def rollout(env: PracticeEnv, obs: dict[str, np.ndarray], goal: int, act: Act, m
                    int(info.get("state", env.task_space.discretize(obs["observation"]))), obs)
 
 
+def homes_after(arm_home: ArmHome | str, reached: bool) -> bool:
+    """Whether the robot drives its arm home (PracticeEnv.home_arm) after an episode that did or did
+    not reach its commanded goal: the same rule in practice and between test-time sub-goals, so the
+    low level is evaluated from the postures it practised from."""
+    return arm_home == "always" or (arm_home == "after_failure" and not reached)
+
+
 def inverted(goal: int, n_goals: int) -> int:
     """The goal state with every element flipped."""
     return goal ^ (n_goals - 1)
 
 
 def run_task(env: PracticeEnv, act: Act, planner: Planner, start: int, goal: int, max_steps: int,
-             max_high_level_steps: int) -> TaskResult:
-    """Reach `goal` from the goal state `start` by chaining sub-goals, re-planning after each."""
+             max_high_level_steps: int, arm_home: ArmHome = "never") -> TaskResult:
+    """Reach `goal` from the goal state `start` by chaining sub-goals, re-planning after each; with
+    `arm_home` the arm goes home between sub-goals as it does between practice episodes."""
     obs, _ = env.reset_to(start)
     state, path, subgoals = start, [start], []
     while state != goal and len(subgoals) < max_high_level_steps:
@@ -94,6 +103,9 @@ def run_task(env: PracticeEnv, act: Act, planner: Planner, start: int, goal: int
         subgoals.append(sub)
         ep = rollout(env, obs, sub, act, max_steps, stop_on_reach=True)
         obs, state = ep.last_obs, ep.end_state
+        if homes_after(arm_home, ep.reached):
+            obs, _ = env.home_arm()
+            state = env.task_space.discretize(obs["observation"])
         path.append(state)
     success = state == goal
     return TaskResult(start=start, goal=goal, success=success, path=path, subgoals=subgoals,
@@ -101,10 +113,11 @@ def run_task(env: PracticeEnv, act: Act, planner: Planner, start: int, goal: int
 
 
 def evaluate_long_horizon(env: PracticeEnv, act: Act, planner: Planner, max_steps: int,
-                          max_high_level_steps: int) -> list[TaskResult]:
+                          max_high_level_steps: int, arm_home: ArmHome = "never") -> list[TaskResult]:
     """Every goal state → its inverted goal: the paper's 2^k long-horizon tasks."""
     n = env.task_space.n_goals
-    return [run_task(env, act, planner, s, inverted(s, n), max_steps, max_high_level_steps) for s in range(n)]
+    return [run_task(env, act, planner, s, inverted(s, n), max_steps, max_high_level_steps, arm_home)
+            for s in range(n)]
 
 
 def summarize(tasks: list[TaskResult]) -> tuple[float, float]:

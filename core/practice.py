@@ -24,8 +24,9 @@ from typing import Any
 import numpy as np
 
 from core.checkpoint import CheckpointError, load_agent, read_checkpoint, save_agent, save_checkpoint
+from core.config import ArmHome
 from core.density import entropy_bits
-from core.evaluation import evaluate_long_horizon, rollout, run_task, summarize
+from core.evaluation import evaluate_long_horizon, homes_after, rollout, run_task, summarize
 from core.events import (Checkpointed, EpisodeEnded, Evaluated, Event, Finished, Pretrained, ResetDone,
                          ResetDue, TaskResult)
 from core.graph import TaskGraph
@@ -53,9 +54,10 @@ class PracticeSettings:
     n_step: int = 1
     gamma: float = 0.99
     practice_updates: bool = True  # False: the low level is frozen (offline-only baselines)
-    # After which practice episodes the robot drives its arm home by itself (PracticeEnv.home_arm; no
-    # human, the scene stays): "never" (the paper), "after_failure" or "always" (docs/design.md, "Arm home").
-    arm_home: str = "never"
+    # After which practice episodes, and test-time sub-goals, the robot drives its arm home by itself
+    # (PracticeEnv.home_arm; no human, the scene stays): "never" (the paper), "after_failure" or
+    # "always" (docs/design.md, "Arm home").
+    arm_home: ArmHome = "never"
     # The offline-RL control (RunConfig.offline_updates): this many more updates on the replay buffer
     # after pretraining, with no environment interaction (`episodes` is then 0, so the buffer holds the
     # demonstrations alone), made in chunks of `max_updates_per_episode` and evaluated where practice
@@ -216,7 +218,7 @@ class PracticeLoop:
             for _ in range(int(round(ep.steps * s.updates_per_step))):
                 self._update()
         self._obs, self.current_state = ep.last_obs, ep.end_state
-        if s.arm_home == "always" or (s.arm_home == "after_failure" and not ep.reached):
+        if homes_after(s.arm_home, ep.reached):
             self._obs, ticks = self.env.home_arm()
             self.env_steps += ticks
             self.current_state = self.task_space.discretize(self._obs["observation"])  # the arm may drag an element
@@ -276,7 +278,7 @@ class PracticeLoop:
         s = self.settings
         with self._eval_lock:
             tasks = [task for _ in range(s.eval_trials) for task in evaluate_long_horizon(
-                self._evaluation_env(), act, self.planner, s.max_episode_steps, s.max_high_level_steps)]
+                self._evaluation_env(), act, self.planner, s.max_episode_steps, s.max_high_level_steps, s.arm_home)]
         self.last_evaluation = summarize(tasks)
         return Evaluated(episode=self.episode if episode is None else episode, success_rate=self.last_evaluation[0],
                          path_length=self.last_evaluation[1], tasks=tasks)
@@ -289,7 +291,7 @@ class PracticeLoop:
         act = self._policy_snapshot()
         with self._eval_lock:
             return run_task(self._evaluation_env(), act, self.planner, start, goal, self.settings.max_episode_steps,
-                            self.settings.max_high_level_steps)
+                            self.settings.max_high_level_steps, self.settings.arm_home)
 
     # -- control and state ----------------------------------------------------------------------
     def request_stop(self) -> None:

@@ -7,7 +7,7 @@ from dataclasses import dataclass, field, replace
 
 from core.agents.awac import AWACConfig
 from core.agents.bc import BCConfig
-from core.config import RunConfig
+from core.config import ArmHome, RunConfig
 from core.practice import PracticeSettings
 
 
@@ -22,7 +22,7 @@ class Preset:
     batch_size: int = 1024  # appendix "RL Batch Size"
     updates_per_step: float = 1.0  # gradient updates per environment step while practicing
     n_step: int = 1  # practice transitions' n-step returns (1: one-step targets, the paper)
-    arm_home: str = "never"  # PracticeSettings.arm_home (never: the paper)
+    arm_home: ArmHome = "never"  # PracticeSettings.arm_home (never: the paper)
     eval_every: int = 50  # episodes between long-horizon evaluations
     checkpoint_every: int = 50  # episodes between checkpoints
     max_episode_steps: int = 200  # T, appendix "Path Length"

@@ -81,3 +81,19 @@ def test_an_unreachable_goal_counts_the_whole_budget(kitchen):
         result = run_task(env, still, lonely, start=start, goal=goal, max_steps=5, max_high_level_steps=6)
         assert not result.success and result.subgoals == [] and result.path == [start]
         assert result.path_length == 6  # how the paper's no-pretraining row reads 6.0
+
+
+@pytest.mark.parametrize("arm_home, home_at_end", [("never", False), ("after_failure", True), ("always", True)])
+def test_arm_home_between_sub_goals(kitchen, arm_home, home_at_end):
+    """A low level that flings the arm away and reaches nothing: with arm_home the arm is driven home
+    after each failed sub-goal (so every retry starts from home), without it the arm stays where it went."""
+    from sim.scene import HOME_ARM
+
+    env, graph = kitchen
+
+    def fling(x: np.ndarray) -> np.ndarray:
+        return np.array([1.0, -1.0, 1.0, 1.0, -1.0, 1.0, -1.0, 0.0, 0.0])
+
+    result = run_task(env, fling, graph, start=0, goal=3, max_steps=8, max_high_level_steps=2, arm_home=arm_home)
+    assert not result.success and result.subgoals == [1, 1]
+    assert (np.abs(env.data.qpos[:7] - HOME_ARM[:7]).max() < 0.03) == home_at_end
