@@ -58,6 +58,9 @@ def practice(
                                                          "default: the preset's, quick 0.999)")] = None,
     n_step: Annotated[int | None, typer.Option(help="learn from practice episodes through n-step returns (1 = "
                                                     "one-step, the paper; default: the preset's, quick 20)")] = None,
+    arm_home: Annotated[str | None, typer.Option(help="never | after_failure | always: after which practice episodes "
+                                                      "the robot drives its arm home by itself (no human; "
+                                                      "default: the preset's)")] = None,
     eval_trials: Annotated[int, typer.Option(help="passes over the long-horizon tasks per evaluation "
                                                   "(1 = the paper's protocol)")] = 1,
     action_mode: Annotated[str, typer.Option(help="joint (the stock kitchen's joint velocities) | ee (end-effector "
@@ -86,7 +89,8 @@ def practice(
                      reset_policy=reset_policy, stuck_after=stuck_after,
                      max_episodes_without_reset=max_episodes_without_reset, graph_weights=graph_weights,
                      episodes=episodes, seed=seed, preset=preset, selector=selector, patience=patience,
-                     actor_ema=actor_ema, n_step=n_step, eval_trials=eval_trials, action_mode=action_mode,
+                     actor_ema=actor_ema, n_step=n_step, arm_home=arm_home, eval_trials=eval_trials,
+                     action_mode=action_mode,
                      goal_encoding=goal_encoding, dataset=str(dataset) if dataset else None, auto_reset=True,
                      practice=not no_practice, offline_updates=offline_updates, device=device)
     out.mkdir(parents=True, exist_ok=True)
