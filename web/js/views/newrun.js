@@ -27,6 +27,11 @@ const GRAPH_WEIGHTS = {
   unit: "unit edges (the paper)",
   learned: "learned from practice successes",
 };
+const ARM_HOME = {
+  never: "never (the paper)",
+  after_failure: "after a failed episode",
+  always: "after every episode",
+};
 const SELECTORS = {
   graph_search: "graph search (DBAP, max-entropy practice)",
   random: "random goals",
@@ -68,11 +73,13 @@ export function mountNewRun(root) {
       h("div", { class: "checks", id: "f-elements" }, elementBoxes),
       h("p", { class: "hint" }, "Articulated parts of the kitchen to practise with; n elements give 2ⁿ goal states."),
       h("p", { class: "field-error", testid: "error-elements", hidden: true })),
-    h("div", { class: "grid-2" },
+    h("div", { class: "grid-3" },
       field("reset_policy", "Human resets", select("reset_policy", RESET_POLICIES, "every"),
         "On demand asks only when no goal is reachable, every first step failed 5 times in a row, the scene is off, or after 200 episodes."),
       field("graph_weights", "Task-graph weights", select("graph_weights", GRAPH_WEIGHTS, "unit"),
-        "Learned: plans avoid the edges practice keeps failing at.")),
+        "Learned: plans avoid the edges practice keeps failing at."),
+      field("arm_home", "Arm home", select("arm_home", ARM_HOME, "never"),
+        "The robot drives its own arm home (no human, the scene stays) after these episodes and test-time sub-goals.")),
     h("div", { class: "grid-3" },
       field("reset_every", "Reset every", numberInput("reset_every", 10, 1, 10000), "Episodes between human resets, when they come every n episodes (the paper's n)."),
       field("episodes", "Episodes", numberInput("episodes", 200, 1, 100000), "Practice episodes after pretraining."),
@@ -135,6 +142,7 @@ function readConfig(form) {
     reset_every: int("reset_every"),
     reset_policy: data.get("reset_policy"),
     graph_weights: data.get("graph_weights"),
+    arm_home: data.get("arm_home"),
     episodes: int("episodes"),
     seed: int("seed"),
     preset: data.get("preset"),
