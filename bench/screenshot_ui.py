@@ -1,9 +1,10 @@
 """Make the README's dashboard picture (docs/img/dashboard.png) from a real server and a real run.
 
 Starts `dbap serve` on a free port with a throwaway database, starts a 2-element run through the API,
-acknowledges its resets until it has practised a while (so the curves and the task graph have
-something to show), then opens the run page in headless Chromium while a reset is pending, plans the
-longest long-horizon path the task graph has from the all-closed state, and saves the screenshot.
+acknowledges its resets until it has practised a while (so the curves, the task graph and the reset
+history have something to show), then signs in and opens the run page in headless Chromium while a
+reset is pending, plans the longest long-horizon path the task graph has from the all-closed state,
+and saves the screenshot down to the reset history.
 
     .venv/bin/python bench/screenshot_ui.py [--out docs/img/dashboard.png] [--episodes 24]
 """
@@ -66,6 +67,8 @@ def main() -> None:
 
         with chromium() as browser:
             page = browser.new_page(viewport={"width": 1440, "height": 900}, device_scale_factor=1)
+            page.goto(f"{url}/#token={token}")  # signed in, as the printed sign-in URL does it
+            page.get_by_test_id("token-button").wait_for()
             page.goto(f"{url}/#/runs/{run_id}")
             page.get_by_test_id("reset-banner").wait_for()
             goal = farthest_reachable(url, run_id)
@@ -75,9 +78,9 @@ def main() -> None:
                 page.get_by_test_id("plan-path").wait_for()
             page.wait_for_timeout(500)  # let the throttled refresh settle
             page.evaluate("window.scrollTo(0, 0)")
-            bottom = page.get_by_test_id("graph-card").evaluate("el => el.getBoundingClientRect().bottom + window.scrollY")
+            bottom = page.get_by_test_id("resets-card").evaluate("el => el.getBoundingClientRect().bottom + window.scrollY")
             args.out.parent.mkdir(parents=True, exist_ok=True)
-            page.screenshot(path=str(args.out), full_page=True, clip={"x": 0, "y": 0, "width": 1440, "height": bottom + 24})
+            page.screenshot(path=str(args.out), full_page=True, clip={"x": 0, "y": 0, "width": 1440, "height": bottom + 10})
     print(f"wrote {args.out} ({distinct_colours(args.out)} colours) from run {run_id}")
 
 
