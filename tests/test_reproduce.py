@@ -205,12 +205,12 @@ def test_practice_suite_smoke_runs_through_the_loop_and_storage(tmp_path, ctx, s
     # ... but a finished run learned from other demonstrations (an older demonstrator) is not reused
     from app.reproduce.recording import finished_run_id
     from storage.db import make_engine, make_session_factory
-    run = stored_runs(ctx)[-1]
+    stored = json.loads(unit_file.read_text())  # the unit read back: its run (of one setting among several)
+    run = next(r for r in stored_runs(ctx) if r.id == stored["run_id"])
     with make_session_factory(make_engine(ctx.db_url))() as s:
         assert finished_run_id(s, run.config, run.summary["demos"]) == run.id
         assert run.summary["demos"].endswith(".npz") and finished_run_id(s, run.config, "demos-v0.npz") is None
     # ... nor a unit file written from other demonstrations: it is read back from the database instead
-    stored = json.loads(unit_file.read_text())
     assert stored["demos"] == run.summary["demos"]
     unit_file.write_text(json.dumps({**stored, "demos": "demos-v0.npz"}))
     assert run_suite(suite, seeds=[0], preset="smoke", out=tmp_path, ctx=ctx, methods=methods, progress=False,
