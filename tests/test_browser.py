@@ -218,11 +218,14 @@ def test_operator_starts_a_run_and_acknowledges_its_reset(server: tuple[str, str
     other_banner = other.get_by_test_id("reset-banner")
     expect(other_banner).to_be_visible()
     stale = httpx.get(f"{url}/api/resets", params={"status": "pending"}).text
-    pending = re.compile(r"/api/resets\?status=pending$")
-    other.route(pending, lambda route: route.fulfill(body=stale, content_type="application/json"))
+    # Until its own click, the second tab's refetches of the pending resets get the stale answer (the
+    # run's later events would otherwise make it refetch and drop the banner); after it, the real one.
+    clicked: list[str] = []
+    other.on("request", lambda r: r.method == "POST" and r.url.endswith("/ack") and clicked.append(r.url))
+    other.route(re.compile(r"/api/resets\?status=pending$"), lambda route: route.continue_() if clicked
+                else route.fulfill(body=stale, content_type="application/json"))
     banner.get_by_test_id("reset-done").click()
     expect(banner).to_have_count(0)
-    other.unroute(pending)
     other_banner.get_by_test_id("reset-done").click()
     notice = other.get_by_test_id("reset-notice")
     expect(notice).to_contain_text(re.compile(rf"already acknowledged by {operator} at \d{{4}}-"))
