@@ -160,7 +160,7 @@ class PracticeLoop:
             losses = saved["losses"]
             self.updates += total
         else:
-            every = max(1, total // 100)
+            every = max(1, total // 1000)  # progress is where a worker pauses or stops: every 0.1 %
             for i in range(1, total + 1):
                 losses = self._update()
                 if self._on_progress and (i % every == 0 or i == total):
