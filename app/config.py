@@ -1,9 +1,11 @@
 """Server settings (pydantic-settings): defaults < DBAP_* environment variables < `dbap serve` flags."""
 from __future__ import annotations
 
+import importlib.util
 from pathlib import Path
+from typing import Literal
 
-from pydantic import Field
+from pydantic import Field, field_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 WILDCARD_HOSTS = ("0.0.0.0", "::", "")  # bind addresses that mean "every interface"
@@ -28,6 +30,10 @@ class Settings(BaseSettings):
                                "to besides 127.0.0.1, localhost and --host (DBAP_ALLOWED_HOSTS); other Host "
                                "headers get 400, against DNS rebinding")
     max_concurrent_runs: int = Field(1, ge=1, le=64, description="runs that train at once; the rest queue")
+    executor: Literal["local", "ray"] = Field("local", description="where runs train (DBAP_EXECUTOR): `local`, a "
+                                              "worker process of the server's; `ray`, a Ray actor on a cluster")
+    ray_address: str | None = Field(None, max_length=2048, description="the Ray cluster for `executor=ray` "
+                                    "(DBAP_RAY_ADDRESS, e.g. ray://head:10001 or auto); unset: a local Ray")
     torch_threads: int = Field(1, ge=1, le=256, description="torch intra-op threads, so training leaves CPU to the API")
     auth_reads: bool = Field(False, description="require the operator token for reads too (DBAP_AUTH_READS); "
                              "state changes always need it")
@@ -36,6 +42,14 @@ class Settings(BaseSettings):
     datasets_dir: Path | None = Field(None, description="the only folder a run's `dataset` may name a file in, "
                                       "and where uploads go (default: data_dir/datasets, i.e. var/datasets)")
     max_dataset_bytes: int = Field(1024**3, ge=1024, le=64 * 1024**3, description="larger dataset uploads get 413")
+
+    @field_validator("executor")
+    @classmethod
+    def _ray_installed(cls, v: str) -> str:
+        """Refuse at start-up, not at the first run (find_spec does not import Ray)."""
+        if v == "ray" and importlib.util.find_spec("ray") is None:
+            raise ValueError("DBAP_EXECUTOR=ray needs Ray, the optional extra: pip install 'dbap[ray]'")
+        return v
 
     @property
     def runs_dir(self) -> Path:

@@ -1,18 +1,23 @@
-"""Where a run's worker (app/worker.py) executes: a child process of the server, started with the
-`spawn` method (a fresh interpreter: no lock or thread of the server's is inherited).
+"""Where a run's worker (app/worker.py) executes, chosen by `DBAP_EXECUTOR`: `local` (the default), a
+child process of the server started with the `spawn` method (a fresh interpreter: no lock or thread
+of the server's is inherited); `ray`, a Ray actor on a cluster (app/ray_executor.py).
 
-`LocalWorker` owns the process and its pipe. A reader thread hands each message to the runner and,
-when the pipe closes (the worker ended, however it ended), reports the exit code once.
+Either is a `Worker`: the runner starts it, sends it messages, ends it, and is told each message the
+worker reports (on a reader thread of the worker's) and, once, that the worker is gone — with what to
+call its end should it have said nothing (it died).
 """
 from __future__ import annotations
 
 import logging
 import multiprocessing
 import os
+import signal
 import threading
 from collections.abc import Callable
+from typing import Protocol
 
 from app import worker
+from app.config import Settings
 from app.messages import Ended, RunSpec, ToServer, ToWorker
 
 log = logging.getLogger(__name__)
@@ -20,12 +25,55 @@ log = logging.getLogger(__name__)
 KILL_AFTER_S = 2.0  # after SIGTERM, SIGKILL a worker that still runs this much later
 EXIT_WAIT_S = 10.0  # a worker that reported Ended gets this long to exit before it is ended
 
+OnMessage = Callable[[ToServer], None]
+OnExit = Callable[[str], None]  # called once, with how the worker died should it not have reported Ended
+
+
+class Worker(Protocol):
+    """One run's worker, wherever it executes."""
+
+    def start(self) -> None: ...
+
+    @property
+    def pid(self) -> int | None: ...  # its process id on the machine that runs it, once known
+
+    def send(self, message: ToWorker) -> None: ...  # never raises: a gone worker's exit is reported
+
+    def end(self) -> None: ...  # end it now, whatever it does
+
+    def join(self, timeout_s: float) -> bool: ...  # True once its exit has been reported
+
+
+WorkerFactory = Callable[[RunSpec, OnMessage, OnExit], Worker]
+
+
+class ExecutorError(RuntimeError):
+    """The configured executor cannot run workers (e.g. no Ray cluster at DBAP_RAY_ADDRESS)."""
+
+
+def make_executor(settings: Settings) -> WorkerFactory:
+    """The workers' factory for `settings.executor` (Ray is imported, and connected to, only for `ray`)."""
+    if settings.executor == "ray":
+        from app import ray_executor
+
+        ray_executor.connect(settings.ray_address)
+        return ray_executor.RayWorker
+    return LocalWorker
+
+
+def _exit_reason(exitcode: int | None) -> str:
+    if exitcode is not None and exitcode < 0:
+        try:
+            return f"killed by {signal.Signals(-exitcode).name}"
+        except ValueError:
+            return f"killed by signal {-exitcode}"
+    return f"exit code {exitcode}"
+
 
 class LocalWorker:
     """One run's worker process."""
 
-    def __init__(self, spec: RunSpec, on_message: Callable[[ToServer], None],
-                 on_exit: Callable[[int | None], None]) -> None:
+    def __init__(self, spec: RunSpec, on_message: OnMessage, on_exit: OnExit) -> None:
         self._on_message, self._on_exit = on_message, on_exit
         context = multiprocessing.get_context("spawn")
         self._conn, child = context.Pipe()
@@ -90,4 +138,4 @@ class LocalWorker:
             self._process.kill()
             self._process.join()
         self._conn.close()
-        self._on_exit(self._process.exitcode)
+        self._on_exit(f"the run's worker process ended unexpectedly ({_exit_reason(self._process.exitcode)})")

@@ -1,5 +1,5 @@
-"""Practice runs as jobs: each run trains in a worker process of its own (app/worker.py, started by
-app/executor.py); the runner schedules them and turns the operator's requests into messages to the
+"""Practice runs as jobs: each run trains in a worker of its own (app/worker.py; a process of the
+server's, or a Ray actor: app/executor.py); the runner schedules them and turns the operator's requests into messages to the
 worker, and the worker's reports into stored rows and published events (app/recorder.py).
 
 - At most `max_concurrent_runs` runs train at once; the others wait as `queued`, first come first
@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import logging
 import shutil
-import signal
 import threading
 import time
 from collections.abc import Sequence
@@ -29,7 +28,7 @@ from sqlalchemy import func
 from sqlalchemy.orm import Session, sessionmaker
 
 from app.config import Settings
-from app.executor import LocalWorker
+from app.executor import Worker, WorkerFactory, make_executor
 from app.messages import (Built, Control, Ended, LoopEvent, Pose, PracticeHistory, Progress, Query, QueryAnswered,
                           ResetAcknowledged, ResetAsked, ResetOpened, RunSpec, ToServer)
 from app.recorder import Recorder
@@ -75,7 +74,7 @@ class _Job:
 
     run_id: int
     config: RunConfig
-    worker: LocalWorker | None = None
+    worker: Worker | None = None
     built: bool = False
     view: Any = None  # app.viz.remote.RemoteLoop, while a 3D view watches
     waiting_reset: int | None = None  # id of the reset the worker waits for
@@ -83,15 +82,6 @@ class _Job:
     stop_requested: bool = False
     shutting_down: bool = False
     queries: dict[int, Future[dict[str, Any]]] = field(default_factory=dict)
-
-
-def _exit_reason(exitcode: int | None) -> str:
-    if exitcode is not None and exitcode < 0:
-        try:
-            return f"killed by {signal.Signals(-exitcode).name}"
-        except ValueError:
-            return f"killed by signal {-exitcode}"
-    return f"exit code {exitcode}"
 
 
 def _history(session: Session, run: Run) -> PracticeHistory:
@@ -110,7 +100,9 @@ class JobRunner:
 
     def __init__(self, settings: Settings, sessions: sessionmaker[Session], recorder: Recorder,
                  observers: Sequence[RunObserver] = ()) -> None:
+        """app.executor.ExecutorError if the configured executor cannot run workers."""
         self.settings, self._sessions, self._recorder = settings, sessions, recorder
+        self._new_worker: WorkerFactory = make_executor(settings)
         self._observers = tuple(observers)
         self._resets = ResetLedger(sessions, recorder)
         self._lock = threading.RLock()
@@ -165,8 +157,8 @@ class JobRunner:
             for spec in specs:
                 job = _Job(spec.run_id, RunConfig.model_validate(spec.config))
                 self._jobs[spec.run_id] = job
-                job.worker = LocalWorker(spec, lambda m, job=job: self._on_message(job, m),
-                                         lambda code, job=job: self._on_exit(job, code))
+                job.worker = self._new_worker(spec, lambda m, job=job: self._on_message(job, m),
+                                              lambda death, job=job: self._on_exit(job, death))
                 job.worker.start()
         for spec in specs:
             self._recorder.publish_run(spec.run_id)
@@ -366,8 +358,8 @@ class JobRunner:
         job.view = RemoteLoop(job.config, built)
         self.notify("watch", job.run_id, job.view)
 
-    def _on_exit(self, job: _Job, exitcode: int | None) -> None:
-        """The worker is gone: the run's final status, from what it said (or did not say) last."""
+    def _on_exit(self, job: _Job, death: str) -> None:
+        """The worker is gone: the run's final status, from what it said last (or how it died)."""
         ended, error = job.ended, None
         if ended is not None and ended.outcome != "stopped":
             outcome, error = ended.outcome, ended.error
@@ -376,7 +368,7 @@ class JobRunner:
         elif job.stop_requested:
             outcome = "stopped"
         else:
-            outcome, error = "failed", f"the run's worker process ended unexpectedly ({_exit_reason(exitcode)})"
+            outcome, error = "failed", death
         with self._sessions.begin() as s:  # an error, or the note a resume left (what it lost), stays shown
             run_store.transition(s, job.run_id, outcome, finished_at=utcnow(), progress=None,
                                  **({"error": error} if error else {}))

@@ -7,7 +7,8 @@ database connection: it reports over its pipe (app/messages.py) and the server s
 Threads here: the main thread trains; `_Controls` reads the pipe (stop, pause, resume, reset
 acknowledgements, long-horizon queries); the watchdog ends the process when the server is gone (a
 kill -9 leaves no orphan training); with a 3D view open, the pose thread sends the kitchen's pose
-at the view's rate.
+at the view's rate. The same code runs inside a Ray actor (app/ray_executor.py), over queues instead of
+a pipe and without the watchdog (Ray ends an actor whose owner died).
 """
 from __future__ import annotations
 
@@ -17,8 +18,7 @@ import threading
 import time
 from collections.abc import Callable
 from dataclasses import asdict
-from multiprocessing.connection import Connection
-from typing import Any
+from typing import Any, Protocol
 
 from app.messages import (Built, Control, Ended, LoopEvent, LoopState, Pose, Progress, Query, QueryAnswered,
                           ResetAcknowledged, ResetAsked, ResetOpened, RunSpec, ToServer)
@@ -28,6 +28,14 @@ PROGRESS_INTERVAL_S = 0.5  # demo/pretrain progress is sent at most this often
 WATCHDOG_S = 0.5  # how often the worker checks that its server still lives
 
 
+class Channel(Protocol):
+    """The worker's end of its link to the server: a multiprocessing Connection, or a Ray actor's queues."""
+
+    def send(self, message: Any) -> None: ...
+
+    def recv(self) -> Any: ...  # EOFError or OSError once the server's end is closed
+
+
 class StopRequested(Exception):
     """Raised inside demo generation or pretraining (through their progress callback) to end the run."""
 
@@ -35,7 +43,7 @@ class StopRequested(Exception):
 class _Controls:
     """The operator's side of the pipe, read on a thread of its own."""
 
-    def __init__(self, conn: Connection) -> None:
+    def __init__(self, conn: Channel) -> None:
         self._conn, self._send_lock = conn, threading.Lock()
         self._cond = threading.Condition()
         self.stopping = False
@@ -150,12 +158,17 @@ def _send_poses(controls: _Controls, loop: Any, rate_hz: float) -> None:
                            int(loop.current_state), loop.commanded_goal))
 
 
-def main(conn: Connection, spec: RunSpec, parent: int) -> None:
-    """The worker's entry point (multiprocessing, spawn): train the run and report how it ended.
-    Ctrl-C in the server's terminal reaches the whole process group: the worker ignores it and
-    stops when the server, shutting down, asks it to (at an episode boundary, checkpointed)."""
+def main(conn: Channel, spec: RunSpec, parent: int) -> None:
+    """The worker process's entry point (multiprocessing, spawn). Ctrl-C in the server's terminal
+    reaches the whole process group: the worker ignores it and stops when the server, shutting down,
+    asks it to (at an episode boundary, checkpointed)."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     threading.Thread(target=_watch_parent, args=(parent,), name="watchdog", daemon=True).start()
+    serve(conn, spec)
+
+
+def serve(conn: Channel, spec: RunSpec) -> None:
+    """Train the run, answering the server's messages meanwhile, and report how it ended."""
     controls = _Controls(conn)
     threading.Thread(target=controls.listen, name="controls", daemon=True).start()
     try:

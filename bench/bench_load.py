@@ -77,7 +77,7 @@ class Speedometer:
         """(training phase, work per second) between `start` and `end` (time.monotonic())."""
         seen = [c for c in self.changes if start <= c[0] <= end]
         if len(seen) < 2:
-            raise SystemExit(f"the run reported fewer than two steps in a phase: use more --seconds ({self.changes})")
+            raise SystemExit(f"the run reported {len(seen)} step(s) in a phase: use more --seconds")
         (t0, phase, a), (t1, last_phase, b) = seen[0], seen[-1]
         if phase != last_phase:
             raise SystemExit(f"the run went from {phase} to {last_phase} during a phase: use fewer --seconds")
