@@ -61,6 +61,14 @@ def wait_for(probe: Callable[[], T | None], what: str, timeout_s: float = 60.0, 
     raise AssertionError(f"timed out after {timeout_s:.0f}s waiting for {what}")
 
 
+def answered_query(client: Any, run_id: int, start: int, goal: int, what: str) -> dict[str, Any]:
+    """POST a long-horizon query (202), then poll its job until it is done or failed; the job."""
+    job = client.post(f"/api/runs/{run_id}/long-horizon", json={"start": start, "goal": goal})
+    assert job.status_code == 202, job.text
+    url = f"/api/runs/{run_id}/long-horizon/{job.json()['id']}"
+    return wait_for(lambda: (j := client.get(url).json())["status"] in ("done", "failed") and j, what, 120)
+
+
 def free_port() -> int:
     with socket.socket() as sock:
         sock.bind(("127.0.0.1", 0))

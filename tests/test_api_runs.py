@@ -10,7 +10,8 @@ import pytest
 from fastapi.testclient import TestClient
 
 from app.main import create_app
-from tests.api_support import SMOKE_RUN, demo_cache_dir, free_port, operator_headers, settings_for, wait_for
+from tests.api_support import (SMOKE_RUN, answered_query, demo_cache_dir, free_port, operator_headers, settings_for,
+                               wait_for)
 
 START_S = 180  # a run's worker process imports torch and MuJoCo and builds the run: slow on 2 loaded cores
 
@@ -84,11 +85,7 @@ def test_run_waits_for_reset_until_acknowledged(client):
     out_of_range = client.post(f"/api/runs/{run_id}/plan", json={"start": 0, "goal": 2})
     assert out_of_range.status_code == 422 and "0..1" in out_of_range.json()["detail"]
 
-    job = client.post(f"/api/runs/{run_id}/long-horizon", json={"start": 1, "goal": 0})
-    assert job.status_code == 202, job.text
-    url = f"/api/runs/{run_id}/long-horizon/{job.json()['id']}"
-    done = wait_for(lambda: (j := client.get(url).json())["status"] in ("done", "failed") and j,
-                    "the long-horizon query", 120)
+    done = answered_query(client, run_id, 1, 0, "the long-horizon query")
     assert done["status"] == "done", done["error"]
     assert isinstance(done["success"], bool) and done["path"][0] == 1 and done["subgoals"][-1] == 0
     assert done["path_length"] == len(done["subgoals"]) and done["finished_at"]
@@ -145,11 +142,8 @@ def test_queue_history_pause_stop_and_delete(client):
     assert run["status"] == "paused" and run["episodes"] == 2 and run["human_resets"] == 1
     assert client.post(f"/api/runs/{ids[0]}/resume").json()["status"] == "running"
     wait_for(lambda: _run(client, ids[0])["episodes"] > 2, "the resumed run to practice", 120)
-    live = client.post(f"/api/runs/{ids[0]}/long-horizon", json={"start": 1, "goal": 0})  # the worker's policy
-    assert live.status_code == 202, live.text
-    url = f"/api/runs/{ids[0]}/long-horizon/{live.json()['id']}"
-    answered = wait_for(lambda: (j := client.get(url).json())["status"] in ("done", "failed") and j,
-                        "the training run's worker to answer the long-horizon query", 120)
+    answered = answered_query(client, ids[0], 1, 0,  # the worker's policy
+                              "the training run's worker to answer the long-horizon query")
     assert answered["status"] == "done", answered["error"]
     assert answered["path"][0] == 1 and answered["path_length"] == len(answered["subgoals"])
 

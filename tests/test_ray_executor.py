@@ -14,7 +14,8 @@ from typer.testing import CliRunner
 
 from app.cli import app
 from app.main import create_app
-from tests.api_support import SMOKE_RUN, demo_cache_dir, operator_headers, settings_for, wait_for
+from tests.api_support import (SMOKE_RUN, answered_query, demo_cache_dir, operator_headers, settings_for,
+                               wait_for)
 
 ray = pytest.importorskip("ray")  # the optional extra `ray`
 pytestmark = pytest.mark.timeout(600)
@@ -67,11 +68,7 @@ def test_pause_query_and_stop_reach_the_actor_and_a_killed_actor_fails_its_run(c
     failed = wait_for(lambda: (r := _run(client, killed))["status"] == "failed" and r, "the killed run to fail", 60)
     assert "Ray actor died" in failed["error"], failed["error"]
 
-    query = client.post(f"/api/runs/{kept}/long-horizon", json={"start": 1, "goal": 0})
-    assert query.status_code == 202, query.text
-    url = f"/api/runs/{kept}/long-horizon/{query.json()['id']}"
-    answered = wait_for(lambda: (j := client.get(url).json())["status"] in ("done", "failed") and j,
-                        "the actor to answer the long-horizon query", 120)
+    answered = answered_query(client, kept, 1, 0, "the actor to answer the long-horizon query")
     assert answered["status"] == "done", answered["error"]
     assert answered["path"][0] == 1
 
