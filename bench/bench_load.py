@@ -4,11 +4,14 @@
         [--light-readers 20] [--preset quick] [--elements slider,cabinet] [--dataset FILE]
 
 One server process (loopback, temp SQLite file, an operator token) trains one run with auto resets in
-its worker process. Once the run trains (pretraining, or practice), four phases of --seconds each:
+its worker process. Once the run trains (pretraining, or practice), four phases of --seconds
+(at least) each:
 
 1. **alone**: no clients; the run's speed is the baseline.
-2. **heavy**: --readers readers each send `GET /api/runs/{id}` at --rate requests/s (paced: a late
-   answer does not delay the next slot) while --sse listeners hold the live event stream open.
+2. **heavy**: --readers readers each send `GET /api/runs/{id}` --rate × --seconds times on a paced
+   schedule (--rate a second; a late answer sends the next at once) while --sse listeners hold the
+   live event stream open for --seconds. A server (or client) slower than the schedule stretches
+   the phase: every phase offers the same requests, and `duration_s` says how long they took.
 3. **light, training**: --light-readers readers at --rate requests/s, no listeners.
 4. **light, idle**: the run is stopped; the same light clients on the server with nothing to train.
 
@@ -125,15 +128,17 @@ async def load(url: str, headers: dict[str, str], run_id: int, *, readers: int, 
     latencies: list[float] = []
     errors: list[str] = []
     sse_counts: list[int] = []
-    stop_at = time.monotonic() + seconds
+    started = time.monotonic()
+    stop_at = started + seconds
     limits = httpx.Limits(max_connections=readers + sse + 5, max_keepalive_connections=readers + sse + 5)
     async with httpx.AsyncClient(base_url=url, headers=headers, timeout=30, limits=limits) as http:
         tasks = [listener(http, stop_at, sse_counts, errors) for _ in range(sse)]
         tasks += [reader(http, f"/api/runs/{run_id}", stop_at, 1 / rate, latencies, errors) for _ in range(readers)]
         await asyncio.gather(*tasks)
+    took = time.monotonic() - started
     q = statistics.quantiles(latencies, n=100, method="inclusive")
-    result = {"readers": readers, "sse_listeners": sse, "requests": len(latencies),
-              "requests_per_s": round(len(latencies) / seconds, 1), "p50_ms": round(statistics.median(latencies), 1),
+    result = {"readers": readers, "sse_listeners": sse, "requests": len(latencies), "duration_s": round(took, 1),
+              "requests_per_s": round(len(latencies) / took, 1), "p50_ms": round(statistics.median(latencies), 1),
               "p99_ms": round(q[98], 1), "max_ms": round(max(latencies), 1), "errors": len(errors),
               "error_examples": errors[:5]}
     if sse:
