@@ -30,8 +30,8 @@ from app.messages import Ended, RunSpec, ToServer, ToWorker
 log = logging.getLogger(__name__)
 
 COLLECT_S = 0.5  # one collect call waits at most this long for the worker's next message
-# A Ray this process starts runs its workers 15 nice levels below it by default: on a busy machine an
-# actor then gets next to no CPU (a smoke run took minutes to start). Its actors train at the server's.
+# A Ray this process starts runs its workers at a niceness 15 above its own by default: on a busy
+# machine an actor then gets next to no CPU (a smoke run took minutes to start). Ours train at the server's.
 LOCAL_NICENESS = ("RAY_worker_niceness", "0")
 
 
