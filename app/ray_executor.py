@@ -121,8 +121,10 @@ class RayWorker:
         self._outbox.put(message)
 
     def end(self) -> None:
-        """Kill the actor now (it is not restarted)."""
-        ray.kill(self._actor)
+        """Kill the actor now (it is not restarted); nothing once its exit was reported (a stop's timer
+        may fire after the server has left Ray, and a Ray call then would start a Ray of its own)."""
+        if self._reader.is_alive():
+            ray.kill(self._actor)
 
     def join(self, timeout_s: float) -> bool:
         self._reader.join(timeout_s)
