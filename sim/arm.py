@@ -76,9 +76,12 @@ def home_step(qpos: np.ndarray, q_goal: np.ndarray = HOME_ARM[ARM]) -> np.ndarra
     return np.clip(q_goal - np.asarray(qpos)[ARM], -0.1, 0.1)
 
 
-def at_rest_home(qpos: np.ndarray, qvel: np.ndarray, q_goal: np.ndarray = HOME_ARM[ARM], tol: float = HOME_TOL) -> bool:
-    """Every arm joint within `tol` of `q_goal` and slower than ARM_STILL."""
-    return bool(np.abs(np.asarray(qpos)[ARM] - q_goal).max() < tol and np.abs(np.asarray(qvel)[ARM]).max() < ARM_STILL)
+def arrived(qpos: np.ndarray, qvel: np.ndarray, q_goal: np.ndarray = HOME_ARM[ARM], tol: float = HOME_TOL,
+            still: bool = True) -> bool:
+    """Where a joint-space move ends: every arm joint within `tol` of `q_goal` and, with `still`,
+    slower than ARM_STILL."""
+    near = np.abs(np.asarray(qpos)[ARM] - q_goal).max() < tol
+    return bool(near and not (still and np.abs(np.asarray(qvel)[ARM]).max() >= ARM_STILL))
 
 
 def dls_step(jac: np.ndarray, twist: np.ndarray, damping: float, q: np.ndarray, null_gain: float) -> np.ndarray:

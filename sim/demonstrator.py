@@ -32,7 +32,7 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-from sim.arm import ARM_STILL, ArmKinematics, dls_step, home_step, joint_action
+from sim.arm import ARM_STILL, ArmKinematics, arrived, dls_step, home_step, joint_action
 from sim.env import KitchenPracticeEnv
 from sim.scene import HOME_ARM
 from sim.task_space import KitchenTaskSpace
@@ -256,7 +256,7 @@ class ScriptedDemonstrator:
         `still`, slower than ARM_STILL)."""
         d = self.env.data
         for _ in range(max_ticks):
-            if np.abs(d.qpos[:7] - q_goal).max() < tol and not (still and np.abs(d.qvel[:7]).max() >= ARM_STILL):
+            if arrived(d.qpos, d.qvel, q_goal, tol, still):
                 return
             yield self._emit(home_step(d.qpos, q_goal), self._gravity_offset(), 1.0,
                              self.cfg.transit_noise)

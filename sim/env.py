@@ -24,7 +24,7 @@ import mujoco
 import numpy as np
 from gymnasium import spaces
 
-from sim.arm import (EE_DAMPING, EE_NULL_GAIN, EE_POS_SCALE, EE_ROT_SCALE, ArmKinematics, at_rest_home, dls_step,
+from sim.arm import (EE_DAMPING, EE_NULL_GAIN, EE_POS_SCALE, EE_ROT_SCALE, ArmKinematics, arrived, dls_step,
                      ee_action_from_joint, home_step, joint_action)
 from sim.scene import HOME_ARM, KitchenScene
 from sim.task_space import KitchenTaskSpace
@@ -119,7 +119,7 @@ class KitchenPracticeEnv(gym.Env):
         for _ in range(FINGER_OPEN_TICKS):
             obs = self._home_tick(np.zeros(7))
             ticks += 1
-        while ticks < HOME_TICKS and not at_rest_home(self.data.qpos, self.data.qvel):
+        while ticks < HOME_TICKS and not arrived(self.data.qpos, self.data.qvel):
             obs = self._home_tick(home_step(self.data.qpos))
             ticks += 1
         return obs, ticks
