@@ -117,6 +117,7 @@ def test_missing_ray_is_a_clear_error(tmp_path, ctx, monkeypatch):
 
 @pytest.mark.parametrize("args, flag", [(["nope"], "SUITE"), (["chain", "--preset", "huge"], "--preset"),
                                         (["sim2", "--methods", "dbap,magic"], "--methods"),
+                                        (["ondemand", "--settings", "2el,4el"], "--settings"),
                                         (["chain", "--workers", "2", "--ray", "auto"], "--ray"),
                                         (["sim2", "--eval-trials", "21"], "--eval-trials"), ([], "SUITE")])
 def test_cli_rejects_bad_input_naming_the_flag(tmp_path, args, flag):

@@ -24,6 +24,8 @@ def reproduce(
     workers: Annotated[int, typer.Option(help="units run in parallel processes", min=1, max=256)] = 1,
     ray: Annotated[str | None, typer.Option(help="send units to Ray: 'auto' or a cluster address")] = None,
     methods: Annotated[str | None, typer.Option(help="comma-separated subset of the suite's methods")] = None,
+    setting_labels: Annotated[str | None, typer.Option("--settings", help="comma-separated subset of the suite's settings "
+                                                      "(e.g. 2el for ondemand, reset50 for resets)")] = None,
     eval_trials: Annotated[int | None, typer.Option(help="passes over the 2^k long-horizon tasks per evaluation "
                                                          "(default: the preset's, 3; smoke 1)")] = None,
     db: Annotated[str | None, typer.Option(help="database URL (default: the server's, DBAP_DB_URL)")] = None,
@@ -51,6 +53,7 @@ def reproduce(
     try:
         outcome = run_suite(suite, seeds=list(range(seeds)), preset=preset, out=out, ctx=ctx, workers=workers,
                             ray_address=ray, methods=methods.split(",") if methods else None,
+                            settings=setting_labels.split(",") if setting_labels else None,
                             eval_trials=eval_trials)
     except ReproduceError as e:
         raise typer.BadParameter(str(e), param_hint=e.param) from None

@@ -53,11 +53,13 @@ Task = tuple[Callable[..., Any], tuple[Any, ...]]
 
 
 def run_suite(name: str, *, seeds: list[int], preset: str, out: Path, ctx: UnitContext, workers: int = 1,
-              ray_address: str | None = None, methods: list[str] | None = None, progress: bool = True,
+              ray_address: str | None = None, methods: list[str] | None = None,
+              settings: list[str] | None = None, progress: bool = True,
               eval_trials: int | None = None) -> SuiteOutcome:
-    """Run (or resume) a suite; `methods` restricts it to some of its methods (SUITE.json then holds
-    only those); `eval_trials` = passes over the long-horizon tasks per evaluation (default: the
-    preset's, app.reproduce.sizes)."""
+    """Run (or resume) a suite; `methods` and `settings` (labels such as "2el" or "reset50") restrict
+    it to some of its methods and settings (SUITE.json then holds only those, so a suite too long for
+    one sitting runs in parts that resume from their unit files); `eval_trials` = passes over the
+    long-horizon tasks per evaluation (default: the preset's, app.reproduce.sizes)."""
     if name not in SUITES:
         raise ReproduceError(f"unknown suite {name!r}; choose from {sorted(SUITES)}", "SUITE")
     suite = SUITES[name]
@@ -66,6 +68,12 @@ def run_suite(name: str, *, seeds: list[int], preset: str, out: Path, ctx: UnitC
         if unknown or not methods:
             raise ReproduceError(f"suite {name} has no method(s) {unknown}; choose from {list(suite.methods)}", "--methods")
         suite = replace(suite, methods=tuple(m for m in suite.methods if m in methods))
+    if settings is not None:
+        labels = [s.label for s in suite.settings]
+        unknown = [s for s in settings if s not in labels]
+        if unknown or not settings:
+            raise ReproduceError(f"suite {name} has no setting(s) {unknown}; choose from {labels}", "--settings")
+        suite = replace(suite, settings=tuple(s for s in suite.settings if s.label in settings))
     if preset not in SIZES:
         raise ReproduceError(f"unknown preset {preset!r}; choose from {sorted(SIZES)}", "--preset")
     if workers < 1:
