@@ -22,8 +22,12 @@ run: $(STAMP)
 	@echo "dbap: a fresh database prints a sign-in URL below; more operators: $(VENV)/bin/dbap token create NAME"
 	@$(VENV)/bin/dbap serve
 
+# Test files run in TEST_WORKERS processes (pytest-xdist), a file's tests in one of them (its
+# module fixtures — a server, a browser, a Ray cluster — start once): most tests wait on a server, a
+# worker process or Chromium, so two processes keep a 2-core machine busy.
+TEST_WORKERS ?= 2
 test: $(STAMP)
-	$(VENV)/bin/python -m pytest -q
+	$(VENV)/bin/python -m pytest -q -n $(TEST_WORKERS) --dist loadfile
 
 # Schemathesis against the OpenAPI schema of a live server (tests/fuzz_api.py): no 500, no schema
 # violation. CI runs it bounded: make fuzz FUZZ_EXAMPLES=10 FUZZ_SECONDS=75

@@ -211,6 +211,8 @@ def test_operator_starts_a_run_and_acknowledges_its_reset(server: tuple[str, str
     elapsed = page.get_by_test_id("run-elapsed")
     before = elapsed.inner_text()
     expect(elapsed).not_to_have_text(before, timeout=10_000)
+    waited = page.get_by_test_id("reset-waited")  # and so does the pending reset's wait
+    expect(waited).not_to_have_text(waited.inner_text(), timeout=10_000)
 
     # A second tab that has not heard of the acknowledgement yet: its click loses, and it says to whom.
     other = signed_in_page(browser, url, token)

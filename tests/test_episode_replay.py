@@ -128,10 +128,14 @@ def test_viser_plays_pauses_and_scrubs_a_replay(episode):
         controls.toggle()  # at the end, play starts over
         assert replay.frame == 0 and controls.playing
         second = EpisodeReplay(ELEMENTS, trajectory, 1, [], [1, 0, 0, 0])
-        viewer.replay("run 1 · episode 2 (replay)", second)  # one replay at a time
+        viewer.replay("run 1 · episode 2 (replay)", second, "1")  # one replay at a time
         assert viewer.shown == "run 1 · episode 2 (replay)"
         with pytest.raises(KeyError):
             viewer.select("run 1 · episode 1 (replay)")
+        viewer.forget("1")  # run 1 deleted: its replay goes with it
+        assert viewer._replay is None and viewer.shown is None
+        with pytest.raises(KeyError):
+            viewer.select("run 1 · episode 2 (replay)")
     finally:
         viewer.stop()
 

@@ -76,7 +76,8 @@ def test_pause_query_and_stop_reach_the_actor_and_a_killed_actor_fails_its_run(c
     held = _run(client, kept)["episodes"]
     time.sleep(2)
     assert _run(client, kept)["episodes"] <= held + 1  # at most the episode under way
-    assert client.post(f"/api/runs/{kept}/resume").json()["status"] == "running"
+    # paused at a reset the auto-acknowledger has not answered yet, it resumes waiting for that reset
+    assert client.post(f"/api/runs/{kept}/resume").json()["status"] in ("running", "waiting_for_reset")
     wait_for(lambda: _run(client, kept)["episodes"] > held + 1, "the resumed actor to practise", 60)
 
     asked = time.monotonic()

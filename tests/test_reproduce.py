@@ -307,7 +307,10 @@ def test_demos_suite_counts_demonstrated_transitions(tmp_path, ctx):
     from core.config import RunConfig
     from core.presets import PRESETS
 
+    part = run_suite("demos", seeds=[0], preset="smoke", out=tmp_path, ctx=ctx, progress=False, settings=["2el"])
+    assert part.ran == ["smoke-demos_2el-seed0"] and list(json.loads(part.json_path.read_text())["methods"]) == ["demos_2el"]
     outcome = run_suite("demos", seeds=[0], preset="smoke", out=tmp_path, ctx=ctx, progress=False)
+    assert outcome.ran == ["smoke-demos_3el-seed0"] and outcome.skipped == part.ran  # the rest, resumed
     document = json.loads(outcome.json_path.read_text())
     check_shape(document, "demos", "smoke", [0])
     for k in (2, 3):

@@ -135,6 +135,11 @@ def test_events_feed_curves_graph_and_path(watched):
     arrows = [h for n, h in viewer.server.scene._handle_from_node_name.items()
               if n.startswith("/graph/edges/") and not h._impl.removed]
     assert sum(len(h.points) for h in arrows) == len(loop.graph.edges()) == 6
+    labels = {n: h for n, h in viewer.server.scene._handle_from_node_name.items()
+              if n.startswith("/graph/edge_counts/") and not h._impl.removed}
+    edge = next(e for e in loop.graph.edges() if (e["source"], e["target"]) == (0, 1))
+    assert labels["/graph/edge_counts/0_1"].text == (f"d{edge['demo_count']} p{edge['practice_count']} "
+                                                     f"p̂ {edge['p_hat']:.2f}")
     assert viewer.graph._path_node is not None and len(viewer.graph._path_node.points) == 2
     assert "entropy 2.00 / 2 bits" in viewer._status.content
 

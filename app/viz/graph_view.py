@@ -6,7 +6,8 @@ Layout: goal states stand in rows by how many elements are open (all closed at t
 at the top), so every single-element edge climbs or descends one row — the 2^k hypercube seen
 from its side. Sphere size shows the practice density ρ (bigger = visited more), arrow colour the
 share of practice in an edge's count (blue: demonstrations only, red: practice only), arrow width
-its total count (three buckets).
+its total count (three buckets); each arrow's label gives its counts and p̂, the posterior success of
+practice commands along it (what `graph_weights: learned` plans on, as −log p̂).
 """
 from __future__ import annotations
 
@@ -46,6 +47,12 @@ def layout(n_goals: int) -> np.ndarray:
 def _edge_color(demo: int, practice: int) -> np.ndarray:
     share = practice / max(demo + practice, 1)
     return np.round((1 - share) * DEMO_RGB + share * PRACTICE_RGB).astype(np.uint8)
+
+
+def edge_label(edge: dict[str, Any]) -> str:
+    """`d<demo> p<practice> p̂ <success>`; rows stored before p̂ existed show their counts only."""
+    counts = f"d{edge['demo_count']} p{edge['practice_count']}"
+    return counts if edge.get("p_hat") is None else f"{counts} p̂ {edge['p_hat']:.2f}"
 
 
 def _bucket(total: int) -> int:
@@ -108,8 +115,7 @@ class TaskGraphView:
             points.append(np.stack([start, end]))
             colors.append(np.asarray(color, dtype=np.uint8))
             self._edge_nodes.append(self._scene.add_label(
-                f"{self.root}/edge_counts/{e['source']}_{e['target']}",
-                f"d{e['demo_count']} p{e['practice_count']}", font_screen_scale=0.5,
+                f"{self.root}/edge_counts/{e['source']}_{e['target']}", edge_label(e), font_screen_scale=0.5,
                 anchor="center-center", position=(start + end) / 2 + 1.5 * side))
         for bucket, (points, colors) in buckets.items():
             radius = _SHAFT_RADII[bucket]

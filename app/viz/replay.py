@@ -56,8 +56,9 @@ class ReplayControls:
     """The replay's GUI folder: a play / pause button, the frame scrubber and where it is in time.
     The viewer's update thread calls `tick` every frame it draws while the replay is shown."""
 
-    def __init__(self, gui: viser.GuiApi, key: str, replay: EpisodeReplay, order: float | None = None) -> None:
-        self.key, self.replay = key, replay
+    def __init__(self, gui: viser.GuiApi, key: str, replay: EpisodeReplay, run_id: str | None = None,
+                 order: float | None = None) -> None:
+        self.key, self.replay, self.run_id = key, replay, None if run_id is None else str(run_id)
         self.playing = True
         self._next_at = time.monotonic() + replay.frame_s
         last = max(replay.n_frames - 1, 1)  # a slider needs max > min; a 1-frame episode clips to frame 0

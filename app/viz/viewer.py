@@ -136,7 +136,13 @@ class PracticeViewer:
         self._refresh_picker()
 
     def forget(self, run_id: str) -> None:
-        """Drop a run (deleted); the picker falls back to another watched run."""
+        """Drop a run (deleted), and its episode replay if one is shown; the picker falls back to
+        another watched run."""
+        replay = self._replay
+        if replay is not None and replay.run_id == str(run_id):
+            self._replay = None
+            replay.remove()
+            self.forget(replay.key)
         with self._lock:
             self._runs.pop(str(run_id), None)
             if self._shown == str(run_id):
@@ -152,9 +158,10 @@ class PracticeViewer:
             run.name = name
         self._refresh_picker()
 
-    def replay(self, key: str, replay: EpisodeReplay) -> ReplayControls:
-        """Show an episode's replay, picked under `key` in the run picker like a run, with its
-        play / pause and scrubber controls (returned); it replaces the replay shown before."""
+    def replay(self, key: str, replay: EpisodeReplay, run_id: str | None = None) -> ReplayControls:
+        """Show an episode's replay (of run `run_id`: forgetting that run removes it), picked under
+        `key` in the run picker like a run, with its play / pause and scrubber controls (returned);
+        it replaces the replay shown before."""
         if self.server is None:
             raise RuntimeError("the viewer is not started")
         previous, self._replay = self._replay, None
@@ -165,7 +172,7 @@ class PracticeViewer:
         with self._lock:
             self._runs[key].status = "replay"
         self.select(key)
-        self._replay = ReplayControls(self.server.gui, key, replay, order=self._status.order + 0.5)  # under the status
+        self._replay = ReplayControls(self.server.gui, key, replay, run_id, order=self._status.order + 0.5)  # under the status
         return self._replay
 
     def select(self, run_id: str) -> None:

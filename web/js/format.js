@@ -57,12 +57,16 @@ export function duration(seconds) {
   return `${Math.floor(s / 3600)} h${Math.floor((s % 3600) / 60) ? ` ${Math.floor((s % 3600) / 60)} min` : ""}`;
 }
 
+/** `seconds` as a duration that counts on once a second while `ticking` (it started `seconds` ago). */
+export function counting(seconds, ticking, attrs = {}) {
+  const tick = ticking ? { "data-tick": "since", "data-at": Date.now() - seconds * 1000 } : {};
+  return h("span", { ...attrs, ...tick }, duration(seconds));
+}
+
 /** A run's elapsed time, counting on while the run is active (the server's elapsed_s when fetched). */
 export function elapsed(run) {
   if (run.elapsed_s === null || run.elapsed_s === undefined) return null;
-  if (!ACTIVE.has(run.status)) return h("span", { testid: "run-elapsed" }, duration(run.elapsed_s));
-  return h("span", { testid: "run-elapsed", "data-tick": "since", "data-at": Date.now() - run.elapsed_s * 1000 },
-    duration(run.elapsed_s));
+  return counting(run.elapsed_s, ACTIVE.has(run.status), { testid: "run-elapsed" });
 }
 
 /** "about 3 min left" for the current phase, counting down (nothing without an estimate). */

@@ -4,7 +4,7 @@
 import { api, query, readUrl } from "../api.js";
 import { h, swap } from "../dom.js";
 import { taskGraph } from "../graph.js";
-import { ACTIVE, duration, elapsed, eta, goalLabel, number, percent, phaseText, plural, statusPill, when } from "../format.js";
+import { ACTIVE, counting, elapsed, eta, goalLabel, number, percent, phaseText, plural, statusPill, when } from "../format.js";
 import { throttle } from "../live.js";
 import { lineChart } from "../plots.js";
 import { queryPanel } from "./query.js";
@@ -74,7 +74,8 @@ function progress(run) {
 }
 
 function resetRow(r) {
-  const waited = r.waited_s === null || r.waited_s === undefined ? "—" : duration(r.waited_s);
+  // a pending reset's wait counts on until the operator acknowledges it
+  const waited = r.waited_s === null || r.waited_s === undefined ? "—" : counting(r.waited_s, r.status === "pending");
   return h("tr", { testid: "reset-row" },
     h("td", { class: "num" }, r.number),
     h("td", { class: "num" }, r.episode),
