@@ -36,6 +36,10 @@ PRACTICE_METHODS: dict[str, dict[str, Any]] = {
     "reset50": {"reset_every": 50},
     "on_demand": {"reset_policy": "on_demand"},
     "on_demand_learned": {"reset_policy": "on_demand", "graph_weights": "learned"},
+    # the robot drives its own arm home after a failed episode or sub-goal (docs/design.md, "Arm home"):
+    # on demand, a human is then asked only when that does not get practice going again
+    "reset50_home": {"reset_every": 50, "arm_home": "after_failure"},
+    "on_demand_home": {"reset_policy": "on_demand", "arm_home": "after_failure"},
 }
 
 METHOD_DESCRIPTIONS = {
@@ -51,6 +55,8 @@ METHOD_DESCRIPTIONS = {
     "reset50": "DBAP, a human reset every 50 episodes (the paper's schedule)",
     "on_demand": "DBAP, a human reset only when practice is stuck",
     "on_demand_learned": "DBAP, resets on demand, planning on learned edge weights",
+    "reset50_home": "DBAP, a human reset every 50 episodes, the arm driven home after a failure",
+    "on_demand_home": "DBAP, resets on demand, the arm driven home after a failure",
     "graph_search": "graph search (Algorithm 1 / shortest paths), perfect low level",
     "random_walk": "random walk on tasks, perfect low level",
     "bc": "relabelled-BC high level (sampled), perfect low level",
@@ -101,7 +107,7 @@ SUITES: dict[str, Suite] = {s.name: s for s in (
               {"dbap_reset50": "0.96 success (appendix)"},
               "Paper: no significant degradation from 10 to 20 episodes per reset; the appendix reports 96% "
               "success with a reset every 50."),
-    Suite("ondemand", "practice", ("reset50", "on_demand", "on_demand_learned"),
+    Suite("ondemand", "practice", ("reset50", "on_demand", "on_demand_learned", "reset50_home", "on_demand_home"),
           (Setting("2el", {"elements": list(SIM2_ELEMENTS)}), Setting("3el", {"elements": list(REAL3_ELEMENTS)})),
           "human resets on demand against a reset every 50 episodes, on 2 and 3 elements",
           {"reset50_2el": "0.96 success (appendix, sim, a reset every 50)",
