@@ -7,7 +7,8 @@ from fastapi.responses import RedirectResponse
 from sqlalchemy.orm import Session
 
 from app.api.deps import EpisodeIndex, Limit, Offset, OperatorDep, RunId, SessionDep, SettingsDep, stored_run
-from app.api.schemas import EpisodeDetail, EpisodeMark, EpisodePublic, Message, Page, TrajectoryPublic
+from app.api.schemas import (EpisodeDetail, EpisodeMark, EpisodePublic, GraphEdgePublic, Message, Page,
+                             TrajectoryPublic)
 from app.trajectories import STEP_S, Trajectory
 from core.config import RunConfig
 from storage import records
@@ -78,8 +79,7 @@ def replay_episode(run_id: RunId, index: EpisodeIndex, request: Request, session
         raise HTTPException(404, f"episode {index} of run {run_id} was recorded without a trajectory")
     from app.viz.replay import EpisodeReplay
 
-    edges = [{k: getattr(e, k) for k in ("source", "target", "demo_count", "practice_count", "in_graph", "p_hat")}
-             for e in records.graph_edges(session, run_id)]
+    edges = [GraphEdgePublic.model_validate(e).model_dump() for e in records.graph_edges(session, run_id)]
     viewer.replay(f"run {run_id} · episode {index} (replay)",
                   EpisodeReplay(config.elements, trajectory, episode.commanded_goal, edges, episode.density), run_id)
     return RedirectResponse(settings.viser_address(viewer.port), status_code=307)
