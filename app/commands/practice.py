@@ -40,7 +40,8 @@ def practice(
     elements: ElementsOpt = "slider,cabinet",
     reset_every: Annotated[int, typer.Option(help="episodes between human resets (--reset-policy every)")] = 10,
     reset_policy: Annotated[str, typer.Option(help="every (a reset every --reset-every episodes, the paper) | "
-                                                   "on_demand (only when practice is stuck)")] = "every",
+                                                   "on_demand (only when practice is stuck; with --arm-home "
+                                                   "after_failure it asks the fewest humans)")] = "every",
     stuck_after: Annotated[int, typer.Option(help="on_demand: failed commands in a row of every first step "
                                                   "from here before a human is asked")] = 5,
     max_episodes_without_reset: Annotated[int, typer.Option(help="on_demand: a reset at the latest after this "
