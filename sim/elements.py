@@ -81,6 +81,16 @@ def _compiled_model() -> mujoco.MjModel:
     return mujoco.MjModel.from_xml_path(str(KITCHEN_XML))
 
 
+@lru_cache(maxsize=None)
+def joint_range(element: Element) -> tuple[float, float]:
+    """The MJCF range of the element's joint θ (every element's joint is limited): where the scene can
+    physically put it. The knob turns to -1.57 and the microwave opens to -2.09, past their open values."""
+    model = _compiled_model()
+    joint = next(j for j in range(model.njnt) if model.jnt_qposadr[j] == element.qpos)
+    low, high = model.jnt_range[joint]
+    return float(low), float(high)
+
+
 def kitchen_model() -> mujoco.MjModel:
     """A fresh copy of the kitchen MjModel (compiled once per process: compiling takes ~0.3 s)."""
     return _compiled_model().__copy__()

@@ -24,15 +24,16 @@ term is dropped. When none differ (goal == start), M is every element and there 
 the task is to keep the scene where it is. The reward is ≤ 0 and exactly 0 at the goal configuration.
 
 `scene_problem` (core.interfaces.TaskSpace) is what the state can tell a human-reset policy
-(core/resets.py): a state that is not finite, an element θ more than half its travel beyond its
-closed or open value (no joint range allows it: the simulation or the sensor is broken), or a hand
-outside `WORKSPACE`.
+(core/resets.py): a state that is not finite, an element θ outside its joint's MJCF range by more
+than `JOINT_SLACK` of its travel (no joint goes there: the simulation or the sensor is broken), or a
+hand outside `WORKSPACE`. Anywhere inside the range the threshold labels the element, and the robot
+can move it back: a knob turned to its stop (-1.57, past "turned" at -0.88) is "turned", not a reset.
 """
 from __future__ import annotations
 
 import numpy as np
 
-from sim.elements import Element, parse_elements
+from sim.elements import Element, joint_range, parse_elements
 from sim.layout import EE_POS, handles_slice, state_dim, theta_slice
 from sim.scene import KitchenScene
 
@@ -42,6 +43,9 @@ REWARD_SCALE = 20.0
 # -0.47..0.61, z 1.92..2.79) and every handle of the five elements (the microwave's lowest, z 1.79),
 # widened by 0.1 m. A flailing untrained policy leaves it (its hand went down to z 1.40).
 WORKSPACE = np.array([[-0.85, 0.47], [-0.58, 0.75], [1.69, 2.90]])
+# How far past its joint range, as a fraction of its travel, an element θ may read before the scene
+# is called broken: MuJoCo's joint limits are soft, so a pushed joint overshoots its range a little.
+JOINT_SLACK = 0.1
 
 
 class KitchenTaskSpace:
@@ -70,6 +74,8 @@ class KitchenTaskSpace:
         self._closed = np.array([e.closed for e in self.element_specs])
         self._open = np.array([e.open for e in self.element_specs])
         self._tol = epsilon * np.abs(self._open - self._closed)
+        self._labelled_range = [(lo - JOINT_SLACK * e.span, hi + JOINT_SLACK * e.span)
+                                for e in self.element_specs for lo, hi in [joint_range(e)]]
         self._goal_theta = np.array([[e.value(self.bit(g, i)) for i, e in enumerate(self.element_specs)]
                                      for g in range(self.n_goals)])
         self._goal_obs = KitchenScene(self.element_specs).goal_observations(self._goal_theta).astype(np.float32)
@@ -125,9 +131,7 @@ class KitchenTaskSpace:
         state = np.asarray(state, dtype=np.float64)
         if not np.isfinite(state).all():
             return "the scene cannot be labelled: the state observation holds non-finite values"
-        theta, span = state[self.theta], np.abs(self._open - self._closed)
-        low, high = np.minimum(self._open, self._closed) - span / 2, np.maximum(self._open, self._closed) + span / 2
-        for name, t, lo, hi in zip(self.elements, theta, low, high):
+        for name, t, (lo, hi) in zip(self.elements, state[self.theta], self._labelled_range):
             if not lo <= t <= hi:
                 return f"the scene cannot be labelled: {name} at {t:.3f}, outside {lo:.3f}..{hi:.3f}"
         hand = state[EE_POS]

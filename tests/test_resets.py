@@ -76,8 +76,15 @@ def test_the_kitchen_task_space_names_what_a_human_must_look_at():
     hand_low[EE_POS.start + 2] = WORKSPACE[2, 0] - 0.01
     assert ts.scene_problem(hand_low).startswith("the hand left its workspace: z = ")
     broken = home.copy()
-    broken[ts.theta.start + 1] = 1.45 * 1.6  # the cabinet door 0.87 rad past open: no joint goes there
-    assert ts.scene_problem(broken).startswith("the scene cannot be labelled: cabinet at 2.320")
+    broken[ts.theta.start + 1] = 1.45 * 1.6  # the cabinet door 0.75 rad past its stop: no joint goes there
+    assert ts.scene_problem(broken).startswith("the scene cannot be labelled: cabinet at 2.320, outside")
+    # A knob turned to its stop, well past "turned" (-0.88), is labelled: the robot can turn it back.
+    three = KitchenTaskSpace("slider,cabinet,knob")
+    at_stop = three.goal_observation(4)
+    at_stop[three.theta.start + 2] = -1.566
+    assert three.scene_problem(at_stop) is None and three.discretize(at_stop) == 4
+    at_stop[three.theta.start + 2] = -1.8
+    assert three.scene_problem(at_stop).startswith("the scene cannot be labelled: knob at -1.800, outside -1.658..")
     broken[0] = np.nan
     assert "non-finite" in ts.scene_problem(broken)
 
