@@ -111,7 +111,7 @@ export function mountNewRun(root) {
       : episodes > 0 && every > 0 ? resetsEstimate(episodes, every, auto) : "";
   };
   form.addEventListener("input", updateEstimate);
-  pairArmHome(form, updateEstimate);
+  pairArmHome(form);
   updateEstimate();
   form.addEventListener("submit", (event) => {
     event.preventDefault();
@@ -131,25 +131,22 @@ export function mountNewRun(root) {
  *  the arm home themselves: on demand alone asked for more humans than a reset every 50 episodes
  *  (its stuck-at-home and hand-outside-the-workspace calls are what the robot can undo by itself), with
  *  the arm driven home fewer (README, "Human resets on demand"). Back to every n, the pick is undone. */
-function pairArmHome(form, onChange) {
+function pairArmHome(form) {
   const policy = form.querySelector('select[name="reset_policy"]');
   const armHome = form.querySelector('select[name="arm_home"]');
+  const unpaired = armHome.value;
   const note = h("p", { class: "hint", testid: "arm-home-paired", hidden: true },
     "Chosen with resets on demand: alone, on demand asked for more humans than a reset every 50 episodes.");
   armHome.after(note);
   let chosen = false;  // the operator picked the arm home themselves
-  let paired = false;  // the form picked it for resets on demand
   armHome.addEventListener("change", () => {
     chosen = true;
-    paired = false;
     note.hidden = true;
   });
   policy.addEventListener("change", () => {
     if (chosen) return;
-    paired = policy.value === "on_demand";
-    armHome.value = paired ? "after_failure" : "never";
-    note.hidden = !paired;
-    onChange();
+    note.hidden = policy.value !== "on_demand";
+    armHome.value = note.hidden ? unpaired : "after_failure";
   });
 }
 
