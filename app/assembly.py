@@ -14,7 +14,7 @@ from pathlib import Path
 import torch
 from pydantic import ValidationError
 
-from core.agents.awac import AWAC, AWACConfig
+from core.agents import make_learner
 from core.agents.bc import BC
 from core.agents.common import resolve_device
 from core.config import RunConfig
@@ -79,11 +79,6 @@ def demonstrations(config: RunConfig, preset: Preset, cache_dir: Path | None = N
     return demos
 
 
-def awac_config(config: RunConfig, preset: Preset) -> AWACConfig:
-    """The preset's AWAC with the run's choices in it (the actor average, `RunConfig.actor_ema`)."""
-    return preset.awac if config.actor_ema is None else replace(preset.awac, actor_ema=config.actor_ema)
-
-
 def pretrained_cache(config: RunConfig, preset: Preset, cache_dir: Path | None = None) -> Path | None:
     """Where the run's policy right after pretraining is cached (core.practice.PracticeLoop), named
     by a hash of all the pretraining depends on: the agent's config, updates, batch, demonstrations
@@ -94,19 +89,20 @@ def pretrained_cache(config: RunConfig, preset: Preset, cache_dir: Path | None =
     if not settings.pretrain_steps:
         return None
     imitation = config.low_level == "bc"
+    name = "bc" if imitation else preset.learner_name(config)
     demos = demo_source(config, preset)
     if config.dataset and Path(config.dataset).exists():
         stat = Path(config.dataset).stat()
         demos += f":{stat.st_size}:{stat.st_mtime_ns}"
-    key = {"version": PRETRAIN_CACHE_VERSION, "agent": asdict(preset.bc if imitation else awac_config(config, preset)),
-           "low_level": config.low_level, "updates": settings.pretrain_steps, "batch": settings.batch_size,
+    key = {"version": PRETRAIN_CACHE_VERSION, "agent": asdict(preset.bc if imitation else preset.learner_config(config)),
+           "low_level": config.low_level, "learner": name, "updates": settings.pretrain_steps, "batch": settings.batch_size,
            "demos": demos, "elements": config.elements, "goal_encoding": config.goal_encoding,
            "relabel_window": config.relabel_window, "seed": config.seed}
     device = resolve_device(config.device).type
     if device != "cpu":  # another device sums in another order: its policy is not the CPU's (whose keys stay)
         key["device"] = device
     digest = hashlib.sha256(json.dumps(key, sort_keys=True).encode()).hexdigest()[:16]
-    return (cache_dir or DEFAULT_CACHE) / "pretrained" / f"{config.low_level}-seed{config.seed}-{digest}.pt"
+    return (cache_dir or DEFAULT_CACHE) / "pretrained" / f"{name}-seed{config.seed}-{digest}.pt"
 
 
 def build_loop(config: RunConfig, work_dir: Path, reset_gate, cache_dir: Path | None = None,
@@ -139,7 +135,7 @@ def build_loop(config: RunConfig, work_dir: Path, reset_gate, cache_dir: Path | 
     torch.manual_seed(config.seed)
     device = resolve_device(config.device)
     agent = (BC(obs_dim, act_dim, preset.bc, device) if imitation
-             else AWAC(obs_dim, act_dim, awac_config(config, preset), device))
+             else make_learner(preset.learner_name(config), obs_dim, act_dim, preset.learner_config(config), device))
     agent.reseed(config.seed)  # the agent's own stream for sampled actions (core.agents.common.Seeded)
     replay = ReplayBuffer(obs_dim, act_dim, capacity=preset.replay_capacity, device=device)
     # AWAC keeps the demonstrations in its buffer; BC copies only what succeeded.
@@ -148,7 +144,7 @@ def build_loop(config: RunConfig, work_dir: Path, reset_gate, cache_dir: Path | 
             if config.relabel_window == 1 else relabel_relay(demos, task_space, config.relabel_window))
     agent.set_obs_normalization(data["obs"])  # fixed input scaling from the demos (core.agents.networks)
     if config.pretrain:
-        replay.add(**data)
+        replay.add(**data, offline=True)
 
     # offline_updates is the run's, not the preset's: the offline-RL control (RunConfig.offline_updates)
     settings = replace(preset.practice_settings(config), offline_updates=config.offline_updates)

@@ -50,7 +50,7 @@ def failed_tasks(event: Evaluated) -> dict[str, int]:
 def edge_check(loop, trials: int) -> dict[str, float]:
     """Success rate of every demonstrated toggle i → j, the sim put in i with the arm at home."""
     edges = [(i, j) for i in range(loop.task_space.n_goals) for j in loop.graph.successors(i)]
-    act, env, hits = loop._policy_snapshot(), loop._evaluation_env(), dict.fromkeys(edges, 0)
+    act, env, hits = loop.policy(), loop._evaluation_env(), dict.fromkeys(edges, 0)
     for _ in range(trials):
         for edge, reached in evaluate_edges(env, act, edges, loop.settings.max_episode_steps).items():
             hits[edge] += reached

@@ -11,6 +11,8 @@ PresetName = Literal["smoke", "quick", "paper"]
 SelectorName = Literal["graph_search", "random", "bc", "reset_controller"]
 ResetPolicyName = Literal["every", "on_demand"]
 GraphWeights = Literal["unit", "learned"]
+# The RL low level's learner (core.agents.LEARNERS; docs/agents.md)
+LearnerName = Literal["awac", "iql", "sac"]
 
 
 # After which episodes the robot drives its arm home by itself (core.evaluation.homes_after).
@@ -61,7 +63,17 @@ class RunConfig(BaseModel):
     auto_reset: bool = Field(False, description="acknowledge resets automatically (unattended simulation)")
     dataset: str | None = Field(None, max_length=4096, description="demo file; None = scripted demonstrator")
     pretrain: bool = Field(True, description="bootstrap the low level with offline AWAC on the demos")
-    low_level: Literal["awac", "bc"] = Field("awac", description="bc = imitation low level, no practice updates")
+    low_level: Literal["awac", "bc"] = Field("awac", description="awac = the RL low level (its algorithm: learner); "
+                                             "bc = imitation low level, no practice updates")
+    learner: LearnerName | None = Field(None, description="the RL low level's learner, for pretraining and "
+                                        "practice alike: awac (the paper), iql (implicit Q-learning) or sac (SAC "
+                                        "fine-tuning from an AWAC-pretrained actor and LayerNorm critics, half of "
+                                        "every practice batch from the demonstrations); null = the preset's")
+    warmup_steps: int = Field(0, ge=0, le=10_000_000, description="practice steps the pretrained policy collects "
+                              "before the first practice update (WSRL's warm-up; 0 = update from the first episode)")
+    demo_fraction: float | None = Field(None, ge=0.0, le=1.0, description="share of every practice batch drawn "
+                                        "from the demonstrations, the rest from practice (RLPD); 0 = uniform over "
+                                        "the buffer (the paper); null = the learner's (sac 0.5, others 0)")
     goal_encoding: Literal["onehot", "vector"] = "onehot"
     action_mode: Literal["joint", "ee"] = Field("joint", description="low-level actions: joint = the stock kitchen's "
                                                 "joint velocities; ee = end-effector displacement and rotation "
@@ -72,8 +84,9 @@ class RunConfig(BaseModel):
                                          "(a crashed run resumes from the newest); null = the preset's, 0 = only "
                                          "at the end")
     offline_updates: int = Field(0, ge=0, le=10_000_000, description="the offline-RL control: after pretraining, "
-                                 "this many more AWAC updates on the demonstrations alone, with no environment "
-                                 "interaction (needs practice false and pretrain true), evaluated at the episode "
+                                 "this many more updates of the learner's offline rule on the demonstrations "
+                                 "alone, with no environment interaction (needs practice false and pretrain "
+                                 "true), evaluated at the episode "
                                  "equivalents practice would be: one per T x updates_per_step updates, the most a "
                                  "practice episode can make; 0 = none")
     device: Literal["auto", "cpu", "cuda"] = Field("auto", description="where the networks and their batches "

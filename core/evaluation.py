@@ -141,3 +141,21 @@ def evaluate_edges(env: PracticeEnv, act: Act, edges: list[tuple[int, int]], max
         obs, _ = env.reset_to(i)
         results[(i, j)] = rollout(env, obs, j, act, max_steps, stop_on_reach=True).reached
     return results
+
+
+def evaluate_handoffs(env: PracticeEnv, act: Act, edges: list[tuple[int, int]],
+                      max_steps: int) -> dict[tuple[int, int, int], bool | None]:
+    """Hand-off check: for every two demonstrated edges k → i → j, put the sim in k, command i, and on
+    success command j from where that left the hand (on the handle it just moved, as in play and in a
+    long-horizon task); None where k → i itself failed. The single toggles from home
+    (`evaluate_edges`) do not show the hand-offs, which are where three-element tasks fail."""
+    results: dict[tuple[int, int, int], bool | None] = {}
+    for k, i in edges:
+        for i2, j in edges:
+            if i2 != i:
+                continue
+            obs, _ = env.reset_to(k)
+            first = rollout(env, obs, i, act, max_steps, stop_on_reach=True)
+            results[(k, i, j)] = (rollout(env, first.last_obs, j, act, max_steps, stop_on_reach=True).reached
+                                  if first.reached else None)
+    return results

@@ -60,6 +60,12 @@ class PracticeSettings:
     n_step: int = 1
     gamma: float = 0.99
     practice_updates: bool = True  # False: the low level is frozen (offline-only baselines)
+    # WSRL's warm-up: no practice update until practice has run this many environment steps with the
+    # pretrained policy (its arm-home moves included), so the first updates see its own data.
+    warmup_steps: int = 0
+    # Share of every practice update's batch drawn from the demonstrations, the rest from practice
+    # (ReplayBuffer.sample; RLPD's 0.5); 0: uniform over the buffer, the paper.
+    demo_fraction: float = 0.0
     # After which practice episodes, and test-time sub-goals, the robot drives its arm home by itself
     # (PracticeEnv.home_arm; no human, the scene stays): "never" (the paper), "after_failure" or
     # "always" (docs/design.md, "Arm home").
@@ -224,10 +230,11 @@ class PracticeLoop:
         ep = rollout(self.env, self._obs, goal, self._explore, s.max_episode_steps, s.stop_on_reach)
         self.replay.add(ep.observations, ep.actions, **n_step_returns(ep.rewards, ep.next_observations, ep.dones,
                                                                       s.gamma, s.n_step))
+        learning_steps = min(ep.steps, max(0, self.env_steps + ep.steps - s.warmup_steps))  # after the warm-up
         self.env_steps += ep.steps
         if s.practice_updates:
-            for _ in range(int(round(ep.steps * s.updates_per_step))):
-                self._update()
+            for _ in range(int(round(learning_steps * s.updates_per_step))):
+                self._update(online=True)
         self._obs, self.current_state = ep.last_obs, ep.end_state
         if homes_after(s.arm_home, ep.reached):
             self._obs, ticks = self.env.home_arm()
@@ -261,10 +268,11 @@ class PracticeLoop:
         yield ResetDone(episode=self.episode, human_resets=self.human_resets)
         return True
 
-    def _update(self) -> dict[str, float]:
-        batch = self.replay.sample(self.settings.batch_size, self.rng)
+    def _update(self, online: bool = False) -> dict[str, float]:
+        """One learner update; `online`: a practice update, on a batch with `demo_fraction` demos."""
+        batch = self.replay.sample(self.settings.batch_size, self.rng, self.settings.demo_fraction if online else 0.0)
         with self._agent_lock:
-            losses = self.agent.update(batch)
+            losses = self.agent.update(batch, online=online)
         self.updates += 1
         return losses
 
@@ -273,8 +281,9 @@ class PracticeLoop:
             return self.agent.act(x, deterministic=False)
 
     # -- evaluation ------------------------------------------------------------------------------
-    def _policy_snapshot(self) -> Callable[[np.ndarray], np.ndarray]:
-        """A frozen copy of the current policy, so evaluation can run beside practice."""
+    def policy(self) -> Callable[[np.ndarray], np.ndarray]:
+        """A frozen copy of the current policy, acting with its mean action (as evaluations do), so
+        evaluation can run beside practice."""
         with self._agent_lock:
             agent = copy.deepcopy(self.agent)
         return lambda x: agent.act(x, deterministic=True)
@@ -288,7 +297,7 @@ class PracticeLoop:
         """The paper's long-horizon protocol over all 2^k inverted-goal tasks, `eval_trials` times, on a
         separate env; reported at `episode` (default: the practice episodes so far; the offline control
         passes its episode equivalents)."""
-        act = self._policy_snapshot()
+        act = self.policy()
         s = self.settings
         tasks: list[TaskResult] = []
         with self._eval_lock:
@@ -308,7 +317,7 @@ class PracticeLoop:
         n = self.task_space.n_goals
         if not (0 <= start < n and 0 <= goal < n):
             raise ValueError(f"goal states are 0..{n - 1}")
-        act = self._policy_snapshot()
+        act = self.policy()
         with self._eval_lock:
             return run_task(self._evaluation_env(), act, self.planner, start, goal, self.settings.max_episode_steps,
                             self.settings.max_high_level_steps, self.settings.arm_home)

@@ -5,16 +5,26 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
 
+from core.agents.actor_critic import ActorCriticConfig
 from core.agents.awac import AWACConfig
 from core.agents.bc import BCConfig
-from core.config import ArmHome, RunConfig
+from core.agents.iql import IQLConfig
+from core.agents.sac import SACConfig
+from core.config import ArmHome, LearnerName, RunConfig
 from core.practice import PracticeSettings
+
+# Share of every practice batch drawn from the demonstrations, by learner (RunConfig.demo_fraction):
+# SAC fine-tunes on RLPD's half-and-half batches; AWAC and IQL sample the buffer uniformly.
+DEMO_FRACTION: dict[str, float] = {"awac": 0.0, "iql": 0.0, "sac": 0.5}
 
 
 @dataclass(frozen=True)
 class Preset:
     name: str
+    learner: LearnerName = "awac"  # the RL low level's learner (RunConfig.learner)
     awac: AWACConfig = field(default_factory=AWACConfig)
+    iql: IQLConfig = field(default_factory=IQLConfig)
+    sac: SACConfig = field(default_factory=SACConfig)
     bc: BCConfig = field(default_factory=BCConfig)
     demo_toggles: int = 500  # scripted play demonstrations (the paper: ~500)
     pretrain_steps: int = 30_000  # offline AWAC updates (appendix)
@@ -29,8 +39,17 @@ class Preset:
     max_high_level_steps: int = 6  # appendix
     replay_capacity: int = 500_000  # appendix
 
+    def learner_name(self, config: RunConfig) -> LearnerName:
+        return self.learner if config.learner is None else config.learner
+
+    def learner_config(self, config: RunConfig) -> ActorCriticConfig:
+        """The run's learner's config: the preset's, with the run's actor average (`RunConfig.actor_ema`)."""
+        base = getattr(self, self.learner_name(config))
+        return base if config.actor_ema is None else replace(base, actor_ema=config.actor_ema)
+
     def practice_settings(self, config: RunConfig) -> PracticeSettings:
         imitation = config.low_level == "bc"
+        learner = self.learner_name(config)
         return PracticeSettings(
             episodes=config.episodes if config.practice else 0, reset_every=config.reset_every,
             reset_policy=config.reset_policy, stuck_after=config.stuck_after,
@@ -38,7 +57,9 @@ class Preset:
             max_episode_steps=self.max_episode_steps,
             pretrain_steps=(self.bc_steps if imitation else self.pretrain_steps) if config.pretrain else 0,
             batch_size=self.batch_size, updates_per_step=self.updates_per_step, practice_updates=not imitation,
-            n_step=self.n_step if config.n_step is None else config.n_step, gamma=self.awac.gamma,
+            n_step=self.n_step if config.n_step is None else config.n_step,
+            gamma=getattr(self, learner).gamma, warmup_steps=config.warmup_steps,
+            demo_fraction=DEMO_FRACTION[learner] if config.demo_fraction is None else config.demo_fraction,
             arm_home=self.arm_home if config.arm_home is None else config.arm_home,
             eval_every=self.eval_every, eval_trials=config.eval_trials,
             checkpoint_every=self.checkpoint_every if config.checkpoint_every is None else config.checkpoint_every,
@@ -58,11 +79,17 @@ PAPER = Preset("paper")
 # It pretrains for twice the appendix's updates (docs/design.md, "Pretraining length"): continuing the 30,000-update
 # policies to 60,000 raised the mean after pretraining from 0.72 to 0.89; trained from scratch, 0.83 after
 # pretraining, 1.00 at 100 practice episodes and 0.94 at 200 (3 seeds × 3 passes).
-QUICK = replace(PAPER, name="quick", awac=AWACConfig(critic_hidden=(256, 256), actor_ema=0.999), bc=BCConfig(),
+# IQL and SAC take the same sizes and weight average as AWAC in each preset, so the learners differ in
+# their updates only.
+QUICK = replace(PAPER, name="quick", awac=AWACConfig(critic_hidden=(256, 256), actor_ema=0.999),
+                iql=IQLConfig(critic_hidden=(256, 256), actor_ema=0.999),
+                sac=SACConfig(critic_hidden=(256, 256), actor_ema=0.999), bc=BCConfig(),
                 demo_toggles=1_500,
                 pretrain_steps=60_000, bc_steps=30_000, batch_size=256, updates_per_step=0.5, n_step=20,
                 eval_every=50, checkpoint_every=50)
 SMOKE = replace(PAPER, name="smoke", awac=AWACConfig(actor_hidden=(32, 32), critic_hidden=(32, 32)),
+                iql=IQLConfig(actor_hidden=(32, 32), critic_hidden=(32, 32)),
+                sac=SACConfig(actor_hidden=(32, 32), critic_hidden=(32, 32)),
                 bc=BCConfig(hidden=(32, 32)), demo_toggles=8, pretrain_steps=50, bc_steps=50, batch_size=64,
                 updates_per_step=0.05, n_step=3, eval_every=0, checkpoint_every=0, max_episode_steps=60,
                 max_high_level_steps=3, replay_capacity=50_000)

@@ -5,7 +5,9 @@ A numpy ring buffer: once full, the oldest transitions are overwritten first. Ob
 concat(state, goal encoding) as the agents take them; `done` marks a terminal (commanded goal reached),
 never a time-limit truncation. `horizon` is how many environment steps a transition spans: 1 for an
 ordinary one, k for an n-step one (`n_step_returns`: its reward is the discounted sum of k rewards and
-its next_obs the state k steps on, so the critic bootstraps with γ^k).
+its next_obs the state k steps on, so the critic bootstraps with γ^k). `offline` marks the
+demonstrations' transitions, so a batch can be drawn a given fraction from them and the rest from
+practice (RLPD's symmetric sampling, `sample(demo_fraction=)`).
 """
 from __future__ import annotations
 
@@ -35,6 +37,8 @@ class ReplayBuffer:
         self.next_obs = np.zeros((capacity, obs_dim), np.float32)
         self.done = np.zeros(capacity, np.float32)
         self.horizon = np.ones(capacity, np.float32)
+        self.offline = np.zeros(capacity, bool)
+        self._split: tuple[np.ndarray, np.ndarray] | None = None  # (offline, online) slots, made on demand
         self.ptr = 0  # next slot to write
         self.size = 0
 
@@ -42,8 +46,10 @@ class ReplayBuffer:
         return self.size
 
     def add(self, obs: np.ndarray, action: np.ndarray, reward: np.ndarray | float, next_obs: np.ndarray,
-            done: np.ndarray | bool, horizon: np.ndarray | float = 1.0) -> None:
-        """Store one transition (obs of shape (obs_dim,)) or a batch (obs of shape (N, obs_dim))."""
+            done: np.ndarray | bool, horizon: np.ndarray | float = 1.0,
+            offline: np.ndarray | bool = False) -> None:
+        """Store one transition (obs of shape (obs_dim,)) or a batch (obs of shape (N, obs_dim));
+        `offline`: they are demonstrations (one flag for all, or one per row)."""
         given = (obs, action, reward, next_obs, done)  # horizon joins below: a scalar stands for every row
         batch = {name: np.asarray(x, np.float32) for name, x in zip(FIELDS[:len(given)], given, strict=True)}
         if batch["obs"].ndim == 1:
@@ -57,26 +63,45 @@ class ReplayBuffer:
         if bad:
             raise ValueError(f"transition shapes do not match obs_dim={self.obs_dim}, act_dim={self.act_dim}: "
                              + ", ".join(bad))
+        flags = np.broadcast_to(np.asarray(offline, bool), (max(n, 0),))
         if n > self.capacity:  # only the newest `capacity` survive anyway
             batch = {name: a[-self.capacity:] for name, a in batch.items()}
-            n = self.capacity
+            flags, n = flags[-self.capacity:], self.capacity
         idx = (self.ptr + np.arange(n)) % self.capacity
         for name, a in batch.items():
             getattr(self, name)[idx] = a
+        self.offline[idx] = flags
+        self._split = None
         self.ptr = (self.ptr + n) % self.capacity
         self.size = min(self.size + n, self.capacity)
 
-    def sample(self, batch_size: int, rng: np.random.Generator) -> dict[str, torch.Tensor]:
-        """Uniform minibatch (with replacement) as float32 tensors: obs (B, D), action (B, A),
-        reward (B,), next_obs (B, D), done (B,), horizon (B,), on the buffer's device (on the CPU they
-        share the gathered arrays' memory: no copy)."""
+    def sample(self, batch_size: int, rng: np.random.Generator, demo_fraction: float = 0.0) -> dict[str, torch.Tensor]:
+        """Minibatch (with replacement) as float32 tensors: obs (B, D), action (B, A), reward (B,),
+        next_obs (B, D), done (B,), horizon (B,), on the buffer's device (on the CPU they share the
+        gathered arrays' memory: no copy). Uniform over the buffer, or with `demo_fraction` > 0
+        round(f·B) rows from the demonstrations and the rest from practice (uniform while the buffer
+        holds only one of the two)."""
         if self.size == 0:
             raise ValueError("cannot sample from an empty replay buffer")
-        idx = rng.integers(0, self.size, batch_size)
+        if not 0.0 <= demo_fraction <= 1.0:
+            raise ValueError(f"demo_fraction must be in [0, 1], got {demo_fraction}")
+        idx = self._indices(batch_size, rng, demo_fraction)
         batch = {name: torch.from_numpy(getattr(self, name)[idx]) for name in FIELDS}
         if self.device.type == "cpu":
             return batch
         return {name: t.pin_memory().to(self.device, non_blocking=True) for name, t in batch.items()}
+
+    def _indices(self, batch_size: int, rng: np.random.Generator, demo_fraction: float) -> np.ndarray:
+        if demo_fraction > 0.0:
+            if self._split is None:
+                flags = self.offline[:self.size]
+                self._split = (np.flatnonzero(flags), np.flatnonzero(~flags))
+            demos, practice = self._split
+            if len(demos) and len(practice):
+                n_demo = int(round(demo_fraction * batch_size))
+                return np.concatenate([demos[rng.integers(0, len(demos), n_demo)],
+                                       practice[rng.integers(0, len(practice), batch_size - n_demo)]])
+        return rng.integers(0, self.size, batch_size)
 
     def save(self, path: str | Path) -> Path:
         """Write the filled part to an .npz atomically (temp file in the same folder + os.replace), so a
@@ -88,7 +113,7 @@ class ReplayBuffer:
         fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
         try:
             with os.fdopen(fd, "wb") as f:
-                np.savez(f, **{name: getattr(self, name)[order] for name in FIELDS})
+                np.savez(f, **{name: getattr(self, name)[order] for name in (*FIELDS, "offline")})
                 f.flush()
                 os.fsync(f.fileno())
             os.replace(tmp, path)
@@ -104,7 +129,8 @@ class ReplayBuffer:
             missing = [k for k in FIELDS if k not in z and k != "horizon"]
             if missing:
                 raise ValueError(f"{path} is not a replay buffer file (missing {missing})")
-            data = {k: z[k] for k in FIELDS if k in z}  # files from before n-step returns: every horizon is 1
+            # files from before n-step returns: every horizon is 1; from before the demo flag: none is a demo
+            data = {k: z[k] for k in (*FIELDS, "offline") if k in z}
         self.ptr = self.size = 0
         self.add(**data)
 

@@ -198,10 +198,12 @@ def test_operator_starts_a_run_and_acknowledges_its_reset(server: tuple[str, str
     expect(page.get_by_test_id("preset-cost")).to_contain_text("does not learn")
     page.get_by_test_id("input-graph_weights").select_option("learned")  # the graph then shows p̂ per edge
     page.get_by_test_id("input-arm_home").select_option("after_failure")
+    page.get_by_test_id("input-learner").select_option("iql")
     page.get_by_test_id("start-run").click()
     expect(page).to_have_url(re.compile(r"#/runs/\d+$"))
     run_id = int(page.url.rsplit("/", 1)[1])
-    assert httpx.get(f"{url}/api/runs/{run_id}").json()["config"]["arm_home"] == "after_failure"
+    config = httpx.get(f"{url}/api/runs/{run_id}").json()["config"]
+    assert (config["arm_home"], config["learner"]) == ("after_failure", "iql")
     expect(page.get_by_test_id("smoke-note")).to_contain_text("does not learn")
 
     banner = page.get_by_test_id("reset-banner")

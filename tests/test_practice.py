@@ -168,7 +168,10 @@ def test_dbap_practice_goal_encoding_vector_feeds_the_goal_observation(tmp_path,
                                                 ("--reset-policy", "sometimes", "--reset-policy"),
                                                 ("--stuck-after", "0", "--stuck-after"),
                                                 ("--max-episodes-without-reset", "0", "--max-episodes-without-reset"),
-                                                ("--graph-weights", "heavy", "--graph-weights")])
+                                                ("--graph-weights", "heavy", "--graph-weights"),
+                                                ("--learner", "ppo", "--learner"),
+                                                ("--warmup-steps", "-1", "--warmup-steps"),
+                                                ("--demo-fraction", "1.5", "--demo-fraction")])
 def test_dbap_practice_bad_flag_names_it(tmp_path, flag, value, named):
     result = CliRunner().invoke(app, ["practice", flag, value, "--out", str(tmp_path)])
     assert result.exit_code != 0
@@ -199,8 +202,10 @@ def test_pretrained_cache_is_shared_only_by_runs_with_the_same_pretraining(tmp_p
     key = lambda **kw: pretrained_cache(smoke_config(**kw), PRESETS["smoke"], tmp_path)  # noqa: E731
     assert key() == key(selector="random", reset_every=7, episodes=9) == key(patience=3) == key(eval_trials=3) \
         == key(n_step=7)  # n-step returns are for practice episodes only
+    assert key() == key(warmup_steps=100) == key(demo_fraction=0.5) == key(learner="awac")  # awac: smoke's
     assert len({key(), key(seed=1), key(low_level="bc"), key(relabel_window=3), key(goal_encoding="vector"),
-                key(action_mode="ee"), key(actor_ema=0.999)}) == 7
+                key(action_mode="ee"), key(actor_ema=0.999), key(learner="iql"), key(learner="sac")}) == 9
+    assert key(learner="sac").name.startswith("sac-seed0-")
     assert key(pretrain=False) is None
 
 
@@ -319,3 +324,23 @@ def test_arm_home_drives_the_arm_home_between_practice_episodes(cache_dir, tmp_p
     assert np.abs(loop.env.data.qpos[:7] - HOME_ARM[:7]).max() < 0.03
     assert episodes[-1].env_steps > sum(e.steps for e in episodes)  # the homing ticks are counted
     assert PRESETS["smoke"].practice_settings(smoke_config()).arm_home == "never"  # the paper's loop by default
+
+
+def test_a_sac_run_warms_up_then_fine_tunes_on_half_demo_batches(cache_dir, tmp_path):
+    """learner sac: the demos are flagged in the buffer, practice batches are half demos (the learner's
+    default), and no practice update comes before `warmup_steps` practice steps; IQL runs end to end."""
+    loop = build_loop(smoke_config(episodes=3, learner="sac", warmup_steps=100), tmp_path, ImmediateResetGate(),
+                      cache_dir=cache_dir)
+    demos = len(loop.replay)
+    assert type(loop.agent).__name__ == "SAC" and loop.settings.demo_fraction == 0.5
+    assert loop.replay.offline[:demos].all()
+    events = list(loop.run())
+    finished = [e for e in events if isinstance(e, Finished)][0].summary
+    practice_steps = finished["env_steps"]  # the arm is never driven home in this run
+    expected = sum(round(max(0, min(e.steps, e.env_steps - 100)) * PRESETS["smoke"].updates_per_step)
+                   for e in events if isinstance(e, EpisodeEnded))
+    assert finished["updates"] == PRESETS["smoke"].pretrain_steps + expected and practice_steps > 100
+    assert loop.agent.online_updates == expected and not loop.replay.offline[demos:len(loop.replay)].any()
+    iql = build_loop(smoke_config(episodes=1, learner="iql"), tmp_path / "iql", ImmediateResetGate(), cache_dir=cache_dir)
+    assert type(iql.agent).__name__ == "IQL" and iql.settings.demo_fraction == 0.0
+    assert [e for e in iql.run() if isinstance(e, Finished)][0].summary["episodes"] == 1

@@ -10,6 +10,7 @@ import sys
 from datetime import datetime, timedelta
 from pathlib import Path
 
+import numpy as np
 import pytest
 from sqlalchemy import select
 from typer.testing import CliRunner
@@ -31,7 +32,10 @@ PROVENANCE = {"eval_trials", "commit", "made_at", "unit_commits"}
 
 
 def check_shape(document: dict, suite: str, preset: str, seeds: list[int]) -> None:
-    assert set(document) == {"suite", "preset", "seeds", "methods"} | PROVENANCE
+    spec = SUITES[suite]
+    optional = ({"paired"} if spec.paired else set()) | ({"skills"} if spec.edges else set())
+    assert {"suite", "preset", "seeds", "methods"} | PROVENANCE <= set(document) <= (
+        {"suite", "preset", "seeds", "methods"} | PROVENANCE | optional)
     assert (document["suite"], document["preset"], document["seeds"]) == (suite, preset, seeds)
     assert document["commit"] == code_commit() and re.fullmatch(r"[0-9a-f]{40}(-dirty)?", document["commit"])
     assert datetime.fromisoformat(document["made_at"]).utcoffset() == timedelta(0)
@@ -156,11 +160,12 @@ def stored_runs(ctx: UnitContext) -> list:
 # task selection, reset controller) differ from dbap only by `make_selector`, tested in test_selection;
 # dbap itself runs in the three `resets` units; `ondemand` runs the method that changes both the reset
 # policy and the graph's weights (reset50 is dbap with another reset_every).
+# finetune runs the learner whose practice rule differs from its offline one (SAC), against its control.
 SMOKE_METHODS = {"sim2": ["no_pretrain", "imitation", "relay", "offline_rl"], "real3": ["offline_rl"], "resets": None,
-                 "ondemand": ["on_demand_learned"]}
+                 "ondemand": ["on_demand_learned"], "finetune": ["sac_practice", "sac_offline"]}
 
 
-@pytest.mark.parametrize("suite", ["sim2", "real3", "resets", "ondemand"])
+@pytest.mark.parametrize("suite", ["sim2", "real3", "resets", "ondemand", "finetune"])
 def test_practice_suite_smoke_runs_through_the_loop_and_storage(tmp_path, ctx, suite):
     before = len(stored_runs(ctx))
     from core.presets import PRESETS
@@ -192,6 +197,16 @@ def test_practice_suite_smoke_runs_through_the_loop_and_storage(tmp_path, ctx, s
         assert 0.0 <= metrics["path_length"]["mean"] <= 6.0
     assert {p.name for p in outcome.plots} == ({f"{suite}_training.png", f"{suite}_summary.png"}
                                                | {f"{suite}_{name}.png" for name in spec.plots})
+    if suite == "finetune":  # SAC practice and its control, paired task by task; skills checked before and after
+        assert {(r.config["learner"], r.config["practice"], r.config["arm_home"]) for r in runs} == {
+            ("sac", True, "after_failure"), ("sac", False, "after_failure")}
+        paired = document["paired"]["sac"]
+        assert paired["ci95"][0] <= paired["mean"] <= paired["ci95"][1] and paired["tasks_per_seed"] == 8
+        assert set(document["skills"]["sac_practice"]) == {"before", "after"}
+        assert set(document["skills"]["sac_offline"]) == {"after"}
+        unit = json.loads((tmp_path / suite / "units" / "smoke-sac_practice-seed0.json").read_text())
+        assert all(0.0 <= v <= 1.0 for v in unit["skills"]["after"]["home"].values())
+        assert "| sac |" in outcome.markdown_path.read_text()
     if suite == "ondemand":  # every run resets on demand and plans on learned weights, as its method says
         assert "human resets to first reach 0.9" in outcome.markdown_path.read_text()
         assert all((r.config["reset_policy"], r.config["graph_weights"]) == ("on_demand", "learned") for r in runs)
@@ -231,6 +246,36 @@ def test_suites_evaluate_with_three_passes_unless_told_otherwise():
     # the offline-RL control gets the most updates DBAP's practice could make: 200 episodes × 200 steps × 0.5
     offline = unit_config(Unit("sim2", "practice", "offline_rl", SUITES["sim2"].settings[0], 0, "quick", 3))
     assert (offline.practice, offline.offline_updates, offline.episodes) == (False, 20_000, 200)
+    # finetune: 4 passes (>= 96 outcomes per method over 3 seeds); each learner's control is matched the same way
+    from app.reproduce.sizes import SIZES
+
+    assert SIZES["quick"].passes("finetune") == 4 and SIZES["quick"].passes("sim2") == 3
+    control = unit_config(Unit("finetune", "practice", "iql_offline", SUITES["finetune"].settings[0], 0, "quick", 4))
+    assert (control.learner, control.practice, control.offline_updates, control.reset_every, control.arm_home) == (
+        "iql", False, 20_000, 50, "after_failure")
+
+
+def test_paired_difference_and_its_bootstrap_interval():
+    """Treated − control task by task, with a two-level bootstrap: equal outcomes give 0 with no spread, a
+    treated method that wins every task 1 with none, and a clear but noisy gain an interval above 0."""
+    from app.reproduce.report import paired_difference
+
+    def rows(*per_seed):
+        return [{"outcomes": {"per_task": list(p)}} for p in per_seed]
+
+    same = paired_difference(rows([1, 0, 1, 0]), rows([1, 0, 1, 0]))
+    assert same["mean"] == 0 and same["ci95"] == [0, 0] and same["treated_only"] == same["control_only"] == 0
+    assert paired_difference(rows([1] * 8), rows([0] * 8))["ci95"] == [1, 1]
+    rng = np.random.default_rng(1)
+    treated = [(rng.random(32) < 0.85).astype(int) for _ in range(3)]
+    control = [(rng.random(32) < 0.45).astype(int) for _ in range(3)]
+    gain = paired_difference(rows(*treated), rows(*control))
+    assert 0 < gain["ci95"][0] < gain["mean"] < gain["ci95"][1] and gain["seeds"] == 3
+    other = [(rng.random(32) < 0.45).astype(int) for _ in range(3)]  # the control's rate again: no effect
+    low, high = paired_difference(rows(*other), rows(*control))["ci95"]
+    assert low < 0 < high
+    with pytest.raises(ValueError, match="different numbers"):
+        paired_difference(rows([1, 0]), rows([1]))
 
 
 def test_human_resets_to_first_reach_the_target_success_are_read_from_the_curves():

@@ -62,6 +62,13 @@ def practice(
     arm_home: Annotated[str | None, typer.Option(help="never | after_failure | always: after which practice episodes "
                                                       "the robot drives its arm home by itself (no human; "
                                                       "default: the preset's)")] = None,
+    learner: Annotated[str | None, typer.Option(help="awac (the paper) | iql | sac: the RL low level's learner, "
+                                                     "pretraining and practice (default: the preset's)")] = None,
+    warmup_steps: Annotated[int, typer.Option(help="practice steps with the pretrained policy before the first "
+                                                   "practice update (0 = none)")] = 0,
+    demo_fraction: Annotated[float | None, typer.Option(help="share of every practice batch from the "
+                                                             "demonstrations (default: the learner's, sac 0.5, "
+                                                             "others 0 = uniform)")] = None,
     eval_trials: Annotated[int, typer.Option(help="passes over the long-horizon tasks per evaluation "
                                                   "(1 = the paper's protocol)")] = 1,
     action_mode: Annotated[str, typer.Option(help="joint (the stock kitchen's joint velocities) | ee (end-effector "
@@ -71,7 +78,7 @@ def practice(
     dataset: Annotated[Path | None, typer.Option(help="demo file (.npz, Minari or D4RL); default: scripted")] = None,
     no_practice: Annotated[bool, typer.Option("--no-practice", help="pretrain and evaluate only (the offline "
                                                                    "rows)")] = False,
-    offline_updates: Annotated[int, typer.Option(help="with --no-practice: this many more AWAC updates on the "
+    offline_updates: Annotated[int, typer.Option(help="with --no-practice: this many more learner updates on the "
                                                       "demos alone, evaluated at the episode equivalents (the "
                                                       "offline-RL control)")] = 0,
     device: Annotated[str, typer.Option(help="auto (CUDA when torch sees a GPU) | cpu | cuda")] = "auto",
@@ -91,6 +98,7 @@ def practice(
                      max_episodes_without_reset=max_episodes_without_reset, graph_weights=graph_weights,
                      episodes=episodes, seed=seed, preset=preset, selector=selector, patience=patience,
                      actor_ema=actor_ema, n_step=n_step, arm_home=arm_home, eval_trials=eval_trials,
+                     learner=learner, warmup_steps=warmup_steps, demo_fraction=demo_fraction,
                      action_mode=action_mode,
                      goal_encoding=goal_encoding, dataset=str(dataset) if dataset else None, auto_reset=True,
                      practice=not no_practice, offline_updates=offline_updates, device=device)

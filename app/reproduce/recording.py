@@ -105,7 +105,9 @@ def run_result(session: Session, run_id: int) -> dict[str, Any]:
     curves = {"evaluations": [[e.episode, e.success_rate, e.path_length] for e in evaluations],
               "entropy": [round(e.entropy, 6) for e in episodes],
               "human_resets": [e.human_resets for e in episodes]}
-    outcomes = {"successes": sum(t.success for t in last.tasks), "tasks": len(last.tasks)}
+    # per_task: each task's outcome in evaluation order (passes × 2^k), which pairs two methods' tasks
+    outcomes = {"successes": sum(t.success for t in last.tasks), "tasks": len(last.tasks),
+                "per_task": [int(t.success) for t in last.tasks]}
     return {"run_id": run_id, "metrics": metrics, "outcomes": outcomes, "curves": curves,
             "wall_s": float(run.summary["wall_s"]), "commit": run.summary.get("commit", UNKNOWN),
             "summary": {k: v for k, v in run.summary.items() if k not in ("wall_s", "commit")}}

@@ -1,6 +1,7 @@
 """SUITE.json (the contract: suite, preset, seeds, eval_trials, commit, made_at, unit_commits, methods →
 metric → mean/std/per_seed, the success rate also pooled over every task outcome with its 95 % Wilson
-interval) and SUITE.md (the table beside the paper's figures, with the sizes, the code and the
+interval; for suites that compare methods in pairs, `paired` → name → the task-by-task difference with
+its bootstrap 95 % interval; for suites that check skills, `skills` → method → before/after) and SUITE.md (the table beside the paper's figures, with the sizes, the code and the
 wall-clock that produced it)."""
 from __future__ import annotations
 
@@ -8,6 +9,7 @@ from collections import Counter
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 from scipy.stats import binomtest
 
 from app.reproduce.provenance import UNKNOWN, code_commit, made_at
@@ -33,6 +35,46 @@ def pooled_success(rows: list[dict[str, Any]]) -> dict[str, Any]:
     return {"successes": successes, "tasks": tasks, "wilson95": [round(interval.low, 6), round(interval.high, 6)]}
 
 
+BOOTSTRAP_RESAMPLES = 10_000
+
+
+def paired_difference(treated: list[dict[str, Any]], control: list[dict[str, Any]]) -> dict[str, Any] | None:
+    """Treated − control success, task by task: the two methods' last evaluations on the same seed run
+    the same tasks in the same order with the same reset noise (one seeded evaluation env each), so
+    their outcomes pair up. mean = the mean difference; ci95 = a two-level bootstrap (seeds drawn with
+    replacement, then tasks within each drawn seed), so the interval carries both the seed-to-seed and
+    the evaluation noise. `rows` are unit results of matching seeds; None without per-task outcomes."""
+    pairs = [(t, c) for t, c in zip(treated, control) if "per_task" in t["outcomes"] and "per_task" in c["outcomes"]]
+    if not pairs:
+        return None
+    if any(len(t["outcomes"]["per_task"]) != len(c["outcomes"]["per_task"]) for t, c in pairs):
+        raise ValueError("paired units evaluated different numbers of tasks")
+    diffs = np.array([np.subtract(t["outcomes"]["per_task"], c["outcomes"]["per_task"]) for t, c in pairs], float)
+    n_seeds, n_tasks = diffs.shape
+    rng = np.random.default_rng(0)
+    seeds = rng.integers(0, n_seeds, (BOOTSTRAP_RESAMPLES, n_seeds))
+    tasks = rng.integers(0, n_tasks, (BOOTSTRAP_RESAMPLES, n_seeds, n_tasks))
+    means = diffs[seeds[..., None], tasks].mean(axis=(1, 2))
+    low, high = np.quantile(means, [0.025, 0.975])
+    return {"mean": round(float(diffs.mean()), 6), "ci95": [round(float(low), 6), round(float(high), 6)],
+            "seeds": n_seeds, "tasks_per_seed": n_tasks, "treated_only": int((diffs > 0).sum()),
+            "control_only": int((diffs < 0).sum())}
+
+
+def skill_summary(rows: list[dict[str, Any]]) -> dict[str, Any]:
+    """Mean over seeds of a method's skill checks (units.skill_check): `home` = success of the single
+    toggles from home, `handoff` = success of j where k → i succeeded; before (the pretrained policy)
+    and after training."""
+    out: dict[str, Any] = {}
+    for when in ("before", "after"):
+        checks = [r["skills"][when] for r in rows if when in r.get("skills", {})]
+        if checks:
+            home = [float(np.mean(list(c["home"].values()))) for c in checks]
+            handoff = [float(np.mean([v for v in c["handoff"].values() if v is not None] or [0.0])) for c in checks]
+            out[when] = {"home": round(float(np.mean(home)), 6), "handoff": round(float(np.mean(handoff)), 6)}
+    return out
+
+
 def aggregate(suite: Suite, seeds: list[int], preset: str, results: list[dict[str, Any]],
               eval_trials: int | None = None) -> dict[str, Any]:
     """Mean, std (ddof 0) and per-seed values of every metric, per method key, seeds in `seeds` order;
@@ -47,9 +89,24 @@ def aggregate(suite: Suite, seeds: list[int], preset: str, results: list[dict[st
         if rows and all("outcomes" in r for r in rows):
             methods[key]["success_rate"].update(pooled_success(rows))
     unit_commits = Counter(r.get("commit", UNKNOWN) for r in results)
-    return {"suite": suite.name, "preset": preset, "seeds": list(seeds),
-            "eval_trials": eval_trials if suite.kind == "practice" else None, "commit": code_commit(),
-            "made_at": made_at(), "unit_commits": dict(sorted(unit_commits.items())), "methods": methods}
+    document = {"suite": suite.name, "preset": preset, "seeds": list(seeds),
+                "eval_trials": eval_trials if suite.kind == "practice" else None, "commit": code_commit(),
+                "made_at": made_at(), "unit_commits": dict(sorted(unit_commits.items())), "methods": methods}
+    by_key = {key: sorted((r for r in results if r["method_key"] == key), key=lambda r: seeds.index(r["unit"]["seed"]))
+              for key in methods}
+    paired = {}
+    for name, (treated, control) in suite.paired.items():
+        if treated in by_key and control in by_key:
+            common = {r["unit"]["seed"] for r in by_key[treated]} & {r["unit"]["seed"] for r in by_key[control]}
+            difference = paired_difference([r for r in by_key[treated] if r["unit"]["seed"] in common],
+                                           [r for r in by_key[control] if r["unit"]["seed"] in common])
+            if difference is not None:
+                paired[name] = difference
+    if paired:
+        document["paired"] = paired
+    if suite.edges:
+        document["skills"] = {key: skill_summary(rows) for key, rows in by_key.items()}
+    return document
 
 
 def cell(summary: dict[str, Any] | None) -> str:
@@ -76,7 +133,7 @@ def sizes_text(suite: Suite, preset: str) -> str:
     p = PRESETS[preset]
     text = f"{p.demo_toggles} scripted play toggles per seed"
     if suite.kind == "practice":
-        text += (f"; AWAC actor {p.awac.actor_hidden}, critics {p.awac.critic_hidden}, {p.pretrain_steps} pretraining "
+        text += (f"; actor {p.awac.actor_hidden}, critics {p.awac.critic_hidden}, {p.pretrain_steps} pretraining "
                  f"updates (BC {p.bc.hidden}, {p.bc_steps} steps), batch {p.batch_size}, {p.updates_per_step} updates "
                  f"per env step; {sizes.episodes[suite.name]} practice episodes of at most {p.max_episode_steps} "
                  f"steps; evaluation " + (f"after pretraining, every {p.eval_every} episodes and at the end"
@@ -116,6 +173,7 @@ def write_markdown(suite: Suite, document: dict[str, Any], results: list[dict[st
             row.append(suite.paper.get(key, "—"))
         lines.append("| " + " | ".join(row) + " |")
     lines += ["", suite.paper_note, ""]
+    lines += _paired_lines(document) + _skill_lines(document)
     unit_wall = sum(r.get("wall_s", 0.0) for r in results)
     runner = f"Ray ({ray_address})" if ray_address else f"{workers} worker process(es)" if workers > 1 else "in process"
     lines += [f"Wall-clock: this invocation {wall_s:.0f} s ({ran} of {len(results)} units run, {runner}); "
@@ -124,6 +182,35 @@ def write_markdown(suite: Suite, document: dict[str, Any], results: list[dict[st
     path = out / f"{suite.name}.md"
     path.write_text("\n".join(lines).rstrip() + "\n")
     return path
+
+
+def _paired_lines(document: dict[str, Any]) -> list[str]:
+    if not document.get("paired"):
+        return []
+    lines = ["| paired comparison | mean difference | 95 % interval | seeds × tasks | tasks won by the first only / "
+             "the second only |", "| --- | --- | --- | --- | --- |"]
+    for name, d in document["paired"].items():
+        lines.append(f"| {name} | {d['mean']:+.3f} | [{d['ci95'][0]:+.3f}, {d['ci95'][1]:+.3f}] | "
+                     f"{d['seeds']} × {d['tasks_per_seed']} | {d['treated_only']} / {d['control_only']} |")
+    return [*lines, ""]
+
+
+def _skill_lines(document: dict[str, Any]) -> list[str]:
+    skills = {k: v for k, v in document.get("skills", {}).items() if v}
+    if not skills:
+        return []
+    lines = ["Skills (mean over seeds): single toggles from home, and the second toggle of every demonstrated "
+             "hand-off where the first succeeded; before = the pretrained policy, after = at the end.", "",
+             "| method | from home before → after | hand-offs before → after |", "| --- | --- | --- |"]
+    for key, v in skills.items():
+        before, after = v.get("before", {}), v.get("after", {})
+        lines.append(f"| `{key}` | {_rate(before, 'home')} → {_rate(after, 'home')} | "
+                     f"{_rate(before, 'handoff')} → {_rate(after, 'handoff')} |")
+    return [*lines, ""]
+
+
+def _rate(summary: dict[str, float], key: str) -> str:
+    return f"{summary[key]:.2f}" if key in summary else "—"
 
 
 def _first_evaluation(results: list[dict[str, Any]], key: str) -> str:

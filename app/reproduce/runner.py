@@ -78,7 +78,7 @@ def run_suite(name: str, *, seeds: list[int], preset: str, out: Path, ctx: UnitC
         raise ReproduceError(f"unknown preset {preset!r}; choose from {sorted(SIZES)}", "--preset")
     if workers < 1:
         raise ReproduceError(f"workers must be at least 1, got {workers}", "--workers")
-    eval_trials = SIZES[preset].eval_trials if eval_trials is None else eval_trials
+    eval_trials = SIZES[preset].passes(name) if eval_trials is None else eval_trials
     try:  # the run's own bounds, checked before any unit starts
         RunConfig(eval_trials=eval_trials)
     except ValidationError as e:

@@ -18,6 +18,9 @@ DEMO_ELEMENTS = {2: SIM2_ELEMENTS, 3: REAL3_ELEMENTS}
 RELAY_WINDOW = 6  # changepoints: the BC high level's window (core.highlevel_bc.DEFAULT_WINDOW)
 
 Kind = Literal["practice", "chain", "ideal", "demos"]
+LEARNER_NAMES = ("awac", "iql", "sac")  # core.agents.LEARNERS
+# The fine-tuning comparison's setting: three elements, a reset every 50 episodes, the arm home after a failure
+FINETUNE_SWITCHES: dict[str, Any] = {"reset_every": 50, "arm_home": "after_failure"}
 
 # RunConfig switches per method (paper, Experimental Evaluation i-vi, and the real-world table).
 PRACTICE_METHODS: dict[str, dict[str, Any]] = {
@@ -40,7 +43,14 @@ PRACTICE_METHODS: dict[str, dict[str, Any]] = {
     # on demand, a human is then asked only when that does not get practice going again
     "reset50_home": {"reset_every": 50, "arm_home": "after_failure"},
     "on_demand_home": {"reset_policy": "on_demand", "arm_home": "after_failure"},
+    # each learner's practice against its own offline control from the same pretrained policy
+    **{f"{name}_practice": {"learner": name, **FINETUNE_SWITCHES} for name in LEARNER_NAMES},
+    **{f"{name}_offline": {"learner": name, "practice": False, **FINETUNE_SWITCHES} for name in LEARNER_NAMES},
 }
+# Methods that train on the demonstrations alone for as many updates as the practice of the same length
+# could make (units.matched_offline_updates)
+OFFLINE_CONTROLS = frozenset({"offline_rl", *(f"{name}_offline" for name in LEARNER_NAMES)})
+LEARNER_TITLES = {"awac": "AWAC (the paper)", "iql": "IQL", "sac": "SAC fine-tuning (AWAC-pretrained, half-demo batches)"}
 
 METHOD_DESCRIPTIONS = {
     "dbap": "AWAC-pretrained low level, graph-search practicing and planning (DBAP)",
@@ -57,6 +67,10 @@ METHOD_DESCRIPTIONS = {
     "on_demand_learned": "DBAP, resets on demand, planning on learned edge weights",
     "reset50_home": "DBAP, a human reset every 50 episodes, the arm driven home after a failure",
     "on_demand_home": "DBAP, resets on demand, the arm driven home after a failure",
+    **{f"{name}_practice": f"{LEARNER_TITLES[name]}: pretrained, then practice with a reset every 50 episodes "
+                           "and the arm home after a failure" for name in LEARNER_NAMES},
+    **{f"{name}_offline": f"{LEARNER_TITLES[name]}: the same pretrained policy, then as many updates on the "
+                          "demos alone as that practice can make" for name in LEARNER_NAMES},
     "graph_search": "graph search (Algorithm 1 / shortest paths), perfect low level",
     "random_walk": "random walk on tasks, perfect low level",
     "bc": "relabelled-BC high level (sampled), perfect low level",
@@ -82,13 +96,20 @@ class Suite:
     paper: dict[str, str] = field(default_factory=dict)  # method key -> the paper's figure
     paper_note: str = ""
     plots: tuple[str, ...] = ()  # figures beyond its kind's (app.reproduce.plots.EXTRA_PLOTS)
+    # name -> (treated, control) method keys compared task by task on the same seeds (report.paired_difference)
+    paired: dict[str, tuple[str, str]] = field(default_factory=dict)
+    edges: bool = False  # practice units also check every skill from home and every hand-off (units.skill_check)
 
 
 def _practice(name: str, methods: tuple[str, ...], elements: tuple[str, ...], resets: tuple[int, ...],
-              description: str, paper: dict[str, str], note: str) -> Suite:
+              description: str, paper: dict[str, str], note: str,
+              paired: dict[str, tuple[str, str]] | None = None) -> Suite:
     settings = tuple(Setting("" if len(resets) == 1 else f"reset{n}", {"elements": list(elements), "reset_every": n})
                      for n in resets)
-    return Suite(name, "practice", methods, settings, description, paper, note)
+    return Suite(name, "practice", methods, settings, description, paper, note, paired=paired or {})
+
+
+PRACTICE_AGAINST_CONTROL = {"dbap - offline_rl": ("dbap", "offline_rl")}
 
 
 SUITES: dict[str, Suite] = {s.name: s for s in (
@@ -97,12 +118,14 @@ SUITES: dict[str, Suite] = {s.name: s for s in (
               SIM2_ELEMENTS, (10,), "simulated 2-element kitchen (slider, cabinet), a human reset every 10 episodes",
               {"dbap": "≈ 0.5 → 0.9 success over training"},
               "Paper (sim figure, 3 seeds): DBAP rises from about 50% to 90% success; the baselines succeed "
-              "occasionally and take longer paths. The optimal path length for the inverted tasks is 2."),
+              "occasionally and take longer paths. The optimal path length for the inverted tasks is 2.",
+              PRACTICE_AGAINST_CONTROL),
     _practice("real3", ("dbap", "offline_rl", "imitation", "no_pretrain"), REAL3_ELEMENTS, (50,),
               "3-element kitchen (slider, cabinet, knob), a human reset every 50 episodes (the real-world table)",
               {"dbap": "0.95 ± 0.05 / 3.37 ± 0.3", "offline_rl": "0.83 ± 0.058 / 3.5 ± 0.17",
                "imitation": "0.62 ± 0.0 / 4.3 ± 0.15", "no_pretrain": "0.0 ± 0.0 / 6.0 ± 0.0"},
-              "Paper column: success rate / path length on the real robot (8 inverted-goal tasks; optimum 3)."),
+              "Paper column: success rate / path length on the real robot (8 inverted-goal tasks; optimum 3).",
+              PRACTICE_AGAINST_CONTROL),
     _practice("resets", ("dbap",), SIM2_ELEMENTS, (10, 20, 50), "DBAP on sim2 with a human reset every 10, 20, 50 episodes",
               {"dbap_reset50": "0.96 success (appendix)"},
               "Paper: no significant degradation from 10 to 20 episodes per reset; the appendix reports 96% "
@@ -114,6 +137,15 @@ SUITES: dict[str, Suite] = {s.name: s for s in (
            "reset50_3el": "0.95 ± 0.05 / 3.37 (real robot, a reset every 50)"},
           "Beyond the paper: on demand should need fewer human resets than a reset every 50 episodes at a "
           "success within 0.05 of it. The paper resets on a fixed schedule only.", plots=("resets",)),
+    Suite("finetune", "practice", tuple(f"{n}_{kind}" for n in LEARNER_NAMES for kind in ("practice", "offline")),
+          (Setting("", {"elements": list(REAL3_ELEMENTS)}),),
+          "each learner's practice against its own offline control on 3 elements (a reset every 50 episodes, "
+          "the arm home after a failure), from the same pretrained policy",
+          {"awac_practice": "0.95 ± 0.05 / 3.37 (DBAP, real robot)", "awac_offline": "0.83 / 3.5 (offline RL)"},
+          "Beyond the paper: does practice beat training as long on the demonstrations alone? The paper's robot: "
+          "DBAP 0.95 against 0.83 for offline RL on the same data. paired = practice − control, task by task on "
+          "the same seeds and evaluation passes, with a bootstrap 95 % interval over seeds and tasks.",
+          paired={n: (f"{n}_practice", f"{n}_offline") for n in LEARNER_NAMES}, edges=True),
     Suite("chain", "chain", ("graph_search", "random_walk"), (Setting("", {"n_states": 32}),),
           "32-state chain MDP, perfect low level: entropy (bits) of the visitation density",
           {"graph_search": "much higher than the random walk's", "random_walk": "—"},

@@ -19,10 +19,11 @@ import numpy as np
 
 from app.reproduce.provenance import code_commit
 from app.reproduce.sizes import SIZES
-from app.reproduce.suites import DEMO_ELEMENTS, PRACTICE_METHODS, Unit
+from app.reproduce.suites import DEMO_ELEMENTS, OFFLINE_CONTROLS, PRACTICE_METHODS, SUITES, Unit
 from core.chain import practice_chain
 from core.config import RunConfig
 from core.density import entropy_bits
+from core.events import Pretrained
 from core.ideal import evaluate_ideal, ideal_planner, toggle_play
 
 
@@ -43,7 +44,7 @@ def unit_config(unit: Unit) -> RunConfig:
     episodes = SIZES[unit.preset].episodes.get(unit.suite, 1)
     config = RunConfig(**params, **PRACTICE_METHODS.get(unit.method, {}), episodes=episodes, seed=unit.seed,
                        preset=unit.preset, eval_trials=unit.eval_trials, auto_reset=True)
-    if unit.method == "offline_rl":
+    if unit.method in OFFLINE_CONTROLS:
         config = config.model_copy(update={"offline_updates": matched_offline_updates(config)})
     return config
 
@@ -111,12 +112,18 @@ def _practice_unit(unit: Unit, ctx: UnitContext) -> dict[str, Any]:
     engine = make_engine(ctx.db_url)
     sessions = make_session_factory(engine)
     run_id, work_dir = recording.start_run(sessions, config.model_dump(mode="json"), ctx.runs_dir)
+    check_skills = SUITES[unit.suite].edges
+    skills: dict[str, Any] = {}
     try:
         loop = build_loop(config, Path(work_dir), recording.RecordingResetGate(sessions, run_id),
                           cache_dir=ctx.demo_cache)
         recording.record_built(sessions, run_id, loop)
         for event in loop.run():
             recording.record_event(sessions, run_id, loop, event)
+            if check_skills and config.practice and isinstance(event, Pretrained):
+                skills["before"] = skill_check(loop, config)  # the pretrained policy's (the control's too)
+        if check_skills:
+            skills["after"] = skill_check(loop, config)
     except BaseException as e:
         recording.end_run(sessions, run_id, error=f"{type(e).__name__}: {e}")
         raise
@@ -124,7 +131,34 @@ def _practice_unit(unit: Unit, ctx: UnitContext) -> dict[str, Any]:
     with sessions() as s:
         result = recording.run_result(s, run_id)
     engine.dispose()
+    if skills:
+        result["skills"] = skills
     return result
+
+
+EDGE_TRIALS = 2  # tries of every demonstrated toggle from home; every hand-off is tried once
+
+
+def skill_check(loop: Any, config: RunConfig) -> dict[str, dict[str, float | None]]:
+    """The loop's current policy on every demonstrated toggle i → j from home (success over EDGE_TRIALS
+    tries) and every hand-off k → i → j (j commanded where a successful k → i left the hand; None where
+    k → i failed), on an env of its own so the long-horizon evaluations' reset noise stays paired
+    between a practice unit and its control. Keys "i-j" and "k-i-j"."""
+    from core.evaluation import evaluate_edges, evaluate_handoffs
+    from sim.env import make_env
+
+    env = make_env(config.elements, goal_encoding=config.goal_encoding, seed=config.seed + 2,
+                   action_mode=config.action_mode)
+    act, steps = loop.policy(), loop.settings.max_episode_steps
+    counts = loop.graph.counts_matrix("demo")
+    edges = [(int(i), int(j)) for i, j in zip(*np.nonzero(counts)) if i != j]
+    home: dict[str, list[bool]] = {}
+    for _ in range(EDGE_TRIALS):
+        for (i, j), reached in evaluate_edges(env, act, edges, steps).items():
+            home.setdefault(f"{i}-{j}", []).append(reached)
+    handoffs = evaluate_handoffs(env, act, edges, steps)
+    return {"home": {k: float(np.mean(v)) for k, v in home.items()},
+            "handoff": {f"{k}-{i}-{j}": None if r is None else float(r) for (k, i, j), r in handoffs.items()}}
 
 
 def _chain_unit(unit: Unit, ctx: UnitContext) -> dict[str, Any]:

@@ -44,8 +44,9 @@ class BC(Seeded):
         self.updates = 0
         self.reseed(0)
 
-    def update(self, batch: dict[str, torch.Tensor]) -> dict[str, float]:
-        """One step of -mean log π(a | s, g); only obs and action of the batch are used."""
+    def update(self, batch: dict[str, torch.Tensor], online: bool = False) -> dict[str, float]:
+        """One step of -mean log π(a | s, g); only obs and action of the batch are used (the same step
+        offline and online; the practice loop makes no BC updates in practice)."""
         log_prob = self.actor.log_prob(batch["obs"], batch["action"])
         loss = -log_prob.mean()
         self.optim.zero_grad(set_to_none=True)

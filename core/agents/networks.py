@@ -106,26 +106,59 @@ class EnsembleLinear(nn.Module):
         return torch.baddbmm(self.bias, x, self.weight)
 
 
+class EnsembleLayerNorm(nn.Module):
+    """LayerNorm over the features of each ensemble member, with a gain and bias of its own: (E, B, h)."""
+
+    def __init__(self, dim: int, ensemble: int) -> None:
+        super().__init__()
+        self.weight = nn.Parameter(torch.ones(ensemble, 1, dim))
+        self.bias = nn.Parameter(torch.zeros(ensemble, 1, dim))
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return torch.addcmul(self.bias, nn.functional.layer_norm(x, x.shape[-1:]), self.weight)
+
+
 class EnsembleQ(nn.Module):
-    """E Q networks Q_e(s, g, a) as one module, so both critics of AWAC (twin Q, min for targets and
+    """E Q networks Q_e(s, g, a) as one module, so both critics (twin Q, min for targets and
     advantages) cost one batched matmul per layer instead of E separate forward passes.
 
     Activations stay (E, B, h) and contiguous from the first layer on (the shared input is broadcast
-    against the stacked first-layer weights), so no layer pays for a transpose copy."""
+    against the stacked first-layer weights), so no layer pays for a transpose copy.
 
-    def __init__(self, obs_dim: int, act_dim: int, hidden: Sequence[int], ensemble: int = 2) -> None:
+    `layer_norm`: LayerNorm after every hidden layer, before its ReLU (RLPD, HIL-SERL's critics): it
+    bounds the features, so Q cannot grow without limit on actions the data never showed, which is
+    what keeps off-policy fine-tuning from the demonstrations stable there."""
+
+    def __init__(self, obs_dim: int, act_dim: int, hidden: Sequence[int], ensemble: int = 2,
+                 layer_norm: bool = False) -> None:
         super().__init__()
         if not hidden:
             raise ValueError("EnsembleQ needs at least one hidden layer")
         dims = [obs_dim + act_dim, *hidden, 1]
         self.normalizer = ObsNormalizer(obs_dim)
         self.layers = nn.ModuleList(EnsembleLinear(i, o, ensemble) for i, o in zip(dims[:-1], dims[1:]))
+        self.norms = nn.ModuleList(EnsembleLayerNorm(h, ensemble) for h in hidden) if layer_norm else None
 
     def forward(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
         """Q values of every member: shape (E, B)."""
         first, *rest = self.layers
         z = torch.matmul(torch.cat([self.normalizer(obs), action], dim=-1), first.weight) + first.bias
-        for layer in rest:
-            # In place is safe: the add/baddbmm that made z need their inputs for backward, not z.
+        for i, layer in enumerate(rest):
+            if self.norms is not None:
+                z = self.norms[i](z)
+            # In place is safe: the add/baddbmm/addcmul that made z need their inputs for backward, not z.
             z = layer(torch.relu_(z))
         return z.squeeze(-1)
+
+
+class ValueNet(nn.Module):
+    """V(s, g): a ReLU MLP on the normalized observation (IQL's state-value network)."""
+
+    def __init__(self, obs_dim: int, hidden: Sequence[int]) -> None:
+        super().__init__()
+        self.normalizer = ObsNormalizer(obs_dim)
+        self.net = mlp(obs_dim, hidden, 1)
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        """Shape (B,)."""
+        return self.net(self.normalizer(obs)).squeeze(-1)

@@ -32,6 +32,13 @@ const ARM_HOME = {
   after_failure: "after a failed episode",
   always: "after every episode",
 };
+// The RL low level's learner (RunConfig.learner); "" sends null: the preset's.
+const LEARNERS = {
+  "": "the preset's (AWAC, the paper)",
+  awac: "AWAC (the paper)",
+  iql: "IQL — implicit Q-learning",
+  sac: "SAC fine-tuning, half-demo batches",
+};
 const SELECTORS = {
   graph_search: "graph search (DBAP, max-entropy practice)",
   random: "random goals",
@@ -84,9 +91,11 @@ export function mountNewRun(root) {
       field("reset_every", "Reset every", numberInput("reset_every", 10, 1, 10000), "Episodes between human resets, when they come every n episodes (the paper's n)."),
       field("episodes", "Episodes", numberInput("episodes", 200, 1, 100000), "Practice episodes after pretraining."),
       field("seed", "Seed", numberInput("seed", 0, 0, 2 ** 31 - 1), "Demonstrations, networks and environment noise.")),
-    h("div", { class: "grid-2" },
+    h("div", { class: "grid-3" },
       field("preset", "Preset", select("preset", PRESETS, "quick"), h("span", { testid: "preset-cost" })),
-      field("selector", "Practice goal selector", select("selector", SELECTORS, "graph_search"))),
+      field("selector", "Practice goal selector", select("selector", SELECTORS, "graph_search")),
+      field("learner", "Learner", select("learner", LEARNERS, ""),
+        "Pretrains the policy and keeps training it in practice (docs/agents.md).")),
     field("dataset", "Demonstrations file (optional)",
       h("input", { id: "f-dataset", name: "dataset", type: "text", list: "f-dataset-list", placeholder: "leave empty to generate them with the scripted demonstrator", testid: "input-dataset" }),
       "A file in the server's datasets folder (.npz, Minari or D4RL hdf5), by its name there."),
@@ -171,6 +180,7 @@ function readConfig(form) {
     seed: int("seed"),
     preset: data.get("preset"),
     selector: data.get("selector"),
+    learner: data.get("learner") || null,
     auto_reset: data.get("auto_reset") === "on",
     dataset: data.get("dataset").trim() || null,
   };

@@ -1,0 +1,91 @@
+"""Goal-conditioned implicit Q-learning (Kostrikov et al. 2021), a learner that fine-tunes: in CORL's
+offline-to-online benchmark IQL rises when it keeps training on online data (antmaze 56.3 -> 78.5,
+adroit 21.7 -> 45.0) where AWAC does not (18.1 -> 16.5, 22.8 -> 21.8).
+
+    value:   L_V = mean |τ - 1(u < 0)| u²,   u = min_e Q̄_e(s, g, a) - V(s, g)     (expectile τ)
+    critic:  y = scale·r + γ^h (1 - done) V(s', g),   L_Q = Σ_e mean (Q_e(s, g, a) - y)²
+    actor:   L_π = -mean[ min(exp(β · (min_e Q̄_e(s, g, a) - V(s, g))), w_max) · log π(a | s, g) ]
+    targets: Q̄ ← (1 - τ_polyak) Q̄ + τ_polyak Q
+
+No action the data did not show is ever evaluated: V is an upper expectile of Q over the data's own
+actions, so the critic cannot be pulled up by an actor's out-of-distribution query, the failure that
+makes off-policy fine-tuning from demonstrations collapse. The same update runs offline and in
+practice (`online` is ignored), as in the IQL paper's fine-tuning.
+
+Settings: the IQL paper's kitchen ones are τ = 0.7 and β = 0.5 (its antmaze fine-tuning 0.9 and 10),
+with rewards of 0-4 per step. The kitchen reward here is −20 × (hand distance + angle error) per step
+(sim/task_space.py), so `reward_scale` 1/20 brings it to about one unit per step, where β means what it
+meant there; w_max = 100 is the paper code's clip.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+import torch.nn.functional as F
+
+from core.agents.actor_critic import ActorCritic, ActorCriticConfig
+from core.agents.common import adam
+from core.agents.networks import ValueNet
+
+
+@dataclass
+class IQLConfig(ActorCriticConfig):
+    expectile: float = 0.7  # τ of the value's expectile regression (kitchen)
+    temperature: float = 0.5  # β: actor weights exp(β · A) (kitchen)
+    weight_max: float = 100.0  # the actor weights' clip
+    value_lr: float = 3e-4
+    reward_scale: float = 0.05  # −20 per metre and radian → −1
+
+    def checks(self) -> dict[str, bool]:
+        return {**super().checks(), "expectile": 0 < self.expectile < 1, "temperature": self.temperature > 0,
+                "weight_max": self.weight_max > 0, "value_lr": self.value_lr > 0}
+
+
+def expectile_loss(diff: torch.Tensor, expectile: float) -> torch.Tensor:
+    """mean |τ - 1(u < 0)| u²: an asymmetric square that weighs u > 0 by τ and u < 0 by 1 - τ, so its
+    minimiser V is the τ-expectile of the targets (τ = 0.5: the mean; τ → 1: their maximum)."""
+    weight = torch.where(diff < 0, 1.0 - expectile, expectile)
+    return (weight * diff.square()).mean()
+
+
+class IQL(ActorCritic):
+    kind = "iql"
+    config_type = IQLConfig
+    config: IQLConfig
+
+    def __init__(self, obs_dim: int, act_dim: int, config: IQLConfig | None = None,
+                 device: str | torch.device = "cpu") -> None:
+        super().__init__(obs_dim, act_dim, config, device)
+        self.value = ValueNet(obs_dim, self.config.critic_hidden).to(self.device)
+        self.value_optim = adam(self.value.parameters(), self.config.value_lr)
+
+    def update(self, batch: dict[str, torch.Tensor], online: bool = False) -> dict[str, float]:
+        c = self.config
+        obs, action = batch["obs"], batch["action"]
+        with torch.no_grad():
+            q_target = self.critic_target(obs, action).min(0).values
+            next_v = self.value(batch["next_obs"])
+            y = c.reward_scale * batch["reward"] + self.discount(batch) * (1.0 - batch["done"]) * next_v
+        v = self.value(obs)
+        adv = q_target - v
+        value_loss = expectile_loss(adv, c.expectile)
+        q = self.critic(obs, action)
+        critic_loss = F.mse_loss(q, y.expand_as(q), reduction="none").mean(1).sum()
+        weights = torch.exp(c.temperature * adv.detach()).clamp(max=c.weight_max)
+        log_prob = self.actor.log_prob(obs, action)
+        actor_loss = -(weights * log_prob).mean()
+
+        self.step(self.value_optim, value_loss)
+        self.step(self.critic_optim, critic_loss)
+        self.step(self.actor_optim, actor_loss)
+        self.finish_update()
+        return self.stats({"critic_loss": critic_loss, "value_loss": value_loss, "actor_loss": actor_loss,
+                           "q_mean": q.mean(), "v_mean": v.mean(), "adv_mean": adv.mean(),
+                           "weight_max": weights.max(), "log_prob": log_prob.mean()})
+
+    def networks(self) -> list[torch.nn.Module]:
+        return [*super().networks(), self.value]
+
+    def parts(self) -> dict:
+        return {**super().parts(), "value": self.value, "value_optim": self.value_optim}
