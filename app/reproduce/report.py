@@ -173,7 +173,7 @@ def write_markdown(suite: Suite, document: dict[str, Any], results: list[dict[st
             row.append(suite.paper.get(key, "—"))
         lines.append("| " + " | ".join(row) + " |")
     lines += ["", suite.paper_note, ""]
-    lines += _paired_lines(document) + _skill_lines(document)
+    lines += paired_lines(document) + skill_lines(document)
     unit_wall = sum(r.get("wall_s", 0.0) for r in results)
     runner = f"Ray ({ray_address})" if ray_address else f"{workers} worker process(es)" if workers > 1 else "in process"
     lines += [f"Wall-clock: this invocation {wall_s:.0f} s ({ran} of {len(results)} units run, {runner}); "
@@ -184,7 +184,7 @@ def write_markdown(suite: Suite, document: dict[str, Any], results: list[dict[st
     return path
 
 
-def _paired_lines(document: dict[str, Any]) -> list[str]:
+def paired_lines(document: dict[str, Any]) -> list[str]:
     if not document.get("paired"):
         return []
     lines = ["| paired comparison | mean difference | 95 % interval | seeds × tasks | tasks won by the first only / "
@@ -195,7 +195,7 @@ def _paired_lines(document: dict[str, Any]) -> list[str]:
     return [*lines, ""]
 
 
-def _skill_lines(document: dict[str, Any]) -> list[str]:
+def skill_lines(document: dict[str, Any]) -> list[str]:
     skills = {k: v for k, v in document.get("skills", {}).items() if v}
     if not skills:
         return []

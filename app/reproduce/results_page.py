@@ -9,7 +9,7 @@ import os
 from pathlib import Path
 from typing import Any
 
-from app.reproduce.report import HEADERS, METRICS, cell
+from app.reproduce.report import HEADERS, METRICS, cell, paired_lines, skill_lines
 from app.reproduce.suites import METHOD_DESCRIPTIONS, SUITES, Suite, Unit
 
 
@@ -41,7 +41,7 @@ def suite_section(suite: Suite, document: dict[str, Any], results_dir: Path, pag
         row = [f"`{key}` — {METHOD_DESCRIPTIONS.get(_method(suite, key), key)}",
                *(cell(summary.get(m)) for m in metrics), suite.paper.get(key, "—")]
         lines.append("| " + " | ".join(row) + " |")
-    lines += ["", suite.paper_note, ""]
+    lines += ["", suite.paper_note, "", *paired_lines(document), *skill_lines(document)]
     for plot in sorted(results_dir.glob(f"{suite.name}_*.png")):
         lines.append(f"![{plot.stem}]({Path(os.path.relpath(plot, page_dir)).as_posix()})")
     return lines + [""]
