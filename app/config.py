@@ -41,6 +41,12 @@ class Settings(BaseSettings):
     web_dir: Path = Field(WEB_DIR, description="the browser UI's static files, served at /")
     datasets_dir: Path | None = Field(None, description="the only folder a run's `dataset` may name a file in, "
                                       "and where uploads go (default: data_dir/datasets, i.e. var/datasets)")
+    max_exports_per_client: int = Field(2, ge=1, le=64, description="exports one client address may download at "
+                                        "once; more get 429 with Retry-After")
+    max_exports: int = Field(4, ge=1, le=256, description="exports all clients may download at once (each holds a "
+                             "temporary zip until it is read)")
+    max_streams_per_client: int = Field(16, ge=1, le=1024, description="event streams (GET /api/events) one client "
+                                        "address may hold open; more get 429")
     max_dataset_bytes: int = Field(1024**3, ge=1024, le=64 * 1024**3, description="larger dataset uploads get 413")
 
     @field_validator("executor")

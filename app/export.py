@@ -11,8 +11,9 @@ server recorded about the run, as the API shows it, and on request its latest ch
     checkpoint/NAME/…   with ?checkpoint=true: the latest checkpoint's files (policy, replay, state)
 
 The zip is written to a temporary file that the response then streams: rows are read a page at a
-time and checkpoint files are copied in chunks (zipfile.write), so no part is ever held in memory
-whole, however large the replay buffer is.
+time, in one transaction whose session is closed before the checkpoint files are copied in (in
+chunks, zipfile.write) and before the first byte is sent, so no part is ever held in memory whole
+and a client that reads slowly holds no database connection.
 """
 from __future__ import annotations
 
@@ -54,9 +55,9 @@ def _write_lines(archive: zipfile.ZipFile, name: str, models: Iterable[BaseModel
             out.write(model.model_dump_json().encode() + b"\n")
 
 
-def write_export(session: Session, run: Run, graph: GraphPublic, density: DensityPublic,
-                 checkpoint: Path | None, out: IO[bytes]) -> None:
-    """The run's zip into `out` (a checkpoint directory's files under checkpoint/ when given)."""
+def write_records(session: Session, run: Run, graph: GraphPublic, density: DensityPublic, out: IO[bytes]) -> None:
+    """The run's recorded history as a zip into `out`: everything but the checkpoint, read in the
+    session's one transaction (so the files agree with each other)."""
     with zipfile.ZipFile(out, "w", compression=zipfile.ZIP_DEFLATED, compresslevel=6) as archive:
         _write_json(archive, "config.json", run.config)
         _write_json(archive, "summary.json", {**run_public(session, run).model_dump(mode="json"),
@@ -69,10 +70,15 @@ def write_export(session: Session, run: Run, graph: GraphPublic, density: Densit
             lambda offset, limit: resets.list_resets(session, run_id=run.id, offset=offset, limit=limit))]))
         _write_json(archive, "graph.json", graph.model_dump(mode="json"))
         _write_json(archive, "density.json", density.model_dump(mode="json"))
-        if checkpoint is not None:
-            for path in sorted(p for p in checkpoint.rglob("*") if p.is_file()):
-                archive.write(path, f"checkpoint/{checkpoint.name}/{path.relative_to(checkpoint)}",
-                              compress_type=zipfile.ZIP_STORED)  # tensors and arrays: deflate gains little
+
+
+def add_checkpoint(zip_path: Path, checkpoint: Path) -> None:
+    """Append a checkpoint directory's files to the zip under checkpoint/NAME/ (no database needed:
+    the caller's session is closed by then). FileNotFoundError if the run rotated it away meanwhile."""
+    with zipfile.ZipFile(zip_path, "a") as archive:
+        for path in sorted(p for p in checkpoint.rglob("*") if p.is_file()):
+            archive.write(path, f"checkpoint/{checkpoint.name}/{path.relative_to(checkpoint)}",
+                          compress_type=zipfile.ZIP_STORED)  # tensors and arrays: deflate gains little
 
 
 def export_file(write: Callable[[IO[bytes]], None], directory: Path) -> Path:

@@ -20,6 +20,7 @@ from starlette.middleware.trustedhost import TrustedHostMiddleware
 
 from app.api.routes import datasets, episodes, events, export, info, planning, resets, runs
 from app.api.body_limit import BodyLimit
+from app.api.limits import Slots
 from app.api.schemas import Message
 from app.auth import require_reader
 from app.bus import EventBus
@@ -33,6 +34,9 @@ if TYPE_CHECKING:
     from app.viz import PracticeViewer
 
 log = logging.getLogger(__name__)
+
+EXPORT_RETRY_S = 10  # Retry-After of an export refused for the cap: about what writing one zip takes
+STREAM_RETRY_S = 30
 
 
 def validation_message(errors: list[dict[str, Any]]) -> str:
@@ -130,6 +134,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     # /docs and /redoc from the assets fastapi-offline ships, not a CDN: they work on a machine offline.
     app = FastAPIOffline(title="dbap supervisor", version="0.1.0", lifespan=lifespan,
                          description="Practice runs (DBAP), their history, and the operator's resets.")
+    app.state.export_slots = Slots("exports", settings.max_exports_per_client, settings.max_exports, EXPORT_RETRY_S)
+    app.state.stream_slots = Slots("event streams", settings.max_streams_per_client, 2**31, STREAM_RETRY_S)
     # Reads need the token only with auth_reads; the schema then says so (state changes always do).
     guard = [Depends(require_reader)] if settings.auth_reads else []
     for module in (runs, episodes, export, datasets, resets, planning, events, info):

@@ -1,16 +1,24 @@
 """Dependencies of the API routes, as `Annotated` aliases (FastAPI full-stack template style).
 
 `OperatorDep` guards every route that changes state: it checks the bearer token (app/auth.py, tokens
-from `dbap token create`) and gives the token's name, which the reset record shows as "acknowledged by"."""
+from `dbap token create`) and gives the token's name, which the reset record shows as "acknowledged by".
+
+A request's database session ends when its route function returns, before the response is sent
+(`scope="function"`), so a client that reads slowly, or never, holds no connection of the pool: the
+routes build their answer inside the function. `ExportDep` and `StreamSlotDep` hold a slot of their
+client's (app/api/limits.py) until the response has been sent instead."""
 from __future__ import annotations
 
 from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
 from typing import Annotated
 
 from fastapi import Depends, Path, Query, Request
 from pydantic import BeforeValidator
-from sqlalchemy.orm import Session
+from sqlalchemy.orm import Session, sessionmaker
 
+from app.api.limits import Slots, client_of
 from app.auth import require_operator
 from app.bus import EventBus
 from app.config import Settings
@@ -25,6 +33,39 @@ ID_MAX = 2**62  # beyond SQLite's integer range a lookup would fail instead of a
 def get_session(request: Request) -> Iterator[Session]:
     with request.app.state.sessions() as session:
         yield session
+
+
+@contextmanager
+def _slot(request: Request, slots: Slots) -> Iterator[None]:
+    client = client_of(request)
+    slots.take(client)
+    try:
+        yield
+    finally:
+        slots.give_back(client)
+
+
+def hold_export(request: Request) -> Iterator[list[Path]]:
+    """An export slot of the request's client (429 beyond the cap) while its zip is sent, and a list
+    of files the route made for the response, deleted once it has been sent or the client left."""
+    files: list[Path] = []
+    with _slot(request, request.app.state.export_slots):
+        try:
+            yield files
+        finally:
+            for path in files:
+                path.unlink(missing_ok=True)
+
+
+def hold_stream(request: Request) -> Iterator[None]:
+    """An event-stream slot of the request's client (429 beyond the cap) while the stream is open."""
+    with _slot(request, request.app.state.stream_slots):
+        yield
+
+
+def get_sessions(request: Request) -> sessionmaker[Session]:
+    """The session factory, for a route that must end its transaction before it is done (an export)."""
+    return request.app.state.sessions
 
 
 def get_runner(request: Request) -> JobRunner:
@@ -51,7 +92,10 @@ def stored_run(session: Session, run_id: int) -> Run:
     return run
 
 
-SessionDep = Annotated[Session, Depends(get_session)]
+SessionDep = Annotated[Session, Depends(get_session, scope="function")]
+SessionsDep = Annotated[sessionmaker[Session], Depends(get_sessions)]
+ExportDep = Annotated[list[Path], Depends(hold_export)]
+StreamSlotDep = Annotated[None, Depends(hold_stream)]
 RunnerDep = Annotated[JobRunner, Depends(get_runner)]
 QueriesDep = Annotated[LongHorizonQueries, Depends(get_queries)]
 BusDep = Annotated[EventBus, Depends(get_bus)]

@@ -5,12 +5,11 @@ from pathlib import Path
 
 from fastapi import APIRouter, HTTPException
 from fastapi.responses import FileResponse
-from starlette.background import BackgroundTask
 
-from app.api.deps import RunId, SessionDep, SettingsDep, stored_run
+from app.api.deps import ExportDep, RunId, SessionsDep, SettingsDep, stored_run
 from app.api.routes.runs import get_density, get_graph
 from app.api.schemas import Message
-from app.export import export_file, write_export
+from app.export import add_checkpoint, export_file, write_records
 from storage import runs as run_store
 
 router = APIRouter(prefix="/runs", tags=["runs"], responses={404: {"model": Message}})
@@ -19,22 +18,28 @@ router = APIRouter(prefix="/runs", tags=["runs"], responses={404: {"model": Mess
 @router.get("/{run_id}/export", response_class=FileResponse,
             responses={200: {"content": {"application/zip": {}}, "description": "the run's zip"},
                        404: {"model": Message, "description": "unknown run, or no checkpoint to include"},
-                       409: {"model": Message, "description": "the checkpoint was replaced while it was read"}})
-def export_run(run_id: RunId, session: SessionDep, settings: SettingsDep, checkpoint: bool = False) -> FileResponse:
+                       409: {"model": Message, "description": "the checkpoint was replaced while it was read"},
+                       429: {"model": Message, "description": "too many exports at once (see Retry-After)"}})
+def export_run(run_id: RunId, sessions: SessionsDep, settings: SettingsDep, files: ExportDep,
+               checkpoint: bool = False) -> FileResponse:
     """config.json, summary.json, episodes.jsonl, evaluations.jsonl, resets.jsonl, graph.json and
-    density.json; with `?checkpoint=true` also the latest checkpoint's files under checkpoint/."""
-    run = stored_run(session, run_id)
-    latest = None
-    if checkpoint:
-        row = run_store.latest_checkpoint(session, run_id)
-        if row is None:
-            raise HTTPException(404, f"run {run_id} has no checkpoint on disk")
-        latest = Path(row.path)
-    graph, density = get_graph(run_id, session), get_density(run_id, session)
-    try:
-        path = export_file(lambda out: write_export(session, run, graph, density, latest, out),
-                           settings.data_dir / "exports")
-    except FileNotFoundError:  # a training run rotated its checkpoints meanwhile (core/checkpoint.py keeps 2)
-        raise HTTPException(409, f"run {run_id}'s checkpoint was replaced while it was exported; try again") from None
-    return FileResponse(path, media_type="application/zip", filename=f"dbap-run-{run_id}.zip",
-                        background=BackgroundTask(path.unlink, missing_ok=True))
+    density.json; with `?checkpoint=true` also the latest checkpoint's files under checkpoint/.
+    At most `max_exports_per_client` per client (and `max_exports` in all) at once: 429 beyond."""
+    with sessions() as session:  # one short read; closed before checkpoint files are copied and anything is sent
+        run = stored_run(session, run_id)
+        latest = None
+        if checkpoint:
+            row = run_store.latest_checkpoint(session, run_id)
+            if row is None:
+                raise HTTPException(404, f"run {run_id} has no checkpoint on disk")
+            latest = Path(row.path)
+        graph, density = get_graph(run_id, session), get_density(run_id, session)
+        path = export_file(lambda out: write_records(session, run, graph, density, out), settings.data_dir / "exports")
+    files.append(path)  # deleted once the response has been sent, or its client left (app/api/deps.py)
+    if latest is not None:
+        try:
+            add_checkpoint(path, latest)
+        except FileNotFoundError:  # a training run rotated its checkpoints meanwhile (core/checkpoint.py keeps 2)
+            raise HTTPException(409, f"run {run_id}'s checkpoint was replaced while it was exported; "
+                                     "try again") from None
+    return FileResponse(path, media_type="application/zip", filename=f"dbap-run-{run_id}.zip")

@@ -1,0 +1,124 @@
+"""Clients that stop reading: exports whose downloader never reads hold no database connection (the
+API keeps answering), exports and event streams are capped per client (429 with Retry-After), and a
+slot comes back when its client leaves. A real uvicorn server on a real SQLite file, raw sockets
+with a 2 KB receive buffer as the stalled readers."""
+from __future__ import annotations
+
+import os
+import socket
+import time
+from pathlib import Path
+
+import httpx
+import pytest
+
+from app.messages import LoopState
+from app.recorder import store_event
+from core.events import EpisodeEnded
+from storage import records
+from storage import runs as run_store
+from storage.db import make_engine, make_session_factory, upgrade
+from tests.api_support import demo_cache_dir, live_server, settings_for, wait_for
+
+CHECKPOINT_BYTES = 8 * 1024 * 1024  # more than the kernel buffers of a stalled reader and the server's socket
+POOL = 15  # SQLAlchemy's QueuePool for a file: 5 connections plus 10 overflow
+
+
+def _episode(index: int) -> EpisodeEnded:
+    return EpisodeEnded(episode=index, commanded_goal=1, start_state=0, end_state=1, reached=True, ret=1.0, steps=5,
+                        entropy=0.5, density=[index, 1], human_resets=0, env_steps=5 * index, updates=0,
+                        wall_s=0.1 * index)
+
+
+def _run_with_checkpoint(settings, tmp_path: Path) -> int:
+    """A finished run of 20 episodes with an 8 MB checkpoint on disk."""
+    engine = make_engine(settings.db_url)
+    upgrade(engine)
+    checkpoint = tmp_path / "checkpoints" / "ep_000020"
+    checkpoint.mkdir(parents=True)
+    (checkpoint / "replay.npz").write_bytes(os.urandom(CHECKPOINT_BYTES))
+    with make_session_factory(engine).begin() as s:
+        run_id = run_store.create_run(s, {"elements": ["slider"], "episodes": 20}).id
+        run_store.transition(s, run_id, "running")
+        for i in range(1, 21):
+            store_event(s, run_id, _episode(i), LoopState(1, []))
+        records.record_checkpoint(s, run_id, 20, str(checkpoint))
+        run_store.transition(s, run_id, "finished")
+    engine.dispose()
+    return run_id
+
+
+def _stalled(base: str, path: str) -> socket.socket:
+    """A GET whose client never reads the answer, through a 2 KB receive window."""
+    host, port = base.removeprefix("http://").split(":")
+    sock = socket.socket()
+    sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 2048)
+    sock.connect((host, int(port)))
+    sock.sendall(f"GET {path} HTTP/1.1\r\nHost: 127.0.0.1\r\n\r\n".encode())
+    return sock
+
+
+def _status_line(sock: socket.socket) -> tuple[int, bytes]:
+    sock.settimeout(30)
+    head = b""
+    while b"\r\n\r\n" not in head:
+        chunk = sock.recv(1024)
+        if not chunk:
+            break
+        head += chunk
+    return int(head.split(b" ", 2)[1]), head
+
+
+@pytest.fixture
+def cache(tmp_path_factory):
+    return demo_cache_dir(tmp_path_factory)
+
+
+def test_stalled_exports_hold_no_database_connection(tmp_path, cache):
+    n = POOL + 1
+    settings = settings_for(tmp_path, cache, max_exports_per_client=n, max_exports=n)
+    run_id = _run_with_checkpoint(settings, tmp_path)
+    exports = settings.data_dir / "exports"
+    with live_server(settings) as base:
+        readers = [_stalled(base, f"/api/runs/{run_id}/export?checkpoint=true") for _ in range(n)]
+        try:  # every zip written and being sent: each request is past its database reads
+            wait_for(lambda: exports.is_dir() and len(list(exports.iterdir())) == n, f"{n} exports in flight", 60)
+            for path in (f"/api/runs/{run_id}", "/api/runs", f"/api/runs/{run_id}/episodes"):
+                began = time.monotonic()
+                answer = httpx.get(base + path, timeout=30)
+                assert answer.status_code == 200 and time.monotonic() - began < 3.0, (path, answer.text)
+            refused = httpx.get(f"{base}/api/runs/{run_id}/export", timeout=30)
+            assert refused.status_code == 429 and refused.headers["retry-after"].isdigit(), refused.text
+            assert f"{n} per client" in refused.json()["detail"]
+        finally:
+            for sock in readers:
+                sock.close()
+        # The readers gone, their slots and temporary zips go too, and an export answers again.
+        wait_for(lambda: not list(exports.iterdir()), "the stalled exports' files to be deleted", 30)
+        answer = httpx.get(f"{base}/api/runs/{run_id}/export", timeout=30)
+        assert answer.status_code == 200 and answer.content[:2] == b"PK"
+
+
+def test_exports_and_event_streams_are_capped_per_client(tmp_path, cache):
+    settings = settings_for(tmp_path, cache, max_exports_per_client=2, max_exports=4, max_streams_per_client=3)
+    run_id = _run_with_checkpoint(settings, tmp_path)
+    with live_server(settings) as base:
+        held = [_stalled(base, f"/api/runs/{run_id}/export?checkpoint=true") for _ in range(2)]
+        streams = [_stalled(base, "/api/events") for _ in range(3)]
+        try:
+            assert [_status_line(s)[0] for s in held + streams] == [200] * 5
+            statuses = []
+            for path in (f"/api/runs/{run_id}/export", "/api/events"):
+                answer = httpx.get(base + path, timeout=30)
+                statuses.append(answer.status_code)
+                assert answer.headers["retry-after"].isdigit() and "too many" in answer.json()["detail"]
+            assert statuses == [429, 429]
+            assert httpx.get(f"{base}/api/runs/{run_id}", timeout=30).status_code == 200
+        finally:
+            for sock in held + streams:
+                sock.close()
+        # A stream whose client left gives its slot back.
+        def streams_again() -> bool:
+            with httpx.stream("GET", f"{base}/api/events", timeout=30) as answer:
+                return answer.status_code == 200
+        wait_for(streams_again, "an event stream to be accepted again", 30, every_s=0.5)
