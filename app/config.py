@@ -18,6 +18,11 @@ class Settings(BaseSettings):
     model_config = SettingsConfigDict(env_prefix="DBAP_", extra="ignore")
 
     db_url: str = Field("sqlite:///var/dbap.sqlite", description="SQLAlchemy database URL (DBAP_DB_URL)")
+    db_busy_timeout_s: float = Field(10.0, gt=0, le=600, description="how long a write waits for another "
+                                     "process's lock on the SQLite file before it is retried (DBAP_DB_BUSY_TIMEOUT_S)")
+    storage_retry_s: float = Field(60.0, ge=0, le=3600, description="how long a run's event that cannot be stored "
+                                   "(database locked, pool exhausted) is retried, training held meanwhile, before "
+                                   "the run fails with the reason (DBAP_STORAGE_RETRY_S)")
     host: str = Field("127.0.0.1", description="bind address; loopback by default")
     port: int = Field(8000, ge=1, le=65535)
     data_dir: Path = Field(Path("var"), description="run work dirs (checkpoints)")

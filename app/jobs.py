@@ -31,7 +31,7 @@ from app.config import Settings
 from app.executor import Worker, WorkerFactory, make_executor
 from app.messages import (Built, Control, Ended, LoopEvent, Pose, PracticeHistory, Progress, Query, QueryAnswered,
                           ResetAcknowledged, ResetAsked, ResetOpened, RunSpec, ToServer)
-from app.recorder import Recorder
+from app.recorder import RETRY_S, Recorder, StorageFailed
 from app.reset_gate import ResetLedger
 from core.config import RunConfig
 from core.events import Event
@@ -81,6 +81,7 @@ class _Job:
     view: Any = None  # app.viz.remote.RemoteLoop, while a 3D view watches
     waiting_reset: int | None = None  # id of the reset the worker waits for
     ended: Ended | None = None
+    storage_error: str | None = None  # an event could not be stored: the run fails, and nothing after it is stored
     stop_requested: bool = False
     shutting_down: bool = False
     queries: dict[int, Future[dict[str, Any]]] = field(default_factory=dict)
@@ -106,7 +107,7 @@ class JobRunner:
         self.settings, self._sessions, self._recorder = settings, sessions, recorder
         self._new_worker: WorkerFactory = make_executor(settings)
         self._observers = tuple(observers)
-        self._resets = ResetLedger(sessions, recorder)
+        self._resets = ResetLedger(recorder)
         self._lock = threading.RLock()
         self._jobs: dict[int, _Job] = {}
         self._closed = False
@@ -333,6 +334,25 @@ class JobRunner:
 
     # -- what the worker reports (its reader thread) --------------------------------------------
     def _on_message(self, job: _Job, message: ToServer) -> None:
+        if job.storage_error is not None and not isinstance(message, (Ended, QueryAnswered)):
+            return  # the run fails: an event stored after the one that was not would leave a gap
+        try:
+            self._handle(job, message)
+        except StorageFailed as e:
+            self._storage_failed(job, str(e))
+
+    def _storage_failed(self, job: _Job, reason: str) -> None:
+        """The run's events can no longer be stored: end its worker; the run ends `failed` with `reason`."""
+        log.error("run %s fails: %s", job.run_id, reason)
+        with self._lock:
+            job.storage_error = reason
+            job.stop_requested = True
+        job.worker.send(Control("stop"))
+        ender = threading.Timer(STOP_GRACE_S, job.worker.end)
+        ender.daemon = True
+        ender.start()
+
+    def _handle(self, job: _Job, message: ToServer) -> None:
         if isinstance(message, Pose):
             if job.view is not None:
                 job.view.pose(message)
@@ -378,7 +398,9 @@ class JobRunner:
     def _on_exit(self, job: _Job, death: str) -> None:
         """The worker is gone: the run's final status, from what it said last (or how it died)."""
         ended, error = job.ended, None
-        if ended is not None and ended.outcome != "stopped":
+        if job.storage_error is not None:
+            outcome, error = "failed", job.storage_error
+        elif ended is not None and ended.outcome != "stopped":
             outcome, error = ended.outcome, ended.error
         elif job.shutting_down:
             outcome = "interrupted"
@@ -386,15 +408,23 @@ class JobRunner:
             outcome = "stopped"
         else:
             outcome, error = "failed", death
-        with self._sessions.begin() as s:  # an error, or the note a resume left (what it lost), stays shown
+        def write(s: Session) -> None:  # an error, or the note a resume left (what it lost), stays shown
             run_store.transition(s, job.run_id, outcome, finished_at=utcnow(), progress=None,
                                  **({"error": error} if error else {}))
             if outcome != "interrupted":  # an interrupted run still owes its pending reset when resumed
                 resets.cancel_pending(s, job.run_id)
+
+        try:  # retried at least the default minute however short the events' retries, so the run does not stay active
+            self._recorder.store(f"run {job.run_id}'s end", write, retry_s=max(self._recorder.retry_s, RETRY_S))
+        except StorageFailed:  # the database is gone: the next start-up shows the run interrupted
+            log.exception("run %s ended %s, but that could not be stored", job.run_id, outcome)
         with self._lock:
             self._jobs.pop(job.run_id, None)
             queries, job.queries = job.queries, {}
         for future in queries.values():
             future.set_exception(RunConflict(f"run {job.run_id} ended before the query was answered"))
-        self._recorder.publish_run(job.run_id)
+        try:
+            self._recorder.publish_run(job.run_id)
+        except StorageFailed:
+            log.exception("run %s's end could not be published", job.run_id)
         self._schedule()

@@ -111,12 +111,13 @@ def create_app(settings: Settings | None = None) -> FastAPI:
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
-        engine = make_engine(settings.db_url)
+        engine = make_engine(settings.db_url, settings.db_busy_timeout_s)
         upgrade(engine)
         sessions = make_session_factory(engine)
         bus = EventBus()
         viewer = _start_viewer(settings)
-        runner = JobRunner(settings, sessions, Recorder(sessions, bus), observers=[viewer] if viewer else [])
+        recorder = Recorder(sessions, bus, settings.storage_retry_s)
+        runner = JobRunner(settings, sessions, recorder, observers=[viewer] if viewer else [])
         queries = LongHorizonQueries(settings, sessions, bus, runner)
         app.state.settings, app.state.sessions, app.state.bus, app.state.runner = settings, sessions, bus, runner
         app.state.viewer, app.state.queries = viewer, queries

@@ -4,11 +4,24 @@
 runner and by the reproduction suites (app/reproduce/recording.py). `Recorder` is the server's side:
 it stores, then publishes what it stored — an episode a resumed run replays from its checkpoint
 is published with the values first recorded, as GET /api/runs/{id}/episodes shows it.
+
+No event is ever dropped. A write that fails for a reason that passes (another process holds the
+SQLite file's lock past the busy timeout, the connection pool is exhausted) is retried with backoff
+for `retry_s` (60 s by default: longer than any lock a backup or an operator's sqlite3 should
+hold). Meanwhile the worker's next events wait in its pipe, in order, and the worker pauses on a
+full pipe: training waits for storage. A write that still fails, or fails for another reason,
+raises `StorageFailed`; the runner then stops the run as `failed` with that reason and stores
+none of its later events, so the stored episodes stay 1..n without a gap.
 """
 from __future__ import annotations
 
-from typing import Any
+import logging
+import time
+from collections.abc import Callable
+from typing import Any, TypeVar
 
+from sqlalchemy.exc import OperationalError
+from sqlalchemy.exc import TimeoutError as PoolTimeout
 from sqlalchemy.orm import Session, sessionmaker
 
 from app.api.public import reset_public, run_public
@@ -20,7 +33,16 @@ from core.events import Checkpointed, EpisodeEnded, Evaluated, Event, Finished, 
 from storage import records, resets
 from storage import runs as run_store
 
+log = logging.getLogger(__name__)
+
 RUN_STATUS = "run_status"  # the SSE event that carries the run itself
+RETRY_S = 60.0  # how long a write that meets a lock (or a full pool) is retried before its run fails
+BACKOFF_S = (0.05, 2.0)  # the first wait between tries, doubled up to the second
+T = TypeVar("T")
+
+
+class StorageFailed(RuntimeError):
+    """A run's event could not be stored: its run ends `failed` with this message."""
 
 
 def store_built(session: Session, run_id: int, built: Built) -> None:
@@ -84,20 +106,41 @@ class Recorder:
     """The server's writer and publisher: every status change and every event of a served run goes
     through here, so what SSE says is what the database holds."""
 
-    def __init__(self, sessions: sessionmaker[Session], bus: EventBus) -> None:
-        self._sessions, self._bus = sessions, bus
+    def __init__(self, sessions: sessionmaker[Session], bus: EventBus, retry_s: float = RETRY_S) -> None:
+        self._sessions, self._bus, self.retry_s = sessions, bus, retry_s
+
+    def store(self, what: str, write: Callable[[Session], T], retry_s: float | None = None) -> T:
+        """`write` in a transaction of its own, retried while the database is locked or the pool is
+        full, for `retry_s` (default: the recorder's) at most; StorageFailed naming `what` if it does
+        not succeed."""
+        retry_s = self.retry_s if retry_s is None else retry_s
+        deadline, wait = time.monotonic() + retry_s, BACKOFF_S[0]
+        while True:
+            try:
+                with self._sessions.begin() as s:
+                    return write(s)
+            except (OperationalError, PoolTimeout) as e:
+                reason = str(getattr(e, "orig", None) or e).splitlines()[0]
+                if time.monotonic() + wait > deadline:
+                    raise StorageFailed(f"storing {what} failed for {retry_s:.0f} s: {reason}") from e
+                log.warning("storing %s: %s; trying again in %.2f s", what, reason, wait)
+            except Exception as e:
+                raise StorageFailed(f"storing {what} failed: {type(e).__name__}: {e}") from e
+            time.sleep(wait)
+            wait = min(2 * wait, BACKOFF_S[1])
 
     def publish_run(self, run_id: int) -> None:
         """The run as GET /api/runs/{id} shows it now (nothing once it is deleted)."""
-        with self._sessions() as s:
+        def read(s: Session) -> Any:
             run = run_store.get_run(s, run_id)
-            public = run_public(s, run) if run is not None else None
+            return run_public(s, run) if run is not None else None
+
+        public = self.store(f"run {run_id}'s status", read)
         if public is not None:
             self._bus.publish(RUN_STATUS, public.model_dump(mode="json"))
 
     def publish_reset(self, event: str, reset_id: int) -> None:
-        with self._sessions() as s:
-            reset = reset_public(resets.get_reset(s, reset_id))
+        reset = self.store(f"reset {reset_id}", lambda s: reset_public(resets.get_reset(s, reset_id)))
         self._bus.publish(event, reset.model_dump(mode="json"))
 
     def publish(self, event: str, data: dict[str, Any]) -> None:
@@ -106,18 +149,17 @@ class Recorder:
     def progress(self, run_id: int, progress: Progress) -> None:
         """A stage of the worker's loop (demos, pretraining, evaluation) as the run's phase; the run's
         own event carries phase, elapsed time and estimate, so a page that listens need not refetch."""
-        with self._sessions.begin() as s:
-            store_phase(s, run_id, STAGE_PHASE.get(progress.phase, progress.phase), progress.done, progress.total)
+        self.store(f"run {run_id}'s progress", lambda s: store_phase(
+            s, run_id, STAGE_PHASE.get(progress.phase, progress.phase), progress.done, progress.total))
         self.publish_run(run_id)
 
     def built(self, run_id: int, built: Built) -> None:
-        with self._sessions.begin() as s:
-            store_built(s, run_id, built)
+        self.store(f"run {run_id}'s task graph", lambda s: store_built(s, run_id, built))
         self.publish_run(run_id)
 
     def event(self, run_id: int, message: LoopEvent) -> None:
-        with self._sessions.begin() as s:
-            published = store_event(s, run_id, message.event, message.state, message.trajectory)
+        published = self.store(f"run {run_id}'s {type(message.event).__name__}", lambda s: store_event(
+            s, run_id, message.event, message.state, message.trajectory))
         if published is None:
             return
         name, data = published

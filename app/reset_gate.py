@@ -6,7 +6,7 @@ announced on SSE — and tells the worker once the operator (or "auto", for `aut
 acknowledges it."""
 from __future__ import annotations
 
-from sqlalchemy.orm import Session, sessionmaker
+from sqlalchemy.orm import Session
 
 from app.recorder import Recorder
 from core.events import ResetDue
@@ -16,18 +16,22 @@ from storage.resets import AckResult
 
 
 class ResetLedger:
-    def __init__(self, sessions: sessionmaker[Session], recorder: Recorder) -> None:
-        self._sessions, self._recorder = sessions, recorder
+    """Writes through the recorder, so a reset asked for while the database is locked waits, in order."""
+
+    def __init__(self, recorder: Recorder) -> None:
+        self._recorder = recorder
 
     def open(self, run_id: int, number: int, request: ResetDue) -> tuple[int, str]:
         """The run's `number`-th reset: (its id, its status). A run resumed from a checkpoint that asks
         again for a reset it had asked for gets the same one (still pending, or already done)."""
-        with self._sessions.begin() as s:
+        def write(s: Session) -> tuple[int, str]:
             reset = resets.request_reset(s, run_id, number, request.episode, request.episodes_since_last,
                                          request.reason)
             if reset.status == "pending":
                 run_store.transition(s, run_id, "waiting_for_reset", only_from=("running",))
-            reset_id, status = reset.id, reset.status
+            return reset.id, reset.status
+
+        reset_id, status = self._recorder.store(f"run {run_id}'s reset {number}", write)
         if status == "pending":
             self._recorder.publish_reset("reset_due", reset_id)
             self._recorder.publish_run(run_id)
@@ -35,8 +39,8 @@ class ResetLedger:
 
     def acknowledge(self, run_id: int, reset_id: int, by: str) -> AckResult:
         """The reset is done (`by` names who did it); a run waiting for it is `running` again."""
-        with self._sessions.begin() as s:
-            result = resets.acknowledge(s, run_id, reset_id, by)
+        result = self._recorder.store(f"reset {reset_id}'s acknowledgement",
+                                      lambda s: resets.acknowledge(s, run_id, reset_id, by))
         if result is AckResult.ACKNOWLEDGED:
             self._recorder.publish_reset("reset_acknowledged", reset_id)
             self._recorder.publish_run(run_id)

@@ -3,7 +3,9 @@ and the schema brought to the latest Alembic revision before anything reads it (
 written by an older version opens and upgrades)."""
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 from alembic import command
 from alembic.config import Config
@@ -12,29 +14,33 @@ from sqlalchemy.engine import make_url
 from sqlalchemy.orm import Session, sessionmaker
 
 ALEMBIC_INI = Path(__file__).with_name("alembic.ini")
-BUSY_TIMEOUT_MS = 10_000  # a writer waits this long for another thread's transaction instead of failing
+BUSY_TIMEOUT_S = 10.0  # a writer waits this long for another transaction (thread or process) instead of failing
 
 
-def _sqlite_pragmas(dbapi_connection, _record) -> None:
-    """WAL lets the API read while a worker thread writes; SQLite leaves foreign keys off unless asked."""
-    cursor = dbapi_connection.cursor()
-    cursor.execute("PRAGMA journal_mode=WAL")
-    cursor.execute("PRAGMA foreign_keys=ON")
-    cursor.execute("PRAGMA synchronous=NORMAL")  # with WAL: durable at every checkpoint, no fsync per commit
-    cursor.execute(f"PRAGMA busy_timeout={BUSY_TIMEOUT_MS}")
-    cursor.close()
+def _sqlite_pragmas(busy_timeout_s: float) -> Callable[[Any, Any], None]:
+    def set_pragmas(dbapi_connection: Any, _record: Any) -> None:
+        """WAL lets the API read while a worker thread writes; SQLite leaves foreign keys off unless asked."""
+        cursor = dbapi_connection.cursor()
+        cursor.execute("PRAGMA journal_mode=WAL")
+        cursor.execute("PRAGMA foreign_keys=ON")
+        cursor.execute("PRAGMA synchronous=NORMAL")  # with WAL: durable at every checkpoint, no fsync per commit
+        cursor.execute(f"PRAGMA busy_timeout={int(busy_timeout_s * 1000)}")
+        cursor.close()
+    return set_pragmas
 
 
-def make_engine(url: str) -> Engine:
-    """An engine for `url`; for a SQLite file its directory is created (first start of `make run`)."""
+def make_engine(url: str, busy_timeout_s: float = BUSY_TIMEOUT_S) -> Engine:
+    """An engine for `url`; for a SQLite file its directory is created (first start of `make run`).
+    A write that meets another process's lock waits `busy_timeout_s`, then raises OperationalError
+    ("database is locked"); the server's recorder retries it (app/recorder.py)."""
     parsed = make_url(url)
     if parsed.get_backend_name() != "sqlite":
         return create_engine(url, pool_pre_ping=True)
     if parsed.database and parsed.database != ":memory:":
         Path(parsed.database).parent.mkdir(parents=True, exist_ok=True)
     # Worker threads and the API's thread pool share the pool, so connections cross threads.
-    engine = create_engine(url, connect_args={"check_same_thread": False, "timeout": BUSY_TIMEOUT_MS / 1000})
-    event.listen(engine, "connect", _sqlite_pragmas)
+    engine = create_engine(url, connect_args={"check_same_thread": False, "timeout": busy_timeout_s})
+    event.listen(engine, "connect", _sqlite_pragmas(busy_timeout_s))
     return engine
 
 
