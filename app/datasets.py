@@ -4,7 +4,8 @@ A token holder names a dataset by its path relative to the folder (`DBAP_DATASET
 `var/datasets/`), or uploads one into it. Anything else — an absolute path, `..`, a symlink that
 leads out of the folder, the server's own database, a name that is not a dataset file — is refused
 with one message that depends only on the name, so the answer never tells whether some path exists.
-The check resolves the name and stats it, and opens nothing: the loaders (h5py, numpy) open the file
+The check resolves the name and stats it, and opens nothing; the database's files are recognised
+by their device and inode, so no other name for them (a hard link) gets through either: the loaders (h5py, numpy) open the file
 only once it passed, so they can never be pointed at the SQLite file, whose POSIX locks closing a
 second handle on it would drop.
 
@@ -51,23 +52,54 @@ def database_file(db_url: str) -> Path | None:
     return Path(url.database).resolve()
 
 
+def _identity(path: Path) -> tuple[int, int] | None:
+    """(device, inode) of the file at `path`, None if there is none."""
+    try:
+        stat = path.stat()
+    except OSError:
+        return None
+    return stat.st_dev, stat.st_ino
+
+
+def guarded_files(database: Path | None) -> set[tuple[int, int]]:
+    """The identities of the live database's files (and its -wal, -shm, -journal): no run may read
+    them under any name, a hard link or a symlink included."""
+    if database is None:
+        return set()
+    paths = (database, *(database.with_name(database.name + s) for s in ("-wal", "-shm", "-journal")))
+    return {identity for identity in map(_identity, paths) if identity is not None}
+
+
 def resolve(name: str, folder: Path, database: Path | None) -> Path:
-    """The absolute, symlink-free path of dataset `name` in `folder`, or DatasetRefused."""
+    """The absolute, symlink-free path of dataset `name` in `folder`, or DatasetRefused: also for a
+    name the file system cannot take (too long, a symlink loop, not UTF-8)."""
     relative = PurePosixPath(name)
-    if ("\x00" in name or "\\" in name or relative.is_absolute() or ".." in relative.parts
+    if ("\x00" in name or "\\" in name or not _utf8(name) or relative.is_absolute() or ".." in relative.parts
             or relative.suffix.lower() not in SUFFIXES):
         raise refusal(name)
-    root = folder.resolve()
-    path = (root / relative).resolve()
-    guarded = {database, *(database.with_name(database.name + s) for s in ("-wal", "-shm", "-journal"))} \
-        if database else set()
-    if not path.is_relative_to(root) or path in guarded or not path.is_file():
+    try:
+        root = folder.resolve()
+        path = (root / relative).resolve(strict=True)
+        found = path.is_relative_to(root) and path.is_file() and _identity(path) not in guarded_files(database)
+    except (OSError, RuntimeError):  # ENAMETOOLONG, ELOOP (RuntimeError from resolve), a missing file, EACCES
+        found = False
+    if not found:
         raise refusal(name)
     return path
 
 
+def _utf8(name: str) -> bool:
+    """Whether `name` is text (a file name that was not UTF-8 comes back from os.walk with surrogates)."""
+    try:
+        name.encode("utf-8")
+    except UnicodeEncodeError:
+        return False
+    return True
+
+
 def list_datasets(folder: Path, database: Path | None) -> list[DatasetFile]:
-    """Every file in `folder` (and below) that `resolve` accepts, by name."""
+    """Every file in `folder` (and below) that `resolve` accepts, by name; what cannot be named
+    (not UTF-8, a loop, gone meanwhile) is left out."""
     root = folder.resolve()
     found = []
     for here, dirs, files in os.walk(root):  # does not descend into symlinked folders
@@ -75,10 +107,9 @@ def list_datasets(folder: Path, database: Path | None) -> list[DatasetFile]:
         for file in files:
             name = (Path(here) / file).relative_to(root).as_posix()
             try:
-                path = resolve(name, root, database)
-            except DatasetRefused:
+                found.append(describe(resolve(name, root, database), name))
+            except (DatasetRefused, OSError):
                 continue
-            found.append(describe(path, name))
     return sorted(found, key=lambda d: d.name)
 
 

@@ -4,6 +4,7 @@ the API and through `dbap practice --dataset`."""
 from __future__ import annotations
 
 import json
+import os
 from pathlib import Path
 
 import pytest
@@ -63,6 +64,35 @@ def test_the_database_is_refused_even_inside_the_datasets_folder(tmp_path, tmp_p
         assert refused.status_code == 422 and "not a dataset of this server" in refused.json()["detail"]
         assert c.get("/api/datasets").json()["total"] == 0
         assert c.get("/api/runs").json()["total"] == 0  # and the database still answers
+
+
+def test_names_the_file_system_cannot_take_are_refused_and_left_out_of_the_listing(client, settings):
+    folder = settings.datasets_folder
+    folder.mkdir(parents=True)
+    database = Path(settings.db_url.removeprefix("sqlite:///"))
+    assert client.get("/api/runs").status_code == 200  # the database is open: its -wal and -shm exist
+    (folder / "loop.npz").symlink_to(folder / "loop.npz")
+    (folder / "a.npz").symlink_to(folder / "b.npz")
+    (folder / "b.npz").symlink_to(folder / "a.npz")
+    os.close(os.open(bytes(folder) + b"/\xff\xfe.npz", os.O_CREAT | os.O_WRONLY))  # a name that is not UTF-8
+    for suffix in ("", "-wal", "-shm"):  # hard links: another name, the same file
+        os.link(f"{database}{suffix}", folder / f"live{suffix or '-db'}.npz")
+    (folder / "good.npz").write_bytes(b"PK\x03\x04")
+    for name in ("\udcff\udcfe.npz", "\udcff.npz"):  # as os.walk names the file; JSON escapes the surrogates
+        response = client.post("/api/runs", content=json.dumps({**SMOKE_RUN, "dataset": name}),
+                               headers={"Content-Type": "application/json"})
+        assert response.status_code == 422 and "dataset" in response.json()["detail"], response.text
+    names = ["x" * 300 + ".npz", "d/" * 2000 + "x.npz", "loop.npz", "a.npz", "live-db.npz", "live-wal.npz",
+             "live-shm.npz"]
+    details = set()
+    for name in names:
+        response = client.post("/api/runs", json={**SMOKE_RUN, "dataset": name})
+        assert response.status_code == 422, (name, response.text)
+        details.add(response.json()["detail"].replace(repr(name if len(name) <= 200 else name[:200] + "…"), "NAME"))
+    assert len(details) == 1, details
+    listing = client.get("/api/datasets")
+    assert listing.status_code == 200 and [d["name"] for d in listing.json()["items"]] == ["good.npz"]
+    assert client.get("/api/runs").json()["total"] == 0
 
 
 def test_upload_list_and_train_from_a_dataset(client, settings, tmp_path):
