@@ -208,7 +208,8 @@ class JobRunner:
         self._recorder.publish_run(run_id)
 
     def resume(self, run_id: int) -> None:
-        """A paused run goes on; an interrupted one is queued to continue from its last checkpoint."""
+        """A paused run goes on; an interrupted one, or a failed one with a checkpoint, is queued to
+        continue from its last checkpoint."""
         with self._lock:
             job = self._jobs.get(run_id)
             status = self._status(run_id)
@@ -217,12 +218,13 @@ class JobRunner:
                 with self._sessions.begin() as s:
                     run_store.transition(s, run_id, to, only_from=("paused",))
                 job.worker.send(Control("resume"))
-            elif status == "interrupted":
+            elif status in ("interrupted", "failed"):
                 with self._sessions.begin() as s:
-                    note = self._check_resumable(s, run_id)
-                    run_store.transition(s, run_id, "queued", error=note, finished_at=None, stop_requested=False)
+                    note = self._check_resumable(s, run_id) if status == "interrupted" else self._after_failure(s, run_id)
+                    run_store.transition(s, run_id, "queued", only_from=(status,), error=note, finished_at=None,
+                                         stop_requested=False)
             else:
-                raise RunConflict(f"run {run_id} is {status}: only a paused or interrupted run can be resumed")
+                raise RunConflict(f"run {run_id} is {status}: only a paused, interrupted or failed run can be resumed")
         self._schedule()
         self._recorder.publish_run(run_id)
 
@@ -245,6 +247,18 @@ class JobRunner:
                 raise RunConflict(f"run {run_id} cannot resume: {e} (the run stays interrupted, "
                                   f"episodes 1..{run.episodes} are kept)") from None
         return None
+
+    def _after_failure(self, session: Session, run_id: int) -> str:
+        """A failed run goes on only from a sound checkpoint (RunConflict otherwise); the note its error
+        becomes, which keeps why it failed."""
+        run = run_store.get_run(session, run_id)
+        checkpoint = run_store.latest_checkpoint(session, run_id)
+        if checkpoint is None:
+            raise RunConflict(f"run {run_id} failed before its first checkpoint: it cannot be resumed "
+                              f"({run.error or 'no reason recorded'})")
+        self._check_resumable(session, run_id)
+        resets.reopen_cancelled(session, run_id, checkpoint.episode)
+        return f"resumed from the checkpoint of episode {checkpoint.episode} after it failed: {run.error}"
 
     def stop(self, run_id: int) -> None:
         """Queued and interrupted runs stop at once; a training run within `STOP_GRACE_S` (its status

@@ -45,6 +45,7 @@ class Run(Base):
     """A practice run: its RunConfig as submitted and the live figures the runs list shows."""
 
     __tablename__ = "runs"
+    __table_args__ = {"sqlite_autoincrement": True}  # a deleted run's id never names another run (0006)
 
     id: Mapped[int] = mapped_column(primary_key=True)
     status: Mapped[str] = mapped_column(String(32), index=True)

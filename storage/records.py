@@ -7,6 +7,7 @@ run resumed from a checkpoint that replays an episode already recorded stores it
 from __future__ import annotations
 
 from collections.abc import Iterable, Mapping
+from pathlib import Path
 from typing import Any
 
 from sqlalchemy import func, select
@@ -96,12 +97,18 @@ def evaluation_fields(evaluation: Evaluation) -> dict[str, Any]:
 
 
 def record_checkpoint(session: Session, run_id: int, episode: int, path: str) -> None:
-    """Remember where the checkpoint of `episode` went (the final one may rewrite that episode's)."""
-    row = session.scalars(select(Checkpoint).where(Checkpoint.run_id == run_id, Checkpoint.episode == episode)).first()
-    if row is None:
+    """Remember where the checkpoint of `episode` went (the final one may rewrite that episode's), and
+    forget those whose directory the loop has deleted since (core/checkpoint.py keeps the last two),
+    so the table holds what is on disk, not every checkpoint ever written."""
+    rows = list(session.scalars(select(Checkpoint).where(Checkpoint.run_id == run_id)))
+    current = next((row for row in rows if row.episode == episode), None)
+    if current is None:
         session.add(Checkpoint(run_id=run_id, episode=episode, path=path))
     else:
-        row.path = path
+        current.path = path
+    for row in rows:
+        if row is not current and not Path(row.path).exists():
+            session.delete(row)
 
 
 def _page(session: Session, query: Any, order: Any, offset: int, limit: int) -> tuple[list[Any], int]:

@@ -53,6 +53,14 @@ def cancel_pending(session: Session, run_id: int) -> int:
                            .values(status="cancelled").execution_options(synchronize_session=False)).rowcount
 
 
+def reopen_cancelled(session: Session, run_id: int, after_episode: int) -> int:
+    """A failed run resumed from the checkpoint of `after_episode` owes again the resets its failure
+    cancelled after that episode: its loop asks for them again, as the same resets."""
+    return session.execute(update(Reset).where(Reset.run_id == run_id, Reset.status == "cancelled",
+                                               Reset.episode > after_episode)
+                           .values(status="pending").execution_options(synchronize_session=False)).rowcount
+
+
 def get_reset(session: Session, reset_id: int) -> Reset | None:
     return session.get(Reset, reset_id)
 

@@ -47,6 +47,7 @@ def list_runs(session: Session, *, offset: int, limit: int, status: str | None =
 # paused) and ends stopped, finished or failed; a server that stops under it leaves it interrupted,
 # and resume queues it again. An interrupted run may also end finished or failed: a reproduce suite
 # (app/reproduce) owns its runs outside any server, and a server started meanwhile marks them interrupted.
+# A failed run with a checkpoint may be queued again too (resume: its worker died, or storage failed).
 _TRAINING_ENDS = {"finished", "stopped", "failed", "interrupted"}
 TRANSITIONS: dict[str, frozenset[str]] = {
     "queued": frozenset({"running", "stopped"}),
@@ -54,7 +55,8 @@ TRANSITIONS: dict[str, frozenset[str]] = {
     "waiting_for_reset": frozenset({"running", "paused", *_TRAINING_ENDS}),
     "paused": frozenset({"running", "waiting_for_reset", *_TRAINING_ENDS}),
     "interrupted": frozenset({"queued", "stopped", "finished", "failed"}),
-    "stopped": frozenset(), "finished": frozenset(), "failed": frozenset(),
+    "failed": frozenset({"queued"}),
+    "stopped": frozenset(), "finished": frozenset(),
 }
 
 

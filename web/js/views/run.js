@@ -21,7 +21,7 @@ const ACTIONS = {
   interrupted: ["resume", "delete"],
   stopped: ["delete"],
   finished: ["delete"],
-  failed: ["delete"],
+  failed: ["resume", "delete"], // from its last checkpoint; 409 says so when it has none
 };
 const ACTION_TEXT = { pause: "Pause", resume: "Resume", stop: "Stop", delete: "Delete" };
 
