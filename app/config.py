@@ -4,6 +4,7 @@ from __future__ import annotations
 import importlib.util
 from pathlib import Path
 from typing import Literal
+from urllib.parse import urlsplit
 
 from pydantic import Field, field_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
@@ -73,6 +74,12 @@ class Settings(BaseSettings):
         own = [] if self.host in WILDCARD_HOSTS else [self.host]
         extra = [h.strip() for h in self.allowed_hosts.split(",") if h.strip()]
         return list(dict.fromkeys(["127.0.0.1", "localhost", *own, *extra]))
+
+    @property
+    def viser_hosts(self) -> list[str]:
+        """The hosts the 3D view answers (app/viz/trusted.py): the API's, and the one its configured URL names."""
+        named = urlsplit(self.viser_url).hostname if self.viser_url else None
+        return list(dict.fromkeys([*self.trusted_hosts, *([named] if named else [])]))
 
     def viser_address(self, port: int) -> str:
         """The 3D view's URL for a browser, never taken from a request (a request's Host is the client's word)."""

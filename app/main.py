@@ -99,7 +99,9 @@ def _start_viewer(settings: Settings) -> PracticeViewer | None:
     if not settings.viser:
         return None
     from app.viz import PracticeViewer
+    from app.viz.trusted import guard_viser
 
+    guard_viser(settings.viser_hosts)  # the API's hosts and origins, for viser's port too
     viewer = PracticeViewer(port=settings.viser_port, host=settings.host)
     viewer.start()
     log.info("viser 3D view at %s", viewer.url)
