@@ -26,6 +26,8 @@ class Served:
     url: str
     headers: dict[str, str]  # the operator's Authorization header
     db_url: str
+    data_dir: Path  # DBAP_DATA_DIR: run folders, exports, datasets
+    viser_port: int | None  # the 3D view's port, when it was started
 
 
 def add_run_flags(parser: argparse.ArgumentParser) -> None:
@@ -55,21 +57,24 @@ def wait_until(probe, what: str, timeout_s: float, every_s: float = 0.2):
 
 
 @contextmanager
-def served(cache_dir: Path, *, start_timeout_s: float = 60) -> Iterator[Served]:
-    """`dbap serve --no-viser` until the block ends (then SIGTERM: runs stop at an episode boundary)."""
-    port = free_port()
+def served(cache_dir: Path, *, start_timeout_s: float = 60, env: dict[str, str] | None = None,
+           viser: bool = False) -> Iterator[Served]:
+    """`dbap serve` (`--no-viser` unless `viser`; `env` adds DBAP_* settings) until the block ends
+    (then SIGTERM: runs stop at an episode boundary)."""
+    port, viser_port = free_port(), free_port() if viser else None
     with tempfile.TemporaryDirectory(prefix="dbap-bench-") as tmp:
         db_url = f"sqlite:///{tmp}/bench.sqlite"
         token = subprocess.run([*DBAP, "token", "create", "bench", "--db", db_url], cwd=ROOT, check=True,
                                capture_output=True, text=True).stdout.strip().splitlines()[-1]
-        env = {**os.environ, "DBAP_DATA_DIR": f"{tmp}/var", "DBAP_CACHE_DIR": str(cache_dir)}
-        server = subprocess.Popen([*DBAP, "serve", "--port", str(port), "--db", db_url, "--no-viser"],
+        env = {**os.environ, "DBAP_DATA_DIR": f"{tmp}/var", "DBAP_CACHE_DIR": str(cache_dir), **(env or {})}
+        view = ["--viser-port", str(viser_port)] if viser_port else ["--no-viser"]
+        server = subprocess.Popen([*DBAP, "serve", "--port", str(port), "--db", db_url, *view],
                                   cwd=ROOT, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         url = f"http://127.0.0.1:{port}"
         try:
             wait_until(lambda: httpx.get(f"{url}/api/info", timeout=5).status_code == 200, "the server to start",
                        start_timeout_s)
-            yield Served(url, {"Authorization": f"Bearer {token}"}, db_url)
+            yield Served(url, {"Authorization": f"Bearer {token}"}, db_url, Path(tmp) / "var", viser_port)
         finally:
             server.terminate()
             server.wait(timeout=120)

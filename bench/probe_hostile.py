@@ -1,0 +1,166 @@
+"""Hostile clients against a real `dbap serve` (viser on) while a smoke run trains: the probes of
+docs/robustness.md's table, each with what it measured.
+
+    OMP_NUM_THREADS=1 nice -n 5 .venv/bin/python bench/probe_hostile.py [--episodes 300] [--stalled 15] [--lock-s 15]
+
+1. `--stalled` exports with the checkpoint through a 2 KB receive window that never read (the
+   export caps raised to admit them all, so each one is in flight), then the time of
+   `GET /api/runs/{id}`, `GET /api/runs` and one more export (429).
+2. Another process holds the SQLite write lock `--lock-s` seconds (`BEGIN IMMEDIATE`, past the
+   10 s busy timeout) while the run trains.
+3. 17 event streams from one client (the cap is 16), and `GET /api/runs/{id}` meanwhile.
+4. Dataset names the file system cannot take, and a hard link to the live database.
+5. viser's port asked with `Host: evil.example`, and a websocket from `Origin: http://evil.example`.
+6. When the run has ended: stored = counted = asked, contiguous; then it is deleted and the next
+   run's id is compared with its.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import httpx
+import viser
+from websockets.exceptions import InvalidStatus
+from websockets.sync.client import connect
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from served import ROOT, served, wait_until  # noqa: E402
+
+HOLD = ("import sqlite3, sys, time; db = sqlite3.connect(sys.argv[1], isolation_level=None); "
+        "db.execute('BEGIN IMMEDIATE'); print('locked', flush=True); time.sleep(float(sys.argv[2])); db.execute('COMMIT')")
+
+
+def stalled(url: str, path: str) -> socket.socket:
+    host, port = url.removeprefix("http://").split(":")
+    sock = socket.socket()
+    sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 2048)
+    sock.connect((host, int(port)))
+    sock.sendall(f"GET {path} HTTP/1.1\r\nHost: 127.0.0.1\r\n\r\n".encode())
+    return sock
+
+
+def status_of(sock: socket.socket) -> int:
+    sock.settimeout(60)
+    head = sock.recv(64)
+    return int(head.split(b" ", 2)[1])
+
+
+def timed(client: httpx.Client, path: str) -> tuple[int, float]:
+    began = time.perf_counter()
+    status = client.get(path).status_code
+    return status, time.perf_counter() - began
+
+
+def max_latency(client: httpx.Client, path: str, n: int = 10) -> dict:
+    answers = [timed(client, path) for _ in range(n)]
+    return {"statuses": sorted({s for s, _ in answers}), "max_s": round(max(t for _, t in answers), 3)}
+
+
+def probe_exports(s, client: httpx.Client, run_id: int, n: int) -> dict:
+    exports = s.data_dir / "exports"
+    socks = [stalled(s.url, f"/api/runs/{run_id}/export?checkpoint=true") for _ in range(n)]
+    try:
+        wait_until(lambda: exports.is_dir() and len(list(exports.iterdir())) >= n, f"{n} exports in flight", 120)
+        size = max(p.stat().st_size for p in exports.iterdir())
+        return {"stalled": n, "zip_bytes": size, "get_run": max_latency(client, f"/api/runs/{run_id}"),
+                "get_runs": max_latency(client, "/api/runs", 3),
+                "one_more_export": timed(client, f"/api/runs/{run_id}/export?checkpoint=true")}
+    finally:
+        for sock in socks:
+            sock.close()
+
+
+def probe_lock(s, client: httpx.Client, run_id: int, seconds: float) -> dict:
+    db = s.db_url.removeprefix("sqlite:///")
+    before = client.get(f"/api/runs/{run_id}").json()["episodes"]
+    holder = subprocess.Popen([sys.executable, "-c", HOLD, db, str(seconds)], stdout=subprocess.PIPE, text=True)
+    assert holder.stdout.readline().strip() == "locked"
+    during = max_latency(client, f"/api/runs/{run_id}", 5)
+    holder.wait(timeout=seconds + 60)
+    return {"lock_s": seconds, "episodes_before": before, "get_run_during": during}
+
+
+def probe_streams(s, client: httpx.Client, run_id: int, n: int = 17) -> dict:
+    socks = [stalled(s.url, "/api/events") for _ in range(n)]
+    try:
+        statuses = [status_of(sock) for sock in socks]
+        return {"streams": n, "200": statuses.count(200), "429": statuses.count(429),
+                "get_run": max_latency(client, f"/api/runs/{run_id}")}
+    finally:
+        for sock in socks:
+            sock.close()
+
+
+def probe_datasets(s, client: httpx.Client) -> dict:
+    folder = s.data_dir / "datasets"
+    folder.mkdir(parents=True, exist_ok=True)
+    (folder / "loop.npz").symlink_to(folder / "loop.npz")
+    os.close(os.open(bytes(folder) + b"/\xff.npz", os.O_CREAT | os.O_WRONLY))
+    os.link(s.db_url.removeprefix("sqlite:///"), folder / "live.npz")
+    run = {"elements": ["slider"], "preset": "smoke", "episodes": 2}
+    names = {"300 characters": "x" * 300 + ".npz", "symlink loop": "loop.npz", "hard link to the database": "live.npz"}
+    out = {what: client.post("/api/runs", json={**run, "dataset": name}).status_code for what, name in names.items()}
+    listing = client.get("/api/datasets")
+    out["listing"] = [listing.status_code, [d["name"] for d in listing.json()["items"]]]
+    return out
+
+
+def probe_viser(port: int) -> dict:
+    plain = httpx.get(f"http://127.0.0.1:{port}/", timeout=30).status_code
+    evil = httpx.get(f"http://127.0.0.1:{port}/", headers={"Host": "evil.example"}, timeout=30).status_code
+    protocol = [f"viser-v{viser.__version__}"]
+    try:
+        connect(f"ws://127.0.0.1:{port}", origin="http://evil.example", subprotocols=protocol, open_timeout=30).close()
+        cross = "connected"
+    except InvalidStatus as e:
+        cross = e.response.status_code
+    with connect(f"ws://127.0.0.1:{port}", origin=f"http://127.0.0.1:{port}", subprotocols=protocol,
+                 open_timeout=30, max_size=None) as ws:  # the kitchen's meshes: a few MB
+        own = "connected, scene received" if ws.recv(timeout=30) else "connected"
+    return {"host 127.0.0.1": plain, "host evil.example": evil, "ws origin evil.example": cross, "ws own origin": own}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--episodes", type=int, default=300)
+    parser.add_argument("--stalled", type=int, default=15)
+    parser.add_argument("--lock-s", type=float, default=15.0)
+    parser.add_argument("--cache-dir", type=Path, default=ROOT / "var" / "cache")
+    args = parser.parse_args()
+    caps = {"DBAP_MAX_EXPORTS_PER_CLIENT": str(args.stalled), "DBAP_MAX_EXPORTS": str(args.stalled)}
+    report: dict = {"load_1min_start": os.getloadavg()[0]}
+    with served(args.cache_dir, env=caps, viser=True, start_timeout_s=180) as s, \
+            httpx.Client(base_url=s.url, headers=s.headers, timeout=120) as client:
+        config = {"elements": ["slider"], "preset": "smoke", "episodes": args.episodes, "reset_every": 1000,
+                  "auto_reset": True, "checkpoint_every": 10, "seed": 0}
+        run_id = client.post("/api/runs", json=config).json()["id"]
+        wait_until(lambda: client.get(f"/api/runs/{run_id}/export?checkpoint=true").status_code == 200,
+                   "the run's first checkpoint", 600, every_s=1)
+        report["exports"] = probe_exports(s, client, run_id, args.stalled)
+        report["lock"] = probe_lock(s, client, run_id, args.lock_s)
+        report["streams"] = probe_streams(s, client, run_id)
+        report["datasets"] = probe_datasets(s, client)
+        report["viser"] = probe_viser(s.viser_port)
+        run = wait_until(lambda: (r := client.get(f"/api/runs/{run_id}").json())["status"] in
+                         ("finished", "failed", "stopped") and r, "the run to end", 3600, every_s=1)
+        stored = [e["index"] for e in client.get(f"/api/runs/{run_id}/episodes", params={"limit": 1000}).json()["items"]]
+        report["run"] = {"status": run["status"], "error": run["error"], "asked": args.episodes,
+                         "counted": run["episodes"], "stored": len(stored),
+                         "contiguous": stored == list(range(1, len(stored) + 1))}
+        assert client.delete(f"/api/runs/{run_id}").status_code == 204
+        after = client.post("/api/runs", json={**config, "episodes": 1}).json()["id"]
+        client.post(f"/api/runs/{after}/stop")
+        report["ids"] = {"deleted": run_id, "next": after}
+    report["load_1min_end"] = os.getloadavg()[0]
+    print(json.dumps(report, indent=2))
+
+
+if __name__ == "__main__":
+    main()
