@@ -19,7 +19,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import socket
 import subprocess
 import sys
 import time
@@ -33,23 +32,11 @@ from websockets.sync.client import connect
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from served import ROOT, served, wait_until  # noqa: E402
 
+sys.path.insert(0, str(ROOT))
+from tests.api_support import stalled_get, status_of  # noqa: E402
+
 HOLD = ("import sqlite3, sys, time; db = sqlite3.connect(sys.argv[1], isolation_level=None); "
         "db.execute('BEGIN IMMEDIATE'); print('locked', flush=True); time.sleep(float(sys.argv[2])); db.execute('COMMIT')")
-
-
-def stalled(url: str, path: str) -> socket.socket:
-    host, port = url.removeprefix("http://").split(":")
-    sock = socket.socket()
-    sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 2048)
-    sock.connect((host, int(port)))
-    sock.sendall(f"GET {path} HTTP/1.1\r\nHost: 127.0.0.1\r\n\r\n".encode())
-    return sock
-
-
-def status_of(sock: socket.socket) -> int:
-    sock.settimeout(60)
-    head = sock.recv(64)
-    return int(head.split(b" ", 2)[1])
 
 
 def timed(client: httpx.Client, path: str) -> tuple[int, float]:
@@ -65,7 +52,7 @@ def max_latency(client: httpx.Client, path: str, n: int = 10) -> dict:
 
 def probe_exports(s, client: httpx.Client, run_id: int, n: int) -> dict:
     exports = s.data_dir / "exports"
-    socks = [stalled(s.url, f"/api/runs/{run_id}/export?checkpoint=true") for _ in range(n)]
+    socks = [stalled_get(s.url, f"/api/runs/{run_id}/export?checkpoint=true") for _ in range(n)]
     try:
         wait_until(lambda: exports.is_dir() and len(list(exports.iterdir())) >= n, f"{n} exports in flight", 120)
         size = max(p.stat().st_size for p in exports.iterdir())
@@ -88,7 +75,7 @@ def probe_lock(s, client: httpx.Client, run_id: int, seconds: float) -> dict:
 
 
 def probe_streams(s, client: httpx.Client, run_id: int, n: int = 17) -> dict:
-    socks = [stalled(s.url, "/api/events") for _ in range(n)]
+    socks = [stalled_get(s.url, "/api/events") for _ in range(n)]
     try:
         statuses = [status_of(sock) for sock in socks]
         return {"streams": n, "200": statuses.count(200), "429": statuses.count(429),

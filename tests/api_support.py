@@ -69,6 +69,22 @@ def answered_query(client: Any, run_id: int, start: int, goal: int, what: str) -
     return wait_for(lambda: (j := client.get(url).json())["status"] in ("done", "failed") and j, what, 120)
 
 
+def stalled_get(base: str, path: str) -> socket.socket:
+    """A GET whose client never reads the answer, through a 2 KB receive window (a stalled download)."""
+    host, port = base.removeprefix("http://").split(":")
+    sock = socket.socket()
+    sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 2048)
+    sock.connect((host, int(port)))
+    sock.sendall(f"GET {path} HTTP/1.1\r\nHost: 127.0.0.1\r\n\r\n".encode())
+    return sock
+
+
+def status_of(sock: socket.socket, timeout_s: float = 60) -> int:
+    """The status code a stalled GET was answered with (its first bytes, read only now)."""
+    sock.settimeout(timeout_s)
+    return int(sock.recv(64).split(b" ", 2)[1])
+
+
 def free_port() -> int:
     with socket.socket() as sock:
         sock.bind(("127.0.0.1", 0))

@@ -30,6 +30,13 @@ def random_episode(elements: list[str], index: int = 1, goal: int = 3, steps: in
                         env_steps=index * ep.steps, updates=0, wall_s=0.1 * index, states=ep.states())
 
 
+def tiny_episode(index: int) -> EpisodeEnded:
+    """A 5-step episode of one element that reached goal 1, without states: rows by the dozen, no rollout."""
+    return EpisodeEnded(episode=index, commanded_goal=1, start_state=0, end_state=1, reached=True, ret=1.0, steps=5,
+                        entropy=0.5, density=[index, 1], human_resets=0, env_steps=5 * index, updates=0,
+                        wall_s=0.1 * index)
+
+
 def renumbered(episode: EpisodeEnded, index: int, **changes: Any) -> EpisodeEnded:
     """The same episode under another index, without its states (as an older server stored it)."""
     data = episode.to_dict()

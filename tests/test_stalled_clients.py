@@ -5,7 +5,6 @@ with a 2 KB receive buffer as the stalled readers."""
 from __future__ import annotations
 
 import os
-import socket
 import time
 from pathlib import Path
 
@@ -14,20 +13,14 @@ import pytest
 
 from app.messages import LoopState
 from app.recorder import store_event
-from core.events import EpisodeEnded
 from storage import records
 from storage import runs as run_store
 from storage.db import make_engine, make_session_factory, upgrade
-from tests.api_support import demo_cache_dir, live_server, settings_for, wait_for
+from tests.api_support import demo_cache_dir, live_server, settings_for, stalled_get, status_of, wait_for
+from tests.episode_rows import tiny_episode
 
 CHECKPOINT_BYTES = 8 * 1024 * 1024  # more than the kernel buffers of a stalled reader and the server's socket
 POOL = 15  # SQLAlchemy's QueuePool for a file: 5 connections plus 10 overflow
-
-
-def _episode(index: int) -> EpisodeEnded:
-    return EpisodeEnded(episode=index, commanded_goal=1, start_state=0, end_state=1, reached=True, ret=1.0, steps=5,
-                        entropy=0.5, density=[index, 1], human_resets=0, env_steps=5 * index, updates=0,
-                        wall_s=0.1 * index)
 
 
 def _run_with_checkpoint(settings, tmp_path: Path) -> int:
@@ -41,32 +34,11 @@ def _run_with_checkpoint(settings, tmp_path: Path) -> int:
         run_id = run_store.create_run(s, {"elements": ["slider"], "episodes": 20}).id
         run_store.transition(s, run_id, "running")
         for i in range(1, 21):
-            store_event(s, run_id, _episode(i), LoopState(1, []))
+            store_event(s, run_id, tiny_episode(i), LoopState(1, []))
         records.record_checkpoint(s, run_id, 20, str(checkpoint))
         run_store.transition(s, run_id, "finished")
     engine.dispose()
     return run_id
-
-
-def _stalled(base: str, path: str) -> socket.socket:
-    """A GET whose client never reads the answer, through a 2 KB receive window."""
-    host, port = base.removeprefix("http://").split(":")
-    sock = socket.socket()
-    sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 2048)
-    sock.connect((host, int(port)))
-    sock.sendall(f"GET {path} HTTP/1.1\r\nHost: 127.0.0.1\r\n\r\n".encode())
-    return sock
-
-
-def _status_line(sock: socket.socket) -> tuple[int, bytes]:
-    sock.settimeout(30)
-    head = b""
-    while b"\r\n\r\n" not in head:
-        chunk = sock.recv(1024)
-        if not chunk:
-            break
-        head += chunk
-    return int(head.split(b" ", 2)[1]), head
 
 
 @pytest.fixture
@@ -80,7 +52,7 @@ def test_stalled_exports_hold_no_database_connection(tmp_path, cache):
     run_id = _run_with_checkpoint(settings, tmp_path)
     exports = settings.data_dir / "exports"
     with live_server(settings) as base:
-        readers = [_stalled(base, f"/api/runs/{run_id}/export?checkpoint=true") for _ in range(n)]
+        readers = [stalled_get(base, f"/api/runs/{run_id}/export?checkpoint=true") for _ in range(n)]
         try:  # every zip written and being sent: each request is past its database reads
             wait_for(lambda: exports.is_dir() and len(list(exports.iterdir())) == n, f"{n} exports in flight", 60)
             for path in (f"/api/runs/{run_id}", "/api/runs", f"/api/runs/{run_id}/episodes"):
@@ -103,10 +75,10 @@ def test_exports_and_event_streams_are_capped_per_client(tmp_path, cache):
     settings = settings_for(tmp_path, cache, max_exports_per_client=2, max_exports=4, max_streams_per_client=3)
     run_id = _run_with_checkpoint(settings, tmp_path)
     with live_server(settings) as base:
-        held = [_stalled(base, f"/api/runs/{run_id}/export?checkpoint=true") for _ in range(2)]
-        streams = [_stalled(base, "/api/events") for _ in range(3)]
+        held = [stalled_get(base, f"/api/runs/{run_id}/export?checkpoint=true") for _ in range(2)]
+        streams = [stalled_get(base, "/api/events") for _ in range(3)]
         try:
-            assert [_status_line(s)[0] for s in held + streams] == [200] * 5
+            assert [status_of(s) for s in held + streams] == [200] * 5
             statuses = []
             for path in (f"/api/runs/{run_id}/export", "/api/events"):
                 answer = httpx.get(base + path, timeout=30)

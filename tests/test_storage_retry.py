@@ -22,7 +22,7 @@ from storage import records
 from storage import runs as run_store
 from storage.db import make_engine, make_session_factory, upgrade
 from tests.api_support import SMOKE_RUN, demo_cache_dir, operator_headers, settings_for, wait_for
-from tests.test_stalled_clients import _episode
+from tests.episode_rows import tiny_episode
 
 BUSY_S = 0.3  # the tests' busy timeout: a lock held longer makes a write fail, as 10 s does in a server
 START_S = 180  # a run's worker imports torch and MuJoCo and builds the run: slow on 2 loaded cores
@@ -65,7 +65,7 @@ def _stored(recorder: Recorder, run_id: int) -> tuple[list[int], int]:
 
 def test_events_wait_in_order_while_another_process_holds_the_lock(tmp_path, caplog):
     recorder, run_id, db = _recorder(tmp_path, retry_s=30)
-    events = [LoopEvent(_episode(i), LoopState(1, [])) for i in range(1, 7)]
+    events = [LoopEvent(tiny_episode(i), LoopState(1, [])) for i in range(1, 7)]
     recorder.event(run_id, events[0])
     with locked(db, 1.5):
         began = time.monotonic()
@@ -83,7 +83,7 @@ def test_a_store_that_keeps_failing_says_why(tmp_path):
     recorder, run_id, db = _recorder(tmp_path, retry_s=0.5)
     with locked(db, 3):
         with pytest.raises(StorageFailed, match=r"storing run \d+'s EpisodeEnded failed for 0 s: database is locked"):
-            recorder.event(run_id, LoopEvent(_episode(1), LoopState(1, [])))
+            recorder.event(run_id, LoopEvent(tiny_episode(1), LoopState(1, [])))
     assert _stored(recorder, run_id) == ([], 0)
 
 
@@ -104,7 +104,7 @@ def _training_run(tmp_path: Path, tmp_path_factory, retry_s: float, lock_s: floa
         return {**run, "stored": [e["index"] for e in items]}
 
 
-def test_a_lock_past_the_busy_timeout_loses_no_episode(tmp_path, tmp_path_factory, caplog):
+def test_a_lock_past_the_busy_timeout_loses_notiny_episode(tmp_path, tmp_path_factory, caplog):
     run = _training_run(tmp_path, tmp_path_factory, retry_s=60, lock_s=3, episodes=8)
     assert run["status"] == "finished", run["error"]
     assert run["stored"] == list(range(1, 9)) and run["episodes"] == 8  # stored = counted = asked, contiguous
