@@ -5,9 +5,9 @@ A token holder names a dataset by its path relative to the folder (`DBAP_DATASET
 leads out of the folder, the server's own database, a name that is not a dataset file — is refused
 with one message that depends only on the name, so the answer never tells whether some path exists.
 The check resolves the name and stats it, and opens nothing; the database's files are recognised
-by their device and inode, so no other name for them (a hard link) gets through either: the loaders (h5py, numpy) open the file
-only once it passed, so they can never be pointed at the SQLite file, whose POSIX locks closing a
-second handle on it would drop.
+by their device and inode, so no other name for them (a hard link) gets through either. The loaders
+(h5py, numpy) open the file only once it passed, so they can never be pointed at the SQLite file,
+whose POSIX locks closing a second handle on it would drop.
 
 `dbap practice --dataset PATH` is not checked here: there the path is on the user's own machine."""
 from __future__ import annotations

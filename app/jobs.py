@@ -422,6 +422,7 @@ class JobRunner:
             outcome = "stopped"
         else:
             outcome, error = "failed", death
+
         def write(s: Session) -> None:  # an error, or the note a resume left (what it lost), stays shown
             run_store.transition(s, job.run_id, outcome, finished_at=utcnow(), progress=None,
                                  **({"error": error} if error else {}))

@@ -1,10 +1,11 @@
 """Hostile clients against a real `dbap serve` (viser on) while a smoke run trains: the probes of
 docs/robustness.md's table, each with what it measured.
 
-    OMP_NUM_THREADS=1 nice -n 5 .venv/bin/python bench/probe_hostile.py [--episodes 300] [--stalled 15] [--lock-s 15]
+    OMP_NUM_THREADS=1 nice -n 5 .venv/bin/python bench/probe_hostile.py [--episodes 500] [--stalled 15] [--lock-s 15]
 
 1. `--stalled` exports with the checkpoint through a 2 KB receive window that never read (the
-   export caps raised to admit them all, so each one is in flight), then the time of
+   export caps raised to admit them all, so each one is in flight; one answered 409 because the
+   run rotated its checkpoint meanwhile is asked again), then the time of
    `GET /api/runs/{id}`, `GET /api/runs` and one more export (429).
 2. Another process holds the SQLite write lock `--lock-s` seconds (`BEGIN IMMEDIATE`, past the
    10 s busy timeout) while the run trains.
@@ -51,13 +52,18 @@ def max_latency(client: httpx.Client, path: str, n: int = 10) -> dict:
 
 
 def probe_exports(s, client: httpx.Client, run_id: int, n: int) -> dict:
-    exports = s.data_dir / "exports"
-    socks = [stalled_get(s.url, f"/api/runs/{run_id}/export?checkpoint=true") for _ in range(n)]
+    """`n` stalled exports answered 200 (one the training run's checkpoint rotation answered 409 is asked again)."""
+    socks, answered = [], {}
     try:
-        wait_until(lambda: exports.is_dir() and len(list(exports.iterdir())) >= n, f"{n} exports in flight", 120)
-        size = max(p.stat().st_size for p in exports.iterdir())
-        return {"stalled": n, "zip_bytes": size, "get_run": max_latency(client, f"/api/runs/{run_id}"),
-                "get_runs": max_latency(client, "/api/runs", 3),
+        while len(socks) < n and sum(answered.values()) < 5 * n:
+            sock = stalled_get(s.url, f"/api/runs/{run_id}/export?checkpoint=true")
+            status = status_of(sock)
+            answered[status] = answered.get(status, 0) + 1
+            (socks.append(sock) if status == 200 else sock.close())
+        zips = list((s.data_dir / "exports").iterdir())
+        return {"stalled": len(socks), "answered": answered, "zips_in_flight": len(zips),
+                "zip_bytes": max(p.stat().st_size for p in zips),
+                "get_run": max_latency(client, f"/api/runs/{run_id}"), "get_runs": max_latency(client, "/api/runs", 3),
                 "one_more_export": timed(client, f"/api/runs/{run_id}/export?checkpoint=true")}
     finally:
         for sock in socks:
@@ -65,13 +71,24 @@ def probe_exports(s, client: httpx.Client, run_id: int, n: int) -> dict:
 
 
 def probe_lock(s, client: httpx.Client, run_id: int, seconds: float) -> dict:
+    """The episodes the API counts before, during (polled) and after the lock, and how long after its
+    release the count moves again: training waited for storage instead of dropping episodes."""
     db = s.db_url.removeprefix("sqlite:///")
-    before = client.get(f"/api/runs/{run_id}").json()["episodes"]
+    episodes = lambda: client.get(f"/api/runs/{run_id}").json()["episodes"]  # noqa: E731
+    before = episodes()
     holder = subprocess.Popen([sys.executable, "-c", HOLD, db, str(seconds)], stdout=subprocess.PIPE, text=True)
     assert holder.stdout.readline().strip() == "locked"
-    during = max_latency(client, f"/api/runs/{run_id}", 5)
-    holder.wait(timeout=seconds + 60)
-    return {"lock_s": seconds, "episodes_before": before, "get_run_during": during}
+    began, during, slowest = time.monotonic(), set(), 0.0
+    while holder.poll() is None:
+        status, took = timed(client, f"/api/runs/{run_id}")
+        during.add(episodes())
+        slowest = max(slowest, took)
+        time.sleep(0.5)
+    released = time.monotonic()
+    last = max(during)
+    wait_until(lambda: episodes() > last, "an episode stored after the lock", 120, every_s=0.1)
+    return {"lock_s": round(released - began, 1), "episodes_before": before, "episodes_during": sorted(during),
+            "next_episode_after_release_s": round(time.monotonic() - released, 2), "get_run_during_max_s": round(slowest, 3)}
 
 
 def probe_streams(s, client: httpx.Client, run_id: int, n: int = 17) -> dict:
@@ -116,7 +133,9 @@ def probe_viser(port: int) -> dict:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--episodes", type=int, default=300)
+    parser.add_argument("--episodes", type=int, default=500)
+    parser.add_argument("--checkpoint-every", type=int, default=250, help="the first checkpoint's replay makes the "
+                        "export's size (about 5 MB at 250 smoke episodes: more than the sockets' buffers hold)")
     parser.add_argument("--stalled", type=int, default=15)
     parser.add_argument("--lock-s", type=float, default=15.0)
     parser.add_argument("--cache-dir", type=Path, default=ROOT / "var" / "cache")
@@ -126,7 +145,7 @@ def main() -> None:
     with served(args.cache_dir, env=caps, viser=True, start_timeout_s=180) as s, \
             httpx.Client(base_url=s.url, headers=s.headers, timeout=120) as client:
         config = {"elements": ["slider"], "preset": "smoke", "episodes": args.episodes, "reset_every": 1000,
-                  "auto_reset": True, "checkpoint_every": 10, "seed": 0}
+                  "auto_reset": True, "checkpoint_every": args.checkpoint_every, "seed": 0}
         run_id = client.post("/api/runs", json=config).json()["id"]
         wait_until(lambda: client.get(f"/api/runs/{run_id}/export?checkpoint=true").status_code == 200,
                    "the run's first checkpoint", 600, every_s=1)

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 from collections.abc import Iterator
 from contextlib import contextmanager
-from pathlib import Path
+from pathlib import Path as FilePath  # fastapi's Path is the URL parameter
 from typing import Annotated
 
 from fastapi import Depends, Path, Query, Request
@@ -45,10 +45,10 @@ def _slot(request: Request, slots: Slots) -> Iterator[None]:
         slots.give_back(client)
 
 
-def hold_export(request: Request) -> Iterator[list[Path]]:
+def hold_export(request: Request) -> Iterator[list[FilePath]]:
     """An export slot of the request's client (429 beyond the cap) while its zip is sent, and a list
     of files the route made for the response, deleted once it has been sent or the client left."""
-    files: list[Path] = []
+    files: list[FilePath] = []
     with _slot(request, request.app.state.export_slots):
         try:
             yield files
@@ -94,7 +94,7 @@ def stored_run(session: Session, run_id: int) -> Run:
 
 SessionDep = Annotated[Session, Depends(get_session, scope="function")]
 SessionsDep = Annotated[sessionmaker[Session], Depends(get_sessions)]
-ExportDep = Annotated[list[Path], Depends(hold_export)]
+ExportDep = Annotated[list[FilePath], Depends(hold_export)]
 StreamSlotDep = Annotated[None, Depends(hold_stream)]
 RunnerDep = Annotated[JobRunner, Depends(get_runner)]
 QueriesDep = Annotated[LongHorizonQueries, Depends(get_queries)]
