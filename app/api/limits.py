@@ -41,11 +41,6 @@ class Slots:
             if self._held[client] <= 0:
                 del self._held[client]
 
-    def held(self, client: str | None = None) -> int:
-        """Slots held now, by `client` or by everyone."""
-        with self._lock:
-            return self._held[client] if client is not None else sum(self._held.values())
-
 
 def client_of(request: Request) -> str:
     """The address a cap counts by (the peer's; a proxy in front makes every client one)."""
