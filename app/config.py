@@ -51,6 +51,8 @@ class Settings(BaseSettings):
                                         "once; more get 429 with Retry-After")
     max_exports: int = Field(4, ge=1, le=256, description="exports all clients may download at once (each holds a "
                              "temporary zip until it is read)")
+    export_stall_s: float = Field(60.0, gt=0, le=3600, description="an export whose client takes no bytes for this "
+                                  "long is ended, giving its slot back (DBAP_EXPORT_STALL_S)")
     max_streams_per_client: int = Field(16, ge=1, le=1024, description="event streams (GET /api/events) one client "
                                         "address may hold open; more get 429")
     max_dataset_bytes: int = Field(1024**3, ge=1024, le=64 * 1024**3, description="larger dataset uploads get 413")

@@ -94,3 +94,22 @@ def test_exports_and_event_streams_are_capped_per_client(tmp_path, cache):
             with httpx.stream("GET", f"{base}/api/events", timeout=30) as answer:
                 return answer.status_code == 200
         wait_for(streams_again, "an event stream to be accepted again", 30, every_s=0.5)
+
+
+def test_a_download_whose_client_takes_nothing_is_ended(tmp_path, cache):
+    settings = settings_for(tmp_path, cache, max_exports_per_client=1, export_stall_s=1.0)
+    run_id = _run_with_checkpoint(settings, tmp_path)
+    exports = settings.data_dir / "exports"
+    with live_server(settings) as base:
+        reader = stalled_get(base, f"/api/runs/{run_id}/export?checkpoint=true")
+        try:
+            assert status_of(reader) == 200
+            assert httpx.get(f"{base}/api/runs/{run_id}/export", timeout=30).status_code == 429
+            # Its socket still open, the stalled download is ended: its file goes, its slot comes back.
+            wait_for(lambda: not list(exports.iterdir()), "the stalled export to be ended", 30)
+            assert httpx.get(f"{base}/api/runs/{run_id}/export", timeout=30).status_code == 200
+            reader.settimeout(30)
+            while reader.recv(65536):  # what the server had sent, then the end: it closed the connection
+                pass
+        finally:
+            reader.close()

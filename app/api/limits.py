@@ -5,13 +5,21 @@ zip and a file handle, an event stream a queue on the bus), and a client that ne
 for ever. So each kind has a number of slots per client address (and for exports, in all); a request
 beyond them gets `429 Too Many Requests` with `Retry-After`, and the slot is given back once its
 response has been sent or its client has gone (a FastAPI dependency with `yield`, whose exit runs
-after the response, disconnects included)."""
+after the response, disconnects included). A download whose client takes nothing for `stall_s`
+is ended (`StallingFileResponse`), so a reader that never reads gives its slot back too."""
 from __future__ import annotations
 
+import logging
 import threading
 from collections import Counter
+from typing import Any
 
+import anyio
 from fastapi import HTTPException, Request
+from fastapi.responses import FileResponse
+from starlette.types import Message, Receive, Scope, Send
+
+log = logging.getLogger(__name__)
 
 
 class Slots:
@@ -45,3 +53,30 @@ class Slots:
 def client_of(request: Request) -> str:
     """The address a cap counts by (the peer's; a proxy in front makes every client one)."""
     return request.client.host if request.client is not None else "unknown"
+
+
+class _Stalled(Exception):
+    pass
+
+
+class StallingFileResponse(FileResponse):
+    """A FileResponse that ends the download when its client has taken no bytes for `stall_s` (the
+    server's socket buffer stays full): the connection is closed and the response's dependencies
+    end, giving back its slot and deleting its file."""
+
+    def __init__(self, *args: Any, stall_s: float, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        self.stall_s = stall_s
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        async def send_or_give_up(message: Message) -> None:
+            try:
+                with anyio.fail_after(self.stall_s):
+                    await send(message)
+            except TimeoutError:
+                raise _Stalled from None
+
+        try:
+            await super().__call__(scope, receive, send_or_give_up)
+        except _Stalled:  # uvicorn closes a connection whose response was not completed
+            log.warning("ended the download of %s: its client took nothing for %.0f s", self.path, self.stall_s)

@@ -7,6 +7,7 @@ from fastapi import APIRouter, HTTPException
 from fastapi.responses import FileResponse
 
 from app.api.deps import ExportDep, RunId, SessionsDep, SettingsDep, stored_run
+from app.api.limits import StallingFileResponse
 from app.api.routes.runs import get_density, get_graph
 from app.api.schemas import Message
 from app.export import add_checkpoint, export_file, write_records
@@ -24,7 +25,8 @@ def export_run(run_id: RunId, sessions: SessionsDep, settings: SettingsDep, file
                checkpoint: bool = False) -> FileResponse:
     """config.json, summary.json, episodes.jsonl, evaluations.jsonl, resets.jsonl, graph.json and
     density.json; with `?checkpoint=true` also the latest checkpoint's files under checkpoint/.
-    At most `max_exports_per_client` per client (and `max_exports` in all) at once: 429 beyond."""
+    At most `max_exports_per_client` per client (and `max_exports` in all) at once: 429 beyond; a
+    download whose client takes nothing for `export_stall_s` is ended."""
     with sessions() as session:  # one short read; closed before checkpoint files are copied and anything is sent
         run = stored_run(session, run_id)
         latest = None
@@ -42,4 +44,5 @@ def export_run(run_id: RunId, sessions: SessionsDep, settings: SettingsDep, file
         except FileNotFoundError:  # a training run rotated its checkpoints meanwhile (core/checkpoint.py keeps 2)
             raise HTTPException(409, f"run {run_id}'s checkpoint was replaced while it was exported; "
                                      "try again") from None
-    return FileResponse(path, media_type="application/zip", filename=f"dbap-run-{run_id}.zip")
+    return StallingFileResponse(path, media_type="application/zip", filename=f"dbap-run-{run_id}.zip",
+                                stall_s=settings.export_stall_s)
