@@ -63,10 +63,15 @@ class Settings(BaseSettings):
         extra = [h.strip() for h in self.allowed_hosts.split(",") if h.strip()]
         return list(dict.fromkeys(["127.0.0.1", "localhost", *own, *extra]))
 
+    @property
+    def browser_host(self) -> str:
+        """The host a browser on this machine is sent to, for the dashboard and the 3D view alike:
+        one host, so a sign-in (kept per origin) holds on every page the server prints or links."""
+        return "localhost" if self.host in WILDCARD_HOSTS else self.host
+
     def viser_address(self, port: int) -> str:
         """The 3D view's URL for a browser, never taken from a request (a request's Host is the client's word)."""
-        host = "localhost" if self.host in WILDCARD_HOSTS else self.host
-        return self.viser_url or f"http://{host}:{port}/"
+        return self.viser_url or f"http://{self.browser_host}:{port}/"
 
     @property
     def datasets_folder(self) -> Path:

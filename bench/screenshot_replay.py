@@ -31,12 +31,11 @@ def main() -> None:
     trajectory = Trajectory.of_states(states, len(ELEMENTS))
     viewer = PracticeViewer(port=0)
     viewer.start()
-    replay = EpisodeReplay(ELEMENTS, trajectory, target, [], [0] * 2 ** len(ELEMENTS))
-    controls = viewer.replay("run 1 · episode 1 (replay)", replay)
-    controls.toggle()  # paused, then put where the picture shows the arm at work
-    controls.scrubber.value = int(args.frame * (replay.n_frames - 1))
+    replay = EpisodeReplay(ELEMENTS, trajectory, target, [], [0] * 2 ** len(ELEMENTS), playing=False,
+                           frame=int(args.frame * (len(trajectory.frames) - 1)))  # paused where the arm is at work
+    path = viewer.offer_replay("run 1 · episode 1 (replay)", replay)
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    shot = capture(viewer.url, args.out, settle_s=6.0, timeout_s=120.0)
+    shot = capture(viewer.link(viewer.url, path), args.out, settle_s=6.0, timeout_s=120.0)
     viewer.stop()
     print(f"wrote {args.out} ({len(shot.png)} bytes, {replay.n_frames} frames, stride {trajectory.stride}); "
           f"requests blocked as non-local: {len(shot.blocked)}")

@@ -123,10 +123,10 @@ def list_evaluations(session: Session, run_id: int, *, offset: int, limit: int) 
     return _page(session, select(Evaluation).where(Evaluation.run_id == run_id), Evaluation.episode, offset, limit)
 
 
-def entropy_curve(session: Session, run_id: int) -> list[tuple[int, float]]:
-    """(episode index, entropy in bits of the density after it) for every stored episode."""
-    return [(i, h) for i, h in session.execute(select(Episode.index, Episode.entropy)
-                                               .where(Episode.run_id == run_id).order_by(Episode.index))]
+def episode_series(session: Session, run_id: int) -> list[tuple[int, float, int]]:
+    """(episode index, entropy in bits after it, human resets by then) for every stored episode."""
+    return [tuple(row) for row in session.execute(select(Episode.index, Episode.entropy, Episode.human_resets)
+                                                  .where(Episode.run_id == run_id).order_by(Episode.index))]
 
 
 def latest_density(session: Session, run_id: int) -> list[int] | None:

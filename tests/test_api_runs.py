@@ -16,6 +16,7 @@ from fastapi.testclient import TestClient
 from app.main import create_app
 from tests.api_support import (SMOKE_RUN, answered_query, demo_cache_dir, free_port, operator_headers, settings_for,
                                wait_for)
+from tests.viser_clients import viser_client
 
 START_S = 180  # a run's worker process imports torch and MuJoCo and builds the run: slow on 2 loaded cores
 
@@ -191,23 +192,30 @@ def test_queue_history_pause_stop_and_delete(client):
 
 
 
-def test_view_link_selects_the_run_in_viser_and_redirects(tmp_path, tmp_path_factory):
-    """The run page's "3D view" link: 307 to the viser port with the run shown in its picker (by the
-    name the operator gave it); 404 with a message for an unknown run, or on a server started --no-viser."""
+def test_view_link_opens_the_run_in_a_new_viser_tab_only(tmp_path, tmp_path_factory):
+    """The run page's "3D view" link: 307 to the viser port, whose client connects on the run's path
+    and shows it there (by the name the operator gave it); the GET changes no tab already open;
+    404 with a message for an unknown run, or on a server started --no-viser."""
     settings = settings_for(tmp_path, demo_cache_dir(tmp_path_factory)).model_copy(
         update={"viser": True, "viser_port": free_port()})
     with TestClient(create_app(settings), headers=operator_headers(settings)) as c:
+        viewer = c.app.state.viewer
         run_id = c.post("/api/runs", json=SMOKE_RUN).json()["id"]
-        wait_for(lambda: _run(c, run_id)["episodes"] >= 1, "the run to practise", START_S)
-        response = c.get(f"/api/runs/{run_id}/view", follow_redirects=False)
-        assert response.status_code == 307
-        assert response.headers["location"] == f"http://127.0.0.1:{c.app.state.viewer.port}/"
-        assert c.app.state.viewer.shown == str(run_id)
-        assert c.patch(f"/api/runs/{run_id}", json={"name": "picked by name"}).status_code == 200
-        assert c.app.state.viewer._picker.options == (f"run {run_id} · picked by name",)  # viser's picker names it
+        with viser_client(viewer.port, "/runs/999"):  # a tab open on another run, still without a scene
+            wait_for(lambda: len(viewer.views) == 1, "the tab to connect", 30)
+            wait_for(lambda: _run(c, run_id)["episodes"] >= 1, "the run to practise", START_S)
+            response = c.get(f"/api/runs/{run_id}/view", follow_redirects=False)
+            assert response.status_code == 307
+            port = viewer.port
+            assert response.headers["location"] == f"http://127.0.0.1:{port}/?websocket=ws://127.0.0.1:{port}/runs/{run_id}"
+            assert viewer.views[0].shown is None  # the open tab keeps what it showed
+            with viser_client(port, f"/runs/{run_id}"):  # the tab the link opens
+                wait_for(lambda: len(viewer.views) == 2 and viewer.views[1].shown == str(run_id), "the new tab", 30)
+                assert c.patch(f"/api/runs/{run_id}", json={"name": "picked by name"}).status_code == 200
+                assert viewer.views[1].picker.value == f"run {run_id} · picked by name"  # viser's picker names it
         # the configured address, whatever host the request named
         response = c.get(f"/api/runs/{run_id}/view", follow_redirects=False, headers={"host": "localhost"})
-        assert response.headers["location"] == f"http://127.0.0.1:{c.app.state.viewer.port}/"
+        assert response.headers["location"].startswith(f"http://127.0.0.1:{viewer.port}/?websocket=")
         assert c.get("/api/runs/999/view", follow_redirects=False).status_code == 404
         c.post(f"/api/runs/{run_id}/stop")
     settings_off = settings_for(tmp_path / "off", demo_cache_dir(tmp_path_factory))

@@ -80,7 +80,7 @@ def running_server(data_dir: Path, *extra: str, operator: str | None = "browser-
                 raise RuntimeError(f"dbap serve did not answer within {SERVER_START_S} s:\n{log_path.read_text()}")
             time.sleep(0.25)
         if token is None:
-            signin = re.search(rf"http://localhost:{port}/#token=([A-Za-z0-9_-]+)", log_path.read_text())
+            signin = re.search(rf"http://127.0.0.1:{port}/#token=([A-Za-z0-9_-]+)", log_path.read_text())
             assert signin, f"no sign-in URL printed:\n{log_path.read_text()}"
             token = signin.group(1)
         yield url, token
@@ -151,18 +151,25 @@ def test_operator_starts_a_run_and_acknowledges_its_reset(server: tuple[str, str
     changes: list[dict[str, str]] = []  # headers of every state-changing API request the page sends
     page.on("request", lambda r: r.method != "GET" and "/api/" in r.url and changes.append(r.headers))
 
-    # The sign-in URL's token is kept for the tab and leaves the address bar; the header names the operator.
+    # The sign-in URL's token is kept for the browser and leaves the address bar; the header names the operator.
     expect(page.get_by_test_id("runs-empty")).to_be_visible()
     expect(page.get_by_test_id("token-button")).to_have_text(f"signed in as {operator}")
     assert "token" not in page.url
+    # The sign-in holds in a new tab of the browser, and a change in one tab reaches the other.
+    second_tab = page.context.new_page()
+    second_tab.goto(f"{url}/#/runs")
+    expect(second_tab.get_by_test_id("token-button")).to_have_text(f"signed in as {operator}")
     page.get_by_test_id("token-button").click()
     page.get_by_test_id("token-input").fill("mistyped")
     page.get_by_test_id("token-save").click()
     expect(page.get_by_test_id("token-button")).to_have_text("token not valid")
+    expect(second_tab.get_by_test_id("token-button")).to_have_text("token not valid")
     page.get_by_test_id("token-button").click()
     page.get_by_test_id("token-input").fill(token)
     page.get_by_test_id("token-save").click()
     expect(page.get_by_test_id("token-button")).to_have_text(f"signed in as {operator}")
+    expect(second_tab.get_by_test_id("token-button")).to_have_text(f"signed in as {operator}")
+    second_tab.close()
 
     # The form says what a preset costs, counts resets as the loop asks for them, and shows the
     # server's 422 next to the field, starting nothing.

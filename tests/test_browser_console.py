@@ -11,8 +11,11 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import httpx
+import numpy as np
 import pytest
+from PIL import Image
 from playwright.sync_api import Browser, Page, expect
+from playwright.sync_api import Error as PlaywrightError
 
 from storage.db import make_engine, make_session_factory, upgrade
 from tests.api_support import wait_for
@@ -51,7 +54,7 @@ def page(browser: Browser, server) -> Iterator[Page]:
     """A fresh tab with the operator's token given; fails the test on any page error."""
     url, token, _ = server
     context = browser.new_context(viewport={"width": 1280, "height": 900}, accept_downloads=True)
-    context.add_init_script(f"sessionStorage.setItem('dbap.operatorToken', {token!r})")
+    context.add_init_script(f"localStorage.setItem('dbap.operatorToken', {token!r})")
     tab = context.new_page()
     errors: list[str] = []
     tab.on("pageerror", lambda error: errors.append(str(error)))
@@ -87,9 +90,11 @@ def test_an_operator_flags_notes_filters_replays_and_downloads(page: Page, serve
         replay.click()
     viser = opened.value
     viser.wait_for_load_state()
-    assert viser.url.rstrip("/") == viser_url.rstrip("/")
+    assert viser.url.startswith(viser_url)
     expect(viser.get_by_text("Episode replay")).to_be_visible(timeout=VISER_MS)
     expect(viser.get_by_text(f"run {run_id} · episode 3 (replay)").first).to_be_visible(timeout=VISER_MS)
+    assert wait_for(lambda: _stroke_pixels(viser) > 50 or None, "the replay tab to draw the run's entropy curve",
+                    timeout_s=60)
     viser.close()
 
     page.get_by_test_id("export-checkpoint").check()
@@ -102,6 +107,56 @@ def test_an_operator_flags_notes_filters_replays_and_downloads(page: Page, serve
     assert downloaded.value.suggested_filename == f"dbap-run-{run_id}.zip"
     with zipfile.ZipFile(io.BytesIO(saved.read_bytes())) as archive:
         assert "episodes.jsonl" in archive.namelist() and b"gripper slipped" in archive.read("episodes.jsonl")
+
+
+ENTROPY_STROKE = (0xE0, 0x57, 0x2C)  # app/viz/plots.py: the entropy curve's colour
+
+
+def _stroke_pixels(viser: Page) -> int:
+    """Pixels of the entropy curve's colour in the first uPlot chart of a viser tab's panel."""
+    chart = viser.locator(".uplot canvas").first
+    try:
+        png = chart.screenshot(timeout=10_000)
+    except PlaywrightError:  # not drawn yet, or redrawn (replaced) while being photographed
+        return 0
+    pixels = np.asarray(Image.open(io.BytesIO(png)).convert("RGB")).reshape(-1, 3).astype(int)
+    return int((np.abs(pixels - ENTROPY_STROKE).sum(axis=1) < 40).sum())
+
+
+def _redirect(address: str) -> str:
+    """Where a link of the API sends the browser (a GET without a token, as any browser makes it)."""
+    response = httpx.get(address, follow_redirects=False)
+    assert response.status_code == 307, response.text
+    return response.headers["location"]
+
+
+def _viser_tab(browser: Browser, address: str) -> Page:
+    """A viser tab of its own (a browser context: another operator's browser) opened at `address`."""
+    tab = browser.new_context(viewport={"width": 1280, "height": 800}).new_page()
+    tab.goto(address)
+    return tab
+
+
+def test_every_viser_tab_shows_its_own_run(browser: Browser, server) -> None:
+    """Two operators' viser tabs: one opened by a replay link, one by a finished run's 3D link (no
+    scene: it says so). A plain GET of the 3D link, with no token, and the first tab's picking move
+    neither of the others."""
+    url, _, (first, second) = server
+    replay = _viser_tab(browser, _redirect(f"{url}/api/runs/{first}/episodes/3/replay"))
+    waiting = _viser_tab(browser, _redirect(f"{url}/api/runs/{second}/view"))
+    try:
+        label = f"run {first} · episode 3 (replay)"
+        expect(replay.get_by_text(label).first).to_be_visible(timeout=VISER_MS)
+        expect(waiting.get_by_text(f"Run {second} has no 3D scene yet", exact=False)).to_be_visible(timeout=VISER_MS)
+        _redirect(f"{url}/api/runs/{first}/view")  # changes nothing anyone sees
+        replay.get_by_text("Pause", exact=True).click()
+        expect(replay.get_by_text("Play", exact=True)).to_be_visible(timeout=VISER_MS)
+        expect(waiting.get_by_text(f"Run {second} has no 3D scene yet", exact=False)).to_be_visible()
+        expect(waiting.get_by_text("Episode replay")).to_have_count(0)
+        expect(replay.get_by_text(label).first).to_be_visible()
+    finally:
+        replay.context.close()
+        waiting.context.close()
 
 
 def test_an_operator_compares_two_runs(page: Page, server) -> None:

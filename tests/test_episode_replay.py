@@ -21,6 +21,7 @@ from sim.env import make_env
 from storage.db import make_engine, make_session_factory, upgrade
 from tests.api_support import demo_cache_dir, operator_headers, settings_for
 from tests.episode_rows import finished_run, random_episode, renumbered
+from tests.viser_clients import viser_client
 
 ELEMENTS = ["slider", "cabinet"]
 STEPS = 200  # T, the appendix's episode length
@@ -100,42 +101,47 @@ def test_an_operator_flags_an_episode_and_filters_the_flagged(api):
 
 
 def test_viser_plays_pauses_and_scrubs_a_replay(episode):
+    """A replay plays in the tab that opens it, with its own copy of the kitchen: a second tab on the
+    same replay scrubs alone, and deleting the run takes the replay away."""
     trajectory = episode_trajectory(episode, len(ELEMENTS))
     viewer = PracticeViewer(port=0, rate_hz=30)
     viewer.start()
     try:
-        replay = EpisodeReplay(ELEMENTS, trajectory, 3, [], [1, 0, 0, 0])
-        controls = viewer.replay("run 1 · episode 1 (replay)", replay)
-        assert viewer.shown == "run 1 · episode 1 (replay)"
-        deadline = time.monotonic() + 20
-        while replay.frame < 3:  # playing: a frame every 3 × 0.08 s
-            assert time.monotonic() < deadline, "the replay did not play"
-            time.sleep(0.05)
-        controls.toggle()
-        paused_at = replay.frame
-        time.sleep(4 * replay.frame_s)
-        assert replay.frame == paused_at and controls.button.label == "Play"
-        controls.scrubber.value = 40
-        np.testing.assert_allclose(replay.env.data.qpos[:9], trajectory.arm[40], atol=1e-6)
-        theta = [replay.env.data.qpos[e.qpos] for e in replay.task_space.element_specs]
-        np.testing.assert_allclose(theta, trajectory.elements[40], atol=1e-6)
-        moved = viewer.frames
-        while viewer.frames < moved + 2:
-            time.sleep(0.02)
-        np.testing.assert_allclose(viewer.kitchen._sent_pos, replay.env.data.geom_xpos[viewer.kitchen.geom_ids],
-                                   atol=1e-4)  # the scene shows the scrubbed frame
-        controls.scrubber.value = replay.n_frames - 1
-        controls.toggle()  # at the end, play starts over
-        assert replay.frame == 0 and controls.playing
-        second = EpisodeReplay(ELEMENTS, trajectory, 1, [], [1, 0, 0, 0])
-        viewer.replay("run 1 · episode 2 (replay)", second, "1")  # one replay at a time
-        assert viewer.shown == "run 1 · episode 2 (replay)"
-        with pytest.raises(KeyError):
-            viewer.select("run 1 · episode 1 (replay)")
-        viewer.forget("1")  # run 1 deleted: its replay goes with it
-        assert viewer._replay is None and viewer.shown is None
-        with pytest.raises(KeyError):
-            viewer.select("run 1 · episode 2 (replay)")
+        path = viewer.offer_replay("run 1 · episode 1 (replay)", EpisodeReplay(ELEMENTS, trajectory, 3, [], [1, 0, 0, 0]), "1")
+        assert viewer.views == []  # offering it shows it nowhere
+        with viser_client(viewer.port, path), viser_client(viewer.port, path):
+            deadline = time.monotonic() + 20
+            while len(viewer.views) < 2 or any(v.controls is None or v.controls.replay.frame < 3 for v in viewer.views):
+                assert time.monotonic() < deadline, "the replay did not play"  # playing: a frame every 3 × 0.08 s
+                time.sleep(0.05)
+            view, other = viewer.views
+            controls, replay = view.controls, view.controls.replay
+            assert view.shown == "run 1 · episode 1 (replay)" and replay is not other.controls.replay
+            controls.toggle()
+            paused_at = replay.frame
+            time.sleep(4 * replay.frame_s)
+            assert replay.frame == paused_at and controls.button.label == "Play"
+            controls.scrubber.value = 40
+            np.testing.assert_allclose(replay.env.data.qpos[:9], trajectory.arm[40], atol=1e-6)
+            theta = [replay.env.data.qpos[e.qpos] for e in replay.task_space.element_specs]
+            np.testing.assert_allclose(theta, trajectory.elements[40], atol=1e-6)
+            moved = viewer.frames
+            while viewer.frames < moved + 2:
+                time.sleep(0.02)
+            np.testing.assert_allclose(view.kitchen._sent_pos, replay.env.data.geom_xpos[view.kitchen.geom_ids],
+                                       atol=1e-4)  # the scene shows the scrubbed frame
+            assert other.controls.playing and other.controls.replay.frame != 40  # the other tab plays on
+            controls.scrubber.value = replay.n_frames - 1
+            controls.toggle()  # at the end, play starts over
+            assert replay.frame == 0 and controls.playing
+            viewer.forget("1")  # run 1 deleted: its replay goes with it, in every tab
+            assert view.controls is None and view.shown is None and other.replay is None
+        with viser_client(viewer.port, path):  # and the offer too: a new tab finds nothing to play
+            deadline = time.monotonic() + 20
+            while not viewer.views:
+                assert time.monotonic() < deadline, "the client did not connect"
+                time.sleep(0.05)
+            assert viewer.views[0].controls is None
     finally:
         viewer.stop()
 

@@ -36,7 +36,7 @@ function route() {
   window.scrollTo(0, 0);
 }
 
-// The operator token: asked for once, kept in sessionStorage, sent on every change.
+// The operator token: asked for once, kept in localStorage (every tab, until signed out), sent on every change.
 const dialog = document.getElementById("token-dialog");
 const tokenInput = document.getElementById("token-input");
 const tokenReason = document.getElementById("token-reason");
@@ -59,7 +59,7 @@ async function showTokenState() {
 }
 
 /** A sign-in link (`#token=…`, printed by `dbap serve` for the local operator, as Jupyter does): the
- *  token is kept for the tab and taken out of the address bar and the history at once. */
+ *  token is kept for this browser and taken out of the address bar and the history at once. */
 function takeTokenFromUrl() {
   const match = location.hash.match(/^#token=([A-Za-z0-9_-]+)$/);
   if (!match) return;
@@ -68,7 +68,7 @@ function takeTokenFromUrl() {
 }
 
 function askForToken(reason) {
-  tokenReason.textContent = reason ?? "Requests that change state carry this token. It is kept for this browser tab only.";
+  tokenReason.textContent = reason ?? "Requests that change state carry this token. It is kept in this browser, for every tab, until you sign out.";
   tokenInput.value = operatorToken.get();
   dialog.showModal();
   tokenInput.focus();
@@ -85,6 +85,7 @@ function askForToken(reason) {
 takeTokenFromUrl();
 tokenButton.addEventListener("click", () => askForToken(null));
 onTokenRequired(askForToken);
+operatorToken.watch(showTokenState); // signed in or out in another tab
 showTokenState();
 startTicking();
 

@@ -32,8 +32,7 @@ def serve(
         settings = Settings(**{k: v for k, v in flags.items() if v is not None})
     except ValidationError as e:
         raise typer.BadParameter(validation_message(e.errors())) from None
-    shown_host = "localhost" if settings.host in ("127.0.0.1", "0.0.0.0", "::") else settings.host
-    address = f"http://{shown_host}:{settings.port}/"
+    address = f"http://{settings.browser_host}:{settings.port}/"
     typer.echo(f"dbap supervisor: {address}  (API docs: /docs, database: {settings.db_url})")
     first = _first_operator(settings.db_url)
     if first is not None:

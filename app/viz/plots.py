@@ -13,7 +13,13 @@ import numpy as np
 import viser
 import viser.uplot as uplot
 
-_X_SCALE = {"x": uplot.Scale(time=False, auto=True)}
+def _x_scale(*episodes: list[int]) -> dict[str, uplot.Scale]:
+    """The x axis over the episodes shown, given as a range: viser's uPlot keeps a chart's x scale
+    when only its data changes (to keep a user's zoom), so a chart made empty and filled later
+    stayed blank with an auto-scaled x; a new range redraws it."""
+    xs = [x for series in episodes for x in series]
+    low, high = (min(xs), max(xs)) if xs else (0, 1)
+    return {"x": uplot.Scale(time=False, range=(float(low), float(max(high, low + 1))))}
 
 
 @dataclass
@@ -48,22 +54,25 @@ class PracticeCurves:
                 (uplot.Series(label="episode"),
                  uplot.Series(label="entropy of ρ (bits)", stroke="#e0572c", width=2),
                  uplot.Series(label="max log2(2^k)", stroke="#888888", width=1, dash=(6, 4))),
-                title="Goal-density entropy", scales={**_X_SCALE, "y": uplot.Scale(range=(0.0, 1.0))},
+                title="Goal-density entropy", scales={**_x_scale(), "y": uplot.Scale(range=(0.0, 1.0))},
                 legend=uplot.Legend(show=True), aspect=1.6)
             self.success = gui.add_uplot(
                 (empty, empty),
                 (uplot.Series(label="episode"),
                  uplot.Series(label="success rate", stroke="#2c8ae0", width=2, points={"show": True, "size": 6})),
-                title="Long-horizon success", scales={**_X_SCALE, "y": uplot.Scale(range=(0.0, 1.0))},
+                title="Long-horizon success", scales={**_x_scale(), "y": uplot.Scale(range=(0.0, 1.0))},
                 legend=uplot.Legend(show=True), aspect=1.6)
             self.resets = gui.add_uplot(
                 (empty, empty),
                 (uplot.Series(label="episode"), uplot.Series(label="human resets", stroke="#3fa34d", width=2)),
-                title="Human resets", scales=_X_SCALE, legend=uplot.Legend(show=True), aspect=1.6)
+                title="Human resets", scales=_x_scale(), legend=uplot.Legend(show=True), aspect=1.6)
 
     def show(self, curves: CurveData) -> None:
         top = curves.max_entropy
-        self.entropy.scales = {**_X_SCALE, "y": uplot.Scale(range=(0.0, max(top, 1e-6) * 1.05))}
+        x = _x_scale(curves.entropy_episode, curves.eval_episode, curves.reset_episode)  # one axis for the three
         self.entropy.data = _arrays(curves.entropy_episode, curves.entropy_bits, [top] * len(curves.entropy_bits))
+        self.entropy.scales = {**x, "y": uplot.Scale(range=(0.0, max(top, 1e-6) * 1.05))}
         self.success.data = _arrays(curves.eval_episode, curves.success_rate)
+        self.success.scales = {**x, "y": uplot.Scale(range=(0.0, 1.0))}
         self.resets.data = _arrays(curves.reset_episode, curves.human_resets)
+        self.resets.scales = x

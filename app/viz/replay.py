@@ -22,8 +22,9 @@ class EpisodeReplay:
     """A kitchen of the run's elements whose MjData shows one frame of the episode at a time."""
 
     def __init__(self, elements: Sequence[str], trajectory: Trajectory, commanded_goal: int,
-                 edges: list[dict[str, Any]], density: list[int]) -> None:
-        self.env = make_env(list(elements))
+                 edges: list[dict[str, Any]], density: list[int], frame: int = 0, playing: bool = True) -> None:
+        self.elements, self.edges, self._goal = list(elements), edges, commanded_goal
+        self.env = make_env(self.elements)
         self.task_space = self.env.task_space
         self.trajectory = trajectory
         self.graph = Edges(edges)
@@ -31,7 +32,13 @@ class EpisodeReplay:
         self.commanded_goal: int | None = commanded_goal
         self.current_state = 0
         self.frame = -1
-        self.show(0)
+        self.playing = playing  # whether a tab that opens it starts playing (else paused at `frame`)
+        self.show(frame)
+
+    def fresh(self) -> EpisodeReplay:
+        """A copy with a kitchen of its own, at the same frame: every tab that opens a replay moves
+        its own copy, so one tab's scrubbing never moves another's."""
+        return EpisodeReplay(self.elements, self.trajectory, self._goal, self.edges, self.density, self.frame, self.playing)
 
     @property
     def n_frames(self) -> int:
@@ -59,14 +66,14 @@ class ReplayControls:
     def __init__(self, gui: viser.GuiApi, key: str, replay: EpisodeReplay, run_id: str | None = None,
                  order: float | None = None) -> None:
         self.key, self.replay, self.run_id = key, replay, None if run_id is None else str(run_id)
-        self.playing = True
+        self.playing = replay.playing
         self._next_at = time.monotonic() + replay.frame_s
         last = max(replay.n_frames - 1, 1)  # a slider needs max > min; a 1-frame episode clips to frame 0
         self.folder = gui.add_folder("Episode replay", order=order)  # `order`: where in the panel
         with self.folder:
             self._where = gui.add_markdown(self._where_text())
-            self.button = gui.add_button("Pause", hint="play or pause the episode")
-            self.scrubber = gui.add_slider("Frame", min=0, max=last, step=1, initial_value=0,
+            self.button = gui.add_button("Pause" if self.playing else "Play", hint="play or pause the episode")
+            self.scrubber = gui.add_slider("Frame", min=0, max=last, step=1, initial_value=replay.frame,
                                            hint="the frame shown; drag to move through the episode")
         self.button.on_click(lambda _: self.toggle())
         self.scrubber.on_update(lambda _: self._show(int(self.scrubber.value)))

@@ -1,64 +1,42 @@
-"""`PracticeViewer`: one viser server showing the practice run the operator picks — the
-live kitchen, the task graph and the practice curves.
+"""`PracticeViewer`: one viser server showing practice runs — the live kitchen, the task graph and
+the practice curves — where every connected client (browser tab) picks its own run or replay.
+
+Each client gets a `ClientView` (app/viz/client_view.py) built with viser's per-client scene and
+GUI handles, so what one tab picks, replays or scrubs changes nothing in another. A client's
+address says what it opens with: the web UI's links connect viser's client to
+`ws://<viser>/runs/<id>` (a run) or `ws://<viser>/replays/<n>` (a replay offered by
+`offer_replay`), through viser's own `?websocket=` parameter; a plain address shows the first
+watched run.
 
 Threads: the practice loop steps MjData in its worker thread and calls `on_event` there; the
-viewer's own update thread wakes `rate_hz` times a second, copies the MjData pose arrays of the
-shown run and sends only the geoms that moved. `on_event` only appends to lists and snapshots the
-graph's edges (a few hundred bytes per episode), so the practice thread never waits on a socket.
+viewer's own update thread wakes when a view is due (each at its own rate), copies the MjData pose
+arrays of the run that view shows and sends only the geoms that moved. `on_event` only appends to
+lists and snapshots the graph's edges (a few hundred bytes per episode), so the practice thread
+never waits on a socket.
 """
 from __future__ import annotations
 
 import logging
 import threading
 import time
+from collections import OrderedDict
 from collections.abc import Sequence
-from dataclasses import dataclass, field
 from typing import Any
+from urllib.parse import quote, urlsplit
 
-import numpy as np
 import viser
 
-from app.viz.graph_view import COLUMN_WIDTH, TaskGraphView, layout
-from app.viz.plots import CurveData, PracticeCurves
-from app.viz.replay import EpisodeReplay, ReplayControls
-from app.viz.scene import KitchenScene
-from sim.elements import ELEMENTS
+from app.viz.client_view import ClientView, ShownRun
+from app.viz.plots import CurveData
+from app.viz.replay import EpisodeReplay
 
 log = logging.getLogger(__name__)
-NO_RUN = "(no run yet)"
-
-
-@dataclass
-class _Run:
-    """What the viewer keeps of a watched run: the loop (read-only) and the series its events built."""
-
-    run_id: str
-    loop: Any  # has .env.model, .env.data, .graph, .task_space (core/practice.py PracticeLoop)
-    curves: CurveData
-    edges: list[dict[str, Any]]
-    density: list[int]
-    path: list[int] = field(default_factory=list)
-    status: str = "practising"
-    version: int = 0  # bumped by every event; the update thread redraws when it changes
-    name: str | None = None  # the operator's name for the run (PATCH /api/runs/{id})
-
-    @property
-    def label(self) -> str:
-        """How the run picker lists the run: by its id, and its name once it has one."""
-        return f"run {self.run_id}" + (f" · {self.name}" if self.name else "")
-
-
-def _target_elements(elements: Sequence[str], current: int | None, goal: int | None) -> list[str]:
-    """The elements the commanded goal changes relative to the current goal state (what the robot
-    is asked to move; the reward's set M in sim/task_space.py)."""
-    if goal is None or current is None:
-        return []
-    return [e for i, e in enumerate(elements) if ((goal ^ current) >> i) & 1]
+OFFERED_REPLAYS = 32  # replays kept for tabs still to open them; older offers are dropped
 
 
 class PracticeViewer:
     """A viser server for watched practice runs. `start()` serves http://host:port; `watch()`
-    registers a run, `on_event()` feeds it events, the GUI's run picker chooses the run shown."""
+    registers a run, `on_event()` feeds it events; every client's own run picker chooses what it shows."""
 
     def __init__(self, port: int = 8080, host: str = "127.0.0.1", rate_hz: float = 15.0,
                  ghost: bool = True) -> None:
@@ -66,18 +44,15 @@ class PracticeViewer:
             raise ValueError(f"rate_hz must be within [0.5, 60], got {rate_hz}")
         self.host, self.requested_port, self.rate_hz, self.ghost = host, port, float(rate_hz), ghost
         self.server: viser.ViserServer | None = None
-        self.kitchen: KitchenScene | None = None
-        self.graph: TaskGraphView | None = None
-        self.frames = 0  # update-thread frames drawn (tests wait on it)
+        self.frames = 0  # update-thread passes (tests wait on it)
         self.frame_cpu_s = 0.0  # CPU time the update thread spent drawing (bench/bench_viz_overhead.py)
-        self._runs: dict[str, _Run] = {}
-        self._shown: str | None = None
-        self._lock = threading.Lock()
+        self._runs: dict[str, ShownRun] = {}
+        self._views: dict[int, ClientView] = {}
+        self._offers: OrderedDict[str, tuple[str, EpisodeReplay, str | None, CurveData | None]] = OrderedDict()
+        self._offered = 0
+        self._lock = threading.RLock()
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
-        self._view: tuple[_Run, int] | None = None  # the run drawn and the version drawn
-        self._states: tuple[int | None, int | None] = (None, None)
-        self._replay: ReplayControls | None = None  # the episode replay shown beside the runs, if any
 
     # -- lifecycle ------------------------------------------------------------------------------
     def start(self) -> None:
@@ -86,18 +61,8 @@ class PracticeViewer:
         self.server.scene.set_up_direction("+z")
         self.server.initial_camera.position = (2.6, -2.9, 2.5)
         self.server.initial_camera.look_at = (1.2, 0.6, 1.3)
-        gui = self.server.gui
-        with self._lock:
-            runs, shown = self._picker_state()
-        self._picker = gui.add_dropdown("Run", runs, initial_value=shown, hint="which practice run the views show")
-        self._picker.on_update(lambda _: self._picked(self._picker.value))
-        self._status = gui.add_markdown("Waiting for a run to start.")
-        self._rate = gui.add_slider("Update rate (Hz)", min=1, max=60, step=1, initial_value=self.rate_hz)
-        self._rate.on_update(lambda _: setattr(self, "rate_hz", float(self._rate.value)))
-        self._ghost_box = gui.add_checkbox("Goal ghost", initial_value=self.ghost,
-                                           hint="show the commanded goal's target element at its goal position")
-        self._ghost_box.on_update(self._toggle_ghost)
-        self.curves = PracticeCurves(gui)
+        self.server.on_client_connect(self._connected)
+        self.server.on_client_disconnect(self._disconnected)
         self._stop.clear()
         self._thread = threading.Thread(target=self._run_updates, name="viser-practice-view", daemon=True)
         self._thread.start()
@@ -110,6 +75,7 @@ class PracticeViewer:
         if self.server is not None:
             self.server.stop()
             self.server = None
+        self._views.clear()
 
     @property
     def port(self) -> int:
@@ -122,93 +88,96 @@ class PracticeViewer:
     def url(self) -> str:
         return f"http://{self.host}:{self.port}"
 
+    @property
+    def views(self) -> list[ClientView]:
+        """The connected clients' views, oldest first."""
+        with self._lock:
+            return list(self._views.values())
+
+    # -- clients --------------------------------------------------------------------------------
+    def _connected(self, client: viser.ClientHandle) -> None:
+        """A tab connected (or reconnected): give it its own view of what its address asks for."""
+        path = _socket_path(self.server, client)
+        with self._lock:
+            offer = self._offers.get(path[len("/replays/"):]) if path.startswith("/replays/") else None
+            wanted = path[len("/runs/"):] if path.startswith("/runs/") and len(path) > len("/runs/") else None
+        if offer is not None:
+            key, replay, run_id, curves = offer
+            view = ClientView(client, self._watched, self.rate_hz, self.ghost, replay=replay.fresh(),
+                              replay_key=key, replay_run=run_id, replay_curves=curves)
+        else:
+            view = ClientView(client, self._watched, self.rate_hz, self.ghost, wanted=wanted)
+        with self._lock:
+            self._views[client.client_id] = view
+
+    def _disconnected(self, client: viser.ClientHandle) -> None:
+        with self._lock:
+            self._views.pop(client.client_id, None)
+
+    def _watched(self) -> dict[str, ShownRun]:
+        with self._lock:
+            return dict(self._runs)
+
+    def _refresh_views(self, forgotten: str | None = None) -> None:
+        for view in self.views:
+            try:
+                view.forget(forgotten) if forgotten is not None else view.refresh_picker()
+            except Exception:  # a client that just went away must not fail the runner's call
+                log.exception("viser client view update failed")
+
     # -- runs -----------------------------------------------------------------------------------
     def watch(self, run_id: str, loop_like: Any) -> None:
-        """Register a run (anything with .env.model/.env.data/.graph/.task_space); the first run
-        watched is shown at once, later ones are added to the run picker."""
-        run_id = str(run_id)
-        run = _Run(run_id, loop_like, CurveData(int(loop_like.task_space.n_goals)), loop_like.graph.edges(),
-                   [int(x) for x in getattr(loop_like, "density", np.zeros(loop_like.task_space.n_goals))])
+        """Register a run (anything with .env.model/.env.data/.graph/.task_space); it joins every
+        tab's run picker, and a tab opened for this run (`/runs/<id>`) shows it at once."""
         with self._lock:
-            self._runs[run_id] = run
-            if self._shown is None:
-                self._shown = run_id
-        self._refresh_picker()
+            self._runs[str(run_id)] = ShownRun.of(str(run_id), loop_like)
+        self._refresh_views()
 
     def forget(self, run_id: str) -> None:
-        """Drop a run (deleted), and its episode replay if one is shown; the picker falls back to
-        another watched run."""
-        replay = self._replay
-        if replay is not None and replay.run_id == str(run_id):
-            self._replay = None
-            replay.remove()
-            self.forget(replay.key)
+        """Drop a run (ended or deleted) and the replays of its episodes; tabs that showed it fall
+        back to another watched run."""
+        run_id = str(run_id)
         with self._lock:
-            self._runs.pop(str(run_id), None)
-            if self._shown == str(run_id):
-                self._shown = next(iter(self._runs), None)
-        self._refresh_picker()
+            self._runs.pop(run_id, None)
+            for number in [n for n, offer in self._offers.items() if offer[2] == run_id]:
+                del self._offers[number]
+        self._refresh_views(forgotten=run_id)
 
     def rename(self, run_id: str, name: str | None) -> None:
-        """The operator named the run: the picker lists it by that name (unknown runs are ignored)."""
+        """The operator named the run: the pickers list it by that name (unknown runs are ignored)."""
         with self._lock:
             run = self._runs.get(str(run_id))
             if run is None:
                 return
             run.name = name
-        self._refresh_picker()
+        self._refresh_views()
 
-    def replay(self, key: str, replay: EpisodeReplay, run_id: str | None = None) -> ReplayControls:
-        """Show an episode's replay (of run `run_id`: forgetting that run removes it), picked under
-        `key` in the run picker like a run, with its play / pause and scrubber controls (returned);
-        it replaces the replay shown before."""
-        if self.server is None:
-            raise RuntimeError("the viewer is not started")
-        previous, self._replay = self._replay, None
-        if previous is not None:
-            previous.remove()
-            self.forget(previous.key)
-        self.watch(key, replay)
+    def offer_replay(self, key: str, replay: EpisodeReplay, run_id: str | None = None,
+                     curves: CurveData | None = None) -> str:
+        """Keep an episode's replay for a tab to open; returns the socket path that opens it
+        (`link(path)`). Each tab that opens it plays its own copy, listed as `key` in its picker,
+        with `curves` (the run's) beside it. Nothing already shown changes."""
         with self._lock:
-            self._runs[key].status = "replay"
-        self.select(key)
-        self._replay = ReplayControls(self.server.gui, key, replay, run_id, order=self._status.order + 0.5)  # under the status
-        return self._replay
+            self._offered += 1
+            number = str(self._offered)
+            self._offers[number] = (key, replay, None if run_id is None else str(run_id), curves)
+            while len(self._offers) > OFFERED_REPLAYS:
+                self._offers.popitem(last=False)
+        return f"/replays/{number}"
 
-    def select(self, run_id: str) -> None:
-        """Show `run_id` (the GUI picker calls this; so can a web-UI link)."""
-        with self._lock:
-            if str(run_id) not in self._runs:
-                raise KeyError(f"run {run_id} is not watched by the viewer")
-            self._shown = str(run_id)
-        self._refresh_picker()
+    @staticmethod
+    def run_path(run_id: str) -> str:
+        """The socket path of a tab that opens showing `run_id` (`link(path)`)."""
+        return f"/runs/{quote(str(run_id), safe='')}"
 
-    def _picker_state(self) -> tuple[tuple[str, ...], str]:
-        """The picker's options (one label per watched run) and the label of the run shown; under the lock."""
-        labels = tuple(run.label for run in self._runs.values()) or (NO_RUN,)
-        shown = self._runs[self._shown].label if self._shown in self._runs else NO_RUN
-        return labels, shown
-
-    def _refresh_picker(self) -> None:
-        if self.server is None:
-            return
-        with self._lock:
-            options, shown = self._picker_state()
-        if tuple(self._picker.options) != options:
-            self._picker.options = options
-        if self._picker.value != shown:
-            self._picker.value = shown
-
-    def _picked(self, label: str) -> None:
-        """A click in the picker: show the run listed under `label`."""
-        with self._lock:
-            run_id = next((run.run_id for run in self._runs.values() if run.label == label), None)
-        if run_id is not None and run_id != self._shown:
-            self.select(run_id)
-
-    @property
-    def shown(self) -> str | None:
-        return self._shown
+    @staticmethod
+    def link(base_url: str, path: str) -> str:
+        """The address of viser's page at `base_url` whose client connects on `path` (viser's client
+        takes its websocket address from `?websocket=`)."""
+        parts = urlsplit(base_url)
+        scheme = "wss" if parts.scheme == "https" else "ws"
+        socket = f"{scheme}://{parts.netloc}{parts.path.rstrip('/')}{path}"
+        return f"{parts.scheme}://{parts.netloc}{parts.path or '/'}?websocket={quote(socket, safe=':/')}"
 
     def on_event(self, run_id: str, event: Any) -> None:
         """Feed one core.events event (or its to_dict()) of a watched run; unknown runs are ignored."""
@@ -253,87 +222,29 @@ class PracticeViewer:
 
     # -- drawing (update thread only) -----------------------------------------------------------
     def _run_updates(self) -> None:
-        next_frame = time.monotonic()
         while not self._stop.is_set():
-            started = time.thread_time()
-            try:
-                self._frame()
-            except Exception:  # a torn read or a run torn down mid-frame must not kill the view
-                log.exception("viser frame failed")
+            started, now = time.thread_time(), time.monotonic()
+            views = self.views
+            for view in views:
+                if now < view.next_at:
+                    continue
+                try:
+                    view.frame(now)
+                except Exception:  # a torn read, a run torn down or a tab gone mid-frame must not kill the view
+                    log.exception("viser frame failed")
+                view.next_at = max(view.next_at + 1.0 / view.rate_hz, now)
             self.frame_cpu_s += time.thread_time() - started
             self.frames += 1
-            next_frame = max(next_frame + 1.0 / self.rate_hz, time.monotonic())
-            self._stop.wait(next_frame - time.monotonic())
+            wake = min((view.next_at for view in views), default=now + 1.0 / self.rate_hz)
+            self._stop.wait(max(0.0, wake - time.monotonic()))
 
-    def _frame(self) -> None:
-        with self._lock:
-            run = self._runs.get(self._shown) if self._shown is not None else None
-        if run is None:
-            self._teardown()
-            return
-        if self._view is None or self._view[0] is not run:
-            self._build(run)
-        assert self.kitchen is not None and self.graph is not None and self.server is not None
-        loop = run.loop
-        replay = self._replay
-        if replay is not None and replay.replay is loop:
-            replay.tick(time.monotonic())
-        with self.server.atomic():
-            self.kitchen.update(loop.env.data)
-            states = (getattr(loop, "current_state", None), getattr(loop, "commanded_goal", None))
-            if states != self._states:
-                self._states = states
-                self._draw_states(run)
-            if self._view[1] != run.version:
-                self._view = (run, run.version)
-                self._draw_run(run)
 
-    def _build(self, run: _Run) -> None:
-        self._teardown()
-        assert self.server is not None
-        model = run.loop.env.model
-        elements = tuple(run.loop.task_space.elements)
-        self.kitchen = KitchenScene(self.server.scene, model, {e: ELEMENTS[e].qpos for e in elements})
-        n_goals = int(run.loop.task_space.n_goals)
-        half_width = np.abs(layout(n_goals)[:, 0]).max() + COLUMN_WIDTH / 2
-        origin = (1.5 + half_width, 0.3, 0.5)  # right of the kitchen (its geoms end near x = 1.2 m)
-        self.graph = TaskGraphView(self.server.scene, n_goals, run.loop.task_space.label, origin)
-        self._view, self._states = (run, -1), (None, None)
-
-    def _teardown(self) -> None:
-        if self.kitchen is not None:
-            self.kitchen.remove()
-        if self.graph is not None:
-            self.graph.remove()
-        self.kitchen, self.graph, self._view = None, None, None
-
-    def _draw_states(self, run: _Run) -> None:
-        assert self.kitchen is not None and self.graph is not None
-        current, goal = self._states
-        self.graph.set_states(current, goal)
-        elements = tuple(run.loop.task_space.elements)
-        targets = _target_elements(elements, current, goal)
-        self.kitchen.highlight(targets)
-        goal_qpos = {e: ELEMENTS[e].value((goal >> elements.index(e)) & 1) for e in targets} if self.ghost else {}
-        self.kitchen.show_ghost(run.loop.env.data, goal_qpos)
-
-    def _draw_run(self, run: _Run) -> None:
-        assert self.graph is not None
-        self.graph.set_edges(run.edges)
-        self.graph.set_density(run.density)
-        self.graph.show_path(run.path)
-        self.curves.show(run.curves)
-        if run.status == "replay":
-            self._status.content = f"**{run.run_id}**: an episode played back from its stored joint positions"
-            return
-        c = run.curves
-        entropy = f"{c.entropy_bits[-1]:.2f}" if c.entropy_bits else "–"
-        success = f"{c.success_rate[-1]:.0%}" if c.success_rate else "–"
-        resets = c.human_resets[-1] if c.human_resets else 0
-        self._status.content = (f"**Run {run.run_id}** — {run.status}  \n"
-                                f"episodes {len(c.entropy_bits)} · entropy {entropy} / {c.max_entropy:.0f} bits · "
-                                f"success {success} · human resets {resets}")
-
-    def _toggle_ghost(self, _: Any) -> None:
-        self.ghost = bool(self._ghost_box.value)
-        self._states = (None, None)  # redraw highlight and ghost on the next frame
+def _socket_path(server: viser.ViserServer | None, client: viser.ClientHandle) -> str:
+    """The path the client's websocket connected on ("/" for a plain address). viser keeps the
+    handshake request of each live connection; the path is the only thing a tab's address can
+    tell the server before the tab's first message."""
+    try:
+        connection = server._websock_server._live_connections[client.client_id]  # type: ignore[union-attr]
+        return urlsplit(connection.request.path).path or "/"
+    except (AttributeError, KeyError):
+        return "/"

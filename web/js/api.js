@@ -1,15 +1,19 @@
 // The REST client. Every request carries the operator token once one is given (
 // "Authorization: Bearer …"; the server requires it for changes, and for reads too when started
-// with DBAP_AUTH_READS); the token is asked for once and kept in sessionStorage, so it lives as long
-// as the tab and never lands on disk.
+// with DBAP_AUTH_READS); the token is asked for once and kept in localStorage, so a sign-in holds in
+// every tab of this origin and across browser restarts until "Sign out". It is sent as a header, never
+// as a cookie, so another site cannot make the browser send it (no CSRF), and the page loads no
+// script from elsewhere that could read it.
 
 const TOKEN_KEY = "dbap.operatorToken";
 const LOCATIONS = new Set(["body", "query", "path", "header"]);
 const READS_KEY = "dbap.readsNeedToken"; // set when a read was refused: the event stream needs it too
 
 export const operatorToken = {
-  get: () => sessionStorage.getItem(TOKEN_KEY) ?? "",
-  set: (value) => (value ? sessionStorage.setItem(TOKEN_KEY, value) : sessionStorage.removeItem(TOKEN_KEY)),
+  get: () => localStorage.getItem(TOKEN_KEY) ?? "",
+  set: (value) => (value ? localStorage.setItem(TOKEN_KEY, value) : localStorage.removeItem(TOKEN_KEY)),
+  /** Call `changed` when another tab signs in or out. */
+  watch: (changed) => window.addEventListener("storage", (event) => event.key === TOKEN_KEY && changed()),
 };
 
 /** An HTTP error with the server's message kept for display. The server answers errors as
@@ -62,7 +66,7 @@ export async function api(path, { method = "GET", body, retried = false, ask = t
   if (response.ok) return data;
   const error = new ApiError(response.status, data);
   if ((response.status === 401 || response.status === 403) && !retried && ask) {
-    if (method === "GET") sessionStorage.setItem(READS_KEY, "1");
+    if (method === "GET") localStorage.setItem(READS_KEY, "1");
     if (await askForToken(error.message)) return api(path, { method, body, retried: true });
   }
   throw error;
@@ -78,7 +82,7 @@ export function eventsUrl() {
  *  as ?access_token= only where reads need it. */
 export function readUrl(path, params = {}) {
   const token = operatorToken.get();
-  const auth = sessionStorage.getItem(READS_KEY) && token ? { access_token: token } : {};
+  const auth = localStorage.getItem(READS_KEY) && token ? { access_token: token } : {};
   return `/api${path}${query({ ...params, ...auth })}`;
 }
 

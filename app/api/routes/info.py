@@ -27,19 +27,16 @@ def me(operator: OperatorDep) -> Operator:
 
 
 @router.get("/runs/{run_id}/view", response_class=RedirectResponse, status_code=307,
-            responses={307: {"description": "to the viser 3D view, showing this run"},
+            responses={307: {"description": "to a viser 3D view that opens showing this run"},
                        404: {"model": Message, "description": "unknown run, or the 3D view is off"}})
 def view_run(run_id: RunId, request: Request, session: SessionDep, settings: SettingsDep) -> RedirectResponse:
-    """The web UI's "3D view" link: shows this run in viser's run picker, then redirects there (to the
-    configured address, `DBAP_VISER_URL`, never to a host the request named).
-    A run that is not training (finished, queued) is not in the viewer; the page then shows the
-    run it was showing."""
+    """The web UI's "3D view" link: redirects to the configured address (`DBAP_VISER_URL`, never to a
+    host the request named) of a 3D view that opens on this run. Only the tab that follows it shows
+    the run; no other viewer changes. A run with no scene (queued, starting, ended) says so there,
+    and a starting run appears once its worker practises."""
     stored_run(session, run_id)
     viewer = request.app.state.viewer
     if viewer is None:
         raise HTTPException(404, "the 3D view is off on this server (started with --no-viser)")
-    try:
-        viewer.select(str(run_id))
-    except KeyError:
-        pass
-    return RedirectResponse(settings.viser_address(viewer.port), status_code=307)
+    return RedirectResponse(viewer.link(settings.viser_address(viewer.port), viewer.run_path(str(run_id))),
+                            status_code=307)

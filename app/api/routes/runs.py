@@ -105,9 +105,9 @@ def get_density(run_id: RunId, session: SessionDep) -> DensityPublic:
     """The practice goal density's entropy after every episode, its maximum, and the latest density."""
     run = stored_run(session, run_id)
     n_goals = RunConfig.model_validate(run.config).n_goals
-    curve = records.entropy_curve(session, run_id)
-    return DensityPublic(n_goals=n_goals, max_entropy=math.log2(n_goals), episodes=[i for i, _ in curve],
-                         entropy=[h for _, h in curve], density=records.latest_density(session, run_id))
+    curve = records.episode_series(session, run_id)
+    return DensityPublic(n_goals=n_goals, max_entropy=math.log2(n_goals), episodes=[i for i, _, _ in curve],
+                         entropy=[h for _, h, _ in curve], density=records.latest_density(session, run_id))
 
 
 @router.get("/{run_id}/evaluations", response_model=Page[EvaluationPublic])
