@@ -31,6 +31,7 @@ from app.config import Settings
 from app.executor import Worker, WorkerFactory, make_executor
 from app.messages import (Built, Control, Ended, LoopEvent, Pose, PracticeHistory, Progress, Query, QueryAnswered,
                           ResetAcknowledged, ResetAsked, ResetOpened, RunSpec, ToServer)
+from app.phases import ended_progress, with_pause
 from app.recorder import Recorder
 from app.reset_gate import ResetLedger
 from core.config import RunConfig
@@ -197,8 +198,11 @@ class JobRunner:
         with self._lock:
             job = self._jobs.get(run_id)
             with self._sessions.begin() as s:
+                run = run_store.get_run(s, run_id)
+                progress = with_pause(run.progress if run is not None else None, paused=True)
                 paused = (job is not None and not job.stop_requested
-                          and run_store.transition(s, run_id, "paused", only_from=("running", "waiting_for_reset")))
+                          and run_store.transition(s, run_id, "paused", only_from=("running", "waiting_for_reset"),
+                                                   progress=progress))
             if not paused:
                 raise RunConflict(f"run {run_id} is {self._status(run_id)}"
                                   f"{' and stopping' if job and job.stop_requested else ''}: "
@@ -214,7 +218,8 @@ class JobRunner:
             if status == "paused" and job is not None:
                 to = "waiting_for_reset" if job.waiting_reset is not None else "running"
                 with self._sessions.begin() as s:
-                    run_store.transition(s, run_id, to, only_from=("paused",))
+                    progress = with_pause(run_store.get_run(s, run_id).progress, paused=False)
+                    run_store.transition(s, run_id, to, only_from=("paused",), progress=progress)
                 job.worker.send(Control("resume"))
             elif status == "interrupted":
                 with self._sessions.begin() as s:
@@ -387,7 +392,8 @@ class JobRunner:
         else:
             outcome, error = "failed", death
         with self._sessions.begin() as s:  # an error, or the note a resume left (what it lost), stays shown
-            run_store.transition(s, job.run_id, outcome, finished_at=utcnow(), progress=None,
+            progress = ended_progress(run_store.get_run(s, job.run_id).progress)  # its pauses, for its duration
+            run_store.transition(s, job.run_id, outcome, finished_at=utcnow(), progress=progress,
                                  **({"error": error} if error else {}))
             if outcome != "interrupted":  # an interrupted run still owes its pending reset when resumed
                 resets.cancel_pending(s, job.run_id)

@@ -4,7 +4,11 @@ run has taken and about how long the phase has left.
 The worker reports its loop's stages over the pipe (app/messages.py Progress: "demos", "pretrain",
 "offline", "evaluate"); the recorder stores them as phases in `Run.progress` with the time the phase
 began, and episodes keep the "practising" phase up to date. The status says the rest (queued,
-waiting for a reset, paused, stopping, and the final statuses)."""
+waiting for a reset, paused, stopping, and the final statuses).
+
+Pauses are kept in `Run.progress` too (`paused_s`: seconds paused so far, `paused_at`: while
+paused), written in the same UPDATE as the status change, so the elapsed time and a phase's pace
+leave them out; they outlive the phase (and the run's end), unlike the rest of the progress."""
 from __future__ import annotations
 
 from datetime import datetime
@@ -12,6 +16,7 @@ from typing import Any
 
 from storage.models import FINAL_STATUSES, Run, utcnow
 
+PAUSE_KEYS = ("paused_s", "paused_at")
 PHASES = ("queued", "starting", "demos", "pretraining", "practising", "evaluating", "waiting_for_reset", "paused",
           "stopping", *FINAL_STATUSES)
 STAGE_PHASE = {"demos": "demos", "pretrain": "pretraining", "offline": "pretraining", "evaluate": "evaluating"}
@@ -24,9 +29,39 @@ def progress_fields(previous: dict[str, Any] | None, phase: str, done: int, tota
     now = now or utcnow()
     if previous and previous.get("phase") == phase and "since" in previous:
         since, done_since = previous["since"], previous["done_since"]
+        paused_since = previous.get("paused_since", 0.0)
     else:
-        since, done_since = now.isoformat(), done
-    return {"phase": phase, "done": int(done), "total": int(total), "since": since, "done_since": done_since}
+        since, done_since, paused_since = now.isoformat(), done, paused_seconds(previous, now)
+    return {"phase": phase, "done": int(done), "total": int(total), "since": since, "done_since": done_since,
+            "paused_since": paused_since, **pause_kept(previous)}
+
+
+def paused_seconds(progress: dict[str, Any] | None, now: datetime) -> float:
+    """Seconds the run has been paused up to `now`, the pause under way included."""
+    p = progress or {}
+    ongoing = (now - datetime.fromisoformat(p["paused_at"])).total_seconds() if p.get("paused_at") else 0.0
+    return float(p.get("paused_s", 0.0)) + max(0.0, ongoing)
+
+
+def with_pause(progress: dict[str, Any] | None, paused: bool, now: datetime | None = None) -> dict[str, Any]:
+    """`progress` as a pause begins now (`paused`) or ends now: the time paused so far is kept."""
+    now = now or utcnow()
+    fields = {k: v for k, v in (progress or {}).items() if k != "paused_at"}
+    fields["paused_s"] = paused_seconds(progress, now)
+    if paused:
+        fields["paused_at"] = now.isoformat()
+    return fields
+
+
+def pause_kept(progress: dict[str, Any] | None) -> dict[str, Any]:
+    """What of `progress` outlives its phase (a rebuilt loop, a new phase): the pause keys."""
+    return {k: progress[k] for k in PAUSE_KEYS if progress and k in progress}
+
+
+def ended_progress(progress: dict[str, Any] | None, now: datetime | None = None) -> dict[str, Any] | None:
+    """A run's progress once it ended: only the time it spent paused (a pause under way ends now)."""
+    paused = paused_seconds(progress, now or utcnow())
+    return {"paused_s": paused} if paused else None
 
 
 def phase_of(run: Run) -> str:
@@ -42,19 +77,24 @@ def phase_of(run: Run) -> str:
 
 
 def timing(run: Run, now: datetime | None = None) -> dict[str, Any]:
-    """phase, phase_progress ({done, total} or None), elapsed_s (since the run started, to its end)
-    and eta_s (seconds the current phase has left at the pace it has gone since it began; None when
-    there is no pace yet or the run is not moving)."""
+    """phase, phase_progress ({done, total, phase} or None; paused or waiting, the phase it was in),
+    elapsed_s (since the run started, to its end, its pauses left out) and eta_s (seconds the current
+    phase has left at the pace it has gone since it began, pauses left out; None when there is no
+    pace yet or the run is not moving)."""
     now = now or utcnow()
     phase = phase_of(run)
-    started = run.started_at
-    elapsed = ((run.finished_at or now) - started).total_seconds() if started else None
-    progress = run.progress if run.status not in FINAL_STATUSES else None
+    started, end = run.started_at, run.finished_at or now
+    stored = run.progress or {}
+    paused = paused_seconds(stored, end)
+    elapsed = (end - started).total_seconds() - paused if started else None
+    progress = stored if run.status not in FINAL_STATUSES and "phase" in stored else None
     eta = None
-    if progress and phase == progress.get("phase") and "since" in progress:
+    if progress and phase == progress["phase"] and "since" in progress:
         moved = progress["done"] - progress["done_since"]
-        spent = (now - datetime.fromisoformat(progress["since"])).total_seconds()
+        spent = (now - datetime.fromisoformat(progress["since"])).total_seconds() - (
+            paused - progress.get("paused_since", 0.0))
         if moved > 0 and spent > 0:
             eta = max(0.0, (progress["total"] - progress["done"]) * spent / moved)
+    shown = {"done": progress["done"], "total": progress["total"], "phase": progress["phase"]} if progress else None
     return {"phase": phase, "elapsed_s": None if elapsed is None else max(0.0, elapsed), "eta_s": eta,
-            "phase_progress": {"done": progress["done"], "total": progress["total"]} if progress else None}
+            "phase_progress": shown}

@@ -10,7 +10,7 @@ import pytest
 from fastapi.testclient import TestClient
 
 from app.main import create_app
-from app.phases import progress_fields, timing
+from app.phases import ended_progress, progress_fields, timing, with_pause
 from storage import runs as run_store
 from storage.db import make_engine, make_session_factory
 from storage.models import Run, utcnow
@@ -85,7 +85,7 @@ def test_phase_follows_status_and_the_workers_stage():
     demos = progress_fields(None, "demos", 10, 40, now - timedelta(seconds=20))
     demos = progress_fields(demos, "demos", 30, 40, now - timedelta(seconds=10))  # the phase goes on: same start
     shown = timing(_run("running", started_at=now - timedelta(seconds=60), progress=demos), now)
-    assert shown["phase"] == "demos" and shown["phase_progress"] == {"done": 30, "total": 40}
+    assert shown["phase"] == "demos" and shown["phase_progress"] == {"done": 30, "total": 40, "phase": "demos"}
     assert shown["elapsed_s"] == pytest.approx(60)
     assert shown["eta_s"] == pytest.approx(10 * 20 / 20)  # 20 toggles in 20 s, 10 to go
     waiting = timing(_run("waiting_for_reset", started_at=now, progress=demos), now)
@@ -96,6 +96,33 @@ def test_phase_follows_status_and_the_workers_stage():
     assert timing(_run("running", started_at=now, progress=practising), now)["eta_s"] is None  # no pace yet
     ended = timing(_run("finished", started_at=now - timedelta(seconds=5), finished_at=now, progress=practising))
     assert ended == {"phase": "finished", "elapsed_s": 5.0, "eta_s": None, "phase_progress": None}
+
+
+def test_pauses_stop_the_clock_and_leave_the_estimate():
+    """Paused 60 s in the demos: the run reads paused in the demos at 10 / 40, its elapsed time stands
+    still while paused, and after the resume neither the elapsed time, the phase's pace nor the run's
+    duration once it ends counts the pause."""
+    t = utcnow()
+    at = lambda s: t + timedelta(seconds=s)  # noqa: E731
+    demos = progress_fields(progress_fields(None, "demos", 0, 40, at(-80)), "demos", 10, 40, at(-70))
+    paused = with_pause(demos, paused=True, now=at(-60))
+    for later in (0, 30):
+        shown = timing(_run("paused", started_at=at(-100), progress=paused), at(later))
+        assert shown["phase"] == "paused" and shown["phase_progress"] == {"done": 10, "total": 40, "phase": "demos"}
+        assert shown["elapsed_s"] == pytest.approx(40) and shown["eta_s"] is None
+    resumed = with_pause(paused, paused=False, now=at(0))
+    assert resumed["paused_s"] == pytest.approx(60) and "paused_at" not in resumed
+    going = progress_fields(resumed, "demos", 20, 40, at(10))
+    shown = timing(_run("running", started_at=at(-100), progress=going), at(10))
+    assert shown["elapsed_s"] == pytest.approx(50)
+    assert shown["eta_s"] == pytest.approx(30)  # 20 toggles in the 30 s it moved (90 s less the pause), 20 to go
+    practising = progress_fields(going, "practising", 0, 10, at(15))  # a new phase keeps the pause
+    assert practising["paused_s"] == pytest.approx(60) and practising["paused_since"] == pytest.approx(60)
+    ended = timing(_run("finished", started_at=at(-100), finished_at=at(20), progress=ended_progress(practising, at(20))))
+    assert ended["elapsed_s"] == pytest.approx(60)  # 120 s from start to end, 60 of them paused
+    stopped_paused = ended_progress(with_pause(practising, paused=True, now=at(16)), at(20))
+    assert stopped_paused == {"paused_s": pytest.approx(64)}  # stopped while paused: the pause ends with the run
+    assert ended_progress(None) is None
 
 
 def test_the_local_operators_token_name_is_plain():

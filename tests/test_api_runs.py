@@ -53,7 +53,7 @@ def test_run_waits_for_reset_until_acknowledged(client):
     run = _run(client, run_id)
     assert run["status"] == "waiting_for_reset" and run["pending_reset"]["id"] == reset["id"]
     assert run["pending_reset"]["reason"] == "scheduled: every 2 episodes"
-    assert (run["phase"], run["phase_progress"], run["eta_s"]) == ("waiting_for_reset", {"done": 2, "total": 4}, None)
+    assert (run["phase"], run["phase_progress"], run["eta_s"]) == ("waiting_for_reset", {"done": 2, "total": 4, "phase": "practising"}, None)
     assert run["elapsed_s"] > 0
     episodes = client.get(f"/api/runs/{run_id}/episodes").json()
     assert episodes["total"] == 2 and [e["index"] for e in episodes["items"]] == [1, 2]

@@ -8,6 +8,7 @@ import io
 import re
 import zipfile
 from collections.abc import Iterator
+from datetime import timedelta
 from pathlib import Path
 
 import httpx
@@ -17,7 +18,10 @@ from PIL import Image
 from playwright.sync_api import Browser, Page, expect
 from playwright.sync_api import Error as PlaywrightError
 
+from app.phases import progress_fields, with_pause
+from storage import runs as run_store
 from storage.db import make_engine, make_session_factory, upgrade
+from storage.models import utcnow
 from tests.api_support import wait_for
 from tests.episode_rows import finished_run, random_episode, renumbered
 from tests.test_browser import chromium, running_server
@@ -28,9 +32,11 @@ VISER_MS = 60_000  # viser's page loads its client bundle and connects on loaded
 
 
 @pytest.fixture(scope="module")
-def server(tmp_path_factory) -> Iterator[tuple[str, str, list[int]]]:
+def server(tmp_path_factory) -> Iterator[tuple[str, str, list[int], str]]:
+    """The server's URL, an operator token, two finished runs' ids and the database's URL."""
     data_dir = tmp_path_factory.mktemp("console")
-    engine = make_engine(f"sqlite:///{data_dir / 'db.sqlite'}")
+    db_url = f"sqlite:///{data_dir / 'db.sqlite'}"
+    engine = make_engine(db_url)
     upgrade(engine)
     episode = random_episode(ELEMENTS, steps=60)
     with make_session_factory(engine).begin() as s:
@@ -40,7 +46,7 @@ def server(tmp_path_factory) -> Iterator[tuple[str, str, list[int]]]:
                              [(0, 0.25 * seed, 6.0 - seed), (3, 0.5 + 0.25 * seed, 4.0 - seed)]) for seed in (0, 1)]
     engine.dispose()
     with running_server(data_dir, viser=True) as (url, token):
-        yield url, token, runs
+        yield url, token, runs, db_url
 
 
 @pytest.fixture(scope="module")
@@ -52,7 +58,7 @@ def browser() -> Iterator[Browser]:
 @pytest.fixture
 def page(browser: Browser, server) -> Iterator[Page]:
     """A fresh tab with the operator's token given; fails the test on any page error."""
-    url, token, _ = server
+    url, token, _, _ = server
     context = browser.new_context(viewport={"width": 1280, "height": 900}, accept_downloads=True)
     context.add_init_script(f"localStorage.setItem('dbap.operatorToken', {token!r})")
     tab = context.new_page()
@@ -64,7 +70,7 @@ def page(browser: Browser, server) -> Iterator[Page]:
 
 
 def test_an_operator_flags_notes_filters_replays_and_downloads(page: Page, server, tmp_path: Path) -> None:
-    url, _, (run_id, _) = server
+    url, _, (run_id, _), _ = server
     page.goto(f"{url}/#/runs/{run_id}")
     rows = page.get_by_test_id("episode-row")
     expect(rows).to_have_count(3)
@@ -141,7 +147,7 @@ def test_every_viser_tab_shows_its_own_run(browser: Browser, server) -> None:
     """Two operators' viser tabs: one opened by a replay link, one by a finished run's 3D link (no
     scene: it says so). A plain GET of the 3D link, with no token, and the first tab's picking move
     neither of the others."""
-    url, _, (first, second) = server
+    url, _, (first, second), _ = server
     replay = _viser_tab(browser, _redirect(f"{url}/api/runs/{first}/episodes/3/replay"))
     waiting = _viser_tab(browser, _redirect(f"{url}/api/runs/{second}/view"))
     try:
@@ -159,8 +165,37 @@ def test_every_viser_tab_shows_its_own_run(browser: Browser, server) -> None:
         waiting.context.close()
 
 
+def test_paused_and_finished_runs_read_true(page: Page, server) -> None:
+    """A run paused 60 s into its pretraining reads paused there, at its count, its elapsed time
+    (40 s: 100 s since it started, less the pause) standing still; a finished run says how long it took."""
+    url, _, _, db_url = server
+    t = utcnow()
+    pretraining = progress_fields(None, "pretraining", 120, 400, t - timedelta(seconds=80))
+    engine = make_engine(db_url)
+    with make_session_factory(engine).begin() as s:  # written after start-up, as a live server writes them
+        paused = run_store.create_run(s, {"elements": ELEMENTS, "preset": "smoke", "episodes": 200}).id
+        run_store.transition(s, paused, "running", started_at=t - timedelta(seconds=100))
+        run_store.transition(s, paused, "paused", progress=with_pause(pretraining, paused=True, now=t - timedelta(seconds=60)))
+        ended = run_store.create_run(s, {"elements": ELEMENTS, "preset": "smoke", "episodes": 3}).id
+        run_store.transition(s, ended, "running", started_at=t - timedelta(seconds=90))
+        run_store.transition(s, ended, "finished", finished_at=t - timedelta(seconds=15))
+    engine.dispose()
+    page.goto(f"{url}/#/runs/{paused}")
+    expect(page.get_by_test_id("progress-label")).to_have_text("Paused · Pretraining on demonstrations")
+    expect(page.get_by_test_id("run-phase")).to_have_text("paused in pretraining 120 / 400 updates")
+    expect(page.get_by_test_id("run-progress")).to_contain_text("120 / 400 · 40 s so far, paused")
+    page.wait_for_timeout(2500)  # the page ticks once a second: a paused run's clock stands
+    expect(page.get_by_test_id("run-elapsed")).to_have_text("40 s")
+    page.goto(f"{url}/#/runs/{ended}")
+    expect(page.get_by_test_id("run-progress")).to_contain_text("took 1 min 15 s")
+    page.goto(f"{url}/#/runs")
+    expect(page.locator(f'[data-testid="run-row"][data-run-id="{ended}"]')).to_contain_text("took 1 min 15 s")
+    expect(page.locator(f'[data-testid="run-row"][data-run-id="{paused}"]').get_by_test_id("run-phase")).to_have_text(
+        "paused in pretraining 120 / 400 updates")
+
+
 def test_an_operator_compares_two_runs(page: Page, server) -> None:
-    url, _, runs = server
+    url, _, runs, _ = server
     page.goto(f"{url}/#/runs")
     compare = page.get_by_test_id("compare-runs")
     expect(compare).to_be_disabled()

@@ -58,10 +58,11 @@ def test_stop_and_pause_while_demonstrations_are_generated(tmp_path, tmp_path_fa
         demos = wait_for(lambda: (r := _run(client, run_id))["phase"] == "demos" and r, "demo generation", START_S)
         assert demos["phase_progress"]["total"] == 1500 and demos["elapsed_s"] > 0
         paused = client.post(f"/api/runs/{run_id}/pause").json()
-        assert (paused["status"], paused["phase"]) == ("paused", "paused")
-        held = _run(client, run_id)["phase_progress"]["done"]
+        assert (paused["status"], paused["phase"], paused["phase_progress"]["phase"]) == ("paused", "paused", "demos")
+        held, stood = _run(client, run_id)["phase_progress"]["done"], paused["elapsed_s"]
         time.sleep(3)
         assert _run(client, run_id)["phase_progress"]["done"] <= held + 1  # at most the toggle under way
+        assert _run(client, run_id)["elapsed_s"] == pytest.approx(stood, abs=0.5)  # the clock stands while paused
         assert client.post(f"/api/runs/{run_id}/resume").json()["status"] == "running"
         wait_for(lambda: _run(client, run_id)["phase_progress"]["done"] > held + 1, "demo generation to go on", 120)
         assert _run(client, run_id)["eta_s"] is not None  # toggles done at a pace: an estimate

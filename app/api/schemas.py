@@ -37,6 +37,8 @@ class PhaseProgress(BaseModel):
 
     done: int
     total: int
+    phase: str | None = Field(None, description="the phase these counts are of: the run's phase, or while "
+                              "paused or waiting for a reset, the phase it was in")
 
 
 class ResetPublic(Public):

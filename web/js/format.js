@@ -4,6 +4,7 @@ import { h } from "./dom.js";
 export const STATUSES = ["queued", "running", "waiting_for_reset", "paused", "stopped", "finished", "failed", "interrupted"];
 const STATUS_TEXT = { waiting_for_reset: "waiting for reset", stopping: "stopping…" };
 export const ACTIVE = new Set(["queued", "running", "waiting_for_reset", "paused"]);
+const MOVING = new Set(["running", "waiting_for_reset"]); // the clock runs (a paused run's stands still)
 
 export function statusPill(status) {
   return h("span", { class: `pill pill-${status}`, testid: "run-status" }, STATUS_TEXT[status] ?? status);
@@ -63,10 +64,19 @@ export function counting(seconds, ticking, attrs = {}) {
   return h("span", { ...attrs, ...tick }, duration(seconds));
 }
 
-/** A run's elapsed time, counting on while the run is active (the server's elapsed_s when fetched). */
+/** A run's elapsed time (the server's elapsed_s, its pauses left out), counting on while the run
+ *  moves; standing still while it is paused, and once it ended, how long it took. */
 export function elapsed(run) {
   if (run.elapsed_s === null || run.elapsed_s === undefined) return null;
-  return counting(run.elapsed_s, ACTIVE.has(run.status), { testid: "run-elapsed" });
+  return counting(run.elapsed_s, MOVING.has(run.status), { testid: "run-elapsed" });
+}
+
+/** "3 min so far", "3 min so far, paused" or, once the run ended, "took 3 min". */
+export function elapsedText(run) {
+  const time = elapsed(run);
+  if (!time) return null;
+  if (!ACTIVE.has(run.status)) return ["took ", time];
+  return [time, run.status === "paused" ? " so far, paused" : " so far"];
 }
 
 /** "about 3 min left" for the current phase, counting down (nothing without an estimate). */
@@ -95,11 +105,15 @@ const PHASE_TEXT = {
 };
 const PHASE_UNIT = { demos: "toggles", pretraining: "updates", practising: "episodes", evaluating: "passes" };
 
-/** What the run does now, e.g. "pretraining 120 / 400 updates" (null for a status that says it all). */
+/** What the run does now, e.g. "pretraining 120 / 400 updates", or where it paused, "paused in
+ *  pretraining 120 / 400 updates" (null for a status that says it all). */
 export function phaseText(run) {
+  const p = run.phase_progress;
+  if (run.phase === "paused" && p?.phase && PHASE_UNIT[p.phase]) {
+    return `paused in ${PHASE_TEXT[p.phase]} ${p.done} / ${p.total} ${PHASE_UNIT[p.phase]}`;
+  }
   const text = PHASE_TEXT[run.phase];
   if (!text || run.phase === run.status) return null;
-  const p = run.phase_progress;
   return p && PHASE_UNIT[run.phase] ? `${text} ${p.done} / ${p.total} ${PHASE_UNIT[run.phase]}` : text;
 }
 

@@ -4,7 +4,7 @@
 import { api, query, readUrl } from "../api.js";
 import { h, swap } from "../dom.js";
 import { taskGraph } from "../graph.js";
-import { ACTIVE, counting, elapsed, eta, goalLabel, number, percent, phaseText, plural, statusPill, when } from "../format.js";
+import { ACTIVE, counting, elapsedText, eta, goalLabel, number, percent, phaseText, plural, statusPill, when } from "../format.js";
 import { throttle } from "../live.js";
 import { lineChart } from "../plots.js";
 import { queryPanel } from "./query.js";
@@ -59,17 +59,20 @@ const PHASE_BAR = {
   demos: "Generating demonstrations", pretraining: "Pretraining on demonstrations", evaluating: "Evaluating the long-horizon tasks",
 };
 
-/** The current phase's bar (demos, pretraining, evaluation), else the practice episodes'; with the
- *  run's elapsed time and the phase's estimate, both ticking. */
+/** The current phase's bar (demos, pretraining, evaluation; while paused or waiting, the phase it
+ *  was in), else the practice episodes'; with the run's elapsed time (standing still while paused,
+ *  "took …" once ended) and the phase's estimate, both ticking. */
 function progress(run) {
   const p = run.phase_progress;
-  const building = Boolean(PHASE_BAR[run.phase] && p);
-  const [done, total, text] = building ? [p.done, p.total, PHASE_BAR[run.phase]] : [run.episodes, run.config.episodes, "Practice episodes"];
+  const phase = p?.phase ?? run.phase;
+  const building = Boolean(PHASE_BAR[phase] && p);
+  const [done, total, bar] = building ? [p.done, p.total, PHASE_BAR[phase]] : [run.episodes, run.config.episodes, "Practice episodes"];
+  const text = run.status === "paused" ? `Paused · ${bar}` : bar;
   const share = total ? Math.min(1, done / total) : 0;
-  const time = elapsed(run);
+  const time = elapsedText(run);
   return h("div", { class: "progress-wrap", testid: "run-progress" },
     h("div", { class: "progress-text" }, h("span", { testid: "progress-label" }, text),
-      h("span", { class: "muted" }, `${done} / ${total}`, time && [" · ", time, " so far"], eta(run) && [" · ", eta(run)])),
+      h("span", { class: "muted" }, `${done} / ${total}`, time && [" · ", time], eta(run) && [" · ", eta(run)])),
     h("div", { class: "progress" }, h("div", { class: `progress-bar ${building ? "building" : ""}`, style: `width:${(share * 100).toFixed(1)}%` })));
 }
 
@@ -263,6 +266,15 @@ export function mountRun(root, { id }) {
       points: evaluations.map((e) => ({ x: e.episode, y: e.success_rate })), yMax: 1.05, markers: true,
       format: (v) => `${Math.round(v * 100)}%`, xLabel: "episode", testid: "success-plot",
       empty: "No evaluation yet: the loop evaluates every few episodes." }));
+    drawStats();
+  }
+
+  /** The counters, from the run as last fetched (with the banner's reset, which is fetched on the
+   *  same events), and the entropy as last fetched. */
+  function drawStats() {
+    const run = view.run;
+    if (!run || !view.density) return;
+    const { max_entropy: maxEntropy, entropy } = view.density;
     swap(parts.stats, [run.episodes, run.human_resets, run.current_state, run.commanded_goal, run.success_rate, run.path_length, entropy.at(-1), run.goal_labels],
       () => stats(run, maxEntropy, entropy.at(-1) ?? null));
   }
@@ -345,6 +357,7 @@ export function mountRun(root, { id }) {
       ? queryPanel(() => view.run, (path) => { view.path = path; drawGraph(); }, hasPolicy(run))
       : h("div", { class: "empty small", testid: "query-unavailable" }, "Planning needs the task graph: it is built from the demonstrations."));
     swap(parts.progress, [run.status, run.phase, run.episodes, run.phase_progress, run.eta_s === null], () => progress(run));
+    drawStats();
     drawGraph();
     const flagged = view.flaggedOnly ? { flagged: "true" } : {};
     const total = view.flaggedOnly ? (await api(`/runs/${id}/episodes${query({ ...flagged, limit: 1 })}`).catch(() => null))?.total ?? 0 : run.episodes;

@@ -2,7 +2,7 @@
 // it are compared on one page (views/compare.js).
 import { api, query } from "../api.js";
 import { h, swap } from "../dom.js";
-import { STATUSES, elapsed, eta, percent, phaseText, statusPill, when } from "../format.js";
+import { STATUSES, elapsedText, eta, percent, phaseText, statusPill, when } from "../format.js";
 import { throttle } from "../live.js";
 import { MAX_COMPARED } from "./compare.js";
 
@@ -26,7 +26,7 @@ function row(run, picked, onPick) {
     h("td", { class: "num", testid: "run-resets" }, run.human_resets),
     h("td", { class: "num" }, percent(run.success_rate)),
     h("td", { class: "muted" }, when(run.started_at ?? run.created_at),
-      run.started_at && h("div", {}, "for ", elapsed(run))));
+      run.started_at && h("div", {}, elapsedText(run))));
 }
 
 function emptyState(status) {
