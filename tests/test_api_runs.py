@@ -250,5 +250,14 @@ def test_plans_follow_the_runs_edge_weights_and_the_graph_shows_p_hat(client):
             ids[weights] = run.id
     plans = {w: client.post(f"/api/runs/{i}/plan", json={"start": 0, "goal": 3}).json() for w, i in ids.items()}
     assert plans["unit"]["subgoals"] == [1, 3] and plans["learned"]["subgoals"] == [2, 3] == graph.plan(0, 3)
+    with sessions.begin() as s:  # a run whose graph never leaves 0 ⇄ 1
+        cut = run_store.create_run(s, RunConfig(elements=["slider", "cabinet"], preset="smoke").model_dump(mode="json")).id
+        run_store.transition(s, cut, "finished")
+        run_store.update_run(s, cut, goal_labels=[str(g) for g in range(4)])
+        records.set_graph_edges(s, cut, TaskGraph.from_goal_sequence([0, 1, 0], 4).edges())
+    unreachable = client.post(f"/api/runs/{cut}/plan", json={"start": 0, "goal": 3})
+    executed = client.post(f"/api/runs/{cut}/long-horizon", json={"start": 0, "goal": 3})
+    assert unreachable.status_code == executed.status_code == 409  # no job is started toward it
+    assert executed.json()["detail"] == unreachable.json()["detail"] and "3" in executed.json()["detail"]
     edges = client.get(f"/api/runs/{ids['learned']}/graph").json()["edges"]
     assert {(e["source"], e["target"]): e["p_hat"] for e in edges}[(0, 1)] == pytest.approx(5 / 9, abs=1e-6)

@@ -19,6 +19,8 @@ from playwright.sync_api import Browser, Page, expect
 from playwright.sync_api import Error as PlaywrightError
 
 from app.phases import progress_fields, with_pause
+from core.graph import TaskGraph
+from storage import records
 from storage import runs as run_store
 from storage.db import make_engine, make_session_factory, upgrade
 from storage.models import utcnow
@@ -192,6 +194,32 @@ def test_paused_and_finished_runs_read_true(page: Page, server) -> None:
     expect(page.locator(f'[data-testid="run-row"][data-run-id="{ended}"]')).to_contain_text("took 1 min 15 s")
     expect(page.locator(f'[data-testid="run-row"][data-run-id="{paused}"]').get_by_test_id("run-phase")).to_have_text(
         "paused in pretraining 120 / 400 updates")
+
+
+def test_executing_toward_an_unreachable_goal_is_refused_on_the_page(page: Page, server) -> None:
+    """A run whose task graph never leaves 0 ⇄ 1: "Execute in simulation" toward state 3 shows the
+    server's 409, word for word what "Plan path" shows, and starts no job."""
+    url, _, _, db_url = server
+    engine = make_engine(db_url)
+    with make_session_factory(engine).begin() as s:
+        run_id = run_store.create_run(s, {"elements": ELEMENTS, "preset": "smoke", "episodes": 3}).id
+        run_store.transition(s, run_id, "running")
+        run_store.transition(s, run_id, "finished", episodes=1, goal_labels=[f"state {g}" for g in range(4)])
+        records.set_graph_edges(s, run_id, TaskGraph.from_goal_sequence([0, 1, 0], 4).edges())
+    engine.dispose()
+    page.goto(f"{url}/#/runs/{run_id}")
+    page.get_by_test_id("query-goal").select_option("3")
+    page.get_by_test_id("plan-button").click()
+    planned = page.get_by_test_id("query-error")
+    expect(planned).to_contain_text("of run")
+    refusal = planned.text_content()
+    page.get_by_test_id("query-goal").select_option("1")
+    page.get_by_test_id("plan-button").click()
+    expect(page.get_by_test_id("plan-path")).to_be_visible()  # the panel now shows a plan, not the refusal
+    page.get_by_test_id("query-goal").select_option("3")
+    page.get_by_test_id("execute-button").click()
+    expect(page.get_by_test_id("query-error")).to_have_text(refusal)
+    expect(page.get_by_test_id("query-outcome")).to_have_count(0)
 
 
 def test_an_operator_compares_two_runs(page: Page, server) -> None:

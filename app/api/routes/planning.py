@@ -42,25 +42,34 @@ def _planner(session: Session, run: Run) -> ShortestPaths:
     return ShortestPaths(edge_weights(adjacency, p_hat if config.graph_weights == "learned" else None))
 
 
+def _planned(session: Session, run: Run, query: GoalQuery) -> list[int]:
+    """The sub-goals the task graph plans for `query`; 409 when the graph does not lead there."""
+    try:
+        return _planner(session, run).plan(query.start, query.goal)
+    except Unreachable as e:
+        raise HTTPException(409, f"{e} of run {run.id}") from None
+
+
 @router.post("/{run_id}/plan", response_model=PlanPublic)
 def plan(run_id: RunId, query: GoalQuery, session: SessionDep) -> PlanPublic:
     """The shortest sub-goal sequence from `start` to `goal` (start excluded, goal included), in the
     run's edge weights."""
     run = stored_run(session, run_id)
     _checked(run, query)
-    try:
-        subgoals = _planner(session, run).plan(query.start, query.goal)
-    except Unreachable as e:
-        raise HTTPException(409, f"{e} of run {run_id}") from None
+    subgoals = _planned(session, run, query)
     return PlanPublic(start=query.start, goal=query.goal, subgoals=subgoals, path_length=len(subgoals))
 
 
 @router.post("/{run_id}/long-horizon", status_code=status.HTTP_202_ACCEPTED, response_model=LongHorizonJobPublic)
 def start_long_horizon(run_id: RunId, query: GoalQuery, session: SessionDep, queries: QueriesDep,
                        _: OperatorDep) -> LongHorizonJobPublic:
-    """Run the task in simulation with the run's current policy, as a job: poll its URL for the outcome."""
+    """Run the task in simulation with the run's current policy, as a job: poll its URL for the outcome.
+    A run that plans on its task graph (graph_search) is refused, as `/plan` is, a goal the graph
+    does not reach: 409 with the same message, and no job."""
     run = stored_run(session, run_id)
     _checked(run, query)
+    if RunConfig.model_validate(run.config).selector == "graph_search":
+        _planned(session, run, query)
     return queries.submit(run_id, query.start, query.goal)
 
 

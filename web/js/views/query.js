@@ -62,7 +62,7 @@ export function queryPanel(getRun, onPlan, executable) {
       out.replaceChildren(
         h("p", { class: job.success ? "outcome ok" : "outcome bad", testid: "query-outcome" },
           job.success ? "✓ Reached the goal" : "✗ Did not reach the goal",
-          h("span", { class: "muted" }, ` · ${job.path_length} sub-goal(s) commanded`)),
+          h("span", { class: "muted", testid: "query-commanded" }, ` · ${job.subgoals.length} sub-goal(s) commanded`)),
         h("p", { class: "muted" }, "Goal states visited:"), pathChips(getRun(), job.path, "executed-path"));
       onPlan(job.path);
     } catch (error) {
