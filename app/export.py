@@ -1,9 +1,13 @@
 """A run's export: one zip an operator downloads (GET /api/runs/{id}/export) with everything the
 server recorded about the run, as the API shows it, and on request its latest checkpoint.
 
+    README.md           what each file holds, and its units (app/export_review.py)
     config.json         the RunConfig as submitted
+    resolved_config.json  the configuration with the preset's values filled in
     summary.json        the run (status, figures, pending reset) with its pretraining and final summary
     episodes.jsonl      every practice episode, one JSON object a line (flag and note included)
+    trajectories.jsonl  every episode's replay frames (the arm's and the elements' joint positions)
+    goal_states.json    every goal state's id and label
     evaluations.jsonl   every long-horizon evaluation with its tasks
     resets.jsonl        every human reset, oldest first
     graph.json          the task graph (nodes and counted edges)
@@ -26,8 +30,9 @@ from typing import IO, Any
 from pydantic import BaseModel
 from sqlalchemy.orm import Session
 
-from app.api.public import run_public
-from app.api.schemas import DensityPublic, EpisodePublic, EvaluationPublic, GraphPublic, ResetPublic
+from app.api.public import reset_public, run_public
+from app.api.schemas import DensityPublic, EpisodePublic, EvaluationPublic, GraphPublic
+from app.export_review import write_review_files
 from storage import records, resets
 from storage.models import Run
 
@@ -61,11 +66,13 @@ def write_export(session: Session, run: Run, graph: GraphPublic, density: Densit
         _write_json(archive, "config.json", run.config)
         _write_json(archive, "summary.json", {**run_public(session, run).model_dump(mode="json"),
                                               "pretrain": run.pretrain, "summary": run.summary})
-        _write_lines(archive, "episodes.jsonl", (EpisodePublic.model_validate(e) for e in _pages(
-            lambda offset, limit: records.list_episodes(session, run.id, offset=offset, limit=limit))))
+        episodes = lambda: _pages(  # noqa: E731 (read twice, a page at a time)
+            lambda offset, limit: records.list_episodes(session, run.id, offset=offset, limit=limit))
+        _write_lines(archive, "episodes.jsonl", (EpisodePublic.model_validate(e) for e in episodes()))
+        write_review_files(archive, session, run, [node.model_dump() for node in graph.nodes], episodes())
         _write_lines(archive, "evaluations.jsonl", (EvaluationPublic.model_validate(e) for e in _pages(
             lambda offset, limit: records.list_evaluations(session, run.id, offset=offset, limit=limit))))
-        _write_lines(archive, "resets.jsonl", reversed([ResetPublic.model_validate(r) for r in _pages(
+        _write_lines(archive, "resets.jsonl", reversed([reset_public(r) for r in _pages(
             lambda offset, limit: resets.list_resets(session, run_id=run.id, offset=offset, limit=limit))]))
         _write_json(archive, "graph.json", graph.model_dump(mode="json"))
         _write_json(archive, "density.json", density.model_dump(mode="json"))

@@ -18,6 +18,7 @@ from app.viz import PracticeViewer
 from app.viz.replay import EpisodeReplay
 from core.events import EpisodeEnded
 from sim.env import make_env
+from storage import resets
 from storage.db import make_engine, make_session_factory, upgrade
 from tests.api_support import demo_cache_dir, operator_headers, settings_for
 from tests.episode_rows import finished_run, random_episode, renumbered
@@ -150,19 +151,40 @@ def test_the_export_zips_what_the_run_recorded(api):
     client, headers, run_id = api
     for index, note in ((1, "first"), (2, "arm hit the cabinet")):
         client.patch(f"/api/runs/{run_id}/episodes/{index}", json={"note": note}, headers=headers)
+    engine = make_engine(client.app.state.settings.db_url)
+    with make_session_factory(engine).begin() as s:  # an auto-reset run's reset, acknowledged at once
+        reset = resets.request_reset(s, run_id, 1, 2, 2, "scheduled: every 2 episodes")
+        resets.acknowledge(s, run_id, reset.id, "auto")
+    engine.dispose()
+    client.patch(f"/api/runs/{run_id}", json={"name": "slider / cabinet: baseline?"}, headers=headers)
     response = client.get(f"/api/runs/{run_id}/export")
     assert response.status_code == 200 and response.headers["content-type"] == "application/zip"
-    assert f'filename="dbap-run-{run_id}.zip"' in response.headers["content-disposition"]
+    assert f'filename="dbap-run-{run_id}-slider-cabinet-baseline.zip"' in response.headers["content-disposition"]
     with zipfile.ZipFile(io.BytesIO(response.content)) as archive:
-        assert sorted(archive.namelist()) == ["config.json", "density.json", "episodes.jsonl", "evaluations.jsonl",
-                                              "graph.json", "resets.jsonl", "summary.json"]
+        files = sorted(archive.namelist())
+        assert files == ["README.md", "config.json", "density.json", "episodes.jsonl", "evaluations.jsonl",
+                         "goal_states.json", "graph.json", "resets.jsonl", "resolved_config.json", "summary.json",
+                         "trajectories.jsonl"]
+        readme = archive.read("README.md").decode()
+        assert all(f"| {name} |" in readme for name in files if name != "README.md")  # each file is described
         assert json.loads(archive.read("config.json"))["elements"] == ELEMENTS
+        resolved = json.loads(archive.read("resolved_config.json"))
+        assert resolved["practice"]["arm_home"] == "never" and resolved["preset"]["name"] == "smoke"
+        assert resolved["practice"]["max_episode_steps"] == resolved["preset"]["max_episode_steps"]
+        labels = json.loads(archive.read("goal_states.json"))
+        assert [g["id"] for g in labels] == list(range(2 ** len(ELEMENTS)))
         summary = json.loads(archive.read("summary.json"))
         assert (summary["id"], summary["status"]) == (run_id, "finished")
         episodes = [json.loads(line) for line in archive.read("episodes.jsonl").splitlines()]
         assert [(e["index"], e["note"]) for e in episodes] == [(1, "first"), (2, "arm hit the cabinet")]
+        trajectories = [json.loads(line) for line in archive.read("trajectories.jsonl").splitlines()]
+        kept = {n: client.get(f"/api/runs/{run_id}/episodes/{n}").json()["trajectory"] for n in (1, 2)}
+        assert [t["episode"] for t in trajectories] == [n for n, t in kept.items() if t is not None] == [1]
+        assert {k: v for k, v in trajectories[0].items() if k != "episode"} == kept[1]  # as the API shows it
         assert json.loads(archive.read("density.json"))["episodes"] == [1, 2]
-        assert archive.read("evaluations.jsonl") == b"" and archive.read("resets.jsonl") == b""
+        assert archive.read("evaluations.jsonl") == b""
+        (auto,) = [json.loads(line) for line in archive.read("resets.jsonl").splitlines()]
+        assert auto["acknowledged_by"] == "auto" and 0 <= auto["waited_s"] < 5  # not null
     refused = client.get(f"/api/runs/{run_id}/export", params={"checkpoint": "true"})
     assert refused.status_code == 404 and refused.json()["detail"] == f"run {run_id} has no checkpoint on disk"
     assert client.get("/api/runs/999/export").status_code == 404

@@ -4,10 +4,12 @@ from __future__ import annotations
 
 from sqlalchemy.orm import Session
 
-from app.api.schemas import PhaseProgress, ResetPublic, RunPublic
+from app.api.schemas import PhaseProgress, ResetPublic, RunPublic, TrajectoryPublic
 from app.phases import timing
+from app.trajectories import STEP_S, Trajectory
+from storage import records
 from storage import runs as run_store
-from storage.models import Reset, Run, utcnow
+from storage.models import Episode, Reset, Run, utcnow
 
 
 def run_public(session: Session, run: Run) -> RunPublic:
@@ -27,3 +29,14 @@ def reset_public(reset: Reset) -> ResetPublic:
     if reset.status != "cancelled":
         public.waited_s = max(0.0, ((reset.acknowledged_at or utcnow()) - reset.requested_at).total_seconds())
     return public
+
+
+def stored_trajectory(session: Session, episode: Episode) -> Trajectory | None:
+    row = records.get_trajectory(session, episode)
+    return None if row is None else Trajectory.from_bytes(row.stride, row.frames)
+
+
+def trajectory_public(elements: list[str], episode: Episode, trajectory: Trajectory) -> TrajectoryPublic:
+    """An episode's replay frames as the API and the export show them."""
+    return TrajectoryPublic(commanded_goal=episode.commanded_goal, elements=elements, stride=trajectory.stride,
+                            step_s=STEP_S, arm_qpos=trajectory.arm.tolist(), element_qpos=trajectory.elements.tolist())

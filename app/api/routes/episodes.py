@@ -12,9 +12,8 @@ if TYPE_CHECKING:
     from app.viz.plots import CurveData
 
 from app.api.deps import EpisodeIndex, Limit, Offset, OperatorDep, RunId, SessionDep, SettingsDep, stored_run
-from app.api.schemas import (EpisodeDetail, EpisodeMark, EpisodePublic, GraphEdgePublic, Message, Page,
-                             TrajectoryPublic)
-from app.trajectories import STEP_S, Trajectory
+from app.api.public import stored_trajectory, trajectory_public
+from app.api.schemas import EpisodeDetail, EpisodeMark, EpisodePublic, GraphEdgePublic, Message, Page
 from core.config import RunConfig
 from storage import records
 from storage.models import Episode
@@ -29,11 +28,6 @@ def _episode(session: Session, run_id: int, index: int) -> tuple[RunConfig, Epis
     if episode is None:
         raise HTTPException(404, f"run {run_id} has no episode {index}")
     return config, episode
-
-
-def stored_trajectory(session: Session, episode: Episode) -> Trajectory | None:
-    row = records.get_trajectory(session, episode)
-    return None if row is None else Trajectory.from_bytes(row.stride, row.frames)
 
 
 @router.get("", response_model=Page[EpisodePublic])
@@ -52,9 +46,7 @@ def get_episode(run_id: RunId, index: EpisodeIndex, session: SessionDep) -> Epis
     detail = EpisodeDetail.model_validate(episode)
     trajectory = stored_trajectory(session, episode)
     if trajectory is not None:
-        detail.trajectory = TrajectoryPublic(commanded_goal=episode.commanded_goal, elements=config.elements,
-                                             stride=trajectory.stride, step_s=STEP_S, arm_qpos=trajectory.arm.tolist(),
-                                             element_qpos=trajectory.elements.tolist())
+        detail.trajectory = trajectory_public(config.elements, episode, trajectory)
     return detail
 
 

@@ -11,6 +11,7 @@ from app.api.deps import RunId, SessionDep, SettingsDep, stored_run
 from app.api.routes.runs import get_density, get_graph
 from app.api.schemas import Message
 from app.export import export_file, write_export
+from app.export_review import export_name
 from storage import runs as run_store
 
 router = APIRouter(prefix="/runs", tags=["runs"], responses={404: {"model": Message}})
@@ -21,8 +22,9 @@ router = APIRouter(prefix="/runs", tags=["runs"], responses={404: {"model": Mess
                        404: {"model": Message, "description": "unknown run, or no checkpoint to include"},
                        409: {"model": Message, "description": "the checkpoint was replaced while it was read"}})
 def export_run(run_id: RunId, session: SessionDep, settings: SettingsDep, checkpoint: bool = False) -> FileResponse:
-    """config.json, summary.json, episodes.jsonl, evaluations.jsonl, resets.jsonl, graph.json and
-    density.json; with `?checkpoint=true` also the latest checkpoint's files under checkpoint/."""
+    """README.md, config.json, resolved_config.json, summary.json, episodes.jsonl, trajectories.jsonl,
+    goal_states.json, evaluations.jsonl, resets.jsonl, graph.json and density.json, in a zip named
+    after the run (`dbap-run-3-slider-baseline.zip`); with `?checkpoint=true` also the latest checkpoint's files under checkpoint/."""
     run = stored_run(session, run_id)
     latest = None
     if checkpoint:
@@ -36,5 +38,5 @@ def export_run(run_id: RunId, session: SessionDep, settings: SettingsDep, checkp
                            settings.data_dir / "exports")
     except FileNotFoundError:  # a training run rotated its checkpoints meanwhile (core/checkpoint.py keeps 2)
         raise HTTPException(409, f"run {run_id}'s checkpoint was replaced while it was exported; try again") from None
-    return FileResponse(path, media_type="application/zip", filename=f"dbap-run-{run_id}.zip",
+    return FileResponse(path, media_type="application/zip", filename=export_name(run),
                         background=BackgroundTask(path.unlink, missing_ok=True))
