@@ -9,7 +9,7 @@ from __future__ import annotations
 import asyncio
 import threading
 from collections import deque
-from collections.abc import AsyncIterator
+from collections.abc import AsyncIterator, Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -53,16 +53,25 @@ class EventBus:
         self._lock = threading.Lock()
         self._subscribers: set[Subscription] = set()
         self._history: deque[Message] = deque(maxlen=HISTORY)
+        self._listeners: list[Callable[[Message], None]] = []
         self._next_id = 1
+
+    def listen(self, listener: Callable[[Message], None]) -> None:
+        """Call `listener` with every message, in the publishing thread: it must only queue it
+        (app/notify.py's Notifier does)."""
+        with self._lock:
+            self._listeners.append(listener)
 
     def publish(self, event: str, data: dict[str, Any]) -> Message:
         with self._lock:
             message = Message(self._next_id, event, data)
             self._next_id += 1
             self._history.append(message)
-            subscribers = list(self._subscribers)
+            subscribers, listeners = list(self._subscribers), list(self._listeners)
         for subscriber in subscribers:
             subscriber.deliver(message)
+        for listener in listeners:
+            listener(message)
         return message
 
     def subscribe(self, last_event_id: int | None = None) -> Subscription:

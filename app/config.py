@@ -29,6 +29,9 @@ class Settings(BaseSettings):
     allowed_hosts: str = Field("", max_length=4096, description="comma-separated host names this server answers "
                                "to besides 127.0.0.1, localhost and --host (DBAP_ALLOWED_HOSTS); other Host "
                                "headers get 400, against DNS rebinding")
+    notify_url: str | None = Field(None, max_length=2048, pattern=r"^https?://", description="POST every reset "
+                                   "that falls due, and its acknowledgement, as JSON here (DBAP_NOTIFY_URL; a Slack "
+                                   "incoming webhook, an ntfy topic, ...); unset: no notifications")
     max_concurrent_runs: int = Field(1, ge=1, le=64, description="runs that train at once; the rest queue")
     executor: Literal["local", "ray"] = Field("local", description="where runs train (DBAP_EXECUTOR): `local`, a "
                                               "worker process of the server's; `ray`, a Ray actor on a cluster")
@@ -68,6 +71,11 @@ class Settings(BaseSettings):
         """The host a browser on this machine is sent to, for the dashboard and the 3D view alike:
         one host, so a sign-in (kept per origin) holds on every page the server prints or links."""
         return "localhost" if self.host in WILDCARD_HOSTS else self.host
+
+    @property
+    def dashboard_url(self) -> str:
+        """The dashboard's address for a browser on this machine (notifications link a run's page)."""
+        return f"http://{self.browser_host}:{self.port}/"
 
     def viser_address(self, port: int) -> str:
         """The 3D view's URL for a browser, never taken from a request (a request's Host is the client's word)."""

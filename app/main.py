@@ -26,6 +26,7 @@ from app.bus import EventBus
 from app.config import Settings
 from app.jobs import JobRunner, RunConflict, RunNotFound
 from app.long_horizon import LongHorizonQueries
+from app.notify import Notifier
 from app.recorder import Recorder
 from storage.db import make_engine, make_session_factory, upgrade
 
@@ -111,11 +112,15 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         upgrade(engine)
         sessions = make_session_factory(engine)
         bus = EventBus()
+        notifier = Notifier(settings.notify_url, settings.dashboard_url) if settings.notify_url else None
+        if notifier is not None:
+            bus.listen(notifier.offer)
+            notifier.start()
         viewer = _start_viewer(settings)
         runner = JobRunner(settings, sessions, Recorder(sessions, bus), observers=[viewer] if viewer else [])
         queries = LongHorizonQueries(settings, sessions, bus, runner)
         app.state.settings, app.state.sessions, app.state.bus, app.state.runner = settings, sessions, bus, runner
-        app.state.viewer, app.state.queries = viewer, queries
+        app.state.viewer, app.state.queries, app.state.notifier = viewer, queries, notifier
         interrupted = runner.start()
         if interrupted:
             log.warning("runs %s were active when the server last stopped; they are now interrupted", interrupted)
@@ -125,6 +130,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         await run_in_threadpool(runner.shutdown)
         if viewer is not None:
             viewer.stop()
+        if notifier is not None:
+            notifier.stop()
         engine.dispose()
 
     # /docs and /redoc from the assets fastapi-offline ships, not a CDN: they work on a machine offline.

@@ -7,8 +7,10 @@ from __future__ import annotations
 import io
 import json
 import re
+import threading
 import time
 import zipfile
+from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 
 import pytest
 from fastapi.testclient import TestClient
@@ -39,7 +41,70 @@ def _pending(client: TestClient, run_id: int) -> list[dict]:
     return page["items"]
 
 
-def test_run_waits_for_reset_until_acknowledged(client):
+class _Receiver(ThreadingHTTPServer):
+    """A local webhook receiver (as Slack's or ntfy's): keeps every JSON body POSTed to it, and
+    answers the first with 500, as a receiver that hiccups does."""
+
+    def __init__(self) -> None:
+        self.bodies: list[dict] = []
+        self.refused = 0
+        receiver = self
+
+        class Handler(BaseHTTPRequestHandler):
+            def do_POST(self) -> None:  # noqa: N802 (http.server's name)
+                body = json.loads(self.rfile.read(int(self.headers["Content-Length"])))
+                if not receiver.refused:
+                    receiver.refused += 1
+                    self.send_response(500)
+                else:
+                    receiver.bodies.append(body)
+                    self.send_response(204)
+                self.end_headers()
+
+            def log_message(self, *_: object) -> None:
+                pass
+
+        super().__init__(("127.0.0.1", 0), Handler)
+        threading.Thread(target=self.serve_forever, daemon=True).start()
+
+
+@pytest.fixture
+def notified(tmp_path, tmp_path_factory):
+    """A server whose DBAP_NOTIFY_URL is a local receiver; yields the client and the receiver."""
+    receiver = _Receiver()
+    settings = settings_for(tmp_path, demo_cache_dir(tmp_path_factory),
+                            notify_url=f"http://127.0.0.1:{receiver.server_port}/hook")
+    with TestClient(create_app(settings), headers=operator_headers(settings)) as c:
+        yield c, receiver
+    receiver.shutdown()
+
+
+def test_a_dead_receiver_never_holds_the_publisher():
+    """Nothing listens at the URL: offering notifications returns at once (the bus's publisher, a
+    run's pipe thread, never waits on the network); they are tried, given up, and stopping is quick."""
+    from app.bus import EventBus
+    from app.notify import Notifier
+
+    bus, notifier = EventBus(), Notifier(f"http://127.0.0.1:{free_port()}/hook", "http://127.0.0.1:8000/",
+                                         retry_delays_s=(0.05,))
+    bus.listen(notifier.offer)
+    notifier.start()
+    reset = {"id": 1, "run_id": 1, "episode": 2, "reason": None, "acknowledged_by": None}
+    started = time.monotonic()
+    for _ in range(50):
+        bus.publish("reset_due", reset)
+        bus.publish("episode_ended", {"run_id": 1})  # not a reset: not sent
+    assert time.monotonic() - started < 0.5
+    time.sleep(0.5)
+    started = time.monotonic()
+    notifier.stop()
+    assert time.monotonic() - started < 3 and notifier.sent == 0
+
+
+def test_run_waits_for_reset_until_acknowledged(notified):
+    """...and DBAP_NOTIFY_URL is told of the reset, when it falls due and when it is acknowledged,
+    though its receiver failed the first POST."""
+    client, receiver = notified
     response = client.post("/api/runs", json=SMOKE_RUN)
     assert response.status_code == 201, response.text
     run = response.json()
@@ -50,6 +115,11 @@ def test_run_waits_for_reset_until_acknowledged(client):
     assert reset["run_id"] == run_id and reset["status"] == "pending" and reset["acknowledged_at"] is None
     assert reset["episode"] == 2 and reset["episodes_since_last"] == 2 and reset["number"] == 1
     assert reset["reason"] == "scheduled: every 2 episodes" and reset["waited_s"] >= 0
+    due = wait_for(lambda: receiver.bodies and receiver.bodies[0], "the webhook to be told", 10)  # retried after 0.5 s
+    page = f"http://127.0.0.1:8000/#/runs/{run_id}"
+    assert due == {"event": "reset_due", "run_id": run_id, "reset_id": reset["id"], "episode": 2,
+                   "reason": "scheduled: every 2 episodes", "acknowledged_by": None, "url": page,
+                   "text": f"Reset needed: run #{run_id} waits after episode 2 (scheduled: every 2 episodes). {page}"}
     run = _run(client, run_id)
     assert run["status"] == "waiting_for_reset" and run["pending_reset"]["id"] == reset["id"]
     assert run["pending_reset"]["reason"] == "scheduled: every 2 episodes"
@@ -67,6 +137,10 @@ def test_run_waits_for_reset_until_acknowledged(client):
     again = client.post(f"/api/runs/{run_id}/resets/{reset['id']}/ack")
     assert again.status_code == 409  # the losing tab is told who won, and when
     assert re.search(r"already acknowledged by tester at \d{4}-\d\d-\d\dT", again.json()["detail"]), again.text
+    done = wait_for(lambda: len(receiver.bodies) > 1 and receiver.bodies[1], "the acknowledgement's notification", 10)
+    assert (done["event"], done["reset_id"], done["acknowledged_by"]) == ("reset_acknowledged", reset["id"], "tester")
+    assert done["text"] == f"Reset of run #{run_id} after episode 2 acknowledged by tester. {page}"
+    assert receiver.refused == 1 and client.app.state.notifier.sent == 2
 
     run = wait_for(lambda: (r := _run(client, run_id))["status"] == "finished" and r, "the run to finish", 120)
     assert run["episodes"] == 4 and run["human_resets"] == 1 and run["pending_reset"] is None

@@ -133,9 +133,17 @@ def browser() -> Iterator[Browser]:
         yield b
 
 
+CHIME_COUNTER = """window.chimes = 0;
+const start = OscillatorNode.prototype.start;
+OscillatorNode.prototype.start = function (...args) { window.chimes += 1; return start.apply(this, args); };"""
+
+
 def signed_in_page(browser: Browser, url: str, token: str) -> Page:
-    """A new tab opened on the sign-in URL, as the operator opens the one `dbap serve` printed."""
-    page = browser.new_context(viewport={"width": 1280, "height": 900}).new_page()
+    """A new tab opened on the sign-in URL, as the operator opens the one `dbap serve` printed (its
+    WebAudio tones counted in `window.chimes`)."""
+    context = browser.new_context(viewport={"width": 1280, "height": 900})
+    context.add_init_script(CHIME_COUNTER)
+    page = context.new_page()
     page.goto(f"{url}/#token={token}")
     return page
 
@@ -205,9 +213,15 @@ def test_operator_starts_a_run_and_acknowledges_its_reset(server: tuple[str, str
     expect(page.get_by_test_id("preset-cost")).to_contain_text("does not learn")
     page.get_by_test_id("input-graph_weights").select_option("learned")  # the graph then shows p̂ per edge
     page.get_by_test_id("input-arm_home").select_option("after_failure")
+    page.get_by_test_id("reset-sound").check()  # the header's box: a chime when a reset falls due
     page.get_by_test_id("start-run").click()
     expect(page).to_have_url(re.compile(r"#/runs/\d+$"))
     run_id = int(page.url.rsplit("/", 1)[1])
+    # A run that asks for resets started: the page offers notifications, once.
+    expect(page.get_by_test_id("notify-offer")).to_contain_text(f"Run #{run_id} will ask for human resets")
+    page.get_by_test_id("notify-dismiss").click()
+    expect(page.get_by_test_id("notify-offer")).to_have_count(0)
+    assert page.evaluate("localStorage.getItem('dbap.notifyOffered')") == "1"  # not offered again
     assert httpx.get(f"{url}/api/runs/{run_id}").json()["config"]["arm_home"] == "after_failure"
     expect(page.get_by_test_id("smoke-note")).to_contain_text("does not learn")
 
@@ -217,6 +231,9 @@ def test_operator_starts_a_run_and_acknowledges_its_reset(server: tuple[str, str
     expect(banner.get_by_test_id("reset-reason")).to_have_text("scheduled: every 2 episodes")
     expect(page.get_by_test_id("run-status")).to_have_text("waiting for reset")
     assert page.title().startswith("(1) Reset needed")
+    icon = page.locator("link[rel~='icon']")
+    expect(icon).to_have_attribute("href", re.compile(r"^data:image/svg\+xml,.*dc2626"))  # the tab's icon: a red badge
+    assert page.evaluate("window.chimes") >= 2  # the two tones played (WebAudio oscillators started)
     # the banner comes with the reset_due event; the run's figures follow with its refetch
     expect(page.get_by_test_id("stat-episodes")).to_have_text("2")
     assert stat(page, "resets") == 0
@@ -241,11 +258,24 @@ def test_operator_starts_a_run_and_acknowledges_its_reset(server: tuple[str, str
     other.on("request", lambda r: r.method == "POST" and r.url.endswith("/ack") and clicked.append(r.url))
     other.route(re.compile(r"/api/resets\?status=pending$"), lambda route: route.continue_() if clicked
                 else route.fulfill(body=stale, content_type="application/json"))
-    banner.get_by_test_id("reset-done").click()
+    watcher = signed_in_page(browser, url, token)  # a third tab that hears everything
+    watcher.goto(f"{url}/#/runs")
+    expect(watcher.get_by_test_id("reset-banner")).to_be_visible()
+    page.once("dialog", lambda dialog: dialog.accept())  # R acknowledges, once the operator confirms
+    page.keyboard.press("r")
     expect(banner).to_have_count(0)
+    expect(icon).not_to_have_attribute("href", re.compile("dc2626"))  # the plain icon again
     other_banner.get_by_test_id("reset-done").click()
+    for tab in (other, watcher):  # the losing click and the vanished banner both say who did it, in local time
+        notice = tab.get_by_test_id("reset-notice")
+        expect(notice.get_by_test_id("notice-by")).to_have_text(operator)
+        at = notice.get_by_test_id("notice-at")
+        expect(at).to_have_text(re.compile(r"^\d{1,2}:\d\d"))
+        local = tab.evaluate("(iso) => new Date(iso).toLocaleTimeString([], {hour: '2-digit', minute: '2-digit'})",
+                             at.get_attribute("datetime"))
+        expect(at).to_have_text(local)
+    watcher.context.close()
     notice = other.get_by_test_id("reset-notice")
-    expect(notice).to_contain_text(re.compile(rf"already acknowledged by {operator} at \d{{4}}-"))
     expect(other_banner).to_have_count(0)
     other.get_by_test_id("dismiss-notice").click()
     expect(notice).to_have_count(0)

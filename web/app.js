@@ -96,7 +96,7 @@ onConnectionState((state) => {
   connection.title = state === "live" ? "Updates stream from the server as they happen" : "The event stream is down; the page polls instead";
 });
 
-mountResetBanners(document.getElementById("reset-banners"));
+mountResetBanners(document.getElementById("reset-banners"), document.getElementById("reset-sound"));
 subscribe((event) => current?.onEvent?.(event));
 window.addEventListener("hashchange", route);
 route();

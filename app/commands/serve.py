@@ -32,7 +32,7 @@ def serve(
         settings = Settings(**{k: v for k, v in flags.items() if v is not None})
     except ValidationError as e:
         raise typer.BadParameter(validation_message(e.errors())) from None
-    address = f"http://{settings.browser_host}:{settings.port}/"
+    address = settings.dashboard_url
     typer.echo(f"dbap supervisor: {address}  (API docs: /docs, database: {settings.db_url})")
     first = _first_operator(settings.db_url)
     if first is not None:

@@ -3,6 +3,7 @@
 import { api } from "../api.js";
 import { h } from "../dom.js";
 import { plural } from "../format.js";
+import { offerNotifications } from "../resets.js";
 
 const ELEMENTS = ["slider", "cabinet", "knob", "microwave", "light"];
 const PRESETS = {
@@ -198,6 +199,7 @@ async function submit(form) {
   button.textContent = "Starting…";
   try {
     const run = await api("/runs", { method: "POST", body: readConfig(form) });
+    if (!run.config.auto_reset) offerNotifications(run.id); // it will ask for the operator
     location.hash = `#/runs/${run.id}`;
   } catch (error) {
     showErrors(form, error.fieldErrors);
