@@ -85,6 +85,11 @@ def test_an_operator_flags_notes_filters_replays_and_downloads(page: Page, serve
                       "the note to be saved", timeout_s=30)
     assert (stored["flagged"], stored["note"]) == (True, "gripper slipped")
 
+    entropy = page.get_by_test_id("entropy-plot")  # the run page's curve answers hover too
+    box = entropy.get_by_test_id("plot-hit").bounding_box()
+    page.mouse.move(box["x"] + box["width"] - 2, box["y"] + box["height"] / 2)
+    expect(entropy.get_by_test_id("plot-tip")).to_contain_text("episode 3")
+
     page.get_by_test_id("flagged-filter").check()
     expect(rows).to_have_count(1)
     expect(page.get_by_test_id("flagged-count")).to_have_text("1 flagged episode")
@@ -196,18 +201,24 @@ def test_paused_and_finished_runs_read_true(page: Page, server) -> None:
         "paused in pretraining 120 / 400 updates")
 
 
-def test_executing_toward_an_unreachable_goal_is_refused_on_the_page(page: Page, server) -> None:
-    """A run whose task graph never leaves 0 ⇄ 1: "Execute in simulation" toward state 3 shows the
-    server's 409, word for word what "Plan path" shows, and starts no job."""
-    url, _, _, db_url = server
+def _run_with_a_cut_graph(db_url: str) -> int:
+    """A finished run (it practised one episode) whose task graph only goes 0 ⇄ 1, labelled."""
     engine = make_engine(db_url)
     with make_session_factory(engine).begin() as s:
-        run_id = run_store.create_run(s, {"elements": ELEMENTS, "preset": "smoke", "episodes": 3}).id
+        run_id = run_store.create_run(s, {"elements": ELEMENTS, "preset": "smoke", "episodes": 3,
+                                          "graph_weights": "learned"}).id
         run_store.transition(s, run_id, "running")
         run_store.transition(s, run_id, "finished", episodes=1, goal_labels=[f"state {g}" for g in range(4)])
         records.set_graph_edges(s, run_id, TaskGraph.from_goal_sequence([0, 1, 0], 4).edges())
     engine.dispose()
-    page.goto(f"{url}/#/runs/{run_id}")
+    return run_id
+
+
+def test_executing_toward_an_unreachable_goal_is_refused_on_the_page(page: Page, server) -> None:
+    """A run whose task graph never leaves 0 ⇄ 1: "Execute in simulation" toward state 3 shows the
+    server's 409, word for word what "Plan path" shows, and starts no job."""
+    url, _, _, db_url = server
+    page.goto(f"{url}/#/runs/{_run_with_a_cut_graph(db_url)}")
     page.get_by_test_id("query-goal").select_option("3")
     page.get_by_test_id("plan-button").click()
     planned = page.get_by_test_id("query-error")
@@ -222,8 +233,36 @@ def test_executing_toward_an_unreachable_goal_is_refused_on_the_page(page: Page,
     expect(page.get_by_test_id("query-outcome")).to_have_count(0)
 
 
+def test_on_a_phone_tables_scroll_sideways_and_edge_labels_sit_above_edges(browser: Browser, server) -> None:
+    """A 390 px wide phone: the page itself does not scroll sideways (nothing is cut off past its
+    edge), each wide table scrolls in its own box, and the task graph's labels are drawn after
+    (above) every edge."""
+    url, _, (run_id, _), db_url = server
+    graphed = _run_with_a_cut_graph(db_url)
+    phone = browser.new_context(viewport={"width": 390, "height": 844}, is_mobile=True).new_page()
+    try:
+        for address, table in ((f"{url}/#/runs", "runs-table"), (f"{url}/#/runs/{run_id}", "episodes-table")):
+            phone.goto(address)
+            expect(phone.get_by_test_id(table)).to_be_visible()
+            assert phone.evaluate("document.documentElement.scrollWidth") <= 390, address
+            box = phone.get_by_test_id(table).locator("xpath=..")
+            assert box.evaluate("(el) => getComputedStyle(el).overflowX") == "auto"
+            assert box.evaluate("(el) => el.scrollWidth > el.clientWidth"), f"{table} fits: nothing to scroll"
+        phone.goto(f"{url}/#/runs/{graphed}")
+        graph = phone.get_by_test_id("task-graph")
+        expect(graph.get_by_test_id("graph-edge").first).to_be_attached()
+        assert graph.evaluate("""(svg) => { const labels = svg.querySelector('.edge-labels');
+            return [...svg.querySelectorAll('.edge')].every((edge) =>
+              edge.compareDocumentPosition(labels) & Node.DOCUMENT_POSITION_FOLLOWING); }""")
+    finally:
+        phone.context.close()
+
+
 def test_an_operator_compares_two_runs(page: Page, server) -> None:
-    url, _, runs, _ = server
+    url, token, runs, _ = server
+    named = httpx.patch(f"{url}/api/runs/{runs[0]}", json={"name": "seed-zero baseline"},
+                        headers={"Authorization": f"Bearer {token}"})
+    assert named.status_code == 200, named.text
     page.goto(f"{url}/#/runs")
     compare = page.get_by_test_id("compare-runs")
     expect(compare).to_be_disabled()
@@ -236,5 +275,30 @@ def test_an_operator_compares_two_runs(page: Page, server) -> None:
         expect(page.get_by_test_id(plot).get_by_test_id("overlay-series")).to_have_count(2)
         expect(page.get_by_test_id(plot).locator(".legend span")).to_have_count(2)
     expect(page.get_by_test_id("compare-success").locator("circle.marker")).to_have_count(4)
+    legend = page.get_by_test_id("compare-entropy").locator(".legend span")
+    expect(legend.first).to_contain_text(f"#{runs[0]} · seed-zero baseline")  # named runs go by their names
+    dashes = page.get_by_test_id("compare-entropy").locator("path.line").evaluate_all(
+        "(paths) => paths.map((p) => getComputedStyle(p).strokeDasharray)")
+    assert dashes[0] == "none" and dashes[1] not in ("none", dashes[0])  # equal curves stay apart
+
+    # The curves answer the pointer: values on hover, drag to zoom, double-click back; smoothing.
+    entropy = page.get_by_test_id("compare-entropy")
+    box = entropy.get_by_test_id("plot-hit").bounding_box()
+    page.mouse.move(box["x"] + box["width"] * 0.5, box["y"] + box["height"] / 2)
+    tip = entropy.get_by_test_id("plot-tip")
+    expect(tip).to_be_visible()
+    expect(tip).to_contain_text(re.compile(r"episode \d"))
+    expect(tip).to_contain_text(f"#{runs[0]} · seed-zero baseline")
+    expect(tip).to_contain_text(f"#{runs[1]} ·")
+    page.mouse.move(box["x"] + box["width"] * 0.3, box["y"] + 20)
+    page.mouse.down()
+    page.mouse.move(box["x"] + box["width"] * 0.8, box["y"] + 20, steps=5)
+    page.mouse.up()
+    unzoom = entropy.get_by_test_id("plot-unzoom")
+    expect(unzoom).to_contain_text("Reset zoom (episodes")
+    entropy.get_by_test_id("plot-hit").dblclick()
+    expect(unzoom).to_have_count(0)
+    entropy.get_by_test_id("plot-smooth").check()
+    expect(entropy.locator("path.line-raw")).to_have_count(2)  # the raw curves stay, faint, under the averages
     page.goto(f"{url}/#/compare?runs={runs[0]}")
     expect(page.get_by_test_id("compare-error")).to_contain_text("Pick 2 to 6 runs")

@@ -83,22 +83,28 @@ export function taskGraph(run, edges, density, path) {
   const showCounts = k <= 2; // beyond, the counts are in each edge's tooltip
   const showSuccess = run.config.graph_weights === "learned" && k <= 3; // beyond, p̂ is in the tooltip
 
-  const edgeEls = edges.filter((e) => e.source !== e.target && e.demo_count + e.practice_count > 0).map((e) => {
+  const drawn = edges.filter((e) => e.source !== e.target && e.demo_count + e.practice_count > 0);
+  const mids = drawn.map((e) => edgePath(pos[e.source], pos[e.target], size));
+  const edgeEls = drawn.map((e, i) => {
     const total = e.demo_count + e.practice_count;
-    const { d, mid } = edgePath(pos[e.source], pos[e.target], size);
     const kind = onPath(path, e.source, e.target) ? "planned" : e.practice_count > 0 ? "practice" : "demo";
     const width = 1.25 + (size.maxWidth * Math.log1p(total)) / Math.log1p(maxCount);
     const success = e.p_hat === null || e.p_hat === undefined ? "" : `, p̂ ${e.p_hat.toFixed(2)}`;
     const title = `${goalLabel(run, e.source)} → ${goalLabel(run, e.target)}: ${e.demo_count} in demos, ${e.practice_count} in practice${success}${e.in_graph ? "" : " (not used by the planner)"}`;
     return s("g", { class: `edge edge-${kind}${e.in_graph ? "" : " off-graph"}`, testid: "graph-edge" },
-      s("path", { d, "stroke-width": width.toFixed(2), "marker-end": `url(#arrow-${kind})` }),
-      s("title", {}, title),
-      showCounts && s("text", { class: "edge-count", x: mid.x, y: mid.y + 4, "text-anchor": "middle" },
-        s("tspan", { class: "demo-count" }, e.demo_count), s("tspan", { class: "sep", dx: 4 }, "·"),
-        s("tspan", { class: "practice-count", dx: 4 }, e.practice_count)),
-      showSuccess && success && s("text", { class: "edge-success", testid: "edge-p-hat", x: mid.x, y: mid.y + (showCounts ? 18 : 4),
-        "text-anchor": "middle" }, `p̂ ${e.p_hat.toFixed(2)}`));
+      s("path", { d: mids[i].d, "stroke-width": width.toFixed(2), "marker-end": `url(#arrow-${kind})` }),
+      s("title", {}, title));
   });
+  // The edges' labels in a layer of their own above every edge, so no later edge draws over one.
+  const labelEls = s("g", { class: "edge-labels", testid: "edge-labels" }, drawn.map((e, i) => {
+    const { mid } = mids[i];
+    const learned = showSuccess && e.p_hat !== null && e.p_hat !== undefined;
+    return [showCounts && s("text", { class: "edge-count", x: mid.x, y: mid.y + 4, "text-anchor": "middle" },
+      s("tspan", { class: "demo-count" }, e.demo_count), s("tspan", { class: "sep", dx: 4 }, "·"),
+      s("tspan", { class: "practice-count", dx: 4 }, e.practice_count)),
+    learned && s("text", { class: "edge-success", testid: "edge-p-hat", x: mid.x, y: mid.y + (showCounts ? 18 : 4),
+      "text-anchor": "middle" }, `p̂ ${e.p_hat.toFixed(2)}`)];
+  }));
 
   const nodeEls = Array.from({ length: n }, (_, g) => {
     const p = pos[g];
@@ -122,5 +128,5 @@ export function taskGraph(run, edges, density, path) {
     s("defs", {}, ARROWS.map((kind) => s("marker", { id: `arrow-${kind}`, class: `arrow arrow-${kind}`, viewBox: "0 0 10 10",
       refX: 8, refY: 5, markerWidth: 9, markerHeight: 9, markerUnits: "userSpaceOnUse", orient: "auto-start-reverse" },
     s("path", { d: "M0,0L10,5L0,10z" })))),
-    edgeEls, nodeEls);
+    edgeEls, labelEls, nodeEls);
 }

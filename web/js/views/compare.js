@@ -19,7 +19,7 @@ async function series(id) {
     api(`/runs/${id}`), api(`/runs/${id}/density`), api(`/runs/${id}/evaluations?limit=1000`)]);
   const cfg = run.config;
   return {
-    id, label: `#${id} · ${cfg.elements.join("+")} · ${cfg.preset} · seed ${cfg.seed}`, maxEntropy: density.max_entropy,
+    id, label: `#${id} · ${run.name ?? `${cfg.elements.join("+")} · ${cfg.preset}`} · seed ${cfg.seed}`, maxEntropy: density.max_entropy,
     success: evaluations.items.map((e) => ({ x: e.episode, y: e.success_rate })),
     pathLength: evaluations.items.map((e) => ({ x: e.episode, y: e.path_length })),
     entropy: density.episodes.map((episode, i) => ({ x: episode, y: density.entropy[i] })),
