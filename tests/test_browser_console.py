@@ -86,6 +86,7 @@ def test_an_operator_flags_notes_filters_replays_and_downloads(page: Page, serve
     assert (stored["flagged"], stored["note"]) == (True, "gripper slipped")
 
     entropy = page.get_by_test_id("entropy-plot")  # the run page's curve answers hover too
+    entropy.scroll_into_view_if_needed()
     box = entropy.get_by_test_id("plot-hit").bounding_box()
     page.mouse.move(box["x"] + box["width"] - 2, box["y"] + box["height"] / 2)
     expect(entropy.get_by_test_id("plot-tip")).to_contain_text("episode 3")
@@ -106,7 +107,7 @@ def test_an_operator_flags_notes_filters_replays_and_downloads(page: Page, serve
     assert viser.url.startswith(viser_url)
     expect(viser.get_by_text("Episode replay")).to_be_visible(timeout=VISER_MS)
     expect(viser.get_by_text(f"run {run_id} · episode 3 (replay)").first).to_be_visible(timeout=VISER_MS)
-    assert wait_for(lambda: _stroke_pixels(viser) > 50 or None, "the replay tab to draw the run's entropy curve",
+    assert wait_for(lambda: _stroke_pixels(viser) > 15 or None, "the replay tab to draw the run's entropy curve",
                     timeout_s=60)
     viser.close()
 
@@ -126,13 +127,19 @@ ENTROPY_STROKE = (0xE0, 0x57, 0x2C)  # app/viz/plots.py: the entropy curve's col
 
 
 def _stroke_pixels(viser: Page) -> int:
-    """Pixels of the entropy curve's colour in the first uPlot chart of a viser tab's panel."""
+    """Pixels of the entropy curve's colour in the plotting area of the first uPlot chart of a viser
+    tab's panel (its top 80 %: the legend's swatch below is that colour too; an empty chart has none)."""
     chart = viser.locator(".uplot canvas").first
-    try:
-        png = chart.screenshot(timeout=10_000)
+    try:  # the page's region, not the element: a tab that animates its kitchen is never "stable"
+        chart.scroll_into_view_if_needed(timeout=10_000)
+        box = chart.bounding_box(timeout=10_000)
+        png = viser.screenshot(clip=box, timeout=20_000) if box else None
     except PlaywrightError:  # not drawn yet, or redrawn (replaced) while being photographed
         return 0
-    pixels = np.asarray(Image.open(io.BytesIO(png)).convert("RGB")).reshape(-1, 3).astype(int)
+    if png is None:
+        return 0
+    image = np.asarray(Image.open(io.BytesIO(png)).convert("RGB"))
+    pixels = image[: int(image.shape[0] * 0.8)].reshape(-1, 3).astype(int)
     return int((np.abs(pixels - ENTROPY_STROKE).sum(axis=1) < 40).sum())
 
 
@@ -283,6 +290,7 @@ def test_an_operator_compares_two_runs(page: Page, server) -> None:
 
     # The curves answer the pointer: values on hover, drag to zoom, double-click back; smoothing.
     entropy = page.get_by_test_id("compare-entropy")
+    entropy.scroll_into_view_if_needed()
     box = entropy.get_by_test_id("plot-hit").bounding_box()
     page.mouse.move(box["x"] + box["width"] * 0.5, box["y"] + box["height"] / 2)
     tip = entropy.get_by_test_id("plot-tip")

@@ -91,7 +91,7 @@ class ClientView:
         self._ghost_box = gui.add_checkbox("Goal ghost", initial_value=ghost,
                                            hint="show the commanded goal's target element at its goal position")
         self._ghost_box.on_update(self._toggle_ghost)
-        self.curves = PracticeCurves(gui)
+        self.curves = PracticeCurves(gui, replay_curves if replay is not None else None)
         self.shown: str | None = None
         self._picker_lock, self._refreshing = threading.RLock(), False
         if replay is not None and replay_key is not None:

@@ -43,36 +43,48 @@ def _arrays(*series: list[float]) -> tuple[np.ndarray, ...]:
     return tuple(np.asarray(s, dtype=np.float64) for s in series)
 
 
-class PracticeCurves:
-    """Three uPlot charts in a GUI folder; `show(curves)` swaps in a run's data."""
+def _charts(curves: CurveData) -> dict[str, tuple[tuple[np.ndarray, ...], dict[str, uplot.Scale]]]:
+    """Each chart's data and scales for `curves`: one x axis for the three."""
+    top = curves.max_entropy
+    x = _x_scale(curves.entropy_episode, curves.eval_episode, curves.reset_episode)
+    return {
+        "entropy": (_arrays(curves.entropy_episode, curves.entropy_bits, [top] * len(curves.entropy_bits)),
+                    {**x, "y": uplot.Scale(range=(0.0, max(top, 1e-6) * 1.05))}),
+        "success": (_arrays(curves.eval_episode, curves.success_rate), {**x, "y": uplot.Scale(range=(0.0, 1.0))}),
+        "resets": (_arrays(curves.reset_episode, curves.human_resets), x),
+    }
 
-    def __init__(self, gui: viser.GuiApi) -> None:
-        empty = np.zeros(0)
+
+class PracticeCurves:
+    """Three uPlot charts in a GUI folder, made with `curves` (a replay's, known when its tab opens:
+    a chart made with its data draws it at once); `show(curves)` swaps in a run's data."""
+
+    def __init__(self, gui: viser.GuiApi, curves: CurveData | None = None) -> None:
+        charts = _charts(curves or CurveData(2))
         with gui.add_folder("Practice curves"):
             self.entropy = gui.add_uplot(
-                (empty, empty, empty),
+                charts["entropy"][0],
                 (uplot.Series(label="episode"),
                  uplot.Series(label="entropy of ρ (bits)", stroke="#e0572c", width=2),
                  uplot.Series(label="max log2(2^k)", stroke="#888888", width=1, dash=(6, 4))),
-                title="Goal-density entropy", scales={**_x_scale(), "y": uplot.Scale(range=(0.0, 1.0))},
-                legend=uplot.Legend(show=True), aspect=1.6)
+                title="Goal-density entropy", scales=charts["entropy"][1], legend=uplot.Legend(show=True), aspect=1.6)
             self.success = gui.add_uplot(
-                (empty, empty),
+                charts["success"][0],
                 (uplot.Series(label="episode"),
                  uplot.Series(label="success rate", stroke="#2c8ae0", width=2, points={"show": True, "size": 6})),
-                title="Long-horizon success", scales={**_x_scale(), "y": uplot.Scale(range=(0.0, 1.0))},
-                legend=uplot.Legend(show=True), aspect=1.6)
+                title="Long-horizon success", scales=charts["success"][1], legend=uplot.Legend(show=True), aspect=1.6)
             self.resets = gui.add_uplot(
-                (empty, empty),
+                charts["resets"][0],
                 (uplot.Series(label="episode"), uplot.Series(label="human resets", stroke="#3fa34d", width=2)),
-                title="Human resets", scales=_x_scale(), legend=uplot.Legend(show=True), aspect=1.6)
+                title="Human resets", scales=charts["resets"][1], legend=uplot.Legend(show=True), aspect=1.6)
 
     def show(self, curves: CurveData) -> None:
-        top = curves.max_entropy
-        x = _x_scale(curves.entropy_episode, curves.eval_episode, curves.reset_episode)  # one axis for the three
-        self.entropy.data = _arrays(curves.entropy_episode, curves.entropy_bits, [top] * len(curves.entropy_bits))
-        self.entropy.scales = {**x, "y": uplot.Scale(range=(0.0, max(top, 1e-6) * 1.05))}
-        self.success.data = _arrays(curves.eval_episode, curves.success_rate)
-        self.success.scales = {**x, "y": uplot.Scale(range=(0.0, 1.0))}
-        self.resets.data = _arrays(curves.reset_episode, curves.human_resets)
-        self.resets.scales = x
+        for name, (data, scales) in _charts(curves).items():
+            chart = getattr(self, name)
+            if not _same(chart.data, data):
+                chart.data = data
+                chart.scales = scales
+
+
+def _same(a: tuple[np.ndarray, ...], b: tuple[np.ndarray, ...]) -> bool:
+    return len(a) == len(b) and all(np.array_equal(x, y) for x, y in zip(a, b))
