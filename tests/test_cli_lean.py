@@ -57,3 +57,13 @@ def test_token_create_takes_little_cpu(tmp_path):
     assert done.stdout.strip().splitlines()[-1]
     cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
     assert cpu < 3.0, f"dbap token create used {cpu:.1f} s of CPU"
+
+
+def test_json_output_is_the_json_alone_on_stdout(tmp_path):
+    """`dbap demos --json`, as a pipe into `jq` reads it: stdout is one JSON document, the success
+    table and the summary line go to stderr. (`dbap practice --json`: tests/test_datasets.py.)"""
+    done = subprocess.run([str(DBAP), "demos", "--elements", "slider", "--episodes", "2", "--out",
+                           str(tmp_path / "play.npz"), "--json"], capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    summary = json.loads(done.stdout)
+    assert summary["toggles"] == 2 and "toggles, success" in done.stderr

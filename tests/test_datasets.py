@@ -115,7 +115,7 @@ def test_practice_cli_trains_from_a_local_dataset_file(tmp_path, tmp_path_factor
     result = CliRunner().invoke(cli, ["practice", "--elements", "slider", "--preset", "smoke", "--episodes", "4",
                                       "--reset-every", "2", "--dataset", str(play), "--out", str(out), "--json"])
     assert result.exit_code == 0, result.output
-    summary = json.loads(result.output.strip().splitlines()[-1])
+    summary = json.loads(result.stdout)  # stdout is the JSON alone: progress and human lines go to stderr
     assert summary["episodes"] == 4
     assert json.loads((out / "config.json").read_text())["dataset"] == str(play)
     assert len((out / "metrics.jsonl").read_text().splitlines()) == 4

@@ -28,7 +28,8 @@ def demos(
     action_mode: str = typer.Option("joint", "--action-mode", help="joint | ee: the action space the play is "
                                     "recorded in (ee: end-effector displacement and gripper, sim/arm.py)."),
     out: Path = typer.Option(Path("data/demos-2.npz"), "--out", help="Where to write the .npz."),
-    as_json: bool = typer.Option(False, "--json", help="Print a JSON summary as the last line."),
+    as_json: bool = typer.Option(False, "--json", help="Print a JSON summary, alone on stdout (the human lines go "
+                                 "to stderr)."),
 ) -> None:
     """Scripted play: a random walk over goal states toggling one element at a time (paper §IV-A)."""
     from tqdm import tqdm
@@ -51,9 +52,9 @@ def demos(
             raise typer.BadParameter(str(err), param_hint="--elements") from None
     wall = time.perf_counter() - start
     data.save(out)
-    typer.echo(format_success_table(success_table(data)))
+    typer.echo(format_success_table(success_table(data)), err=as_json)
     rate = float(data.seg_success.mean())
-    typer.echo(f"{len(data.seg_start)} toggles, success {rate:.1%}, {len(data)} steps, {wall:.0f} s → {out}")
+    typer.echo(f"{len(data.seg_start)} toggles, success {rate:.1%}, {len(data)} steps, {wall:.0f} s → {out}", err=as_json)
     if as_json:
         typer.echo(json.dumps({"toggles": int(len(data.seg_start)), "toggle_success_rate": rate,
                                "transitions": transition_counts(data), "steps": len(data),

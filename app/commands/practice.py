@@ -5,6 +5,7 @@ The training stack (torch, MuJoCo) is imported inside the commands, so that regi
 from __future__ import annotations
 
 import json
+import sys
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated
 
@@ -76,7 +77,8 @@ def practice(
                                                       "offline-RL control)")] = 0,
     device: Annotated[str, typer.Option(help="auto (CUDA when torch sees a GPU) | cpu | cuda")] = "auto",
     out: Annotated[Path, typer.Option(help="run directory")] = Path("runs/practice"),
-    json_out: Annotated[bool, typer.Option("--json", help="print the summary as the last line")] = False,
+    json_out: Annotated[bool, typer.Option("--json", help="print the summary as JSON, alone on stdout (progress "
+                                           "and the human lines go to stderr)")] = False,
 ) -> None:
     """Pretrain on demonstrations, then practice autonomously with a human reset every N episodes or
     only when practice is stuck."""
@@ -99,11 +101,12 @@ def practice(
     # the server's cache (DBAP_CACHE_DIR), so a CLI run and a server run of one seed share demos and pretraining
     loop = build_loop(config, out, ImmediateResetGate(), cache_dir=Settings().cache_dir, on_progress=_progress_printer())
     bar = tqdm(total=config.episodes, desc="practice", unit="ep")
+    human = sys.stderr if json_out else sys.stdout  # with --json, stdout holds the JSON alone (it pipes into jq)
     success = float("nan")
     with open(out / "metrics.jsonl", "w") as metrics, open(out / "evaluations.jsonl", "w") as evaluations:
         for event in loop.run():
             if isinstance(event, Pretrained):
-                tqdm.write(f"pretrained: {event.updates} updates in {event.wall_s:.0f}s")
+                tqdm.write(f"pretrained: {event.updates} updates in {event.wall_s:.0f}s", file=human)
             elif isinstance(event, EpisodeEnded):
                 metrics.write(json.dumps(_episode_row(event)) + "\n")
                 metrics.flush()
@@ -114,14 +117,15 @@ def practice(
                 evaluations.write(json.dumps(event.to_dict()) + "\n")
                 evaluations.flush()
                 tqdm.write(f"episode {event.episode}: long-horizon success {event.success_rate:.2f}, "
-                           f"path length {event.path_length:.2f}")
+                           f"path length {event.path_length:.2f}", file=human)
             elif isinstance(event, Finished):
                 (out / "summary.json").write_text(json.dumps(event.summary, indent=2))
                 bar.close()
-                tqdm.write("practice by task (reached / commanded):")
+                tqdm.write("practice by task (reached / commanded):", file=human)
                 for task in event.summary["practice_tasks"]:
                     tqdm.write(f"  {task['start']} → {task['goal']}  {task['reached']:4d} / {task['commanded']:<4d}"
-                               f"  ({loop.task_space.label(task['start'])} → {loop.task_space.label(task['goal'])})")
+                               f"  ({loop.task_space.label(task['start'])} → {loop.task_space.label(task['goal'])})",
+                               file=human)
                 if json_out:
                     print(json.dumps(event.summary))
 
