@@ -8,15 +8,19 @@ waiting for a reset, paused, stopping, and the final statuses).
 
 Pauses are kept in `Run.progress` too (`paused_s`: seconds paused so far, `paused_at`: while
 paused), written in the same UPDATE as the status change, so the elapsed time and a phase's pace
-leave them out; they outlive the phase (and the run's end), unlike the rest of the progress."""
+leave them out; so is how long the demos and the pretraining took (`took`, pauses left out), which
+the new-run form's cost estimate reads back from finished runs. These outlive the phase (and the
+run's end), unlike the rest of the progress."""
 from __future__ import annotations
 
+import statistics
 from datetime import datetime
 from typing import Any
 
 from storage.models import FINAL_STATUSES, Run, utcnow
 
-PAUSE_KEYS = ("paused_s", "paused_at")
+KEPT_KEYS = ("paused_s", "paused_at", "took")
+TIMED_PHASES = ("demos", "pretraining")  # whose durations are kept: a preset's fixed cost before practice
 PHASES = ("queued", "starting", "demos", "pretraining", "practising", "evaluating", "waiting_for_reset", "paused",
           "stopping", *FINAL_STATUSES)
 STAGE_PHASE = {"demos": "demos", "pretrain": "pretraining", "offline": "pretraining", "evaluate": "evaluating"}
@@ -30,10 +34,25 @@ def progress_fields(previous: dict[str, Any] | None, phase: str, done: int, tota
     if previous and previous.get("phase") == phase and "since" in previous:
         since, done_since = previous["since"], previous["done_since"]
         paused_since = previous.get("paused_since", 0.0)
+        kept = progress_kept(previous)
     else:
         since, done_since, paused_since = now.isoformat(), done, paused_seconds(previous, now)
+        kept = progress_kept(with_took(previous, now))
     return {"phase": phase, "done": int(done), "total": int(total), "since": since, "done_since": done_since,
-            "paused_since": paused_since, **pause_kept(previous)}
+            "paused_since": paused_since, **kept}
+
+
+def with_took(progress: dict[str, Any] | None, now: datetime) -> dict[str, Any] | None:
+    """`progress` with how long its phase took, pauses left out, if it is a timed phase that ran to
+    its end (`took[phase]`: {s, done})."""
+    if not progress or progress.get("phase") not in TIMED_PHASES or "since" not in progress:
+        return progress
+    if progress["done"] < progress["total"]:
+        return progress
+    spent = (now - datetime.fromisoformat(progress["since"])).total_seconds() - (
+        paused_seconds(progress, now) - progress.get("paused_since", 0.0))
+    took = {**progress.get("took", {}), progress["phase"]: {"s": round(max(0.0, spent), 3), "done": progress["done"]}}
+    return {**progress, "took": took}
 
 
 def paused_seconds(progress: dict[str, Any] | None, now: datetime) -> float:
@@ -53,15 +72,38 @@ def with_pause(progress: dict[str, Any] | None, paused: bool, now: datetime | No
     return fields
 
 
-def pause_kept(progress: dict[str, Any] | None) -> dict[str, Any]:
-    """What of `progress` outlives its phase (a rebuilt loop, a new phase): the pause keys."""
-    return {k: progress[k] for k in PAUSE_KEYS if progress and k in progress}
+def progress_kept(progress: dict[str, Any] | None) -> dict[str, Any]:
+    """What of `progress` outlives its phase (a rebuilt loop, a new phase): its pauses and the timed
+    phases' durations."""
+    return {k: progress[k] for k in KEPT_KEYS if progress and k in progress}
 
 
 def ended_progress(progress: dict[str, Any] | None, now: datetime | None = None) -> dict[str, Any] | None:
-    """A run's progress once it ended: only the time it spent paused (a pause under way ends now)."""
-    paused = paused_seconds(progress, now or utcnow())
-    return {"paused_s": paused} if paused else None
+    """A run's progress once it ended: the time it spent paused (a pause under way ends now) and how
+    long its timed phases took."""
+    now = now or utcnow()
+    paused = paused_seconds(progress, now)
+    kept = {"paused_s": paused} if paused else {}
+    took = (with_took(progress, now) or {}).get("took")
+    return {**kept, **({"took": took} if took else {})} or None
+
+
+def measured_costs(runs: list[Run], per_preset: int = 5) -> dict[str, dict[str, Any]]:
+    """Per preset, the median seconds its demos and its pretraining took on this machine, over the
+    newest `per_preset` finished runs that ran each phase to its end (`runs`: newest first); runs
+    that found play or a pretrained policy in the cache did not run that phase and do not count."""
+    found: dict[str, dict[str, list[tuple[int, float]]]] = {}
+    for run in runs:
+        took = (run.progress or {}).get("took", {})
+        preset = (run.config or {}).get("preset")
+        for phase in TIMED_PHASES:
+            if phase in took and preset:
+                times = found.setdefault(preset, {}).setdefault(phase, [])
+                if len(times) < per_preset:
+                    times.append((run.id, float(took[phase]["s"])))
+    return {preset: {f"{phase}_s": statistics.median(s for _, s in times) for phase, times in phases.items()}
+            | {"runs": sorted({run_id for times in phases.values() for run_id, _ in times})}
+            for preset, phases in found.items()}
 
 
 def phase_of(run: Run) -> str:

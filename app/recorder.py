@@ -14,11 +14,12 @@ from sqlalchemy.orm import Session, sessionmaker
 from app.api.public import reset_public, run_public
 from app.bus import EventBus
 from app.messages import Built, LoopEvent, LoopState, Progress
-from app.phases import STAGE_PHASE, pause_kept, progress_fields
+from app.phases import STAGE_PHASE, progress_fields, progress_kept, with_took
 from app.trajectories import Trajectory
 from core.events import Checkpointed, EpisodeEnded, Evaluated, Event, Finished, Pretrained, ResetDone
 from storage import records, resets
 from storage import runs as run_store
+from storage.models import utcnow
 
 RUN_STATUS = "run_status"  # the SSE event that carries the run itself
 
@@ -26,7 +27,8 @@ RUN_STATUS = "run_status"  # the SSE event that carries the run itself
 def store_built(session: Session, run_id: int, built: Built) -> None:
     """What is known once the loop exists: goal-state labels, the demonstrated task graph, the state."""
     run = run_store.get_run(session, run_id)
-    run_store.update_run(session, run_id, progress=pause_kept(run.progress if run else None) or None,
+    kept = progress_kept(with_took(run.progress, utcnow())) if run else {}  # play done before the loop was built
+    run_store.update_run(session, run_id, progress=kept or None,
                          current_state=built.state.current_state, goal_labels=built.goal_labels)
     records.set_graph_edges(session, run_id, built.state.edges)
 

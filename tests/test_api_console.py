@@ -10,7 +10,7 @@ import pytest
 from fastapi.testclient import TestClient
 
 from app.main import create_app
-from app.phases import ended_progress, progress_fields, timing, with_pause
+from app.phases import ended_progress, measured_costs, progress_fields, timing, with_pause
 from storage import runs as run_store
 from storage.db import make_engine, make_session_factory
 from storage.models import Run, utcnow
@@ -129,3 +129,28 @@ def test_the_local_operators_token_name_is_plain():
     assert local_operator_name("alice") == "alice"
     assert local_operator_name("DOMAIN\\bob smith") == "DOMAINbobsmith"
     assert local_operator_name("") == local_operator_name("__") == "operator"
+
+
+def test_the_timed_phases_durations_outlive_the_run_and_give_each_presets_cost():
+    """Play ran 600 s (a 60 s pause in it left out), pretraining 540 s: the finished run keeps both,
+    and the cost of its preset is their median over the runs that ran them; a run whose play came
+    from the cache (no demos phase) counts for pretraining only."""
+    t = utcnow()
+    at = lambda s: t + timedelta(seconds=s)  # noqa: E731
+    demos = progress_fields(None, "demos", 0, 1500, at(0))
+    demos = with_pause(progress_fields(demos, "demos", 700, 1500, at(300)), paused=True, now=at(300))
+    demos = progress_fields(with_pause(demos, paused=False, now=at(360)), "demos", 1500, 1500, at(660))
+    pretraining = progress_fields(demos, "pretraining", 0, 60_000, at(660))
+    pretraining = progress_fields(pretraining, "pretraining", 60_000, 60_000, at(1200))
+    practising = progress_fields(pretraining, "practising", 1, 200, at(1200))
+    assert practising["took"] == {"demos": {"s": 600.0, "done": 1500}, "pretraining": {"s": 540.0, "done": 60_000}}
+    ended = ended_progress(practising, at(2000))
+    assert ended["took"] == practising["took"] and ended["paused_s"] == pytest.approx(60)
+    unfinished = ended_progress(progress_fields(None, "demos", 10, 1500, at(0)), at(50))  # stopped in its play
+    assert unfinished is None
+    cached_play = ended_progress(progress_fields(progress_fields(None, "pretraining", 60_000, 60_000, at(0)),
+                                                 "practising", 1, 200, at(500)), at(600))
+    runs = [Run(id=3, config={"preset": "quick"}, progress=cached_play),
+            Run(id=2, config={"preset": "quick"}, progress=ended),
+            Run(id=1, config={"preset": "smoke"}, progress=None)]
+    assert measured_costs(runs) == {"quick": {"demos_s": 600.0, "pretraining_s": 520.0, "runs": [2, 3]}}

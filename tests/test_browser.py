@@ -133,6 +133,10 @@ def browser() -> Iterator[Browser]:
         yield b
 
 
+# Whether a select shows its chosen option's whole text: the text's width in the select's font, plus
+# room for the arrow, within the select's box.
+SELECTED_TEXT_FITS = """(el) => { const pen = document.createElement("canvas").getContext("2d");
+  pen.font = getComputedStyle(el).font; return pen.measureText(el.selectedOptions[0].text).width + 36 <= el.clientWidth; }"""
 CHIME_COUNTER = """window.chimes = 0;
 const start = OscillatorNode.prototype.start;
 OscillatorNode.prototype.start = function (...args) { window.chimes += 1; return start.apply(this, args); };"""
@@ -193,10 +197,13 @@ def test_operator_starts_a_run_and_acknowledges_its_reset(server: tuple[str, str
     expect(page.get_by_test_id("resets-estimate")).to_have_text("")
     # Resets on demand come with the arm driven home after a failure, until the operator picks otherwise.
     page.get_by_test_id("input-reset_policy").select_option("on_demand")
+    expect(page.get_by_test_id("input-reset_every")).to_be_disabled()  # on demand has no schedule
+    assert page.get_by_test_id("input-reset_policy").evaluate(SELECTED_TEXT_FITS)  # not cut to "only when pra"
     expect(page.get_by_test_id("input-arm_home")).to_have_value("after_failure")
     expect(page.get_by_test_id("arm-home-paired")).to_be_visible()
     expect(page.get_by_test_id("resets-estimate")).to_contain_text("only when practice is stuck")
     page.get_by_test_id("input-reset_policy").select_option("every")
+    expect(page.get_by_test_id("input-reset_every")).to_be_enabled()
     expect(page.get_by_test_id("input-arm_home")).to_have_value("never")
     expect(page.get_by_test_id("arm-home-paired")).to_be_hidden()
     page.get_by_test_id("element-cabinet").uncheck()
@@ -208,6 +215,7 @@ def test_operator_starts_a_run_and_acknowledges_its_reset(server: tuple[str, str
 
     # One element, a reset after every 2 episodes, 3 episodes: exactly one human reset.
     page.get_by_test_id("input-reset_every").fill("2")
+    expect(page.get_by_test_id("error-reset_every")).to_be_hidden()  # the fixed value drops the old error
     expect(page.get_by_test_id("resets-estimate")).to_contain_text("1 human reset for you to do over 3 episodes")
     page.get_by_test_id("input-preset").select_option("smoke")
     expect(page.get_by_test_id("preset-cost")).to_contain_text("does not learn")

@@ -265,6 +265,25 @@ def test_on_a_phone_tables_scroll_sideways_and_edge_labels_sit_above_edges(brows
         phone.context.close()
 
 
+def test_the_form_states_what_a_preset_took_on_this_machine(page: Page, server) -> None:
+    """A finished quick run whose play took 19 min and pretraining 9: the form's quick preset says so,
+    naming the run; the smoke preset, never run here to its phases' end, keeps the constants."""
+    url, _, _, db_url = server
+    engine = make_engine(db_url)
+    with make_session_factory(engine).begin() as s:
+        quick = run_store.create_run(s, {"elements": ELEMENTS, "preset": "quick", "episodes": 200}).id
+        run_store.transition(s, quick, "running")
+        took = {"demos": {"s": 1140.0, "done": 1500}, "pretraining": {"s": 545.0, "done": 60_000}}
+        run_store.transition(s, quick, "finished", progress={"took": took})
+    engine.dispose()
+    page.goto(f"{url}/#/new")
+    expect(page.get_by_test_id("preset-cost")).to_have_text(
+        f"On this machine: 19 min of scripted play and 9 min 5 s of pretraining before practice starts (run #{quick}); "
+        "a few minutes once the play and the pretrained policy of these elements and this seed are cached.")
+    page.get_by_test_id("input-preset").select_option("smoke")
+    expect(page.get_by_test_id("preset-cost")).to_contain_text("Finishes in seconds")
+
+
 def test_an_operator_compares_two_runs(page: Page, server) -> None:
     url, token, runs, _ = server
     named = httpx.patch(f"{url}/api/runs/{runs[0]}", json={"name": "seed-zero baseline"},

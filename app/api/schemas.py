@@ -240,6 +240,19 @@ class ServerInfo(BaseModel):
     max_concurrent_runs: int
 
 
+class PresetCost(BaseModel):
+    """What a preset's fixed phases took on this machine: the median over its newest finished runs
+    that ran them (a run that found its play or pretrained policy cached did not)."""
+
+    demos_s: float | None = Field(None, description="seconds of scripted play")
+    pretraining_s: float | None = Field(None, description="seconds of pretraining")
+    runs: list[int] = Field(description="the runs measured")
+
+
+class Estimates(BaseModel):
+    presets: dict[str, PresetCost] = Field(description="by preset; a preset with no measured run is absent")
+
+
 class DatasetPublic(BaseModel):
     name: str = Field(description="the path relative to the datasets folder: what a run's `dataset` names")
     bytes: int

@@ -7,9 +7,12 @@ from fastapi import APIRouter, HTTPException, Request
 from fastapi.responses import RedirectResponse
 
 from app.api.deps import OperatorDep, RunId, SessionDep, SettingsDep, stored_run
-from app.api.schemas import Message, Operator, ServerInfo
+from app.api.schemas import Estimates, Message, Operator, PresetCost, ServerInfo
+from app.phases import measured_costs
+from storage import runs as run_store
 
 router = APIRouter(tags=["info"])
+ESTIMATE_RUNS = 100  # the newest finished runs the estimates look through
 
 
 @router.get("/info", response_model=ServerInfo)
@@ -18,6 +21,14 @@ def info(request: Request, settings: SettingsDep) -> ServerInfo:
     port = viewer.port if viewer is not None else settings.viser_port
     return ServerInfo(version=version("dbap"), viser=viewer is not None, viser_port=port,
                       viser_url=settings.viser_address(port), max_concurrent_runs=settings.max_concurrent_runs)
+
+
+@router.get("/estimates", response_model=Estimates)
+def estimates(session: SessionDep) -> Estimates:
+    """What each preset's demos and pretraining took on this machine (the new-run form's cost), from
+    the newest finished runs (app/phases.py `measured_costs`)."""
+    runs, _ = run_store.list_runs(session, offset=0, limit=ESTIMATE_RUNS, status="finished")
+    return Estimates(presets={preset: PresetCost(**cost) for preset, cost in measured_costs(runs).items()})
 
 
 @router.get("/me", response_model=Operator, responses={401: {"model": Message, "description": "no valid token"}})

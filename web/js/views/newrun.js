@@ -2,7 +2,7 @@
 // messages are shown beside the field they name.
 import { api } from "../api.js";
 import { h } from "../dom.js";
-import { plural } from "../format.js";
+import { duration, plural } from "../format.js";
 import { offerNotifications } from "../resets.js";
 
 const ELEMENTS = ["slider", "cabinet", "knob", "microwave", "light"];
@@ -11,7 +11,8 @@ const PRESETS = {
   quick: "quick — learns, about 22 min",
   paper: "paper — the appendix's sizes, hours",
 };
-// What each preset costs, measured on this project's 2-core machine (README, "An operator's first ten minutes").
+// What each preset costs, measured on this project's 2-core machine (README, "An operator's first ten
+// minutes"): said until this server has finished a run of the preset, then what its runs took here.
 const PRESET_COST = {
   smoke: "Finishes in seconds. Tiny networks, a few demonstrations and updates: it checks that demos, pretraining, "
     + "practice, resets and evaluation are wired together. Its policy does not learn (episodes miss, the entropy stays flat).",
@@ -21,8 +22,8 @@ const PRESET_COST = {
     + "a GPU server runs it much faster.",
 };
 const RESET_POLICIES = {
-  every: "every n episodes (the paper)",
-  on_demand: "on demand — only when practice is stuck",
+  every: "every n episodes",
+  on_demand: "on demand, when stuck",
 };
 const GRAPH_WEIGHTS = {
   unit: "unit edges (the paper)",
@@ -76,7 +77,7 @@ export function mountNewRun(root) {
       h("p", { class: "field-error", testid: "error-elements", hidden: true })),
     h("div", { class: "grid-3" },
       field("reset_policy", "Human resets", select("reset_policy", RESET_POLICIES, "every"),
-        "On demand asks only when no goal is reachable, every first step failed 5 times in a row, the scene is off, or after 200 episodes."),
+        "Every n episodes is the paper's. On demand asks only when practice is stuck: no goal is reachable, every first step failed 5 times in a row, the scene is off, or after 200 episodes."),
       field("graph_weights", "Task-graph weights", select("graph_weights", GRAPH_WEIGHTS, "unit"),
         "Learned: plans avoid the edges practice keeps failing at."),
       field("arm_home", "Arm home", select("arm_home", ARM_HOME, "never"),
@@ -103,17 +104,31 @@ export function mountNewRun(root) {
 
   const estimate = form.querySelector('[data-testid="resets-estimate"]');
   const cost = form.querySelector('[data-testid="preset-cost"]');
+  const resetEvery = form.querySelector('input[name="reset_every"]');
+  const resetEveryHint = resetEvery.closest("[data-field]").querySelector(".hint");
+  const everyHint = resetEveryHint.textContent;
+  let measured = {}; // GET /api/estimates: what each preset's demos and pretraining took on this machine
   const updateEstimate = () => {
+    const onDemand = form.querySelector('select[name="reset_policy"]').value === "on_demand";
+    resetEvery.disabled = onDemand; // on demand has no schedule: the run asks when it is stuck
+    resetEveryHint.textContent = onDemand ? "Not used with resets on demand." : everyHint;
     const { episodes, reset_every: every, auto_reset: auto, preset, reset_policy: policy } = readConfig(form);
-    cost.textContent = PRESET_COST[preset];
+    cost.textContent = measured[preset] ? measuredCost(measured[preset]) : PRESET_COST[preset];
     const who = auto ? "acknowledged automatically" : "for you to do";
     estimate.textContent = policy === "on_demand"
       ? `Resets ${who} only when practice is stuck, each with its reason.`
       : episodes > 0 && every > 0 ? resetsEstimate(episodes, every, auto) : "";
   };
-  form.addEventListener("input", updateEstimate);
+  form.addEventListener("input", (event) => {
+    clearError(event.target.closest("[data-field]")); // a field changed: its old error no longer holds
+    updateEstimate();
+  });
   pairArmHome(form);
   updateEstimate();
+  api("/estimates").then((answer) => {
+    measured = answer.presets;
+    updateEstimate();
+  }).catch(() => {}); // the constants stand
   form.addEventListener("submit", (event) => {
     event.preventDefault();
     submit(form);
@@ -151,6 +166,24 @@ function pairArmHome(form) {
   });
 }
 
+/** "On this machine: 10 min of scripted play and 9 min of pretraining before practice (the median of
+ *  runs #2, #3); a few minutes once they are cached." */
+function measuredCost({ demos_s: demos, pretraining_s: pretraining, runs }) {
+  const parts = [demos !== null && `${duration(demos)} of scripted play`, pretraining !== null && `${duration(pretraining)} of pretraining`].filter(Boolean);
+  const which = runs.length === 1 ? `run #${runs[0]}` : `the median of runs ${runs.map((id) => `#${id}`).join(", ")}`;
+  return `On this machine: ${parts.join(" and ")} before practice starts (${which}); a few minutes once the play `
+    + "and the pretrained policy of these elements and this seed are cached.";
+}
+
+function clearError(fieldBox) {
+  if (!fieldBox) return;
+  fieldBox.classList.remove("invalid");
+  for (const el of fieldBox.querySelectorAll(".field-error")) {
+    el.hidden = true;
+    el.textContent = "";
+  }
+}
+
 /** The resets the loop asks for (core/practice.py): one before every episode that follows `every`
  *  episodes without a reset; none at the start, none after the last episode. */
 function resetsEstimate(episodes, every, auto) {
@@ -164,7 +197,7 @@ function readConfig(form) {
   const int = (name) => (data.get(name) === "" ? null : Number(data.get(name)));
   return {
     elements: data.getAll("elements"),
-    reset_every: int("reset_every"),
+    reset_every: form.querySelector('input[name="reset_every"]').disabled ? undefined : int("reset_every"),
     reset_policy: data.get("reset_policy"),
     graph_weights: data.get("graph_weights"),
     arm_home: data.get("arm_home"),
