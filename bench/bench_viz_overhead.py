@@ -14,24 +14,18 @@ import time
 from types import SimpleNamespace
 
 import numpy as np
-import viser
-
 from app.viz import PracticeViewer
+from app.viz.headless import drain, open_client
 from core.graph import TaskGraph
 from sim.env import make_env
 
 
-def drain(url: str, ready: mp.Event, stop: mp.Event) -> None:
-    """A minimal viser client in its own process: connect and read every message."""
-    from websockets.sync.client import connect
-
-    with connect(url, subprotocols=[f"viser-v{viser.__version__}"], max_size=None) as ws:
+def tab(url: str, ready: mp.Event, stop: mp.Event) -> None:
+    """A minimal viser client in its own process: connect (as a tab does, so the viewer draws for
+    it) and read every message."""
+    with open_client(url) as ws:
         ready.set()
-        while not stop.is_set():
-            try:
-                ws.recv(timeout=0.2)
-            except TimeoutError:
-                continue
+        drain(ws, stop)
 
 
 def step_for(env, seconds: float, rng: np.random.Generator) -> tuple[float, float]:
@@ -70,7 +64,7 @@ def main() -> None:
             viewer.start()
             viewer.watch("bench", loop)
             ready, stop = mp.Event(), mp.Event()
-            client = mp.Process(target=drain, args=(f"ws://127.0.0.1:{viewer.port}", ready, stop))
+            client = mp.Process(target=tab, args=(f"ws://127.0.0.1:{viewer.port}", ready, stop))
             client.start()
             ready.wait(30)
             time.sleep(1.0)  # initial scene sent and drawn

@@ -16,9 +16,9 @@ import pytest
 from fastapi.testclient import TestClient
 
 from app.main import create_app
+from app.viz.headless import viser_client
 from tests.api_support import (SMOKE_RUN, answered_query, demo_cache_dir, free_port, operator_headers, settings_for,
                                wait_for)
-from tests.viser_clients import viser_client
 
 START_S = 180  # a run's worker process imports torch and MuJoCo and builds the run: slow on 2 loaded cores
 

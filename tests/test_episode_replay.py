@@ -15,6 +15,7 @@ from fastapi.testclient import TestClient
 from app.main import create_app
 from app.trajectories import MAX_FRAMES, STEP_S, Trajectory, episode_trajectory
 from app.viz import PracticeViewer
+from app.viz.headless import viser_client
 from app.viz.replay import EpisodeReplay
 from core.events import EpisodeEnded
 from sim.env import make_env
@@ -22,7 +23,6 @@ from storage import resets
 from storage.db import make_engine, make_session_factory, upgrade
 from tests.api_support import demo_cache_dir, operator_headers, settings_for
 from tests.episode_rows import finished_run, random_episode, renumbered
-from tests.viser_clients import viser_client
 
 ELEMENTS = ["slider", "cabinet"]
 STEPS = 200  # T, the appendix's episode length

@@ -15,13 +15,13 @@ from PIL import Image
 
 from app.viz import PracticeViewer
 from app.viz.client_view import ClientView
+from app.viz.headless import viser_client
 from app.viz.scene import HIGHLIGHT_RGB, geom_rgba
 from core.density import entropy_bits
 from core.events import EpisodeEnded, Evaluated, ResetDone
 from core.graph import TaskGraph
 from sim.elements import ELEMENTS
 from sim.env import make_env
-from tests.viser_clients import viser_client
 
 pytestmark = pytest.mark.timeout(120)
 
