@@ -12,9 +12,7 @@ from datetime import timedelta
 from pathlib import Path
 
 import httpx
-import numpy as np
 import pytest
-from PIL import Image
 from playwright.sync_api import Browser, Page, expect
 from playwright.sync_api import Error as PlaywrightError
 
@@ -128,19 +126,21 @@ ENTROPY_STROKE = (0xE0, 0x57, 0x2C)  # app/viz/plots.py: the entropy curve's col
 
 def _stroke_pixels(viser: Page) -> int:
     """Pixels of the entropy curve's colour in the plotting area of the first uPlot chart of a viser
-    tab's panel (its top 80 %: the legend's swatch below is that colour too; an empty chart has none)."""
-    chart = viser.locator(".uplot canvas").first
-    try:  # the page's region, not the element: a tab that animates its kitchen is never "stable"
-        chart.scroll_into_view_if_needed(timeout=10_000)
-        box = chart.bounding_box(timeout=10_000)
-        png = viser.screenshot(clip=box, timeout=20_000) if box else None
-    except PlaywrightError:  # not drawn yet, or redrawn (replaced) while being photographed
+    tab's panel (its top 80 %: the legend's swatch below is that colour too; an empty chart has
+    none), read from the chart's 2D canvas itself (a screenshot of a tab busy drawing its kitchen in
+    software can take longer than the check may wait)."""
+    try:
+        return viser.evaluate("""([r, g, b]) => {
+            const canvas = document.querySelector(".uplot canvas");
+            if (!canvas || !canvas.width) return 0;
+            const { data } = canvas.getContext("2d").getImageData(0, 0, canvas.width, Math.floor(canvas.height * 0.8));
+            let n = 0;
+            for (let i = 0; i < data.length; i += 4) {
+              if (Math.abs(data[i] - r) + Math.abs(data[i + 1] - g) + Math.abs(data[i + 2] - b) < 40 && data[i + 3] > 200) n++;
+            }
+            return n; }""", list(ENTROPY_STROKE))
+    except PlaywrightError:  # the page is navigating or the chart is being replaced
         return 0
-    if png is None:
-        return 0
-    image = np.asarray(Image.open(io.BytesIO(png)).convert("RGB"))
-    pixels = image[: int(image.shape[0] * 0.8)].reshape(-1, 3).astype(int)
-    return int((np.abs(pixels - ENTROPY_STROKE).sum(axis=1) < 40).sum())
 
 
 def _redirect(address: str) -> str:
@@ -169,8 +169,11 @@ def test_every_viser_tab_shows_its_own_run(browser: Browser, server) -> None:
         expect(replay.get_by_text(label).first).to_be_visible(timeout=VISER_MS)
         expect(waiting.get_by_text(f"Run {second} has no 3D scene yet", exact=False)).to_be_visible(timeout=VISER_MS)
         _redirect(f"{url}/api/runs/{first}/view")  # changes nothing anyone sees
-        replay.get_by_text("Pause", exact=True).click()
-        expect(replay.get_by_text("Play", exact=True)).to_be_visible(timeout=VISER_MS)
+        toggle = replay.locator("button", has_text=re.compile(r"^(Pause|Play)$"))  # paused or played to its end
+        expect(toggle).to_be_visible(timeout=VISER_MS)
+        was = toggle.inner_text()
+        toggle.dispatch_event("click", timeout=VISER_MS)  # a tab drawing in software is never "stable" to click
+        expect(toggle).to_have_text("Play" if was == "Pause" else "Pause", timeout=VISER_MS)
         expect(waiting.get_by_text(f"Run {second} has no 3D scene yet", exact=False)).to_be_visible()
         expect(waiting.get_by_text("Episode replay")).to_have_count(0)
         expect(replay.get_by_text(label).first).to_be_visible()

@@ -120,7 +120,7 @@ def test_dbap_practice_smoke_writes_files_that_parse(tmp_path, monkeypatch):
     result = CliRunner().invoke(app, ["practice", "--elements", "slider", "--episodes", "4", "--reset-every", "2",
                                       "--preset", "smoke", "--out", str(out), "--json"])
     assert result.exit_code == 0, result.output
-    summary = json.loads(result.output.strip().splitlines()[-1])
+    summary = json.loads(result.stdout)  # stdout is the JSON alone: progress and human lines go to stderr
     for key in ("success_rate", "path_length", "human_resets", "episodes", "env_steps", "updates", "wall_s"):
         assert key in summary
     assert summary["episodes"] == 4 and summary["human_resets"] == 1
