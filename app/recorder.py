@@ -27,11 +27,12 @@ from sqlalchemy.orm import Session, sessionmaker
 from app.api.public import reset_public, run_public
 from app.bus import EventBus
 from app.messages import Built, LoopEvent, LoopState, Progress
-from app.phases import STAGE_PHASE, progress_fields
+from app.phases import STAGE_PHASE, progress_fields, progress_kept, with_took
 from app.trajectories import Trajectory
 from core.events import Checkpointed, EpisodeEnded, Evaluated, Event, Finished, Pretrained, ResetDone
 from storage import records, resets
 from storage import runs as run_store
+from storage.models import utcnow
 
 log = logging.getLogger(__name__)
 
@@ -47,8 +48,10 @@ class StorageFailed(RuntimeError):
 
 def store_built(session: Session, run_id: int, built: Built) -> None:
     """What is known once the loop exists: goal-state labels, the demonstrated task graph, the state."""
-    run_store.update_run(session, run_id, progress=None, current_state=built.state.current_state,
-                         goal_labels=built.goal_labels)
+    run = run_store.get_run(session, run_id)
+    kept = progress_kept(with_took(run.progress, utcnow())) if run else {}  # play done before the loop was built
+    run_store.update_run(session, run_id, progress=kept or None,
+                         current_state=built.state.current_state, goal_labels=built.goal_labels)
     records.set_graph_edges(session, run_id, built.state.edges)
 
 

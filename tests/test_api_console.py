@@ -10,7 +10,7 @@ import pytest
 from fastapi.testclient import TestClient
 
 from app.main import create_app
-from app.phases import progress_fields, timing
+from app.phases import ended_progress, measured_costs, progress_fields, timing, with_pause
 from storage import runs as run_store
 from storage.db import make_engine, make_session_factory
 from storage.models import Run, utcnow
@@ -85,7 +85,7 @@ def test_phase_follows_status_and_the_workers_stage():
     demos = progress_fields(None, "demos", 10, 40, now - timedelta(seconds=20))
     demos = progress_fields(demos, "demos", 30, 40, now - timedelta(seconds=10))  # the phase goes on: same start
     shown = timing(_run("running", started_at=now - timedelta(seconds=60), progress=demos), now)
-    assert shown["phase"] == "demos" and shown["phase_progress"] == {"done": 30, "total": 40}
+    assert shown["phase"] == "demos" and shown["phase_progress"] == {"done": 30, "total": 40, "phase": "demos"}
     assert shown["elapsed_s"] == pytest.approx(60)
     assert shown["eta_s"] == pytest.approx(10 * 20 / 20)  # 20 toggles in 20 s, 10 to go
     waiting = timing(_run("waiting_for_reset", started_at=now, progress=demos), now)
@@ -98,7 +98,59 @@ def test_phase_follows_status_and_the_workers_stage():
     assert ended == {"phase": "finished", "elapsed_s": 5.0, "eta_s": None, "phase_progress": None}
 
 
+def test_pauses_stop_the_clock_and_leave_the_estimate():
+    """Paused 60 s in the demos: the run reads paused in the demos at 10 / 40, its elapsed time stands
+    still while paused, and after the resume neither the elapsed time, the phase's pace nor the run's
+    duration once it ends counts the pause."""
+    t = utcnow()
+    at = lambda s: t + timedelta(seconds=s)  # noqa: E731
+    demos = progress_fields(progress_fields(None, "demos", 0, 40, at(-80)), "demos", 10, 40, at(-70))
+    paused = with_pause(demos, paused=True, now=at(-60))
+    for later in (0, 30):
+        shown = timing(_run("paused", started_at=at(-100), progress=paused), at(later))
+        assert shown["phase"] == "paused" and shown["phase_progress"] == {"done": 10, "total": 40, "phase": "demos"}
+        assert shown["elapsed_s"] == pytest.approx(40) and shown["eta_s"] is None
+    resumed = with_pause(paused, paused=False, now=at(0))
+    assert resumed["paused_s"] == pytest.approx(60) and "paused_at" not in resumed
+    going = progress_fields(resumed, "demos", 20, 40, at(10))
+    shown = timing(_run("running", started_at=at(-100), progress=going), at(10))
+    assert shown["elapsed_s"] == pytest.approx(50)
+    assert shown["eta_s"] == pytest.approx(30)  # 20 toggles in the 30 s it moved (90 s less the pause), 20 to go
+    practising = progress_fields(going, "practising", 0, 10, at(15))  # a new phase keeps the pause
+    assert practising["paused_s"] == pytest.approx(60) and practising["paused_since"] == pytest.approx(60)
+    ended = timing(_run("finished", started_at=at(-100), finished_at=at(20), progress=ended_progress(practising, at(20))))
+    assert ended["elapsed_s"] == pytest.approx(60)  # 120 s from start to end, 60 of them paused
+    stopped_paused = ended_progress(with_pause(practising, paused=True, now=at(16)), at(20))
+    assert stopped_paused == {"paused_s": pytest.approx(64)}  # stopped while paused: the pause ends with the run
+    assert ended_progress(None) is None
+
+
 def test_the_local_operators_token_name_is_plain():
     assert local_operator_name("alice") == "alice"
     assert local_operator_name("DOMAIN\\bob smith") == "DOMAINbobsmith"
     assert local_operator_name("") == local_operator_name("__") == "operator"
+
+
+def test_the_timed_phases_durations_outlive_the_run_and_give_each_presets_cost():
+    """Play ran 600 s (a 60 s pause in it left out), pretraining 540 s: the finished run keeps both,
+    and the cost of its preset is their median over the runs that ran them; a run whose play came
+    from the cache (no demos phase) counts for pretraining only."""
+    t = utcnow()
+    at = lambda s: t + timedelta(seconds=s)  # noqa: E731
+    demos = progress_fields(None, "demos", 0, 1500, at(0))
+    demos = with_pause(progress_fields(demos, "demos", 700, 1500, at(300)), paused=True, now=at(300))
+    demos = progress_fields(with_pause(demos, paused=False, now=at(360)), "demos", 1500, 1500, at(660))
+    pretraining = progress_fields(demos, "pretraining", 0, 60_000, at(660))
+    pretraining = progress_fields(pretraining, "pretraining", 60_000, 60_000, at(1200))
+    practising = progress_fields(pretraining, "practising", 1, 200, at(1200))
+    assert practising["took"] == {"demos": {"s": 600.0, "done": 1500}, "pretraining": {"s": 540.0, "done": 60_000}}
+    ended = ended_progress(practising, at(2000))
+    assert ended["took"] == practising["took"] and ended["paused_s"] == pytest.approx(60)
+    unfinished = ended_progress(progress_fields(None, "demos", 10, 1500, at(0)), at(50))  # stopped in its play
+    assert unfinished is None
+    cached_play = ended_progress(progress_fields(progress_fields(None, "pretraining", 60_000, 60_000, at(0)),
+                                                 "practising", 1, 200, at(500)), at(600))
+    runs = [Run(id=3, config={"preset": "quick"}, progress=cached_play),
+            Run(id=2, config={"preset": "quick"}, progress=ended),
+            Run(id=1, config={"preset": "smoke"}, progress=None)]
+    assert measured_costs(runs) == {"quick": {"demos_s": 600.0, "pretraining_s": 520.0, "runs": [2, 3]}}

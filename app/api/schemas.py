@@ -37,6 +37,8 @@ class PhaseProgress(BaseModel):
 
     done: int
     total: int
+    phase: str | None = Field(None, description="the phase these counts are of: the run's phase, or while "
+                              "paused or waiting for a reset, the phase it was in")
 
 
 class ResetPublic(Public):
@@ -236,6 +238,19 @@ class ServerInfo(BaseModel):
     viser_port: int = Field(description="the port viser really bound (it moves on when the asked one is taken)")
     viser_url: str = Field(description="where a browser reaches the 3D view (DBAP_VISER_URL, or this server's host)")
     max_concurrent_runs: int
+
+
+class PresetCost(BaseModel):
+    """What a preset's fixed phases took on this machine: the median over its newest finished runs
+    that ran them (a run that found its play or pretrained policy cached did not)."""
+
+    demos_s: float | None = Field(None, description="seconds of scripted play")
+    pretraining_s: float | None = Field(None, description="seconds of pretraining")
+    runs: list[int] = Field(description="the runs measured")
+
+
+class Estimates(BaseModel):
+    presets: dict[str, PresetCost] = Field(description="by preset; a preset with no measured run is absent")
 
 
 class DatasetPublic(BaseModel):

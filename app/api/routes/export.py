@@ -11,6 +11,7 @@ from app.api.limits import StallingFileResponse
 from app.api.routes.runs import get_density, get_graph
 from app.api.schemas import Message
 from app.export import add_checkpoint, export_file, write_records
+from app.export_review import export_name
 from storage import runs as run_store
 
 router = APIRouter(prefix="/runs", tags=["runs"], responses={404: {"model": Message}})
@@ -23,12 +24,15 @@ router = APIRouter(prefix="/runs", tags=["runs"], responses={404: {"model": Mess
                        429: {"model": Message, "description": "too many exports at once (see Retry-After)"}})
 def export_run(run_id: RunId, sessions: SessionsDep, settings: SettingsDep, files: ExportDep,
                checkpoint: bool = False) -> FileResponse:
-    """config.json, summary.json, episodes.jsonl, evaluations.jsonl, resets.jsonl, graph.json and
-    density.json; with `?checkpoint=true` also the latest checkpoint's files under checkpoint/.
+    """README.md, config.json, resolved_config.json, summary.json, episodes.jsonl, trajectories.jsonl,
+    goal_states.json, evaluations.jsonl, resets.jsonl, graph.json and density.json, in a zip named
+    after the run (`dbap-run-3-slider-baseline.zip`); with `?checkpoint=true` also the latest
+    checkpoint's files under checkpoint/.
     At most `max_exports_per_client` per client (and `max_exports` in all) at once: 429 beyond; a
     download whose client takes nothing for `export_stall_s` is ended."""
     with sessions() as session:  # one short read; closed before checkpoint files are copied and anything is sent
         run = stored_run(session, run_id)
+        filename = export_name(run)
         latest = None
         if checkpoint:
             row = run_store.latest_checkpoint(session, run_id)
@@ -44,5 +48,5 @@ def export_run(run_id: RunId, sessions: SessionsDep, settings: SettingsDep, file
         except FileNotFoundError:  # a training run rotated its checkpoints meanwhile (core/checkpoint.py keeps 2)
             raise HTTPException(409, f"run {run_id}'s checkpoint was replaced while it was exported; "
                                      "try again") from None
-    return StallingFileResponse(path, media_type="application/zip", filename=f"dbap-run-{run_id}.zip",
+    return StallingFileResponse(path, media_type="application/zip", filename=filename,
                                 stall_s=settings.export_stall_s)
