@@ -4,6 +4,7 @@ from __future__ import annotations
 import importlib.util
 from pathlib import Path
 from typing import Literal
+from urllib.parse import urlsplit
 
 from pydantic import Field, field_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
@@ -18,6 +19,11 @@ class Settings(BaseSettings):
     model_config = SettingsConfigDict(env_prefix="DBAP_", extra="ignore")
 
     db_url: str = Field("sqlite:///var/dbap.sqlite", description="SQLAlchemy database URL (DBAP_DB_URL)")
+    db_busy_timeout_s: float = Field(10.0, gt=0, le=600, description="how long a write waits for another "
+                                     "process's lock on the SQLite file before it is retried (DBAP_DB_BUSY_TIMEOUT_S)")
+    storage_retry_s: float = Field(60.0, ge=0, le=3600, description="how long a run's event that cannot be stored "
+                                   "(database locked, pool exhausted) is retried, training held meanwhile, before "
+                                   "the run fails with the reason (DBAP_STORAGE_RETRY_S)")
     host: str = Field("127.0.0.1", description="bind address; loopback by default")
     port: int = Field(8000, ge=1, le=65535)
     data_dir: Path = Field(Path("var"), description="run work dirs (checkpoints)")
@@ -29,6 +35,9 @@ class Settings(BaseSettings):
     allowed_hosts: str = Field("", max_length=4096, description="comma-separated host names this server answers "
                                "to besides 127.0.0.1, localhost and --host (DBAP_ALLOWED_HOSTS); other Host "
                                "headers get 400, against DNS rebinding")
+    notify_url: str | None = Field(None, max_length=2048, pattern=r"^https?://", description="POST every reset "
+                                   "that falls due, and its acknowledgement, as JSON here (DBAP_NOTIFY_URL; a Slack "
+                                   "incoming webhook, an ntfy topic, ...); unset: no notifications")
     max_concurrent_runs: int = Field(1, ge=1, le=64, description="runs that train at once; the rest queue")
     executor: Literal["local", "ray"] = Field("local", description="where runs train (DBAP_EXECUTOR): `local`, a "
                                               "worker process of the server's; `ray`, a Ray actor on a cluster")
@@ -41,6 +50,14 @@ class Settings(BaseSettings):
     web_dir: Path = Field(WEB_DIR, description="the browser UI's static files, served at /")
     datasets_dir: Path | None = Field(None, description="the only folder a run's `dataset` may name a file in, "
                                       "and where uploads go (default: data_dir/datasets, i.e. var/datasets)")
+    max_exports_per_client: int = Field(2, ge=1, le=64, description="exports one client address may download at "
+                                        "once; more get 429 with Retry-After")
+    max_exports: int = Field(4, ge=1, le=256, description="exports all clients may download at once (each holds a "
+                             "temporary zip until it is read)")
+    export_stall_s: float = Field(60.0, gt=0, le=3600, description="an export whose client takes no bytes for this "
+                                  "long is ended, giving its slot back (DBAP_EXPORT_STALL_S)")
+    max_streams_per_client: int = Field(16, ge=1, le=1024, description="event streams (GET /api/events) one client "
+                                        "address may hold open; more get 429")
     max_dataset_bytes: int = Field(1024**3, ge=1024, le=64 * 1024**3, description="larger dataset uploads get 413")
 
     @field_validator("executor")
@@ -63,10 +80,26 @@ class Settings(BaseSettings):
         extra = [h.strip() for h in self.allowed_hosts.split(",") if h.strip()]
         return list(dict.fromkeys(["127.0.0.1", "localhost", *own, *extra]))
 
+    @property
+    def viser_hosts(self) -> list[str]:
+        """The hosts the 3D view answers (app/viz/trusted.py): the API's, and the one its configured URL names."""
+        named = urlsplit(self.viser_url).hostname if self.viser_url else None
+        return list(dict.fromkeys([*self.trusted_hosts, *([named] if named else [])]))
+
+    @property
+    def browser_host(self) -> str:
+        """The host a browser on this machine is sent to, for the dashboard and the 3D view alike:
+        one host, so a sign-in (kept per origin) holds on every page the server prints or links."""
+        return "localhost" if self.host in WILDCARD_HOSTS else self.host
+
+    @property
+    def dashboard_url(self) -> str:
+        """The dashboard's address for a browser on this machine (notifications link a run's page)."""
+        return f"http://{self.browser_host}:{self.port}/"
+
     def viser_address(self, port: int) -> str:
         """The 3D view's URL for a browser, never taken from a request (a request's Host is the client's word)."""
-        host = "localhost" if self.host in WILDCARD_HOSTS else self.host
-        return self.viser_url or f"http://{host}:{port}/"
+        return self.viser_url or f"http://{self.browser_host}:{port}/"
 
     @property
     def datasets_folder(self) -> Path:

@@ -31,7 +31,8 @@ from app.config import Settings
 from app.executor import Worker, WorkerFactory, make_executor
 from app.messages import (Built, Control, Ended, LoopEvent, Pose, PracticeHistory, Progress, Query, QueryAnswered,
                           ResetAcknowledged, ResetAsked, ResetOpened, RunSpec, ToServer)
-from app.recorder import Recorder
+from app.phases import ended_progress, with_pause
+from app.recorder import RETRY_S, Recorder, StorageFailed
 from app.reset_gate import ResetLedger
 from core.config import RunConfig
 from core.events import Event
@@ -81,6 +82,7 @@ class _Job:
     view: Any = None  # app.viz.remote.RemoteLoop, while a 3D view watches
     waiting_reset: int | None = None  # id of the reset the worker waits for
     ended: Ended | None = None
+    storage_error: str | None = None  # an event could not be stored: the run fails, and nothing after it is stored
     stop_requested: bool = False
     shutting_down: bool = False
     queries: dict[int, Future[dict[str, Any]]] = field(default_factory=dict)
@@ -106,7 +108,7 @@ class JobRunner:
         self.settings, self._sessions, self._recorder = settings, sessions, recorder
         self._new_worker: WorkerFactory = make_executor(settings)
         self._observers = tuple(observers)
-        self._resets = ResetLedger(sessions, recorder)
+        self._resets = ResetLedger(recorder)
         self._lock = threading.RLock()
         self._jobs: dict[int, _Job] = {}
         self._closed = False
@@ -197,8 +199,11 @@ class JobRunner:
         with self._lock:
             job = self._jobs.get(run_id)
             with self._sessions.begin() as s:
+                run = run_store.get_run(s, run_id)
+                progress = with_pause(run.progress if run is not None else None, paused=True)
                 paused = (job is not None and not job.stop_requested
-                          and run_store.transition(s, run_id, "paused", only_from=("running", "waiting_for_reset")))
+                          and run_store.transition(s, run_id, "paused", only_from=("running", "waiting_for_reset"),
+                                                   progress=progress))
             if not paused:
                 raise RunConflict(f"run {run_id} is {self._status(run_id)}"
                                   f"{' and stopping' if job and job.stop_requested else ''}: "
@@ -207,21 +212,24 @@ class JobRunner:
         self._recorder.publish_run(run_id)
 
     def resume(self, run_id: int) -> None:
-        """A paused run goes on; an interrupted one is queued to continue from its last checkpoint."""
+        """A paused run goes on; an interrupted one, or a failed one with a checkpoint, is queued to
+        continue from its last checkpoint."""
         with self._lock:
             job = self._jobs.get(run_id)
             status = self._status(run_id)
             if status == "paused" and job is not None:
                 to = "waiting_for_reset" if job.waiting_reset is not None else "running"
                 with self._sessions.begin() as s:
-                    run_store.transition(s, run_id, to, only_from=("paused",))
+                    progress = with_pause(run_store.get_run(s, run_id).progress, paused=False)
+                    run_store.transition(s, run_id, to, only_from=("paused",), progress=progress)
                 job.worker.send(Control("resume"))
-            elif status == "interrupted":
+            elif status in ("interrupted", "failed"):
                 with self._sessions.begin() as s:
-                    note = self._check_resumable(s, run_id)
-                    run_store.transition(s, run_id, "queued", error=note, finished_at=None, stop_requested=False)
+                    note = self._check_resumable(s, run_id) if status == "interrupted" else self._after_failure(s, run_id)
+                    run_store.transition(s, run_id, "queued", only_from=(status,), error=note, finished_at=None,
+                                         stop_requested=False)
             else:
-                raise RunConflict(f"run {run_id} is {status}: only a paused or interrupted run can be resumed")
+                raise RunConflict(f"run {run_id} is {status}: only a paused, interrupted or failed run can be resumed")
         self._schedule()
         self._recorder.publish_run(run_id)
 
@@ -244,6 +252,18 @@ class JobRunner:
                 raise RunConflict(f"run {run_id} cannot resume: {e} (the run stays interrupted, "
                                   f"episodes 1..{run.episodes} are kept)") from None
         return None
+
+    def _after_failure(self, session: Session, run_id: int) -> str:
+        """A failed run goes on only from a sound checkpoint (RunConflict otherwise); the note its error
+        becomes, which keeps why it failed."""
+        run = run_store.get_run(session, run_id)
+        checkpoint = run_store.latest_checkpoint(session, run_id)
+        if checkpoint is None:
+            raise RunConflict(f"run {run_id} failed before its first checkpoint: it cannot be resumed "
+                              f"({run.error or 'no reason recorded'})")
+        self._check_resumable(session, run_id)
+        resets.reopen_cancelled(session, run_id, checkpoint.episode)
+        return f"resumed from the checkpoint of episode {checkpoint.episode} after it failed: {run.error}"
 
     def stop(self, run_id: int) -> None:
         """Queued and interrupted runs stop at once; a training run within `STOP_GRACE_S` (its status
@@ -333,6 +353,25 @@ class JobRunner:
 
     # -- what the worker reports (its reader thread) --------------------------------------------
     def _on_message(self, job: _Job, message: ToServer) -> None:
+        if job.storage_error is not None and not isinstance(message, (Ended, QueryAnswered)):
+            return  # the run fails: an event stored after the one that was not would leave a gap
+        try:
+            self._handle(job, message)
+        except StorageFailed as e:
+            self._storage_failed(job, str(e))
+
+    def _storage_failed(self, job: _Job, reason: str) -> None:
+        """The run's events can no longer be stored: end its worker; the run ends `failed` with `reason`."""
+        log.error("run %s fails: %s", job.run_id, reason)
+        with self._lock:
+            job.storage_error = reason
+            job.stop_requested = True
+        job.worker.send(Control("stop"))
+        ender = threading.Timer(STOP_GRACE_S, job.worker.end)
+        ender.daemon = True
+        ender.start()
+
+    def _handle(self, job: _Job, message: ToServer) -> None:
         if isinstance(message, Pose):
             if job.view is not None:
                 job.view.pose(message)
@@ -378,7 +417,9 @@ class JobRunner:
     def _on_exit(self, job: _Job, death: str) -> None:
         """The worker is gone: the run's final status, from what it said last (or how it died)."""
         ended, error = job.ended, None
-        if ended is not None and ended.outcome != "stopped":
+        if job.storage_error is not None:
+            outcome, error = "failed", job.storage_error
+        elif ended is not None and ended.outcome != "stopped":
             outcome, error = ended.outcome, ended.error
         elif job.shutting_down:
             outcome = "interrupted"
@@ -386,15 +427,25 @@ class JobRunner:
             outcome = "stopped"
         else:
             outcome, error = "failed", death
-        with self._sessions.begin() as s:  # an error, or the note a resume left (what it lost), stays shown
-            run_store.transition(s, job.run_id, outcome, finished_at=utcnow(), progress=None,
+
+        def write(s: Session) -> None:  # an error, or the note a resume left (what it lost), stays shown
+            progress = ended_progress(run_store.get_run(s, job.run_id).progress)  # its pauses, for its duration
+            run_store.transition(s, job.run_id, outcome, finished_at=utcnow(), progress=progress,
                                  **({"error": error} if error else {}))
             if outcome != "interrupted":  # an interrupted run still owes its pending reset when resumed
                 resets.cancel_pending(s, job.run_id)
+
+        try:  # retried at least the default minute however short the events' retries, so the run does not stay active
+            self._recorder.store(f"run {job.run_id}'s end", write, retry_s=max(self._recorder.retry_s, RETRY_S))
+        except StorageFailed:  # the database is gone: the next start-up shows the run interrupted
+            log.exception("run %s ended %s, but that could not be stored", job.run_id, outcome)
         with self._lock:
             self._jobs.pop(job.run_id, None)
             queries, job.queries = job.queries, {}
         for future in queries.values():
             future.set_exception(RunConflict(f"run {job.run_id} ended before the query was answered"))
-        self._recorder.publish_run(job.run_id)
+        try:
+            self._recorder.publish_run(job.run_id)
+        except StorageFailed:
+            log.exception("run %s's end could not be published", job.run_id)
         self._schedule()

@@ -20,12 +20,14 @@ from starlette.middleware.trustedhost import TrustedHostMiddleware
 
 from app.api.routes import datasets, episodes, events, export, info, planning, resets, runs
 from app.api.body_limit import BodyLimit
+from app.api.limits import Slots
 from app.api.schemas import Message
 from app.auth import require_reader
 from app.bus import EventBus
 from app.config import Settings
 from app.jobs import JobRunner, RunConflict, RunNotFound
 from app.long_horizon import LongHorizonQueries
+from app.notify import Notifier
 from app.recorder import Recorder
 from storage.db import make_engine, make_session_factory, upgrade
 
@@ -33,6 +35,9 @@ if TYPE_CHECKING:
     from app.viz import PracticeViewer
 
 log = logging.getLogger(__name__)
+
+EXPORT_RETRY_S = 10  # Retry-After of an export refused for the cap: about what writing one zip takes
+STREAM_RETRY_S = 30
 
 
 def validation_message(errors: list[dict[str, Any]]) -> str:
@@ -95,7 +100,9 @@ def _start_viewer(settings: Settings) -> PracticeViewer | None:
     if not settings.viser:
         return None
     from app.viz import PracticeViewer
+    from app.viz.trusted import guard_viser
 
+    guard_viser(settings.viser_hosts)  # the API's hosts and origins, for viser's port too
     viewer = PracticeViewer(port=settings.viser_port, host=settings.host)
     viewer.start()
     log.info("viser 3D view at %s", viewer.url)
@@ -107,15 +114,20 @@ def create_app(settings: Settings | None = None) -> FastAPI:
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
-        engine = make_engine(settings.db_url)
+        engine = make_engine(settings.db_url, settings.db_busy_timeout_s)
         upgrade(engine)
         sessions = make_session_factory(engine)
         bus = EventBus()
+        notifier = Notifier(settings.notify_url, settings.dashboard_url) if settings.notify_url else None
+        if notifier is not None:
+            bus.listen(notifier.offer)
+            notifier.start()
         viewer = _start_viewer(settings)
-        runner = JobRunner(settings, sessions, Recorder(sessions, bus), observers=[viewer] if viewer else [])
+        recorder = Recorder(sessions, bus, settings.storage_retry_s)
+        runner = JobRunner(settings, sessions, recorder, observers=[viewer] if viewer else [])
         queries = LongHorizonQueries(settings, sessions, bus, runner)
         app.state.settings, app.state.sessions, app.state.bus, app.state.runner = settings, sessions, bus, runner
-        app.state.viewer, app.state.queries = viewer, queries
+        app.state.viewer, app.state.queries, app.state.notifier = viewer, queries, notifier
         interrupted = runner.start()
         if interrupted:
             log.warning("runs %s were active when the server last stopped; they are now interrupted", interrupted)
@@ -125,11 +137,15 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         await run_in_threadpool(runner.shutdown)
         if viewer is not None:
             viewer.stop()
+        if notifier is not None:
+            notifier.stop()
         engine.dispose()
 
     # /docs and /redoc from the assets fastapi-offline ships, not a CDN: they work on a machine offline.
     app = FastAPIOffline(title="dbap supervisor", version="0.1.0", lifespan=lifespan,
                          description="Practice runs (DBAP), their history, and the operator's resets.")
+    app.state.export_slots = Slots("exports", settings.max_exports_per_client, settings.max_exports, EXPORT_RETRY_S)
+    app.state.stream_slots = Slots("event streams", settings.max_streams_per_client, 2**31, STREAM_RETRY_S)
     # Reads need the token only with auth_reads; the schema then says so (state changes always do).
     guard = [Depends(require_reader)] if settings.auth_reads else []
     for module in (runs, episodes, export, datasets, resets, planning, events, info):

@@ -7,6 +7,7 @@ run resumed from a checkpoint that replays an episode already recorded stores it
 from __future__ import annotations
 
 from collections.abc import Iterable, Mapping
+from pathlib import Path
 from typing import Any
 
 from sqlalchemy import func, select
@@ -96,12 +97,18 @@ def evaluation_fields(evaluation: Evaluation) -> dict[str, Any]:
 
 
 def record_checkpoint(session: Session, run_id: int, episode: int, path: str) -> None:
-    """Remember where the checkpoint of `episode` went (the final one may rewrite that episode's)."""
-    row = session.scalars(select(Checkpoint).where(Checkpoint.run_id == run_id, Checkpoint.episode == episode)).first()
-    if row is None:
+    """Remember where the checkpoint of `episode` went (the final one may rewrite that episode's), and
+    forget those whose directory the loop has deleted since (core/checkpoint.py keeps the last two),
+    so the table holds what is on disk, not every checkpoint ever written."""
+    rows = list(session.scalars(select(Checkpoint).where(Checkpoint.run_id == run_id)))
+    current = next((row for row in rows if row.episode == episode), None)
+    if current is None:
         session.add(Checkpoint(run_id=run_id, episode=episode, path=path))
     else:
-        row.path = path
+        current.path = path
+    for row in rows:
+        if row is not current and not Path(row.path).exists():
+            session.delete(row)
 
 
 def _page(session: Session, query: Any, order: Any, offset: int, limit: int) -> tuple[list[Any], int]:
@@ -123,10 +130,10 @@ def list_evaluations(session: Session, run_id: int, *, offset: int, limit: int) 
     return _page(session, select(Evaluation).where(Evaluation.run_id == run_id), Evaluation.episode, offset, limit)
 
 
-def entropy_curve(session: Session, run_id: int) -> list[tuple[int, float]]:
-    """(episode index, entropy in bits of the density after it) for every stored episode."""
-    return [(i, h) for i, h in session.execute(select(Episode.index, Episode.entropy)
-                                               .where(Episode.run_id == run_id).order_by(Episode.index))]
+def episode_series(session: Session, run_id: int) -> list[tuple[int, float, int]]:
+    """(episode index, entropy in bits after it, human resets by then) for every stored episode."""
+    return [tuple(row) for row in session.execute(select(Episode.index, Episode.entropy, Episode.human_resets)
+                                                  .where(Episode.run_id == run_id).order_by(Episode.index))]
 
 
 def latest_density(session: Session, run_id: int) -> list[int] | None:

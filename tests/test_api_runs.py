@@ -7,13 +7,16 @@ from __future__ import annotations
 import io
 import json
 import re
+import threading
 import time
 import zipfile
+from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 
 import pytest
 from fastapi.testclient import TestClient
 
 from app.main import create_app
+from app.viz.headless import viser_client
 from tests.api_support import (SMOKE_RUN, answered_query, demo_cache_dir, free_port, operator_headers, settings_for,
                                wait_for)
 
@@ -38,7 +41,70 @@ def _pending(client: TestClient, run_id: int) -> list[dict]:
     return page["items"]
 
 
-def test_run_waits_for_reset_until_acknowledged(client):
+class _Receiver(ThreadingHTTPServer):
+    """A local webhook receiver (as Slack's or ntfy's): keeps every JSON body POSTed to it, and
+    answers the first with 500, as a receiver that hiccups does."""
+
+    def __init__(self) -> None:
+        self.bodies: list[dict] = []
+        self.refused = 0
+        receiver = self
+
+        class Handler(BaseHTTPRequestHandler):
+            def do_POST(self) -> None:  # noqa: N802 (http.server's name)
+                body = json.loads(self.rfile.read(int(self.headers["Content-Length"])))
+                if not receiver.refused:
+                    receiver.refused += 1
+                    self.send_response(500)
+                else:
+                    receiver.bodies.append(body)
+                    self.send_response(204)
+                self.end_headers()
+
+            def log_message(self, *_: object) -> None:
+                pass
+
+        super().__init__(("127.0.0.1", 0), Handler)
+        threading.Thread(target=self.serve_forever, daemon=True).start()
+
+
+@pytest.fixture
+def notified(tmp_path, tmp_path_factory):
+    """A server whose DBAP_NOTIFY_URL is a local receiver; yields the client and the receiver."""
+    receiver = _Receiver()
+    settings = settings_for(tmp_path, demo_cache_dir(tmp_path_factory),
+                            notify_url=f"http://127.0.0.1:{receiver.server_port}/hook")
+    with TestClient(create_app(settings), headers=operator_headers(settings)) as c:
+        yield c, receiver
+    receiver.shutdown()
+
+
+def test_a_dead_receiver_never_holds_the_publisher():
+    """Nothing listens at the URL: offering notifications returns at once (the bus's publisher, a
+    run's pipe thread, never waits on the network); they are tried, given up, and stopping is quick."""
+    from app.bus import EventBus
+    from app.notify import Notifier
+
+    bus, notifier = EventBus(), Notifier(f"http://127.0.0.1:{free_port()}/hook", "http://127.0.0.1:8000/",
+                                         retry_delays_s=(0.05,))
+    bus.listen(notifier.offer)
+    notifier.start()
+    reset = {"id": 1, "run_id": 1, "episode": 2, "reason": None, "acknowledged_by": None}
+    started = time.monotonic()
+    for _ in range(50):
+        bus.publish("reset_due", reset)
+        bus.publish("episode_ended", {"run_id": 1})  # not a reset: not sent
+    assert time.monotonic() - started < 0.5
+    time.sleep(0.5)
+    started = time.monotonic()
+    notifier.stop()
+    assert time.monotonic() - started < 3 and notifier.sent == 0
+
+
+def test_run_waits_for_reset_until_acknowledged(notified):
+    """...and DBAP_NOTIFY_URL is told of the reset, when it falls due and when it is acknowledged,
+    though its receiver failed the first POST."""
+    client, receiver = notified
     response = client.post("/api/runs", json=SMOKE_RUN)
     assert response.status_code == 201, response.text
     run = response.json()
@@ -49,10 +115,15 @@ def test_run_waits_for_reset_until_acknowledged(client):
     assert reset["run_id"] == run_id and reset["status"] == "pending" and reset["acknowledged_at"] is None
     assert reset["episode"] == 2 and reset["episodes_since_last"] == 2 and reset["number"] == 1
     assert reset["reason"] == "scheduled: every 2 episodes" and reset["waited_s"] >= 0
+    due = wait_for(lambda: receiver.bodies and receiver.bodies[0], "the webhook to be told", 10)  # retried after 0.5 s
+    page = f"http://127.0.0.1:8000/#/runs/{run_id}"
+    assert due == {"event": "reset_due", "run_id": run_id, "reset_id": reset["id"], "episode": 2,
+                   "reason": "scheduled: every 2 episodes", "acknowledged_by": None, "url": page,
+                   "text": f"Reset needed: run #{run_id} waits after episode 2 (scheduled: every 2 episodes). {page}"}
     run = _run(client, run_id)
     assert run["status"] == "waiting_for_reset" and run["pending_reset"]["id"] == reset["id"]
     assert run["pending_reset"]["reason"] == "scheduled: every 2 episodes"
-    assert (run["phase"], run["phase_progress"], run["eta_s"]) == ("waiting_for_reset", {"done": 2, "total": 4}, None)
+    assert (run["phase"], run["phase_progress"], run["eta_s"]) == ("waiting_for_reset", {"done": 2, "total": 4, "phase": "practising"}, None)
     assert run["elapsed_s"] > 0
     episodes = client.get(f"/api/runs/{run_id}/episodes").json()
     assert episodes["total"] == 2 and [e["index"] for e in episodes["items"]] == [1, 2]
@@ -66,6 +137,10 @@ def test_run_waits_for_reset_until_acknowledged(client):
     again = client.post(f"/api/runs/{run_id}/resets/{reset['id']}/ack")
     assert again.status_code == 409  # the losing tab is told who won, and when
     assert re.search(r"already acknowledged by tester at \d{4}-\d\d-\d\dT", again.json()["detail"]), again.text
+    done = wait_for(lambda: len(receiver.bodies) > 1 and receiver.bodies[1], "the acknowledgement's notification", 10)
+    assert (done["event"], done["reset_id"], done["acknowledged_by"]) == ("reset_acknowledged", reset["id"], "tester")
+    assert done["text"] == f"Reset of run #{run_id} after episode 2 acknowledged by tester. {page}"
+    assert receiver.refused == 1 and client.app.state.notifier.sent == 2
 
     run = wait_for(lambda: (r := _run(client, run_id))["status"] == "finished" and r, "the run to finish", 120)
     assert run["episodes"] == 4 and run["human_resets"] == 1 and run["pending_reset"] is None
@@ -192,23 +267,30 @@ def test_queue_history_pause_stop_and_delete(client):
 
 
 
-def test_view_link_selects_the_run_in_viser_and_redirects(tmp_path, tmp_path_factory):
-    """The run page's "3D view" link: 307 to the viser port with the run shown in its picker (by the
-    name the operator gave it); 404 with a message for an unknown run, or on a server started --no-viser."""
+def test_view_link_opens_the_run_in_a_new_viser_tab_only(tmp_path, tmp_path_factory):
+    """The run page's "3D view" link: 307 to the viser port, whose client connects on the run's path
+    and shows it there (by the name the operator gave it); the GET changes no tab already open;
+    404 with a message for an unknown run, or on a server started --no-viser."""
     settings = settings_for(tmp_path, demo_cache_dir(tmp_path_factory)).model_copy(
         update={"viser": True, "viser_port": free_port()})
     with TestClient(create_app(settings), headers=operator_headers(settings)) as c:
+        viewer = c.app.state.viewer
         run_id = c.post("/api/runs", json=SMOKE_RUN).json()["id"]
-        wait_for(lambda: _run(c, run_id)["episodes"] >= 1, "the run to practise", START_S)
-        response = c.get(f"/api/runs/{run_id}/view", follow_redirects=False)
-        assert response.status_code == 307
-        assert response.headers["location"] == f"http://127.0.0.1:{c.app.state.viewer.port}/"
-        assert c.app.state.viewer.shown == str(run_id)
-        assert c.patch(f"/api/runs/{run_id}", json={"name": "picked by name"}).status_code == 200
-        assert c.app.state.viewer._picker.options == (f"run {run_id} · picked by name",)  # viser's picker names it
+        with viser_client(viewer.port, "/runs/999"):  # a tab open on another run, still without a scene
+            wait_for(lambda: len(viewer.views) == 1, "the tab to connect", 30)
+            wait_for(lambda: _run(c, run_id)["episodes"] >= 1, "the run to practise", START_S)
+            response = c.get(f"/api/runs/{run_id}/view", follow_redirects=False)
+            assert response.status_code == 307
+            port = viewer.port
+            assert response.headers["location"] == f"http://127.0.0.1:{port}/?websocket=ws://127.0.0.1:{port}/runs/{run_id}"
+            assert viewer.views[0].shown is None  # the open tab keeps what it showed
+            with viser_client(port, f"/runs/{run_id}"):  # the tab the link opens
+                wait_for(lambda: len(viewer.views) == 2 and viewer.views[1].shown == str(run_id), "the new tab", 30)
+                assert c.patch(f"/api/runs/{run_id}", json={"name": "picked by name"}).status_code == 200
+                assert viewer.views[1].picker.value == f"run {run_id} · picked by name"  # viser's picker names it
         # the configured address, whatever host the request named
         response = c.get(f"/api/runs/{run_id}/view", follow_redirects=False, headers={"host": "localhost"})
-        assert response.headers["location"] == f"http://127.0.0.1:{c.app.state.viewer.port}/"
+        assert response.headers["location"].startswith(f"http://127.0.0.1:{viewer.port}/?websocket=")
         assert c.get("/api/runs/999/view", follow_redirects=False).status_code == 404
         c.post(f"/api/runs/{run_id}/stop")
     settings_off = settings_for(tmp_path / "off", demo_cache_dir(tmp_path_factory))
@@ -243,5 +325,14 @@ def test_plans_follow_the_runs_edge_weights_and_the_graph_shows_p_hat(client):
             ids[weights] = run.id
     plans = {w: client.post(f"/api/runs/{i}/plan", json={"start": 0, "goal": 3}).json() for w, i in ids.items()}
     assert plans["unit"]["subgoals"] == [1, 3] and plans["learned"]["subgoals"] == [2, 3] == graph.plan(0, 3)
+    with sessions.begin() as s:  # a run whose graph never leaves 0 ⇄ 1
+        cut = run_store.create_run(s, RunConfig(elements=["slider", "cabinet"], preset="smoke").model_dump(mode="json")).id
+        run_store.transition(s, cut, "finished")
+        run_store.update_run(s, cut, goal_labels=[str(g) for g in range(4)])
+        records.set_graph_edges(s, cut, TaskGraph.from_goal_sequence([0, 1, 0], 4).edges())
+    unreachable = client.post(f"/api/runs/{cut}/plan", json={"start": 0, "goal": 3})
+    executed = client.post(f"/api/runs/{cut}/long-horizon", json={"start": 0, "goal": 3})
+    assert unreachable.status_code == executed.status_code == 409  # no job is started toward it
+    assert executed.json()["detail"] == unreachable.json()["detail"] and "3" in executed.json()["detail"]
     edges = client.get(f"/api/runs/{ids['learned']}/graph").json()["edges"]
     assert {(e["source"], e["target"]): e["p_hat"] for e in edges}[(0, 1)] == pytest.approx(5 / 9, abs=1e-6)

@@ -80,7 +80,7 @@ def running_server(data_dir: Path, *extra: str, operator: str | None = "browser-
                 raise RuntimeError(f"dbap serve did not answer within {SERVER_START_S} s:\n{log_path.read_text()}")
             time.sleep(0.25)
         if token is None:
-            signin = re.search(rf"http://localhost:{port}/#token=([A-Za-z0-9_-]+)", log_path.read_text())
+            signin = re.search(rf"http://127.0.0.1:{port}/#token=([A-Za-z0-9_-]+)", log_path.read_text())
             assert signin, f"no sign-in URL printed:\n{log_path.read_text()}"
             token = signin.group(1)
         yield url, token
@@ -133,9 +133,21 @@ def browser() -> Iterator[Browser]:
         yield b
 
 
+# Whether a select shows its chosen option's whole text: the text's width in the select's font, plus
+# room for the arrow, within the select's box.
+SELECTED_TEXT_FITS = """(el) => { const pen = document.createElement("canvas").getContext("2d");
+  pen.font = getComputedStyle(el).font; return pen.measureText(el.selectedOptions[0].text).width + 36 <= el.clientWidth; }"""
+CHIME_COUNTER = """window.chimes = 0;
+const start = OscillatorNode.prototype.start;
+OscillatorNode.prototype.start = function (...args) { window.chimes += 1; return start.apply(this, args); };"""
+
+
 def signed_in_page(browser: Browser, url: str, token: str) -> Page:
-    """A new tab opened on the sign-in URL, as the operator opens the one `dbap serve` printed."""
-    page = browser.new_context(viewport={"width": 1280, "height": 900}).new_page()
+    """A new tab opened on the sign-in URL, as the operator opens the one `dbap serve` printed (its
+    WebAudio tones counted in `window.chimes`)."""
+    context = browser.new_context(viewport={"width": 1280, "height": 900})
+    context.add_init_script(CHIME_COUNTER)
+    page = context.new_page()
     page.goto(f"{url}/#token={token}")
     return page
 
@@ -151,18 +163,25 @@ def test_operator_starts_a_run_and_acknowledges_its_reset(server: tuple[str, str
     changes: list[dict[str, str]] = []  # headers of every state-changing API request the page sends
     page.on("request", lambda r: r.method != "GET" and "/api/" in r.url and changes.append(r.headers))
 
-    # The sign-in URL's token is kept for the tab and leaves the address bar; the header names the operator.
+    # The sign-in URL's token is kept for the browser and leaves the address bar; the header names the operator.
     expect(page.get_by_test_id("runs-empty")).to_be_visible()
     expect(page.get_by_test_id("token-button")).to_have_text(f"signed in as {operator}")
     assert "token" not in page.url
+    # The sign-in holds in a new tab of the browser, and a change in one tab reaches the other.
+    second_tab = page.context.new_page()
+    second_tab.goto(f"{url}/#/runs")
+    expect(second_tab.get_by_test_id("token-button")).to_have_text(f"signed in as {operator}")
     page.get_by_test_id("token-button").click()
     page.get_by_test_id("token-input").fill("mistyped")
     page.get_by_test_id("token-save").click()
     expect(page.get_by_test_id("token-button")).to_have_text("token not valid")
+    expect(second_tab.get_by_test_id("token-button")).to_have_text("token not valid")
     page.get_by_test_id("token-button").click()
     page.get_by_test_id("token-input").fill(token)
     page.get_by_test_id("token-save").click()
     expect(page.get_by_test_id("token-button")).to_have_text(f"signed in as {operator}")
+    expect(second_tab.get_by_test_id("token-button")).to_have_text(f"signed in as {operator}")
+    second_tab.close()
 
     # The form says what a preset costs, counts resets as the loop asks for them, and shows the
     # server's 422 next to the field, starting nothing.
@@ -178,10 +197,13 @@ def test_operator_starts_a_run_and_acknowledges_its_reset(server: tuple[str, str
     expect(page.get_by_test_id("resets-estimate")).to_have_text("")
     # Resets on demand come with the arm driven home after a failure, until the operator picks otherwise.
     page.get_by_test_id("input-reset_policy").select_option("on_demand")
+    expect(page.get_by_test_id("input-reset_every")).to_be_disabled()  # on demand has no schedule
+    assert page.get_by_test_id("input-reset_policy").evaluate(SELECTED_TEXT_FITS)  # not cut to "only when pra"
     expect(page.get_by_test_id("input-arm_home")).to_have_value("after_failure")
     expect(page.get_by_test_id("arm-home-paired")).to_be_visible()
     expect(page.get_by_test_id("resets-estimate")).to_contain_text("only when practice is stuck")
     page.get_by_test_id("input-reset_policy").select_option("every")
+    expect(page.get_by_test_id("input-reset_every")).to_be_enabled()
     expect(page.get_by_test_id("input-arm_home")).to_have_value("never")
     expect(page.get_by_test_id("arm-home-paired")).to_be_hidden()
     page.get_by_test_id("element-cabinet").uncheck()
@@ -193,15 +215,22 @@ def test_operator_starts_a_run_and_acknowledges_its_reset(server: tuple[str, str
 
     # One element, a reset after every 2 episodes, 3 episodes: exactly one human reset.
     page.get_by_test_id("input-reset_every").fill("2")
+    expect(page.get_by_test_id("error-reset_every")).to_be_hidden()  # the fixed value drops the old error
     expect(page.get_by_test_id("resets-estimate")).to_contain_text("1 human reset for you to do over 3 episodes")
     page.get_by_test_id("input-preset").select_option("smoke")
     expect(page.get_by_test_id("preset-cost")).to_contain_text("does not learn")
     page.get_by_test_id("input-graph_weights").select_option("learned")  # the graph then shows p̂ per edge
     page.get_by_test_id("input-arm_home").select_option("after_failure")
     page.get_by_test_id("input-learner").select_option("iql")
+    page.get_by_test_id("reset-sound").check()  # the header's box: a chime when a reset falls due
     page.get_by_test_id("start-run").click()
     expect(page).to_have_url(re.compile(r"#/runs/\d+$"))
     run_id = int(page.url.rsplit("/", 1)[1])
+    # A run that asks for resets started: the page offers notifications, once.
+    expect(page.get_by_test_id("notify-offer")).to_contain_text(f"Run #{run_id} will ask for human resets")
+    page.get_by_test_id("notify-dismiss").click()
+    expect(page.get_by_test_id("notify-offer")).to_have_count(0)
+    assert page.evaluate("localStorage.getItem('dbap.notifyOffered')") == "1"  # not offered again
     config = httpx.get(f"{url}/api/runs/{run_id}").json()["config"]
     assert (config["arm_home"], config["learner"]) == ("after_failure", "iql")
     expect(page.get_by_test_id("smoke-note")).to_contain_text("does not learn")
@@ -212,6 +241,9 @@ def test_operator_starts_a_run_and_acknowledges_its_reset(server: tuple[str, str
     expect(banner.get_by_test_id("reset-reason")).to_have_text("scheduled: every 2 episodes")
     expect(page.get_by_test_id("run-status")).to_have_text("waiting for reset")
     assert page.title().startswith("(1) Reset needed")
+    icon = page.locator("link[rel~='icon']")
+    expect(icon).to_have_attribute("href", re.compile(r"^data:image/svg\+xml,.*dc2626"))  # the tab's icon: a red badge
+    assert page.evaluate("window.chimes") >= 2  # the two tones played (WebAudio oscillators started)
     # the banner comes with the reset_due event; the run's figures follow with its refetch
     expect(page.get_by_test_id("stat-episodes")).to_have_text("2")
     assert stat(page, "resets") == 0
@@ -236,11 +268,24 @@ def test_operator_starts_a_run_and_acknowledges_its_reset(server: tuple[str, str
     other.on("request", lambda r: r.method == "POST" and r.url.endswith("/ack") and clicked.append(r.url))
     other.route(re.compile(r"/api/resets\?status=pending$"), lambda route: route.continue_() if clicked
                 else route.fulfill(body=stale, content_type="application/json"))
-    banner.get_by_test_id("reset-done").click()
+    watcher = signed_in_page(browser, url, token)  # a third tab that hears everything
+    watcher.goto(f"{url}/#/runs")
+    expect(watcher.get_by_test_id("reset-banner")).to_be_visible()
+    page.once("dialog", lambda dialog: dialog.accept())  # R acknowledges, once the operator confirms
+    page.keyboard.press("r")
     expect(banner).to_have_count(0)
+    expect(icon).not_to_have_attribute("href", re.compile("dc2626"))  # the plain icon again
     other_banner.get_by_test_id("reset-done").click()
+    for tab in (other, watcher):  # the losing click and the vanished banner both say who did it, in local time
+        notice = tab.get_by_test_id("reset-notice")
+        expect(notice.get_by_test_id("notice-by")).to_have_text(operator)
+        at = notice.get_by_test_id("notice-at")
+        expect(at).to_have_text(re.compile(r"^\d{1,2}:\d\d"))
+        local = tab.evaluate("(iso) => new Date(iso).toLocaleTimeString([], {hour: '2-digit', minute: '2-digit'})",
+                             at.get_attribute("datetime"))
+        expect(at).to_have_text(local)
+    watcher.context.close()
     notice = other.get_by_test_id("reset-notice")
-    expect(notice).to_contain_text(re.compile(rf"already acknowledged by {operator} at \d{{4}}-"))
     expect(other_banner).to_have_count(0)
     other.get_by_test_id("dismiss-notice").click()
     expect(notice).to_have_count(0)

@@ -15,9 +15,11 @@ from fastapi.testclient import TestClient
 from app.main import create_app
 from app.trajectories import MAX_FRAMES, STEP_S, Trajectory, episode_trajectory
 from app.viz import PracticeViewer
+from app.viz.headless import viser_client
 from app.viz.replay import EpisodeReplay
 from core.events import EpisodeEnded
 from sim.env import make_env
+from storage import resets
 from storage.db import make_engine, make_session_factory, upgrade
 from tests.api_support import demo_cache_dir, operator_headers, settings_for
 from tests.episode_rows import finished_run, random_episode, renumbered
@@ -100,42 +102,47 @@ def test_an_operator_flags_an_episode_and_filters_the_flagged(api):
 
 
 def test_viser_plays_pauses_and_scrubs_a_replay(episode):
+    """A replay plays in the tab that opens it, with its own copy of the kitchen: a second tab on the
+    same replay scrubs alone, and deleting the run takes the replay away."""
     trajectory = episode_trajectory(episode, len(ELEMENTS))
     viewer = PracticeViewer(port=0, rate_hz=30)
     viewer.start()
     try:
-        replay = EpisodeReplay(ELEMENTS, trajectory, 3, [], [1, 0, 0, 0])
-        controls = viewer.replay("run 1 · episode 1 (replay)", replay)
-        assert viewer.shown == "run 1 · episode 1 (replay)"
-        deadline = time.monotonic() + 20
-        while replay.frame < 3:  # playing: a frame every 3 × 0.08 s
-            assert time.monotonic() < deadline, "the replay did not play"
-            time.sleep(0.05)
-        controls.toggle()
-        paused_at = replay.frame
-        time.sleep(4 * replay.frame_s)
-        assert replay.frame == paused_at and controls.button.label == "Play"
-        controls.scrubber.value = 40
-        np.testing.assert_allclose(replay.env.data.qpos[:9], trajectory.arm[40], atol=1e-6)
-        theta = [replay.env.data.qpos[e.qpos] for e in replay.task_space.element_specs]
-        np.testing.assert_allclose(theta, trajectory.elements[40], atol=1e-6)
-        moved = viewer.frames
-        while viewer.frames < moved + 2:
-            time.sleep(0.02)
-        np.testing.assert_allclose(viewer.kitchen._sent_pos, replay.env.data.geom_xpos[viewer.kitchen.geom_ids],
-                                   atol=1e-4)  # the scene shows the scrubbed frame
-        controls.scrubber.value = replay.n_frames - 1
-        controls.toggle()  # at the end, play starts over
-        assert replay.frame == 0 and controls.playing
-        second = EpisodeReplay(ELEMENTS, trajectory, 1, [], [1, 0, 0, 0])
-        viewer.replay("run 1 · episode 2 (replay)", second, "1")  # one replay at a time
-        assert viewer.shown == "run 1 · episode 2 (replay)"
-        with pytest.raises(KeyError):
-            viewer.select("run 1 · episode 1 (replay)")
-        viewer.forget("1")  # run 1 deleted: its replay goes with it
-        assert viewer._replay is None and viewer.shown is None
-        with pytest.raises(KeyError):
-            viewer.select("run 1 · episode 2 (replay)")
+        path = viewer.offer_replay("run 1 · episode 1 (replay)", EpisodeReplay(ELEMENTS, trajectory, 3, [], [1, 0, 0, 0]), "1")
+        assert viewer.views == []  # offering it shows it nowhere
+        with viser_client(viewer.port, path), viser_client(viewer.port, path):
+            deadline = time.monotonic() + 20
+            while len(viewer.views) < 2 or any(v.controls is None or v.controls.replay.frame < 3 for v in viewer.views):
+                assert time.monotonic() < deadline, "the replay did not play"  # playing: a frame every 3 × 0.08 s
+                time.sleep(0.05)
+            view, other = viewer.views
+            controls, replay = view.controls, view.controls.replay
+            assert view.shown == "run 1 · episode 1 (replay)" and replay is not other.controls.replay
+            controls.toggle()
+            paused_at = replay.frame
+            time.sleep(4 * replay.frame_s)
+            assert replay.frame == paused_at and controls.button.label == "Play"
+            controls.scrubber.value = 40
+            np.testing.assert_allclose(replay.env.data.qpos[:9], trajectory.arm[40], atol=1e-6)
+            theta = [replay.env.data.qpos[e.qpos] for e in replay.task_space.element_specs]
+            np.testing.assert_allclose(theta, trajectory.elements[40], atol=1e-6)
+            moved = viewer.frames
+            while viewer.frames < moved + 2:
+                time.sleep(0.02)
+            np.testing.assert_allclose(view.kitchen._sent_pos, replay.env.data.geom_xpos[view.kitchen.geom_ids],
+                                       atol=1e-4)  # the scene shows the scrubbed frame
+            assert other.controls.playing and other.controls.replay.frame != 40  # the other tab plays on
+            controls.scrubber.value = replay.n_frames - 1
+            controls.toggle()  # at the end, play starts over
+            assert replay.frame == 0 and controls.playing
+            viewer.forget("1")  # run 1 deleted: its replay goes with it, in every tab
+            assert view.controls is None and view.shown is None and other.replay is None
+        with viser_client(viewer.port, path):  # and the offer too: a new tab finds nothing to play
+            deadline = time.monotonic() + 20
+            while not viewer.views:
+                assert time.monotonic() < deadline, "the client did not connect"
+                time.sleep(0.05)
+            assert viewer.views[0].controls is None
     finally:
         viewer.stop()
 
@@ -144,19 +151,40 @@ def test_the_export_zips_what_the_run_recorded(api):
     client, headers, run_id = api
     for index, note in ((1, "first"), (2, "arm hit the cabinet")):
         client.patch(f"/api/runs/{run_id}/episodes/{index}", json={"note": note}, headers=headers)
+    engine = make_engine(client.app.state.settings.db_url)
+    with make_session_factory(engine).begin() as s:  # an auto-reset run's reset, acknowledged at once
+        reset = resets.request_reset(s, run_id, 1, 2, 2, "scheduled: every 2 episodes")
+        resets.acknowledge(s, run_id, reset.id, "auto")
+    engine.dispose()
+    client.patch(f"/api/runs/{run_id}", json={"name": "slider / cabinet: baseline?"}, headers=headers)
     response = client.get(f"/api/runs/{run_id}/export")
     assert response.status_code == 200 and response.headers["content-type"] == "application/zip"
-    assert f'filename="dbap-run-{run_id}.zip"' in response.headers["content-disposition"]
+    assert f'filename="dbap-run-{run_id}-slider-cabinet-baseline.zip"' in response.headers["content-disposition"]
     with zipfile.ZipFile(io.BytesIO(response.content)) as archive:
-        assert sorted(archive.namelist()) == ["config.json", "density.json", "episodes.jsonl", "evaluations.jsonl",
-                                              "graph.json", "resets.jsonl", "summary.json"]
+        files = sorted(archive.namelist())
+        assert files == ["README.md", "config.json", "density.json", "episodes.jsonl", "evaluations.jsonl",
+                         "goal_states.json", "graph.json", "resets.jsonl", "resolved_config.json", "summary.json",
+                         "trajectories.jsonl"]
+        readme = archive.read("README.md").decode()
+        assert all(f"| {name} |" in readme for name in files if name != "README.md")  # each file is described
         assert json.loads(archive.read("config.json"))["elements"] == ELEMENTS
+        resolved = json.loads(archive.read("resolved_config.json"))
+        assert resolved["practice"]["arm_home"] == "never" and resolved["preset"]["name"] == "smoke"
+        assert resolved["practice"]["max_episode_steps"] == resolved["preset"]["max_episode_steps"]
+        labels = json.loads(archive.read("goal_states.json"))
+        assert [g["id"] for g in labels] == list(range(2 ** len(ELEMENTS)))
         summary = json.loads(archive.read("summary.json"))
         assert (summary["id"], summary["status"]) == (run_id, "finished")
         episodes = [json.loads(line) for line in archive.read("episodes.jsonl").splitlines()]
         assert [(e["index"], e["note"]) for e in episodes] == [(1, "first"), (2, "arm hit the cabinet")]
+        trajectories = [json.loads(line) for line in archive.read("trajectories.jsonl").splitlines()]
+        kept = {n: client.get(f"/api/runs/{run_id}/episodes/{n}").json()["trajectory"] for n in (1, 2)}
+        assert [t["episode"] for t in trajectories] == [n for n, t in kept.items() if t is not None] == [1]
+        assert {k: v for k, v in trajectories[0].items() if k != "episode"} == kept[1]  # as the API shows it
         assert json.loads(archive.read("density.json"))["episodes"] == [1, 2]
-        assert archive.read("evaluations.jsonl") == b"" and archive.read("resets.jsonl") == b""
+        assert archive.read("evaluations.jsonl") == b""
+        (auto,) = [json.loads(line) for line in archive.read("resets.jsonl").splitlines()]
+        assert auto["acknowledged_by"] == "auto" and 0 <= auto["waited_s"] < 5  # not null
     refused = client.get(f"/api/runs/{run_id}/export", params={"checkpoint": "true"})
     assert refused.status_code == 404 and refused.json()["detail"] == f"run {run_id} has no checkpoint on disk"
     assert client.get("/api/runs/999/export").status_code == 404

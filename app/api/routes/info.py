@@ -7,9 +7,12 @@ from fastapi import APIRouter, HTTPException, Request
 from fastapi.responses import RedirectResponse
 
 from app.api.deps import OperatorDep, RunId, SessionDep, SettingsDep, stored_run
-from app.api.schemas import Message, Operator, ServerInfo
+from app.api.schemas import Estimates, Message, Operator, PresetCost, ServerInfo
+from app.phases import measured_costs
+from storage import runs as run_store
 
 router = APIRouter(tags=["info"])
+ESTIMATE_RUNS = 100  # the newest finished runs the estimates look through
 
 
 @router.get("/info", response_model=ServerInfo)
@@ -20,6 +23,14 @@ def info(request: Request, settings: SettingsDep) -> ServerInfo:
                       viser_url=settings.viser_address(port), max_concurrent_runs=settings.max_concurrent_runs)
 
 
+@router.get("/estimates", response_model=Estimates)
+def estimates(session: SessionDep) -> Estimates:
+    """What each preset's demos and pretraining took on this machine (the new-run form's cost), from
+    the newest finished runs (app/phases.py `measured_costs`)."""
+    runs, _ = run_store.list_runs(session, offset=0, limit=ESTIMATE_RUNS, status="finished")
+    return Estimates(presets={preset: PresetCost(**cost) for preset, cost in measured_costs(runs).items()})
+
+
 @router.get("/me", response_model=Operator, responses={401: {"model": Message, "description": "no valid token"}})
 def me(operator: OperatorDep) -> Operator:
     """Who the bearer token signs in (the page's header shows "signed in as NAME"); 401 if it signs in no one."""
@@ -27,19 +38,16 @@ def me(operator: OperatorDep) -> Operator:
 
 
 @router.get("/runs/{run_id}/view", response_class=RedirectResponse, status_code=307,
-            responses={307: {"description": "to the viser 3D view, showing this run"},
+            responses={307: {"description": "to a viser 3D view that opens showing this run"},
                        404: {"model": Message, "description": "unknown run, or the 3D view is off"}})
 def view_run(run_id: RunId, request: Request, session: SessionDep, settings: SettingsDep) -> RedirectResponse:
-    """The web UI's "3D view" link: shows this run in viser's run picker, then redirects there (to the
-    configured address, `DBAP_VISER_URL`, never to a host the request named).
-    A run that is not training (finished, queued) is not in the viewer; the page then shows the
-    run it was showing."""
+    """The web UI's "3D view" link: redirects to the configured address (`DBAP_VISER_URL`, never to a
+    host the request named) of a 3D view that opens on this run. Only the tab that follows it shows
+    the run; no other viewer changes. A run with no scene (queued, starting, ended) says so there,
+    and a starting run appears once its worker practises."""
     stored_run(session, run_id)
     viewer = request.app.state.viewer
     if viewer is None:
         raise HTTPException(404, "the 3D view is off on this server (started with --no-viser)")
-    try:
-        viewer.select(str(run_id))
-    except KeyError:
-        pass
-    return RedirectResponse(settings.viser_address(viewer.port), status_code=307)
+    return RedirectResponse(viewer.link(settings.viser_address(viewer.port), viewer.run_path(str(run_id))),
+                            status_code=307)
