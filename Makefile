@@ -25,7 +25,7 @@ run: $(STAMP)
 # Test files run in TEST_WORKERS processes (pytest-xdist), a file's tests in one of them (its
 # module fixtures — a server, a browser, a Ray cluster — start once): most tests wait on a server, a
 # worker process or Chromium, so two processes keep a 2-core machine busy (a clean-clone `bash .ci/run`:
-# the suite in 467 s, against 792 s in one process; CI in all 670 s).
+# the suite in 489 s, against 792 s in one process when it was smaller; CI in all 671 s).
 TEST_WORKERS ?= 2
 test: $(STAMP)
 	$(VENV)/bin/python -m pytest -q -n $(TEST_WORKERS) --dist loadfile
