@@ -81,9 +81,10 @@ def aggregate(suite: Suite, seeds: list[int], preset: str, results: list[dict[st
     for practice suites the success rate's pooled task outcomes too (`pooled_success`). The provenance:
     passes per evaluation (None where the suite does not evaluate a low level), the code's commit now
     and the units' (a resumed suite keeps units older code made), and when."""
+    by_key = {key: sorted((r for r in results if r["method_key"] == key), key=lambda r: seeds.index(r["unit"]["seed"]))
+              for key in method_keys(suite)}  # every method has a unit per seed, in `seeds` order
     methods: dict[str, dict[str, Any]] = {}
-    for key in method_keys(suite):
-        rows = sorted((r for r in results if r["method_key"] == key), key=lambda r: seeds.index(r["unit"]["seed"]))
+    for key, rows in by_key.items():
         metrics = [m for m in METRICS if all(m in r["metrics"] for r in rows)]
         methods[key] = {m: seed_summary([r["metrics"][m] for r in rows]) for m in metrics}
         if rows and all("outcomes" in r for r in rows):
@@ -92,14 +93,10 @@ def aggregate(suite: Suite, seeds: list[int], preset: str, results: list[dict[st
     document = {"suite": suite.name, "preset": preset, "seeds": list(seeds),
                 "eval_trials": eval_trials if suite.kind == "practice" else None, "commit": code_commit(),
                 "made_at": made_at(), "unit_commits": dict(sorted(unit_commits.items())), "methods": methods}
-    by_key = {key: sorted((r for r in results if r["method_key"] == key), key=lambda r: seeds.index(r["unit"]["seed"]))
-              for key in methods}
     paired = {}
     for name, (treated, control) in suite.paired.items():
-        if treated in by_key and control in by_key:
-            common = {r["unit"]["seed"] for r in by_key[treated]} & {r["unit"]["seed"] for r in by_key[control]}
-            difference = paired_difference([r for r in by_key[treated] if r["unit"]["seed"] in common],
-                                           [r for r in by_key[control] if r["unit"]["seed"] in common])
+        if treated in by_key and control in by_key:  # both run (--methods may leave one out)
+            difference = paired_difference(by_key[treated], by_key[control])
             if difference is not None:
                 paired[name] = difference
     if paired:
