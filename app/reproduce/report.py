@@ -63,15 +63,18 @@ def paired_difference(treated: list[dict[str, Any]], control: list[dict[str, Any
 
 def skill_summary(rows: list[dict[str, Any]]) -> dict[str, Any]:
     """Mean over seeds of a method's skill checks (units.skill_check): `home` = success of the single
-    toggles from home, `handoff` = success of j where k → i succeeded; before (the pretrained policy)
-    and after training."""
+    toggles from home, `handoff` = success of j where k → i succeeded, over the seeds where some k → i
+    did (None where none did: a policy that cannot make the first toggle has no hand-off to measure);
+    before (the pretrained policy) and after training."""
     out: dict[str, Any] = {}
     for when in ("before", "after"):
         checks = [r["skills"][when] for r in rows if when in r.get("skills", {})]
         if checks:
             home = [float(np.mean(list(c["home"].values()))) for c in checks]
-            handoff = [float(np.mean([v for v in c["handoff"].values() if v is not None] or [0.0])) for c in checks]
-            out[when] = {"home": round(float(np.mean(home)), 6), "handoff": round(float(np.mean(handoff)), 6)}
+            tried = [[v for v in c["handoff"].values() if v is not None] for c in checks]
+            handoff = [float(np.mean(t)) for t in tried if t]
+            out[when] = {"home": round(float(np.mean(home)), 6),
+                         "handoff": round(float(np.mean(handoff)), 6) if handoff else None}
     return out
 
 
@@ -206,8 +209,8 @@ def skill_lines(document: dict[str, Any]) -> list[str]:
     return [*lines, ""]
 
 
-def _rate(summary: dict[str, float], key: str) -> str:
-    return f"{summary[key]:.2f}" if key in summary else "—"
+def _rate(summary: dict[str, float | None], key: str) -> str:
+    return f"{summary[key]:.2f}" if summary.get(key) is not None else "—"
 
 
 def _first_evaluation(results: list[dict[str, Any]], key: str) -> str:
