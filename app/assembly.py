@@ -134,8 +134,9 @@ def build_loop(config: RunConfig, work_dir: Path, reset_gate, cache_dir: Path | 
     # initial weights, which come from torch's process-wide generator.)
     torch.manual_seed(config.seed)
     device = resolve_device(config.device)
-    agent = (BC(obs_dim, act_dim, preset.bc, device) if imitation
-             else make_learner(preset.learner_name(config), obs_dim, act_dim, preset.learner_config(config), device))
+    agent = (BC(obs_dim, act_dim, preset.bc, device, task_space.hand_handles) if imitation
+             else make_learner(preset.learner_name(config), obs_dim, act_dim, preset.learner_config(config), device,
+                               task_space.hand_handles))
     agent.reseed(config.seed)  # the agent's own stream for sampled actions (core.agents.common.Seeded)
     replay = ReplayBuffer(obs_dim, act_dim, capacity=preset.replay_capacity, device=device)
     # AWAC keeps the demonstrations in its buffer; BC copies only what succeeded.

@@ -3,7 +3,7 @@ single-toggle edge check (core.evaluation.evaluate_edges) over training.
 
     OMP_NUM_THREADS=1 .venv/bin/python bench/bench_low_level.py --agent awac --steps 4000 --batch 256 \
         [--demos var/cache/demos-slider-cabinet-seed0-n300.npz | --elements slider,cabinet --toggles 300] \
-        [--no-normalize] [--evals 4] [--preset quick] [--json]
+        [--no-normalize] [--proximity-scale M] [--evals 4] [--preset quick] [--json]
 
 For every demonstrated edge i → j of the task graph, --trials times: the sim is reset to goal state i
 (arm at home, its reset noise differs per try), goal j is commanded once, and the deterministic policy runs for at most T = 200 steps (stopping when
@@ -17,6 +17,7 @@ from __future__ import annotations
 import argparse
 import json
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -46,6 +47,8 @@ def main() -> None:
     ap.add_argument("--evals", type=int, default=4, help="edge checks spread over training")
     ap.add_argument("--trials", type=int, default=2, help="tries per edge per check (the arm's reset noise differs)")
     ap.add_argument("--no-normalize", action="store_true", help="skip the input normalization (the old behaviour)")
+    ap.add_argument("--proximity-scale", type=float,
+                    help="hand-to-handle features at this length scale, m (default: the preset's; 0: off)")
     ap.add_argument("--json", action="store_true", help="print one JSON line per check")
     args = ap.parse_args()
     torch.set_num_threads(1)
@@ -61,7 +64,10 @@ def main() -> None:
     graph = TaskGraph.from_demos(demos, ts.n_goals)
     edges = [(e["source"], e["target"]) for e in graph.edges() if e["demo_count"]]
     obs_dim, act_dim = ts.dim + ts.goal_dim, env.action_space.shape[0]
-    agent = BC(obs_dim, act_dim, preset.bc) if args.agent == "bc" else AWAC(obs_dim, act_dim, preset.awac)
+    config = preset.bc if args.agent == "bc" else preset.awac
+    if args.proximity_scale is not None:
+        config = replace(config, proximity_scale=args.proximity_scale)
+    agent = (BC if args.agent == "bc" else AWAC)(obs_dim, act_dim, config, hand_handles=ts.hand_handles)
     data = relabel_demonstrations(demos, ts.encode_goal, keep_failed=args.agent == "awac")
     replay = ReplayBuffer(obs_dim, act_dim, max(len(data["obs"]), 1))
     replay.add(**data)
@@ -80,6 +86,7 @@ def main() -> None:
             success, path_length = summarize([task for _ in range(args.trials) for task in evaluate_long_horizon(
                 env, policy, graph, preset.max_episode_steps, preset.max_high_level_steps)])
             row = {"agent": args.agent, "normalize": not args.no_normalize, "batch": batch, "updates": i,
+                   "proximity_scale": config.proximity_scale,
                    "wall_s": round(time.monotonic() - t0), "losses": {k: round(v, 3) for k, v in losses.items()},
                    "edges_ok": round(sum(res.values()) / args.trials, 2), "edges": len(res), "trials": args.trials,
                    "long_horizon_success": round(success, 3), "path_length": round(path_length, 2),

@@ -19,6 +19,9 @@ class TaskSpace(Protocol):
 
     elements: tuple[str, ...]
     n_goals: int  # 2 ** len(elements)
+    # State indices of the hand's position (3), then of each element's handle (3 each): what the
+    # learners' hand-to-handle features read (core.agents.networks.HandleProximity).
+    hand_handles: tuple[int, ...]
 
     def discretize(self, state: np.ndarray) -> int:
         """Threshold every element of a state observation into the goal id it is closest to."""

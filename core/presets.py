@@ -79,18 +79,24 @@ PAPER = Preset("paper")
 # It pretrains for twice the appendix's updates (docs/design.md, "Pretraining length"): continuing the 30,000-update
 # policies to 60,000 raised the mean after pretraining from 0.72 to 0.89; trained from scratch, 0.83 after
 # pretraining, 1.00 at 100 practice episodes and 0.94 at 200 (3 seeds × 3 passes).
-# IQL and SAC take the same sizes and weight average as AWAC in each preset, so the learners differ in
-# their updates only.
-QUICK = replace(PAPER, name="quick", awac=AWACConfig(critic_hidden=(256, 256), actor_ema=0.999),
-                iql=IQLConfig(critic_hidden=(256, 256), actor_ema=0.999),
-                sac=SACConfig(critic_hidden=(256, 256), actor_ema=0.999), bc=BCConfig(),
+# Its networks also take the hand-to-handle features at a 4 cm scale (docs/design.md, "Hand-to-handle
+# features"): on the three-element play, seed 0, AWAC's pretrained policy opened the cabinet from home in
+# 12 of 12 tries after 15,000 and 30,000 updates, against 0 of 12 without them.
+# IQL and SAC take the same sizes, weight average and features as AWAC in each preset, so the learners
+# differ in their updates only; BC takes the features too, so imitation and RL see the same inputs.
+PROXIMITY_SCALE = 0.04
+QUICK = replace(PAPER, name="quick",
+                awac=AWACConfig(critic_hidden=(256, 256), actor_ema=0.999, proximity_scale=PROXIMITY_SCALE),
+                iql=IQLConfig(critic_hidden=(256, 256), actor_ema=0.999, proximity_scale=PROXIMITY_SCALE),
+                sac=SACConfig(critic_hidden=(256, 256), actor_ema=0.999, proximity_scale=PROXIMITY_SCALE),
+                bc=BCConfig(proximity_scale=PROXIMITY_SCALE),
                 demo_toggles=1_500,
                 pretrain_steps=60_000, bc_steps=30_000, batch_size=256, updates_per_step=0.5, n_step=20,
                 eval_every=50, checkpoint_every=50)
-SMOKE = replace(PAPER, name="smoke", awac=AWACConfig(actor_hidden=(32, 32), critic_hidden=(32, 32)),
-                iql=IQLConfig(actor_hidden=(32, 32), critic_hidden=(32, 32)),
-                sac=SACConfig(actor_hidden=(32, 32), critic_hidden=(32, 32)),
-                bc=BCConfig(hidden=(32, 32)), demo_toggles=8, pretrain_steps=50, bc_steps=50, batch_size=64,
+# smoke wires quick's inputs (the features) at tiny sizes.
+_TINY = dict(actor_hidden=(32, 32), critic_hidden=(32, 32), proximity_scale=PROXIMITY_SCALE)
+SMOKE = replace(PAPER, name="smoke", awac=AWACConfig(**_TINY), iql=IQLConfig(**_TINY), sac=SACConfig(**_TINY),
+                bc=BCConfig(hidden=(32, 32), proximity_scale=PROXIMITY_SCALE), demo_toggles=8, pretrain_steps=50, bc_steps=50, batch_size=64,
                 updates_per_step=0.05, n_step=3, eval_every=0, checkpoint_every=0, max_episode_steps=60,
                 max_high_level_steps=3, replay_capacity=50_000)
 PRESETS: dict[str, Preset] = {p.name: p for p in (SMOKE, QUICK, PAPER)}

@@ -71,6 +71,7 @@ class KitchenTaskSpace:
         self.epsilon = epsilon
         self.theta = theta_slice(self.k)
         self.handles = handles_slice(self.k)
+        self.hand_handles = (*range(EE_POS.start, EE_POS.stop), *range(self.handles.start, self.handles.stop))
         self._closed = np.array([e.closed for e in self.element_specs])
         self._open = np.array([e.open for e in self.element_specs])
         self._tol = epsilon * np.abs(self._open - self._closed)

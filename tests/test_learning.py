@@ -16,7 +16,8 @@ from sim.demos import generate_demos
 from sim.env import make_env
 
 SEED, TOGGLES, UPDATES, BATCH, TRIALS = 2, 40, 4_500, 256, 3
-CONFIG = AWACConfig(actor_hidden=(128, 128), critic_hidden=(128, 128), actor_ema=0.99)
+# with the quick preset's inputs (the hand-to-handle features), as the default learner has them
+CONFIG = AWACConfig(actor_hidden=(128, 128), critic_hidden=(128, 128), actor_ema=0.99, proximity_scale=0.04)
 T = 200  # the practice episode limit
 
 
@@ -36,7 +37,7 @@ def test_awac_pretraining_learns_to_toggle_the_slider():
         env = make_env(("slider",), seed=SEED + 1)
         ts = env.task_space
         torch.manual_seed(SEED)
-        agent = AWAC(ts.dim + ts.goal_dim, env.action_space.shape[0], CONFIG)
+        agent = AWAC(ts.dim + ts.goal_dim, env.action_space.shape[0], CONFIG, hand_handles=ts.hand_handles)
         agent.reseed(SEED)
         data = relabel_demonstrations(demos, ts.encode_goal)
         agent.set_obs_normalization(data["obs"])

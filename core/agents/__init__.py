@@ -39,12 +39,12 @@ class Agent(Protocol):
 
 
 def make_learner(name: str, obs_dim: int, act_dim: int, config: ActorCriticConfig,
-                 device: str | torch.device = "cpu") -> ActorCritic:
-    """The RL learner `name` with `config` (of its own config type)."""
+                 device: str | torch.device = "cpu", hand_handles: tuple[int, ...] = ()) -> ActorCritic:
+    """The RL learner `name` with `config` (of its own config type); `hand_handles` as ActorCritic's."""
     cls = LEARNERS[name]
     if not isinstance(config, cls.config_type):
         raise ValueError(f"learner {name!r} takes a {cls.config_type.__name__}, got {type(config).__name__}")
-    return cls(obs_dim, act_dim, config, device)
+    return cls(obs_dim, act_dim, config, device, hand_handles)
 
 
 def agent_from_state_dict(state: dict, device: str | torch.device = "cpu") -> ActorCritic | BC:

@@ -15,7 +15,8 @@ import numpy as np
 import torch
 from torch import nn
 
-from core.agents.common import Seeded, act_with, adam, check_shape, obs_statistics, require, resolve_device
+from core.agents.common import (Seeded, act_with, adam, check_shape, obs_statistics, proximity_of, require,
+                                resolve_device)
 from core.agents.networks import EnsembleQ, GaussianActor
 
 
@@ -40,6 +41,10 @@ class ActorCriticConfig:
     # (0.0 → 0.5 → 0.0 on one seed, docs/design.md, "The actor's weight average"); the average damps that SGD noise.
     actor_ema: float = 0.0
     critic_layer_norm: bool = False  # LayerNorm in the critics (core.agents.networks.EnsembleQ)
+    # Not in the paper (0 = off): the length scale, m, of the hand-to-handle features every network also
+    # takes (core.agents.networks.HandleProximity); the agent is then built with the observation's
+    # `hand_handles` indices.
+    proximity_scale: float = 0.0
 
     def __post_init__(self) -> None:
         self.actor_hidden, self.critic_hidden = tuple(self.actor_hidden), tuple(self.critic_hidden)
@@ -51,7 +56,7 @@ class ActorCriticConfig:
             "actor_lr": self.actor_lr > 0, "critic_lr": self.critic_lr > 0, "reward_scale": self.reward_scale > 0,
             "gamma": 0 <= self.gamma <= 1, "tau": 0 < self.tau <= 1, "n_critics": self.n_critics >= 1,
             "std_min": 0 < self.std_min < self.std_max, "actor_ema": 0 <= self.actor_ema < 1,
-            "actor_weight_decay": self.actor_weight_decay >= 0,
+            "actor_weight_decay": self.actor_weight_decay >= 0, "proximity_scale": self.proximity_scale >= 0,
             "critic_hidden": len(self.critic_hidden) >= 1 and min(self.critic_hidden) >= 1,
             "actor_hidden": all(h >= 1 for h in self.actor_hidden),
         }
@@ -61,19 +66,23 @@ class ActorCritic(Seeded):
     """Actor, Q ensemble, target ensemble and their optimizers; `update` is the learner's. Batches are
     dicts (obs, action, reward, next_obs, done and optionally horizon, as ReplayBuffer.sample returns)
     on `device` (networks are built on the CPU and moved there, so a seed gives the same initial
-    weights on every device)."""
+    weights on every device). `hand_handles`: the observation indices of the hand's position and of each
+    handle's (TaskSpace.hand_handles), needed when config.proximity_scale > 0."""
 
     kind: ClassVar[str]
     config_type: ClassVar[type[ActorCriticConfig]]
 
     def __init__(self, obs_dim: int, act_dim: int, config: ActorCriticConfig | None = None,
-                 device: str | torch.device = "cpu") -> None:
+                 device: str | torch.device = "cpu", hand_handles: tuple[int, ...] = ()) -> None:
         self.obs_dim, self.act_dim = obs_dim, act_dim
         self.config = c = config or self.config_type()
         self.device = resolve_device(device)
-        self.actor = GaussianActor(obs_dim, act_dim, c.actor_hidden, c.std_min, c.std_max).to(self.device)
+        self.hand_handles = tuple(hand_handles)
+        self.proximity = proximity_of(c.proximity_scale, self.hand_handles, obs_dim)
+        self.actor = GaussianActor(obs_dim, act_dim, c.actor_hidden, c.std_min, c.std_max,
+                                   self.proximity).to(self.device)
         self.critic = EnsembleQ(obs_dim, act_dim, c.critic_hidden, c.n_critics,
-                                layer_norm=c.critic_layer_norm).to(self.device)
+                                layer_norm=c.critic_layer_norm, proximity=self.proximity).to(self.device)
         self.critic_target = copy.deepcopy(self.critic).requires_grad_(False)
         # The policy that acts: the actor itself, or its weight average (ActorCriticConfig.actor_ema).
         self.acting_actor = copy.deepcopy(self.actor).requires_grad_(False) if c.actor_ema else self.actor
@@ -132,6 +141,7 @@ class ActorCritic(Seeded):
     def state_dict(self) -> dict:
         """Everything needed to resume training exactly: weights, target weights, optimizer moments."""
         return {"kind": self.kind, "obs_dim": self.obs_dim, "act_dim": self.act_dim, "config": asdict(self.config),
+                "hand_handles": list(self.hand_handles),
                 **{k: part.state_dict() for k, part in self.parts().items()}, "updates": self.updates,
                 **self._generator_state(),
                 **({"actor_ema": self.acting_actor.state_dict()} if self.acting_actor is not self.actor else {})}
@@ -147,7 +157,8 @@ class ActorCritic(Seeded):
 
     @classmethod
     def from_state_dict(cls, state: dict, device: str | torch.device = "cpu") -> "ActorCritic":
-        agent = cls(state["obs_dim"], state["act_dim"], cls.config_type(**state["config"]), device)
+        agent = cls(state["obs_dim"], state["act_dim"], cls.config_type(**state["config"]), device,
+                    tuple(state.get("hand_handles", ())))
         agent.load_state_dict(state)
         return agent
 

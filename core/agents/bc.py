@@ -12,7 +12,8 @@ from dataclasses import asdict, dataclass
 import numpy as np
 import torch
 
-from core.agents.common import Seeded, act_with, adam, check_shape, obs_statistics, require, resolve_device
+from core.agents.common import (Seeded, act_with, adam, check_shape, obs_statistics, proximity_of, require,
+                                resolve_device)
 from core.agents.networks import GaussianActor
 
 
@@ -23,10 +24,12 @@ class BCConfig:
     weight_decay: float = 1e-4  # as AWAC's policy
     std_min: float = 1e-5  # standard deviation lower bound, as AWAC's policy
     std_max: float = 1.0
+    proximity_scale: float = 0.0  # hand-to-handle features, as core.agents.actor_critic.ActorCriticConfig's
 
     def __post_init__(self) -> None:
         self.hidden = tuple(self.hidden)
         require(self, {"lr": self.lr > 0, "weight_decay": self.weight_decay >= 0,
+                       "proximity_scale": self.proximity_scale >= 0,
                        "std_min": 0 < self.std_min < self.std_max,
                        "hidden": all(h >= 1 for h in self.hidden)})
 
@@ -35,11 +38,13 @@ class BC(Seeded):
     """Same interface as AWAC: update(batch) -> losses, act(obs, deterministic), state_dict(), `device`."""
 
     def __init__(self, obs_dim: int, act_dim: int, config: BCConfig | None = None,
-                 device: str | torch.device = "cpu") -> None:
+                 device: str | torch.device = "cpu", hand_handles: tuple[int, ...] = ()) -> None:
         self.obs_dim, self.act_dim = obs_dim, act_dim
         self.config = c = config or BCConfig()
         self.device = resolve_device(device)
-        self.actor = GaussianActor(obs_dim, act_dim, c.hidden, c.std_min, c.std_max).to(self.device)
+        self.hand_handles = tuple(hand_handles)
+        self.actor = GaussianActor(obs_dim, act_dim, c.hidden, c.std_min, c.std_max,
+                                   proximity_of(c.proximity_scale, self.hand_handles, obs_dim)).to(self.device)
         self.optim = adam(self.actor.parameters(), c.lr, c.weight_decay)
         self.updates = 0
         self.reseed(0)
@@ -65,6 +70,7 @@ class BC(Seeded):
 
     def state_dict(self) -> dict:
         return {"kind": "bc", "obs_dim": self.obs_dim, "act_dim": self.act_dim, "config": asdict(self.config),
+                "hand_handles": list(self.hand_handles),
                 "actor": self.actor.state_dict(), "optim": self.optim.state_dict(), "updates": self.updates,
                 **self._generator_state()}
 
@@ -77,6 +83,7 @@ class BC(Seeded):
 
     @classmethod
     def from_state_dict(cls, state: dict, device: str | torch.device = "cpu") -> "BC":
-        agent = cls(state["obs_dim"], state["act_dim"], BCConfig(**state["config"]), device)
+        agent = cls(state["obs_dim"], state["act_dim"], BCConfig(**state["config"]), device,
+                    tuple(state.get("hand_handles", ())))
         agent.load_state_dict(state)
         return agent

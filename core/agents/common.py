@@ -6,7 +6,7 @@ from collections.abc import Iterable
 import numpy as np
 import torch
 
-from core.agents.networks import GaussianActor
+from core.agents.networks import GaussianActor, Proximity
 
 
 def resolve_device(name: str | torch.device = "cpu") -> torch.device:
@@ -69,6 +69,19 @@ def obs_statistics(obs: np.ndarray) -> tuple[torch.Tensor, torch.Tensor]:
     if x.ndim != 2 or len(x) < 2:
         raise ValueError(f"normalization needs an (N >= 2, obs_dim) array, got shape {tuple(x.shape)}")
     return x.mean(0), x.std(0)
+
+
+def proximity_of(scale: float, hand_handles: tuple[int, ...], obs_dim: int) -> Proximity | None:
+    """The networks' hand-to-handle features for a config's `proximity_scale` (0: none); a scale without
+    the indices, or indices outside the observation, is a ValueError naming what is missing."""
+    if scale <= 0:
+        return None
+    if not hand_handles:
+        raise ValueError(f"proximity_scale {scale} needs hand_handles, the observation indices of the hand "
+                         "and of each handle (TaskSpace.hand_handles)")
+    if max(hand_handles) >= obs_dim or min(hand_handles) < 0:
+        raise ValueError(f"hand_handles {hand_handles} fall outside the observation (obs_dim {obs_dim})")
+    return Proximity(tuple(int(i) for i in hand_handles), scale)
 
 
 def require(config: object, checks: dict[str, bool]) -> None:

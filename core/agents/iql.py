@@ -55,9 +55,9 @@ class IQL(ActorCritic):
     config: IQLConfig
 
     def __init__(self, obs_dim: int, act_dim: int, config: IQLConfig | None = None,
-                 device: str | torch.device = "cpu") -> None:
-        super().__init__(obs_dim, act_dim, config, device)
-        self.value = ValueNet(obs_dim, self.config.critic_hidden).to(self.device)
+                 device: str | torch.device = "cpu", hand_handles: tuple[int, ...] = ()) -> None:
+        super().__init__(obs_dim, act_dim, config, device, hand_handles)
+        self.value = ValueNet(obs_dim, self.config.critic_hidden, self.proximity).to(self.device)
         self.value_optim = adam(self.value.parameters(), self.config.value_lr)
 
     def update(self, batch: dict[str, torch.Tensor], online: bool = False) -> dict[str, float]:

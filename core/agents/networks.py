@@ -3,12 +3,14 @@ ensemble of Q networks, both plain ReLU MLPs on concat(state, goal encoding).
 
 The goal is part of the input vector: the caller builds obs = concat(state, encode_goal(g)), where the
 encoding is a one-hot goal id (the paper's simulation) or the goal's observation vector (its hardware).
-The networks only see `obs_dim`, so they do not know which encoding is in use.
+The networks only see `obs_dim`, so they do not know which encoding is in use. Each normalizes its
+input (ObsNormalizer) and may append hand-to-handle features (HandleProximity) before its first layer.
 """
 from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from dataclasses import dataclass
 
 import torch
 from torch import nn
@@ -49,7 +51,64 @@ class ObsNormalizer(nn.Module):
         return (x - self.mean) / self.std
 
 
-class GaussianActor(nn.Module):
+@dataclass(frozen=True)
+class Proximity:
+    """Where the hand and the handles sit in the observation, and the length scale of their features.
+
+    `indices`: the observation indices of the hand's position (3), then of each handle's (3 per
+    element); `scale`: metres (HandleProximity)."""
+
+    indices: tuple[int, ...]
+    scale: float
+
+    def __post_init__(self) -> None:
+        if len(self.indices) < 6 or len(self.indices) % 3 or self.scale <= 0:
+            raise ValueError(f"Proximity needs the hand and >= 1 handle (3 indices each) and a scale > 0, "
+                             f"got {len(self.indices)} indices and scale {self.scale}")
+
+    @property
+    def dim(self) -> int:
+        return len(self.indices) - 3
+
+
+class HandleProximity(nn.Module):
+    """tanh((x_handle − x_hand) / scale) per element and axis: the hand-to-handle vector with a fine
+    resolution within a few centimetres of each handle and saturating beyond.
+
+    Why: the hand and a closed element's handle are both in the observation, so the vector between them
+    is a linear function a first layer could form, but normalized by the spread of the whole play
+    (tens of centimetres) the difference between a hand at the pre-grasp posture 7 cm in front of the
+    cabinet bar and one at the bar is a small input change; the trained policy closed its fingers at the
+    pre-grasp posture (docs/design.md, "Hand-to-handle features"). The features carry no state and no
+    statistics: they are bounded by construction."""
+
+    def __init__(self, proximity: Proximity) -> None:
+        super().__init__()
+        self.scale = proximity.scale
+        # The hand's indices once per handle, so the two gathers line up axis by axis.
+        self.register_buffer("hand", torch.tensor(proximity.indices[:3] * (proximity.dim // 3)), persistent=False)
+        self.register_buffer("handles", torch.tensor(proximity.indices[3:]), persistent=False)
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        return torch.tanh((obs[..., self.handles] - obs[..., self.hand]) / self.scale)
+
+
+class EncodedInput(nn.Module):
+    """The input every network shares: the normalized observation, then the proximity features."""
+
+    def __init__(self, obs_dim: int, proximity: Proximity | None) -> None:
+        super().__init__()
+        self.obs_dim = obs_dim
+        self.normalizer = ObsNormalizer(obs_dim)
+        self.proximity = HandleProximity(proximity) if proximity is not None else None
+        self.input_dim = obs_dim + (proximity.dim if proximity is not None else 0)
+
+    def inputs(self, obs: torch.Tensor) -> torch.Tensor:
+        x = self.normalizer(obs)
+        return x if self.proximity is None else torch.cat([x, self.proximity(obs)], dim=-1)
+
+
+class GaussianActor(EncodedInput):
     """π(a | s, g) = N(tanh(μ(s, g)), σ²), σ a learned state-independent vector with a lower bound.
 
     Bounds: actions live in [-1, 1] (9-D kitchen joint velocities). The mean is tanh-squashed so it is
@@ -60,11 +119,10 @@ class GaussianActor(nn.Module):
     deviation lower bound 1e-5" is the lower clamp.
     """
 
-    def __init__(self, obs_dim: int, act_dim: int, hidden: Sequence[int], std_min: float, std_max: float) -> None:
-        super().__init__()
-        self.obs_dim = obs_dim
-        self.normalizer = ObsNormalizer(obs_dim)
-        self.mean_net = mlp(obs_dim, hidden, act_dim)
+    def __init__(self, obs_dim: int, act_dim: int, hidden: Sequence[int], std_min: float, std_max: float,
+                 proximity: Proximity | None = None) -> None:
+        super().__init__(obs_dim, proximity)
+        self.mean_net = mlp(self.input_dim, hidden, act_dim)
         self.log_std = nn.Parameter(torch.zeros(act_dim))
         self.log_std_min, self.log_std_max = math.log(std_min), math.log(std_max)
 
@@ -81,7 +139,7 @@ class GaussianActor(nn.Module):
         return draw(self(obs), generator)
 
     def mode(self, obs: torch.Tensor) -> torch.Tensor:
-        return torch.tanh(self.mean_net(self.normalizer(obs)))
+        return torch.tanh(self.mean_net(self.inputs(obs)))
 
 
 def draw(dist: torch.distributions.Normal, generator: torch.Generator | None) -> torch.Tensor:
@@ -118,7 +176,7 @@ class EnsembleLayerNorm(nn.Module):
         return torch.addcmul(self.bias, nn.functional.layer_norm(x, x.shape[-1:]), self.weight)
 
 
-class EnsembleQ(nn.Module):
+class EnsembleQ(EncodedInput):
     """E Q networks Q_e(s, g, a) as one module, so both critics (twin Q, min for targets and
     advantages) cost one batched matmul per layer instead of E separate forward passes.
 
@@ -130,19 +188,18 @@ class EnsembleQ(nn.Module):
     what keeps off-policy fine-tuning from the demonstrations stable there."""
 
     def __init__(self, obs_dim: int, act_dim: int, hidden: Sequence[int], ensemble: int = 2,
-                 layer_norm: bool = False) -> None:
-        super().__init__()
+                 layer_norm: bool = False, proximity: Proximity | None = None) -> None:
+        super().__init__(obs_dim, proximity)
         if not hidden:
             raise ValueError("EnsembleQ needs at least one hidden layer")
-        dims = [obs_dim + act_dim, *hidden, 1]
-        self.normalizer = ObsNormalizer(obs_dim)
+        dims = [self.input_dim + act_dim, *hidden, 1]
         self.layers = nn.ModuleList(EnsembleLinear(i, o, ensemble) for i, o in zip(dims[:-1], dims[1:]))
         self.norms = nn.ModuleList(EnsembleLayerNorm(h, ensemble) for h in hidden) if layer_norm else None
 
     def forward(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
         """Q values of every member: shape (E, B)."""
         first, *rest = self.layers
-        z = torch.matmul(torch.cat([self.normalizer(obs), action], dim=-1), first.weight) + first.bias
+        z = torch.matmul(torch.cat([self.inputs(obs), action], dim=-1), first.weight) + first.bias
         for i, layer in enumerate(rest):
             if self.norms is not None:
                 z = self.norms[i](z)
@@ -151,14 +208,13 @@ class EnsembleQ(nn.Module):
         return z.squeeze(-1)
 
 
-class ValueNet(nn.Module):
-    """V(s, g): a ReLU MLP on the normalized observation (IQL's state-value network)."""
+class ValueNet(EncodedInput):
+    """V(s, g): a ReLU MLP on the encoded observation (IQL's state-value network)."""
 
-    def __init__(self, obs_dim: int, hidden: Sequence[int]) -> None:
-        super().__init__()
-        self.normalizer = ObsNormalizer(obs_dim)
-        self.net = mlp(obs_dim, hidden, 1)
+    def __init__(self, obs_dim: int, hidden: Sequence[int], proximity: Proximity | None = None) -> None:
+        super().__init__(obs_dim, proximity)
+        self.net = mlp(self.input_dim, hidden, 1)
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
         """Shape (B,)."""
-        return self.net(self.normalizer(obs)).squeeze(-1)
+        return self.net(self.inputs(obs)).squeeze(-1)

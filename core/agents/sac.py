@@ -45,8 +45,8 @@ class SAC(AWAC):
     config: SACConfig
 
     def __init__(self, obs_dim: int, act_dim: int, config: SACConfig | None = None,
-                 device: str | torch.device = "cpu") -> None:
-        super().__init__(obs_dim, act_dim, config, device)
+                 device: str | torch.device = "cpu", hand_handles: tuple[int, ...] = ()) -> None:
+        super().__init__(obs_dim, act_dim, config, device, hand_handles)
         c = self.config
         self.log_alpha = torch.nn.Parameter(torch.tensor(math.log(c.initial_temperature), device=self.device))
         self.alpha_optim = adam([self.log_alpha], c.temperature_lr)
