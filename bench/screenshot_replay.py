@@ -1,6 +1,6 @@
 """The README's replay screenshot (docs/img/replay.png): one toggle of the scripted demonstrator's
 play (the arm reaches for the slider and opens it) stored as a practice episode's replay would be
-(app/trajectories.py), shown in the viser view with its Episode replay controls, paused mid-way.
+(app/runs/trajectories.py), shown in the viser view with its Episode replay controls, paused mid-way.
 
     .venv/bin/python bench/screenshot_replay.py [--out docs/img/replay.png] [--frame 0.6]
 """
@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
-from app.trajectories import Trajectory
+from app.runs.trajectories import Trajectory
 from app.viz import PracticeViewer
 from app.viz.replay import EpisodeReplay
 from app.viz.snapshot import capture

@@ -18,7 +18,7 @@ from pathlib import Path
 import httpx
 
 ROOT = Path(__file__).resolve().parents[1]
-DBAP = [sys.executable, "-c", "from app.cli import main; main()"]
+DBAP = [sys.executable, "-c", "from app.commands.cli import main; main()"]
 
 
 @dataclass(frozen=True)

@@ -32,7 +32,7 @@ def _sqlite_pragmas(busy_timeout_s: float) -> Callable[[Any, Any], None]:
 def make_engine(url: str, busy_timeout_s: float = BUSY_TIMEOUT_S) -> Engine:
     """An engine for `url`; for a SQLite file its directory is created (first start of `make run`).
     A write that meets another process's lock waits `busy_timeout_s`, then raises OperationalError
-    ("database is locked"); the server's recorder retries it (app/recorder.py)."""
+    ("database is locked"); the server's recorder retries it (app/runs/recorder.py)."""
     parsed = make_url(url)
     if parsed.get_backend_name() != "sqlite":
         return create_engine(url, pool_pre_ping=True)

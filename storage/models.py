@@ -99,7 +99,7 @@ class Episode(Base):
 class EpisodeTrajectory(Base):
     """What a replay of an episode draws: the arm's 9 joint positions and the elements' k positions
     at every `stride`-th state (its start first, its last state always), float32 as .npy bytes
-    (app/trajectories.py). A row of its own, so listing episodes never reads these bytes; it lives
+    (app/runs/trajectories.py). A row of its own, so listing episodes never reads these bytes; it lives
     and dies with its episode (ON DELETE CASCADE), in the same transaction as the episode's row."""
 
     __tablename__ = "episode_trajectories"

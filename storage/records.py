@@ -23,7 +23,7 @@ _TASK_FIELDS = ("start", "goal", "success", "path", "subgoals", "path_length")
 def record_episode(session: Session, run_id: int, episode: Mapping[str, Any],
                    trajectory: tuple[int, bytes] | None = None) -> bool:
     """Store one EpisodeEnded (its `episode` field is the index) with its replay trajectory
-    (stride, frames; app/trajectories.py) when there is one; False if it was already stored."""
+    (stride, frames; app/runs/trajectories.py) when there is one; False if it was already stored."""
     index = int(episode["episode"])
     if session.scalar(select(Episode.id).where(Episode.run_id == run_id, Episode.index == index)) is not None:
         return False

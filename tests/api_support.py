@@ -16,9 +16,9 @@ from typing import Any, TypeVar
 import httpx
 import uvicorn
 
+from app.api.application import create_app
+from app.api.server import Server
 from app.config import Settings
-from app.main import create_app
-from app.server import Server
 from storage.db import make_engine, make_session_factory, upgrade
 from storage.tokens import create_token
 

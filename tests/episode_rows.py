@@ -1,4 +1,4 @@
-"""Practice episodes of the real kitchen written as the server writes them (app.recorder.store_event),
+"""Practice episodes of the real kitchen written as the server writes them (app.runs.recorder.store_event),
 for the tests of replay, export and the console's pages: no learning run needed."""
 from __future__ import annotations
 
@@ -7,9 +7,9 @@ from typing import Any
 import numpy as np
 from sqlalchemy.orm import Session
 
-from app.messages import LoopState
-from app.recorder import store_event
-from app.trajectories import episode_trajectory
+from app.runs.messages import LoopState
+from app.runs.recorder import store_event
+from app.runs.trajectories import episode_trajectory
 from core.evaluation import rollout
 from core.events import EpisodeEnded
 from sim.env import make_env

@@ -1,6 +1,6 @@
 """The operator's console over the API, on a real SQLite file with FastAPI's TestClient: who a token
 signs in (GET /api/me), naming and annotating a run (PATCH /api/runs/{id}), a run's phase, elapsed
-time and estimate as app/phases.py computes them, and /docs served from local assets."""
+time and estimate as app/runs/phases.py computes them, and /docs served from local assets."""
 from __future__ import annotations
 
 import re
@@ -9,8 +9,8 @@ from datetime import timedelta
 import pytest
 from fastapi.testclient import TestClient
 
-from app.main import create_app
-from app.phases import ended_progress, measured_costs, progress_fields, timing, with_pause
+from app.api.application import create_app
+from app.runs.phases import ended_progress, measured_costs, progress_fields, timing, with_pause
 from storage import runs as run_store
 from storage.db import make_engine, make_session_factory
 from storage.models import Run, utcnow

@@ -8,7 +8,7 @@ import json
 import httpx
 from fastapi.testclient import TestClient
 
-from app.main import create_app
+from app.api.application import create_app
 from storage import runs as run_store
 from storage.db import make_engine, make_session_factory
 from tests.api_support import SMOKE_RUN, demo_cache_dir, live_server, operator_headers, settings_for, wait_for

@@ -15,7 +15,7 @@ from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 import pytest
 from fastapi.testclient import TestClient
 
-from app.main import create_app
+from app.api.application import create_app
 from app.viz.headless import viser_client
 from tests.api_support import (SMOKE_RUN, answered_query, demo_cache_dir, free_port, operator_headers, settings_for,
                                wait_for)
@@ -82,8 +82,8 @@ def notified(tmp_path, tmp_path_factory):
 def test_a_dead_receiver_never_holds_the_publisher():
     """Nothing listens at the URL: offering notifications returns at once (the bus's publisher, a
     run's pipe thread, never waits on the network); they are tried, given up, and stopping is quick."""
-    from app.bus import EventBus
-    from app.notify import Notifier
+    from app.api.bus import EventBus
+    from app.api.notify import Notifier
 
     bus, notifier = EventBus(), Notifier(f"http://127.0.0.1:{free_port()}/hook", "http://127.0.0.1:8000/",
                                          retry_delays_s=(0.05,))

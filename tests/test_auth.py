@@ -9,9 +9,9 @@ import pytest
 from fastapi.testclient import TestClient
 from typer.testing import CliRunner
 
-from app.cli import app as cli
+from app.api.application import create_app
+from app.commands.cli import app as cli
 from app.config import Settings
-from app.main import create_app
 from tests.api_support import SMOKE_RUN, demo_cache_dir, settings_for
 
 

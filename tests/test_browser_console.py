@@ -16,7 +16,7 @@ import pytest
 from playwright.sync_api import Browser, Page, expect
 from playwright.sync_api import Error as PlaywrightError
 
-from app.phases import progress_fields, with_pause
+from app.runs.phases import progress_fields, with_pause
 from core.graph import TaskGraph
 from storage import records
 from storage import runs as run_store

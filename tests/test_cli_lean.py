@@ -19,7 +19,7 @@ HEAVY = ("torch", "mujoco", "matplotlib", "viser")
 PROBE = textwrap.dedent("""
     import json, sys
     from typer.testing import CliRunner
-    from app.cli import app
+    from app.commands.cli import app
 
     for args in json.loads(sys.argv[1]):
         result = CliRunner().invoke(app, args)

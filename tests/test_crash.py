@@ -21,7 +21,7 @@ import httpx
 import pytest
 from fastapi.testclient import TestClient
 
-from app.main import create_app
+from app.api.application import create_app
 from storage import runs as run_store
 from storage.db import make_engine, make_session_factory
 from tests.api_support import SMOKE_RUN, ServerProcess, demo_cache_dir, operator_headers, settings_for, wait_for

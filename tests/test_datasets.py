@@ -11,8 +11,8 @@ import pytest
 from fastapi.testclient import TestClient
 from typer.testing import CliRunner
 
-from app.cli import app as cli
-from app.main import create_app
+from app.api.application import create_app
+from app.commands.cli import app as cli
 from tests.api_support import SMOKE_RUN, demo_cache_dir, operator_headers, settings_for, wait_for
 from tests.kitchen_files import episode_qpos, write_d4rl
 

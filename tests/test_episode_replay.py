@@ -12,8 +12,8 @@ import numpy as np
 import pytest
 from fastapi.testclient import TestClient
 
-from app.main import create_app
-from app.trajectories import MAX_FRAMES, STEP_S, Trajectory, episode_trajectory
+from app.api.application import create_app
+from app.runs.trajectories import MAX_FRAMES, STEP_S, Trajectory, episode_trajectory
 from app.viz import PracticeViewer
 from app.viz.headless import viser_client
 from app.viz.replay import EpisodeReplay

@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 from fastapi.testclient import TestClient
 
-from app.main import create_app
+from app.api.application import create_app
 from tests.api_support import SMOKE_RUN, demo_cache_dir, operator_headers, settings_for
 
 

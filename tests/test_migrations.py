@@ -12,7 +12,7 @@ from alembic.script import ScriptDirectory
 from fastapi.testclient import TestClient
 from sqlalchemy import text
 
-from app.main import create_app
+from app.api.application import create_app
 from storage.db import alembic_config, make_engine, upgrade
 from storage.models import Base
 from tests.api_support import demo_cache_dir, operator_headers, settings_for

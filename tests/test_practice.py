@@ -10,7 +10,7 @@ import pytest
 from typer.testing import CliRunner
 
 from app.assembly import build_loop, pretrained_cache
-from app.cli import app
+from app.commands.cli import app
 from core.checkpoint import CheckpointError, latest_checkpoint, load_agent
 from core.config import RunConfig
 from core.events import EpisodeEnded, Evaluated, Finished, Pretrained, ResetDone, ResetDue

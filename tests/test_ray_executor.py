@@ -1,4 +1,4 @@
-"""DBAP_EXECUTOR=ray (app/ray_executor.py): runs train as Ray actors, on one local Ray for the module,
+"""DBAP_EXECUTOR=ray (app/runs/ray_executor.py): runs train as Ray actors, on one local Ray for the module,
 under the same contract as worker processes: episodes and resets stored, pause, resume, long-horizon
 queries and stop reach the actor, and a killed actor fails its run with the reason."""
 from __future__ import annotations
@@ -12,8 +12,8 @@ import pytest
 from fastapi.testclient import TestClient
 from typer.testing import CliRunner
 
-from app.cli import app
-from app.main import create_app
+from app.api.application import create_app
+from app.commands.cli import app
 from tests.api_support import (SMOKE_RUN, answered_query, demo_cache_dir, operator_headers, settings_for,
                                wait_for)
 
@@ -25,7 +25,7 @@ START_S = 300  # an actor (a Ray worker process) imports torch and MuJoCo and bu
 @pytest.fixture(scope="module")
 def client(tmp_path_factory: pytest.TempPathFactory):
     """One server on one local Ray with room for two actors, at the priority the server gives its own."""
-    from app.ray_executor import LOCAL_NICENESS  # imports Ray
+    from app.runs.ray_executor import LOCAL_NICENESS  # imports Ray
 
     with pytest.MonkeyPatch.context() as env:
         env.setenv(*LOCAL_NICENESS)

@@ -125,14 +125,14 @@ def test_missing_ray_is_a_clear_error(tmp_path, ctx, monkeypatch):
                                         (["chain", "--workers", "2", "--ray", "auto"], "--ray"),
                                         (["sim2", "--eval-trials", "21"], "--eval-trials"), ([], "SUITE")])
 def test_cli_rejects_bad_input_naming_the_flag(tmp_path, args, flag):
-    from app.cli import app
+    from app.commands.cli import app
 
     result = CliRunner().invoke(app, ["reproduce", *args, "--out", str(tmp_path), "--db", f"sqlite:///{tmp_path}/x.db"])
     assert result.exit_code == 2 and flag in result.output and "Traceback" not in result.output
 
 
 def test_cli_runs_a_suite(tmp_path):
-    from app.cli import app
+    from app.commands.cli import app
 
     result = CliRunner().invoke(app, ["reproduce", "ideal", "--seeds", "1", "--preset", "smoke", "--out", str(tmp_path),
                                       "--db", f"sqlite:///{tmp_path}/x.db"])
@@ -298,7 +298,7 @@ def git(*args: str) -> str:
 
 
 def test_check_lists_results_older_than_the_learning_code(tmp_path):
-    from app.cli import app
+    from app.commands.cli import app
     from app.reproduce.provenance import learning_code_commit
 
     if git("rev-parse", "--is-shallow-repository") == "true":
@@ -436,7 +436,7 @@ def test_results_page_is_made_from_the_json_files(tmp_path):
                                                       "successes": 36, "tasks": 72, "wilson95": [0.39, 0.61]}}}}
     (results / "real3.json").write_text(json.dumps(document))
     (results / "real3_training.png").write_bytes(b"png")
-    from app.cli import app
+    from app.commands.cli import app
 
     result = CliRunner().invoke(app, ["reproduce", "--out", str(results), "--report", str(page)])
     assert result.exit_code == 0, result.output

@@ -11,7 +11,7 @@ from pathlib import Path
 from fastapi.testclient import TestClient
 from sqlalchemy import select, text
 
-from app.main import create_app
+from app.api.application import create_app
 from storage import records
 from storage import runs as run_store
 from storage.db import make_engine, make_session_factory, upgrade

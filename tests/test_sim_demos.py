@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-from app.cli import app
+from app.commands.cli import app
 from sim.demos import load_demonstrations
 from sim.env import make_env
 from sim.scene import INIT_QPOS

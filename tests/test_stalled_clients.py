@@ -11,8 +11,8 @@ from pathlib import Path
 import httpx
 import pytest
 
-from app.messages import LoopState
-from app.recorder import store_event
+from app.runs.messages import LoopState
+from app.runs.recorder import store_event
 from storage import records
 from storage import runs as run_store
 from storage.db import make_engine, make_session_factory, upgrade

@@ -14,10 +14,10 @@ from pathlib import Path
 import pytest
 from fastapi.testclient import TestClient
 
-from app.bus import EventBus
-from app.main import create_app
-from app.messages import LoopEvent, LoopState
-from app.recorder import Recorder, StorageFailed
+from app.api.application import create_app
+from app.api.bus import EventBus
+from app.runs.messages import LoopEvent, LoopState
+from app.runs.recorder import Recorder, StorageFailed
 from storage import records
 from storage import runs as run_store
 from storage.db import make_engine, make_session_factory, upgrade

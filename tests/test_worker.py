@@ -1,4 +1,4 @@
-"""Runs train in worker processes (app/worker.py): stop and pause in every phase, a worker killed
+"""Runs train in worker processes (app/runs/worker.py): stop and pause in every phase, a worker killed
 with -9, no orphan worker after the server is killed with -9, two databases in one folder, and
 event streams that end cleanly when the server shuts down."""
 from __future__ import annotations
@@ -13,7 +13,7 @@ import httpx
 import pytest
 from fastapi.testclient import TestClient
 
-from app.main import create_app
+from app.api.application import create_app
 from storage import runs as run_store
 from storage.db import make_engine, make_session_factory
 from tests.api_support import (SMOKE_RUN, ServerProcess, demo_cache_dir, live_server, operator_headers, settings_for,

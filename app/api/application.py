@@ -18,17 +18,17 @@ from fastapi.staticfiles import StaticFiles
 from fastapi_offline import FastAPIOffline
 from starlette.middleware.trustedhost import TrustedHostMiddleware
 
-from app.api.routes import datasets, episodes, events, export, info, planning, resets, runs
+from app.api.auth import require_reader
 from app.api.body_limit import BodyLimit
+from app.api.bus import EventBus
 from app.api.limits import Slots
+from app.api.notify import Notifier
+from app.api.routes import datasets, episodes, events, export, info, planning, resets, runs
 from app.api.schemas import Message
-from app.auth import require_reader
-from app.bus import EventBus
 from app.config import Settings
-from app.jobs import JobRunner, RunConflict, RunNotFound
-from app.long_horizon import LongHorizonQueries
-from app.notify import Notifier
-from app.recorder import Recorder
+from app.runs.long_horizon import LongHorizonQueries
+from app.runs.recorder import Recorder
+from app.runs.scheduler import JobRunner, RunConflict, RunNotFound
 from storage.db import make_engine, make_session_factory, upgrade
 
 if TYPE_CHECKING:

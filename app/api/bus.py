@@ -58,7 +58,7 @@ class EventBus:
 
     def listen(self, listener: Callable[[Message], None]) -> None:
         """Call `listener` with every message, in the publishing thread: it must only queue it
-        (app/notify.py's Notifier does)."""
+        (app/api/notify.py's Notifier does)."""
         with self._lock:
             self._listeners.append(listener)
 

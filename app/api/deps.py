@@ -1,6 +1,6 @@
 """Dependencies of the API routes, as `Annotated` aliases (FastAPI full-stack template style).
 
-`OperatorDep` guards every route that changes state: it checks the bearer token (app/auth.py, tokens
+`OperatorDep` guards every route that changes state: it checks the bearer token (app/api/auth.py, tokens
 from `dbap token create`) and gives the token's name, which the reset record shows as "acknowledged by".
 
 A request's database session ends when its route function returns, before the response is sent
@@ -18,12 +18,12 @@ from fastapi import Depends, Path, Query, Request
 from pydantic import BeforeValidator
 from sqlalchemy.orm import Session, sessionmaker
 
+from app.api.auth import require_operator
+from app.api.bus import EventBus
 from app.api.limits import Slots, client_of
-from app.auth import require_operator
-from app.bus import EventBus
 from app.config import Settings
-from app.jobs import JobRunner, RunNotFound
-from app.long_horizon import LongHorizonQueries
+from app.runs.long_horizon import LongHorizonQueries
+from app.runs.scheduler import JobRunner, RunNotFound
 from storage import runs as run_store
 from storage.models import Run
 

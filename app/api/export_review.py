@@ -1,4 +1,4 @@
-"""What a reviewer of an exported run needs beside its records (app/export.py): every episode's
+"""What a reviewer of an exported run needs beside its records (app/api/run_export.py): every episode's
 trajectory (the replay data), the goal states' labels, the configuration with the preset's values
 filled in, and a README saying what each file holds and in which units; and the zip's file name.
 """

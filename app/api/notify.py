@@ -19,7 +19,7 @@ from typing import Any
 
 import httpx
 
-from app.bus import Message
+from app.api.bus import Message
 
 log = logging.getLogger(__name__)
 EVENTS = ("reset_due", "reset_acknowledged")

@@ -5,8 +5,8 @@ from __future__ import annotations
 from sqlalchemy.orm import Session
 
 from app.api.schemas import PhaseProgress, ResetPublic, RunPublic, TrajectoryPublic
-from app.phases import timing
-from app.trajectories import STEP_S, Trajectory
+from app.runs.phases import timing
+from app.runs.trajectories import STEP_S, Trajectory
 from storage import records
 from storage import runs as run_store
 from storage.models import Episode, Reset, Run, utcnow

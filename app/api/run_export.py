@@ -1,7 +1,7 @@
 """A run's export: one zip an operator downloads (GET /api/runs/{id}/export) with everything the
 server recorded about the run, as the API shows it, and on request its latest checkpoint.
 
-    README.md           what each file holds, and its units (app/export_review.py)
+    README.md           what each file holds, and its units (app/api/export_review.py)
     config.json         the RunConfig as submitted
     resolved_config.json  the configuration with the preset's values filled in
     summary.json        the run (status, figures, pending reset) with its pretraining and final summary
@@ -31,9 +31,9 @@ from typing import IO, Any
 from pydantic import BaseModel
 from sqlalchemy.orm import Session
 
+from app.api.export_review import write_review_files
 from app.api.public import reset_public, run_public
 from app.api.schemas import DensityPublic, EpisodePublic, EvaluationPublic, GraphPublic
-from app.export_review import write_review_files
 from storage import records, resets
 from storage.models import Run
 

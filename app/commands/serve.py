@@ -9,7 +9,7 @@ from typing import Annotated
 import typer
 from pydantic import ValidationError
 
-from app import server
+from app.api import server
 from app.config import Settings
 
 SHUTDOWN_GRACE_S = 5  # open event streams get this long to close before the server stops anyway
@@ -25,7 +25,7 @@ def serve(
     """Start the supervisor; open the printed URL in a browser."""
     import uvicorn
 
-    from app.main import create_app, validation_message
+    from app.api.application import create_app, validation_message
 
     flags = {"host": host, "port": port, "db_url": db, "viser_port": viser_port, "viser": viser}
     try:

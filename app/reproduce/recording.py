@@ -13,10 +13,10 @@ from typing import Any
 
 from sqlalchemy.orm import Session, sessionmaker
 
-from app.messages import Built, LoopState
-from app.recorder import store_built, store_event
 from app.reproduce.provenance import UNKNOWN, code_commit
-from app.trajectories import episode_trajectory
+from app.runs.messages import Built, LoopState
+from app.runs.recorder import store_built, store_event
+from app.runs.trajectories import episode_trajectory
 from core.events import Event, ResetDue
 from core.practice import PracticeLoop
 from storage import records, resets
@@ -58,7 +58,7 @@ def record_built(sessions: sessionmaker[Session], run_id: int, loop: PracticeLoo
 
 
 def record_event(sessions: sessionmaker[Session], run_id: int, loop: PracticeLoop, event: Event) -> None:
-    """Store one loop event in the tables the server's job runner fills (app/recorder.py), an
+    """Store one loop event in the tables the server's job runner fills (app/runs/recorder.py), an
     episode with its replay trajectory."""
     trajectory = episode_trajectory(event, len(loop.task_space.elements))
     with sessions.begin() as s:

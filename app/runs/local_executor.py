@@ -1,6 +1,6 @@
-"""Where a run's worker (app/worker.py) executes, chosen by `DBAP_EXECUTOR`: `local` (the default), a
+"""Where a run's worker (app/runs/worker.py) executes, chosen by `DBAP_EXECUTOR`: `local` (the default), a
 child process of the server started with the `spawn` method (a fresh interpreter: no lock or thread
-of the server's is inherited); `ray`, a Ray actor on a cluster (app/ray_executor.py).
+of the server's is inherited); `ray`, a Ray actor on a cluster (app/runs/ray_executor.py).
 
 Either is a `Worker`: the runner starts it, sends it messages, ends it, and is told each message the
 worker reports (on a reader thread of the worker's) and, once, that the worker is gone — with what to
@@ -16,9 +16,9 @@ import threading
 from collections.abc import Callable
 from typing import Protocol
 
-from app import worker
 from app.config import Settings
-from app.messages import Ended, RunSpec, ToServer, ToWorker
+from app.runs import worker
+from app.runs.messages import Ended, RunSpec, ToServer, ToWorker
 
 log = logging.getLogger(__name__)
 
@@ -54,7 +54,7 @@ class ExecutorError(RuntimeError):
 def make_executor(settings: Settings) -> WorkerFactory:
     """The workers' factory for `settings.executor` (Ray is imported, and connected to, only for `ray`)."""
     if settings.executor == "ray":
-        from app import ray_executor
+        from app.runs import ray_executor
 
         ray_executor.connect(settings.ray_address)
         return ray_executor.RayWorker

@@ -12,10 +12,10 @@ from typing import TYPE_CHECKING
 
 from sqlalchemy.orm import Session, sessionmaker
 
+from app.api.bus import EventBus
 from app.api.schemas import LongHorizonJobPublic
-from app.bus import EventBus
 from app.config import Settings
-from app.jobs import JobRunner, RunConflict
+from app.runs.scheduler import JobRunner, RunConflict
 from core.config import RunConfig
 from storage import long_horizon as lh_store
 from storage import runs as run_store

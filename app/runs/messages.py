@@ -1,4 +1,4 @@
-"""What crosses the pipe between the server and a run's worker process (app/worker.py).
+"""What crosses the pipe between the server and a run's worker process (app/runs/worker.py).
 
 The worker trains; the server is the one place that writes a run's status and publishes on SSE and
 to viser. So the worker reports everything it learns (`ToServer`) and the server tells it what the
@@ -79,7 +79,7 @@ class Built:
 @dataclass(frozen=True)
 class LoopEvent:
     """A loop event; an EpisodeEnded comes without its states, made compact into `trajectory`
-    (app.trajectories.Trajectory) by the worker, so the pipe carries a few kB per episode."""
+    (app.runs.trajectories.Trajectory) by the worker, so the pipe carries a few kB per episode."""
 
     event: Event
     state: LoopState

@@ -1,7 +1,7 @@
 """What a run is doing now, for the operator: its phase, how far the phase has come, how long the
 run has taken and about how long the phase has left.
 
-The worker reports its loop's stages over the pipe (app/messages.py Progress: "demos", "pretrain",
+The worker reports its loop's stages over the pipe (app/runs/messages.py Progress: "demos", "pretrain",
 "offline", "evaluate"); the recorder stores them as phases in `Run.progress` with the time the phase
 began, and episodes keep the "practising" phase up to date. The status says the rest (queued,
 waiting for a reset, paused, stopping, and the final statuses).

@@ -1,7 +1,7 @@
 """Runs as Ray actors (`DBAP_EXECUTOR=ray`): for a lab whose runs outgrow one machine, each run's
-worker (app/worker.py) trains in an actor on a Ray cluster, `DBAP_RAY_ADDRESS` (unset: a local Ray).
+worker (app/runs/worker.py) trains in an actor on a Ray cluster, `DBAP_RAY_ADDRESS` (unset: a local Ray).
 
-The contract is LocalWorker's (app/executor.py): the server stores, then publishes, every message
+The contract is LocalWorker's (app/runs/local_executor.py): the server stores, then publishes, every message
 the worker reports; stop, pause, resume, reset acknowledgements and long-horizon queries reach it;
 `end` kills the actor; an actor that dies is reported gone, and its run fails with the reason.
 The actor holds the worker's two queues: the server collects what the worker sent with a blocking
@@ -23,9 +23,9 @@ from typing import Any
 import ray
 from ray.exceptions import RayError
 
-from app import worker
-from app.executor import EXIT_WAIT_S, ExecutorError, OnExit, OnMessage
-from app.messages import Ended, RunSpec, ToServer, ToWorker
+from app.runs import worker
+from app.runs.local_executor import EXIT_WAIT_S, ExecutorError, OnExit, OnMessage
+from app.runs.messages import Ended, RunSpec, ToServer, ToWorker
 
 log = logging.getLogger(__name__)
 
@@ -48,7 +48,7 @@ def connect(address: str | None) -> None:
 
 
 class _Queues:
-    """app.worker.Channel over two queues inside the actor (the server's end is the actor's methods)."""
+    """app.runs.worker.Channel over two queues inside the actor (the server's end is the actor's methods)."""
 
     def __init__(self) -> None:
         self.to_server: queue.Queue[ToServer] = queue.Queue()

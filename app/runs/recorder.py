@@ -24,11 +24,11 @@ from sqlalchemy.exc import OperationalError
 from sqlalchemy.exc import TimeoutError as PoolTimeout
 from sqlalchemy.orm import Session, sessionmaker
 
+from app.api.bus import EventBus
 from app.api.public import reset_public, run_public
-from app.bus import EventBus
-from app.messages import Built, LoopEvent, LoopState, Progress
-from app.phases import STAGE_PHASE, progress_fields, progress_kept, with_took
-from app.trajectories import Trajectory
+from app.runs.messages import Built, LoopEvent, LoopState, Progress
+from app.runs.phases import STAGE_PHASE, progress_fields, progress_kept, with_took
+from app.runs.trajectories import Trajectory
 from core.events import Checkpointed, EpisodeEnded, Evaluated, Event, Finished, Pretrained, ResetDone
 from storage import records, resets
 from storage import runs as run_store
@@ -56,7 +56,7 @@ def store_built(session: Session, run_id: int, built: Built) -> None:
 
 
 def store_phase(session: Session, run_id: int, phase: str, done: int, total: int) -> dict[str, Any]:
-    """The run's current phase and its progress (app/phases.py), as stored."""
+    """The run's current phase and its progress (app/runs/phases.py), as stored."""
     run = run_store.get_run(session, run_id)
     fields = progress_fields(run.progress if run is not None else None, phase, done, total)
     run_store.update_run(session, run_id, progress=fields)

@@ -1,6 +1,6 @@
 """The server's book of human resets (paper, Algorithm 2: a reset every `reset_every` episodes).
 
-A run's reset gate lives in its worker (app/worker.py): when the loop needs a reset the worker asks
+A run's reset gate lives in its worker (app/runs/worker.py): when the loop needs a reset the worker asks
 over its pipe, and the runner opens the reset here — recorded pending, the run `waiting_for_reset`,
 announced on SSE — and tells the worker once the operator (or "auto", for `auto_reset` runs)
 acknowledges it."""
@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from sqlalchemy.orm import Session
 
-from app.recorder import Recorder
+from app.runs.recorder import Recorder
 from core.events import ResetDue
 from storage import resets
 from storage import runs as run_store

@@ -1,12 +1,12 @@
-"""Practice runs as jobs: each run trains in a worker of its own (app/worker.py; a process of the
-server's, or a Ray actor: app/executor.py); the runner schedules them and turns the operator's requests into messages to the
-worker, and the worker's reports into stored rows and published events (app/recorder.py).
+"""Practice runs as jobs: each run trains in a worker of its own (app/runs/worker.py; a process of the
+server's, or a Ray actor: app/runs/local_executor.py); the runner schedules them and turns the operator's requests into messages to the
+worker, and the worker's reports into stored rows and published events (app/runs/recorder.py).
 
 - At most `max_concurrent_runs` runs train at once; the others wait as `queued`, first come first
   served. The API's process never trains, so it answers while runs train.
 - Pause holds the worker at the next event (or demo/pretraining progress step); stop asks it to end
   and ends the process if it has not after `STOP_GRACE_S` — in every phase.
-- A human reset is asked for by the worker; the reset ledger (app/reset_gate.py) records it and the
+- A human reset is asked for by the worker; the reset ledger (app/runs/reset_ledger.py) records it and the
   runner tells the worker when the operator acknowledges it.
 - A worker that dies leaves its run `failed` with the reason; server shutdown stops runs at an
   episode boundary and leaves them `interrupted`, resumable from their last checkpoint like a run
@@ -28,12 +28,12 @@ from sqlalchemy import func
 from sqlalchemy.orm import Session, sessionmaker
 
 from app.config import Settings
-from app.executor import Worker, WorkerFactory, make_executor
-from app.messages import (Built, Control, Ended, LoopEvent, Pose, PracticeHistory, Progress, Query, QueryAnswered,
-                          ResetAcknowledged, ResetAsked, ResetOpened, RunSpec, ToServer)
-from app.phases import ended_progress, with_pause
-from app.recorder import RETRY_S, Recorder, StorageFailed
-from app.reset_gate import ResetLedger
+from app.runs.local_executor import Worker, WorkerFactory, make_executor
+from app.runs.messages import (Built, Control, Ended, LoopEvent, Pose, PracticeHistory, Progress, Query, QueryAnswered,
+                               ResetAcknowledged, ResetAsked, ResetOpened, RunSpec, ToServer)
+from app.runs.phases import ended_progress, with_pause
+from app.runs.recorder import RETRY_S, Recorder, StorageFailed
+from app.runs.reset_ledger import ResetLedger
 from core.config import RunConfig
 from core.events import Event
 from storage import records, resets
@@ -104,7 +104,7 @@ class JobRunner:
 
     def __init__(self, settings: Settings, sessions: sessionmaker[Session], recorder: Recorder,
                  observers: Sequence[RunObserver] = ()) -> None:
-        """app.executor.ExecutorError if the configured executor cannot run workers."""
+        """app.runs.local_executor.ExecutorError if the configured executor cannot run workers."""
         self.settings, self._sessions, self._recorder = settings, sessions, recorder
         self._new_worker: WorkerFactory = make_executor(settings)
         self._observers = tuple(observers)

@@ -2,12 +2,12 @@
 
 Training holds the GIL for seconds at a time; in its own process it cannot slow the API down, and
 the server can end it at any moment (demo generation and pretraining included). The worker owns no
-database connection: it reports over its pipe (app/messages.py) and the server stores and publishes.
+database connection: it reports over its pipe (app/runs/messages.py) and the server stores and publishes.
 
 Threads here: the main thread trains; `_Controls` reads the pipe (stop, pause, resume, reset
 acknowledgements, long-horizon queries); the watchdog ends the process when the server is gone (a
 kill -9 leaves no orphan training); with a 3D view open, the pose thread sends the kitchen's pose
-at the view's rate. The same code runs inside a Ray actor (app/ray_executor.py), over queues instead of
+at the view's rate. The same code runs inside a Ray actor (app/runs/ray_executor.py), over queues instead of
 a pipe and without the watchdog (Ray ends an actor whose owner died).
 """
 from __future__ import annotations
@@ -20,9 +20,9 @@ from collections.abc import Callable
 from dataclasses import asdict, replace
 from typing import Any, Protocol
 
-from app.messages import (Built, Control, Ended, LoopEvent, LoopState, Pose, Progress, Query, QueryAnswered,
-                          ResetAcknowledged, ResetAsked, ResetOpened, RunSpec, ToServer)
-from app.trajectories import episode_trajectory
+from app.runs.messages import (Built, Control, Ended, LoopEvent, LoopState, Pose, Progress, Query, QueryAnswered,
+                               ResetAcknowledged, ResetAsked, ResetOpened, RunSpec, ToServer)
+from app.runs.trajectories import episode_trajectory
 from core.events import Event, ResetDue
 
 PROGRESS_INTERVAL_S = 0.5  # demo/pretrain progress is sent at most this often

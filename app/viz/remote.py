@@ -2,14 +2,14 @@
 
 `PracticeViewer.watch` reads a loop's env (MuJoCo model and data), task graph, task space and
 states. The server has no loop of its own, so `RemoteLoop` holds a kitchen of the run's elements
-whose MjData takes the poses the worker sends (app.messages.Pose), and the graph's edges and the
+whose MjData takes the poses the worker sends (app.runs.messages.Pose), and the graph's edges and the
 states from the worker's events.
 """
 from __future__ import annotations
 
 from typing import Any
 
-from app.messages import Built, LoopState, Pose
+from app.runs.messages import Built, LoopState, Pose
 from core.config import RunConfig
 from sim.env import make_env
 

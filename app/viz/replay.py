@@ -1,5 +1,5 @@
 """An episode replayed in the 3D view: the kitchen posed from a stored trajectory
-(app/trajectories.py), with play / pause and a scrubber as viser GUI controls.
+(app/runs/trajectories.py), with play / pause and a scrubber as viser GUI controls.
 
 `EpisodeReplay` is what `PracticeViewer.watch` reads of a live loop (env, task space, graph,
 states), so the viewer draws a replay as it draws a run; `ReplayControls` moves it frame by frame:
@@ -13,7 +13,7 @@ from typing import Any
 
 import viser
 
-from app.trajectories import STEP_S, Trajectory
+from app.runs.trajectories import STEP_S, Trajectory
 from app.viz.remote import Edges
 from sim.env import make_env
 

@@ -1,4 +1,4 @@
-"""Datasets: the files in the server's datasets folder (app/datasets.py), and uploads into it."""
+"""Datasets: the files in the server's datasets folder (app/api/dataset_folder.py), and uploads into it."""
 from __future__ import annotations
 
 import os
@@ -9,7 +9,7 @@ from typing import Annotated
 from fastapi import APIRouter, HTTPException, Query, Request, status
 from starlette.requests import ClientDisconnect
 
-from app import datasets
+from app.api import dataset_folder
 from app.api.deps import Limit, Offset, OperatorDep, SettingsDep
 from app.api.schemas import DatasetPublic, Message, Page
 
@@ -23,7 +23,7 @@ UPLOAD_BODY = {"requestBody": {"required": True, "description": "the file's byte
 @router.get("", response_model=Page[DatasetPublic])
 def list_datasets(settings: SettingsDep, offset: Offset = 0, limit: Limit = 100) -> Page[DatasetPublic]:
     """The dataset files a run may name (by `name`), in name order."""
-    found = datasets.list_datasets(settings.datasets_folder, datasets.database_file(settings.db_url))
+    found = dataset_folder.list_datasets(settings.datasets_folder, dataset_folder.database_file(settings.db_url))
     return Page(items=[_public(d) for d in found[offset:offset + limit]], total=len(found))
 
 
@@ -37,8 +37,8 @@ async def upload_dataset(request: Request, settings: SettingsDep, _: OperatorDep
     """Store the request body as dataset `name` in the datasets folder. It appears there whole or not
     at all (written beside it, then linked in), and never replaces a dataset that runs may use."""
     try:
-        datasets.check_upload_name(name)
-    except datasets.DatasetRefused as e:
+        dataset_folder.check_upload_name(name)
+    except dataset_folder.DatasetRefused as e:
         raise HTTPException(422, str(e)) from None
     folder = settings.datasets_folder
     folder.mkdir(parents=True, exist_ok=True)
@@ -55,8 +55,8 @@ async def upload_dataset(request: Request, settings: SettingsDep, _: OperatorDep
         if size == 0:
             raise HTTPException(422, "body: the upload is empty")
         try:
-            datasets.check_format(Path(part), name)
-        except datasets.DatasetRefused as e:
+            dataset_folder.check_format(Path(part), name)
+        except dataset_folder.DatasetRefused as e:
             raise HTTPException(422, str(e)) from None
         try:
             os.link(part, final)  # fails if the name was taken meanwhile: no dataset is ever replaced
@@ -66,8 +66,8 @@ async def upload_dataset(request: Request, settings: SettingsDep, _: OperatorDep
         raise HTTPException(400, "the upload was cut off") from None
     finally:
         os.unlink(part)
-    return _public(datasets.describe(final, name))
+    return _public(dataset_folder.describe(final, name))
 
 
-def _public(found: datasets.DatasetFile) -> DatasetPublic:
+def _public(found: dataset_folder.DatasetFile) -> DatasetPublic:
     return DatasetPublic(name=found.name, bytes=found.bytes, modified_at=found.modified_at)

@@ -1,4 +1,4 @@
-"""A run's download: its history as a zip (app/export.py), optionally with its latest checkpoint."""
+"""A run's download: its history as a zip (app/api/run_export.py), optionally with its latest checkpoint."""
 from __future__ import annotations
 
 from pathlib import Path
@@ -7,11 +7,11 @@ from fastapi import APIRouter, HTTPException
 from fastapi.responses import FileResponse
 
 from app.api.deps import ExportDep, RunId, SessionsDep, SettingsDep, stored_run
+from app.api.export_review import export_name
 from app.api.limits import StallingFileResponse
 from app.api.routes.runs import get_density, get_graph
+from app.api.run_export import add_checkpoint, export_file, write_records
 from app.api.schemas import Message
-from app.export import add_checkpoint, export_file, write_records
-from app.export_review import export_name
 from storage import runs as run_store
 
 router = APIRouter(prefix="/runs", tags=["runs"], responses={404: {"model": Message}})

@@ -8,7 +8,7 @@ from fastapi.responses import RedirectResponse
 
 from app.api.deps import OperatorDep, RunId, SessionDep, SettingsDep, stored_run
 from app.api.schemas import Estimates, Message, Operator, PresetCost, ServerInfo
-from app.phases import measured_costs
+from app.runs.phases import measured_costs
 from storage import runs as run_store
 
 router = APIRouter(tags=["info"])
@@ -26,7 +26,7 @@ def info(request: Request, settings: SettingsDep) -> ServerInfo:
 @router.get("/estimates", response_model=Estimates)
 def estimates(session: SessionDep) -> Estimates:
     """What each preset's demos and pretraining took on this machine (the new-run form's cost), from
-    the newest finished runs (app/phases.py `measured_costs`)."""
+    the newest finished runs (app/runs/phases.py `measured_costs`)."""
     runs, _ = run_store.list_runs(session, offset=0, limit=ESTIMATE_RUNS, status="finished")
     return Estimates(presets={preset: PresetCost(**cost) for preset, cost in measured_costs(runs).items()})
 

@@ -6,11 +6,11 @@ import math
 from fastapi import APIRouter, HTTPException, Response, status
 from sqlalchemy.orm import Session
 
-from app import datasets
+from app.api import dataset_folder
 from app.api.deps import Limit, Offset, OperatorDep, RunId, RunnerDep, SessionDep, SettingsDep, stored_run
+from app.api.public import run_public
 from app.api.schemas import (DensityPublic, EvaluationPublic, GraphEdgePublic, GraphNode, GraphPublic,
                              Message, Page, RunAnnotation, RunPublic, RunStatus)
-from app.api.public import run_public
 from core.config import RunConfig
 from storage import records
 from storage import runs as run_store
@@ -25,8 +25,9 @@ def start_run(config: RunConfig, runner: RunnerDep, settings: SettingsDep, sessi
     file of the datasets folder (GET /api/datasets); the run records its full path on the server."""
     if config.dataset is not None:
         try:
-            path = datasets.resolve(config.dataset, settings.datasets_folder, datasets.database_file(settings.db_url))
-        except datasets.DatasetRefused as e:
+            path = dataset_folder.resolve(config.dataset, settings.datasets_folder,
+                                          dataset_folder.database_file(settings.db_url))
+        except dataset_folder.DatasetRefused as e:
             raise HTTPException(422, str(e)) from None
         config = config.model_copy(update={"dataset": str(path)})
     return _now(session, runner.submit(config))

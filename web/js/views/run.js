@@ -215,7 +215,7 @@ export function mountRun(root, { id }) {
       if (view.run) load();
     }
   });
-  // The run's zip (app/export.py); the box adds its latest checkpoint.
+  // The run's zip (app/api/run_export.py); the box adds its latest checkpoint.
   const withCheckpoint = h("input", { type: "checkbox", testid: "export-checkpoint", onchange: () => exportHref() });
   const exportLink = h("a", { class: "btn btn-ghost", testid: "export-link", download: "" }, "Download ↓");
   const exportHref = () => (exportLink.href = readUrl(`/runs/${id}/export`, withCheckpoint.checked ? { checkpoint: "true" } : {}));
