@@ -1,10 +1,7 @@
-"""Where a run's worker (app/runs/worker.py) executes, chosen by `DBAP_EXECUTOR`: `local` (the default), a
+"""The local executor (`DBAP_EXECUTOR=local`, the default): each run's worker (app/runs/worker.py) is a
 child process of the server started with the `spawn` method (a fresh interpreter: no lock or thread
-of the server's is inherited); `ray`, a Ray actor on a cluster (app/runs/ray_executor.py).
-
-Either is a `Worker`: the runner starts it, sends it messages, ends it, and is told each message the
-worker reports (on a reader thread of the worker's) and, once, that the worker is gone — with what to
-call its end should it have said nothing (it died).
+of the server's is inherited), reporting over a pipe. It keeps the `Worker` contract of
+app/runs/executor.py.
 """
 from __future__ import annotations
 
@@ -13,52 +10,14 @@ import multiprocessing
 import os
 import signal
 import threading
-from collections.abc import Callable
-from typing import Protocol
 
-from app.config import Settings
 from app.runs import worker
-from app.runs.messages import Ended, RunSpec, ToServer, ToWorker
+from app.runs.executor import EXIT_WAIT_S, OnExit, OnMessage
+from app.runs.messages import Ended, RunSpec, ToWorker
 
 log = logging.getLogger(__name__)
 
 KILL_AFTER_S = 2.0  # after SIGTERM, SIGKILL a worker that still runs this much later
-EXIT_WAIT_S = 10.0  # a worker that reported Ended gets this long to exit before it is ended
-
-OnMessage = Callable[[ToServer], None]
-OnExit = Callable[[str], None]  # called once, with how the worker died should it not have reported Ended
-
-
-class Worker(Protocol):
-    """One run's worker, wherever it executes."""
-
-    def start(self) -> None: ...
-
-    @property
-    def pid(self) -> int | None: ...  # its process id on the machine that runs it, once known
-
-    def send(self, message: ToWorker) -> None: ...  # never raises: a gone worker's exit is reported
-
-    def end(self) -> None: ...  # end it now, whatever it does
-
-    def join(self, timeout_s: float) -> bool: ...  # True once its exit has been reported
-
-
-WorkerFactory = Callable[[RunSpec, OnMessage, OnExit], Worker]
-
-
-class ExecutorError(RuntimeError):
-    """The configured executor cannot run workers (e.g. no Ray cluster at DBAP_RAY_ADDRESS)."""
-
-
-def make_executor(settings: Settings) -> WorkerFactory:
-    """The workers' factory for `settings.executor` (Ray is imported, and connected to, only for `ray`)."""
-    if settings.executor == "ray":
-        from app.runs import ray_executor
-
-        ray_executor.connect(settings.ray_address)
-        return ray_executor.RayWorker
-    return LocalWorker
 
 
 def _exit_reason(exitcode: int | None) -> str:

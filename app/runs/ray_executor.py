@@ -1,12 +1,13 @@
 """Runs as Ray actors (`DBAP_EXECUTOR=ray`): for a lab whose runs outgrow one machine, each run's
 worker (app/runs/worker.py) trains in an actor on a Ray cluster, `DBAP_RAY_ADDRESS` (unset: a local Ray).
 
-The contract is LocalWorker's (app/runs/local_executor.py): the server stores, then publishes, every message
-the worker reports; stop, pause, resume, reset acknowledgements and long-horizon queries reach it;
-`end` kills the actor; an actor that dies is reported gone, and its run fails with the reason.
-The actor holds the worker's two queues: the server collects what the worker sent with a blocking
-call (`collect`, at most `COLLECT_S` long) and delivers its own messages one call each, in order
-(a threaded actor may run concurrent calls out of order, so deliveries go one at a time).
+The contract is the `Worker` protocol's (app/runs/executor.py), as for a local worker: the server
+stores, then publishes, every message the worker reports; stop, pause, resume, reset
+acknowledgements and long-horizon queries reach it; `end` kills the actor; an actor that dies is
+reported gone, and its run fails with the reason. The actor holds the worker's two queues: the
+server collects what the worker sent with a blocking call (`collect`, at most `COLLECT_S` long) and
+delivers its own messages one call each, in order (a threaded actor may run concurrent calls out of
+order, so deliveries go one at a time).
 An actor is owned by the server's Ray driver: when the server dies, Ray ends its actors.
 
 The cluster's nodes need dbap importable (the same version as the server) and the server's data
@@ -24,7 +25,7 @@ import ray
 from ray.exceptions import RayError
 
 from app.runs import worker
-from app.runs.local_executor import EXIT_WAIT_S, ExecutorError, OnExit, OnMessage
+from app.runs.executor import EXIT_WAIT_S, ExecutorError, OnExit, OnMessage
 from app.runs.messages import Ended, RunSpec, ToServer, ToWorker
 
 log = logging.getLogger(__name__)

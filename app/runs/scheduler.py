@@ -1,5 +1,5 @@
 """Practice runs as jobs: each run trains in a worker of its own (app/runs/worker.py; a process of the
-server's, or a Ray actor: app/runs/local_executor.py); the runner schedules them and turns the operator's requests into messages to the
+server's, or a Ray actor: app/runs/executor.py); the runner schedules them and turns the operator's requests into messages to the
 worker, and the worker's reports into stored rows and published events (app/runs/recorder.py).
 
 - At most `max_concurrent_runs` runs train at once; the others wait as `queued`, first come first
@@ -28,7 +28,8 @@ from sqlalchemy import func
 from sqlalchemy.orm import Session, sessionmaker
 
 from app.config import Settings
-from app.runs.local_executor import Worker, WorkerFactory, make_executor
+from app.runs.executor import Worker, WorkerFactory
+from app.runs.local_executor import LocalWorker
 from app.runs.messages import (Built, Control, Ended, LoopEvent, Pose, PracticeHistory, Progress, Query, QueryAnswered,
                                ResetAcknowledged, ResetAsked, ResetOpened, RunSpec, ToServer)
 from app.runs.phases import ended_progress, with_pause
@@ -44,6 +45,16 @@ from storage.resets import AckResult
 log = logging.getLogger(__name__)
 
 STOP_GRACE_S = 4.0  # a worker asked to stop is ended if it has not stopped by then (Stop takes < 5 s)
+
+
+def make_executor(settings: Settings) -> WorkerFactory:
+    """The workers' factory for `settings.executor` (Ray is imported, and connected to, only for `ray`)."""
+    if settings.executor == "ray":
+        from app.runs import ray_executor
+
+        ray_executor.connect(settings.ray_address)
+        return ray_executor.RayWorker
+    return LocalWorker
 
 
 class RunObserver(Protocol):
@@ -104,7 +115,7 @@ class JobRunner:
 
     def __init__(self, settings: Settings, sessions: sessionmaker[Session], recorder: Recorder,
                  observers: Sequence[RunObserver] = ()) -> None:
-        """app.runs.local_executor.ExecutorError if the configured executor cannot run workers."""
+        """app.runs.executor.ExecutorError if the configured executor cannot run workers."""
         self.settings, self._sessions, self._recorder = settings, sessions, recorder
         self._new_worker: WorkerFactory = make_executor(settings)
         self._observers = tuple(observers)
