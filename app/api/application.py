@@ -26,9 +26,10 @@ from app.api.notify import Notifier
 from app.api.routes import datasets, episodes, events, export, info, planning, resets, runs
 from app.api.schemas import Message
 from app.config import Settings
+from app.runs.errors import RunConflict, RunNotFound
 from app.runs.long_horizon import LongHorizonQueries
 from app.runs.recorder import Recorder
-from app.runs.scheduler import JobRunner, RunConflict, RunNotFound
+from app.runs.scheduler import JobRunner, make_executor
 from storage.db import make_engine, make_session_factory, upgrade
 
 if TYPE_CHECKING:
@@ -124,7 +125,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             notifier.start()
         viewer = _start_viewer(settings)
         recorder = Recorder(sessions, bus, settings.storage_retry_s)
-        runner = JobRunner(settings, sessions, recorder, observers=[viewer] if viewer else [])
+        runner = JobRunner(settings, sessions, recorder, make_executor(settings), observers=[viewer] if viewer else [])
         queries = LongHorizonQueries(settings, sessions, bus, runner)
         app.state.settings, app.state.sessions, app.state.bus, app.state.runner = settings, sessions, bus, runner
         app.state.viewer, app.state.queries, app.state.notifier = viewer, queries, notifier

@@ -22,8 +22,9 @@ from app.api.auth import require_operator
 from app.api.bus import EventBus
 from app.api.limits import Slots, client_of
 from app.config import Settings
+from app.runs.errors import RunNotFound
 from app.runs.long_horizon import LongHorizonQueries
-from app.runs.scheduler import JobRunner, RunNotFound
+from app.runs.scheduler import JobRunner
 from storage import runs as run_store
 from storage.models import Run
 

@@ -15,7 +15,8 @@ from sqlalchemy.orm import Session, sessionmaker
 from app.api.bus import EventBus
 from app.api.schemas import LongHorizonJobPublic
 from app.config import Settings
-from app.runs.scheduler import JobRunner, RunConflict
+from app.runs.errors import RunConflict
+from app.runs.scheduler import JobRunner
 from core.config import RunConfig
 from storage import long_horizon as lh_store
 from storage import runs as run_store
@@ -73,7 +74,7 @@ class LongHorizonQueries:
         if job is not None:
             self._bus.publish("long_horizon", job.model_dump(mode="json"))
             if job.path:
-                self._runner.notify("show_path", run_id, job.path)
+                self._runner.observers.notify("show_path", run_id, job.path)
 
     def _offline_loop(self, run_id: int) -> PracticeLoop:
         from app.assembly import build_loop  # torch and MuJoCo, only for a run that is not training
