@@ -1,6 +1,7 @@
-"""The import graph of app/, core/, storage/ and sim/ has no cycle, lazy imports included, and the
-layers import only downwards (docs/architecture.md): a cycle is found by reading the source with
-`ast`, so an import inside a function or under TYPE_CHECKING counts as much as one at the top.
+"""The import graph of app/, core/, storage/ and sim/ has no cycle, lazy imports included; the
+layers import only downwards (docs/architecture.md) and each part of app/ only what its package
+docstring allows. The graph is read from the source with `ast`, so an import inside a function or
+under TYPE_CHECKING counts as much as one at the top.
 
 An edge goes to the module an import names (`import a.b` and `from a import b`, b a module: a.b;
 `from a.b import name`: a.b). Importing a.b also runs a/__init__.py first, but that implicit edge is
@@ -15,6 +16,17 @@ import networkx as nx
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGES = ("app", "core", "storage", "sim")
 MAX_TOP_LEVEL = 10  # modules at app/'s top level; the rest of app/ lives in packages by what it holds
+# What each part of app/ may import of the other parts, as its docstring says: a module, or a package
+# and everything in it. Within a part anything goes; a new part of app/ must be added here.
+MAY_IMPORT = {
+    "app.config": (),
+    "app.assembly": (),
+    "app.runs": ("app.config", "app.assembly", "app.api.bus", "app.api.public", "app.api.schemas", "app.viz.remote"),
+    "app.viz": ("app.runs.messages", "app.runs.trajectories"),
+    "app.reproduce": ("app.assembly", "app.runs.messages", "app.runs.recorder", "app.runs.trajectories"),
+    "app.api": ("app.config", "app.runs", "app.viz"),
+    "app.commands": ("app",),
+}
 
 
 def _modules(root: Path, packages: tuple[str, ...]) -> dict[str, Path]:
@@ -87,6 +99,20 @@ def test_layers_import_only_downwards():
                                                         ("core", "storage"), ("core", "app")}}
     assert upward == set()
     assert {b for a, b in graph.edges if a.startswith("core") and b.startswith("sim")} == {"sim.dataset"}
+
+
+def _within(module: str, names: tuple[str, ...]) -> bool:
+    return any(module == name or module.startswith(name + ".") for name in names)
+
+
+def test_each_part_of_app_imports_only_what_its_docstring_allows():
+    graph = import_graph(ROOT)
+    part = {m: max((p for p in MAY_IMPORT if _within(m, (p,))), key=len, default=None)
+            for m in graph.nodes if m.startswith("app.")}
+    assert [m for m, p in part.items() if p is None] == []
+    stray = sorted((a, b) for a, b in graph.edges
+                   if a in part and b in part and part[a] != part[b] and not _within(b, MAY_IMPORT[part[a]]))
+    assert stray == []
 
 
 def test_app_keeps_at_most_ten_top_level_modules():
