@@ -224,14 +224,23 @@ def test_practice_suite_smoke_runs_through_the_loop_and_storage(tmp_path, ctx, s
     stored = json.loads(unit_file.read_text())  # the unit read back: its run (of one setting among several)
     run = next(r for r in stored_runs(ctx) if r.id == stored["run_id"])
     with make_session_factory(make_engine(ctx.db_url))() as s:
-        assert finished_run_id(s, run.config, run.summary["demos"]) == run.id
-        assert run.summary["demos"].endswith(".npz") and finished_run_id(s, run.config, "demos-v0.npz") is None
+        learner = run.summary["learner"]
+        assert finished_run_id(s, run.config, run.summary["demos"], learner) == run.id
+        assert run.summary["demos"].endswith(".npz")
+        assert finished_run_id(s, run.config, "demos-v0.npz", learner) is None
+        # ... nor one trained by another learner config (the preset's inputs or sizes changed since)
+        assert learner["proximity_scale"] > 0
+        assert finished_run_id(s, run.config, run.summary["demos"], {**learner, "proximity_scale": 0.0}) is None
     # ... nor a unit file written from other demonstrations: it is read back from the database instead
     assert stored["demos"] == run.summary["demos"]
     unit_file.write_text(json.dumps({**stored, "demos": "demos-v0.npz"}))
     assert run_suite(suite, seeds=[0], preset="smoke", out=tmp_path, ctx=ctx, methods=methods, progress=False,
                      eval_trials=trials).ran == []
     assert json.loads(unit_file.read_text())["demos"] == stored["demos"]
+    unit_file.write_text(json.dumps({**stored, "learner": {**stored["learner"], "proximity_scale": 0.0}}))
+    assert run_suite(suite, seeds=[0], preset="smoke", out=tmp_path, ctx=ctx, methods=methods, progress=False,
+                     eval_trials=trials).ran == []
+    assert json.loads(unit_file.read_text())["learner"] == stored["learner"]
 
 
 def test_suites_evaluate_with_three_passes_unless_told_otherwise():

@@ -65,25 +65,28 @@ def record_event(sessions: sessionmaker[Session], run_id: int, loop: PracticeLoo
         store_event(s, run_id, event, LoopState.of(loop), trajectory)
 
 
-def end_run(sessions: sessionmaker[Session], run_id: int, error: str | None = None, demos: str | None = None) -> None:
+def end_run(sessions: sessionmaker[Session], run_id: int, error: str | None = None, demos: str | None = None,
+            learner: dict[str, Any] | None = None) -> None:
     """Finished (or failed). A server started meanwhile on the same database marks every running run
     `interrupted` (it owns no worker for them); a suite's run was never the server's, so it ends
-    as it really ended. `demos` (app.assembly.demo_source) goes into the summary: what a later
-    suite checks before it reuses the run; so does the commit of the code that ran it
-    (app.reproduce.provenance), which a suite resumed from the database reports."""
+    as it really ended. `demos` (app.assembly.demo_source) and `learner` (app.reproduce.units.learner_identity)
+    go into the summary: what a later suite checks before it reuses the run; so does the commit of the
+    code that ran it (app.reproduce.provenance), which a suite resumed from the database reports."""
     with sessions.begin() as s:
         run = run_store.get_run(s, run_id)
         if demos is not None and run.summary is not None:
-            run_store.update_run(s, run_id, summary={**run.summary, "demos": demos, "commit": code_commit()})
+            run_store.update_run(s, run_id, summary={**run.summary, "demos": demos, "learner": learner,
+                                                     "commit": code_commit()})
         run_store.transition(s, run_id, "failed" if error else "finished", finished_at=utcnow(), error=error)
 
 
-def finished_run_id(session: Session, config: dict[str, Any], demos: str) -> int | None:
-    """The oldest finished run with exactly this config, learned from the same demonstrations (a unit
-    done before), or None. The config alone is not enough: a run made before the scripted
-    demonstrator changed has the same config and other demos."""
+def finished_run_id(session: Session, config: dict[str, Any], demos: str, learner: dict[str, Any] | None) -> int | None:
+    """The oldest finished run with exactly this config, learned from the same demonstrations by the
+    same learner (a unit done before), or None. The config alone is not enough: a run made before the
+    scripted demonstrator or the preset's learner changed has the same config."""
     finished, _ = run_store.list_runs(session, offset=0, limit=ALL, status="finished")
-    matches = [r.id for r in finished if r.config == config and r.summary and r.summary.get("demos") == demos]
+    matches = [r.id for r in finished if r.config == config and r.summary and r.summary.get("demos") == demos
+               and r.summary.get("learner") == learner]
     return min(matches) if matches else None
 
 

@@ -27,7 +27,8 @@ from app.reproduce.report import aggregate, write_markdown
 from app.reproduce.plots import write_plots
 from app.reproduce.sizes import SIZES
 from app.reproduce.suites import SUITES, Unit, units
-from app.reproduce.units import UnitContext, execute_unit, prepare_demos, prepare_pretraining, unit_config
+from app.reproduce.units import (UnitContext, execute_unit, learner_identity, prepare_demos, prepare_pretraining,
+                                 unit_config)
 from core.config import RunConfig
 
 
@@ -130,16 +131,17 @@ def run_suite(name: str, *, seeds: list[int], preset: str, out: Path, ctx: UnitC
 
 
 def _finished(unit: Unit, unit_dir: Path, ctx: UnitContext) -> dict[str, Any] | None:
-    """A unit's stored result: its unit file, or (practice) a finished run with its config and demos
-    in the DB. A unit file cut short by a crash, or made for another unit or from other demos, is
-    not a result."""
+    """A unit's stored result: its unit file, or (practice) a finished run with its config, demos and
+    learner in the DB. A unit file cut short by a crash, or made for another unit, from other demos or
+    by another learner config (the preset's changed since), is not a result."""
     path = unit_dir / f"{unit.key}.json"
     if path.exists():
         try:
             stored = json.loads(path.read_text())
         except json.JSONDecodeError:
             stored = {}
-        if stored.get("unit") == asdict(unit) and stored.get("demos") == _unit_demos(unit):
+        if (stored.get("unit") == asdict(unit) and stored.get("demos") == _unit_demos(unit)
+                and stored.get("learner") == _unit_learner(unit)):
             return stored
     if unit.kind != "practice":
         return None
@@ -150,7 +152,8 @@ def _finished(unit: Unit, unit_dir: Path, ctx: UnitContext) -> dict[str, Any] | 
     engine = make_engine(ctx.db_url)
     try:
         with make_session_factory(engine)() as s:
-            run_id = recording.finished_run_id(s, config.model_dump(mode="json"), _unit_demos(unit))
+            run_id = recording.finished_run_id(s, config.model_dump(mode="json"), _unit_demos(unit),
+                                               _unit_learner(unit))
             if run_id is None:
                 return None
             return _write_unit(unit_dir, unit, recording.run_result(s, run_id))
@@ -171,8 +174,15 @@ def _unit_demos(unit: Unit) -> str | None:
     return demo_source(config, PRESETS[config.preset])
 
 
+def _unit_learner(unit: Unit) -> dict[str, Any] | None:
+    """The learner config a practice unit trains (app.reproduce.units.learner_identity), stored in its unit file
+    beside the demos: a file made before the preset's learner changed is run again. None for others."""
+    return learner_identity(unit_config(unit)) if unit.kind == "practice" else None
+
+
 def _write_unit(unit_dir: Path, unit: Unit, result: dict[str, Any]) -> dict[str, Any]:
-    stored = {"unit": asdict(unit), "method_key": unit.method_key, "demos": _unit_demos(unit), **result}
+    stored = {"unit": asdict(unit), "method_key": unit.method_key, "demos": _unit_demos(unit),
+              "learner": _unit_learner(unit), **result}
     path = unit_dir / f"{unit.key}.json"
     tmp = path.with_suffix(".tmp")
     tmp.write_text(json.dumps(stored) + "\n")

@@ -9,9 +9,10 @@ the end, each time `eval_trials` passes over the 2^k tasks.
 """
 from __future__ import annotations
 
+import json
 import tempfile
 import time
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
@@ -47,6 +48,17 @@ def unit_config(unit: Unit) -> RunConfig:
     if unit.method in OFFLINE_CONTROLS:
         config = config.model_copy(update={"offline_updates": matched_offline_updates(config)})
     return config
+
+
+def learner_identity(config: RunConfig) -> dict[str, Any]:
+    """The config of the low level a unit's run trains (its learner's, or BC's), as plain values: with
+    the demonstrations, what a stored result must match before it is reused (app.reproduce.runner),
+    since a preset's learner can change (its inputs, sizes, rule) while the unit's RunConfig stays."""
+    from core.presets import PRESETS
+
+    preset = PRESETS[config.preset]
+    # as a JSON file or a run's summary holds it (tuples become lists), so the two compare equal
+    return json.loads(json.dumps(asdict(preset.bc if config.low_level == "bc" else preset.learner_config(config))))
 
 
 def matched_offline_updates(config: RunConfig) -> int:
@@ -127,7 +139,8 @@ def _practice_unit(unit: Unit, ctx: UnitContext) -> dict[str, Any]:
     except BaseException as e:
         recording.end_run(sessions, run_id, error=f"{type(e).__name__}: {e}")
         raise
-    recording.end_run(sessions, run_id, demos=demo_source(config, PRESETS[config.preset]))
+    recording.end_run(sessions, run_id, demos=demo_source(config, PRESETS[config.preset]),
+                      learner=learner_identity(config))
     with sessions() as s:
         result = recording.run_result(s, run_id)
     engine.dispose()
