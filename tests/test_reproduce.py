@@ -262,6 +262,26 @@ def test_suites_evaluate_with_three_passes_unless_told_otherwise():
     control = unit_config(Unit("finetune", "practice", "iql_offline", SUITES["finetune"].settings[0], 0, "quick", 4))
     assert (control.learner, control.practice, control.offline_updates, control.reset_every, control.arm_home) == (
         "iql", False, 20_000, 50, "after_failure")
+    # adoption: the same methods, run under its own setting (two elements, a reset every 10, the preset's arm home)
+    assert SIZES["quick"].passes("adoption") == 4
+    adoption = [unit_config(u) for u in units(SUITES["adoption"], [1], "quick", 4) if u.method.startswith("iql")]
+    assert [(c.learner, c.practice, c.elements, c.reset_every, c.arm_home, c.seed) for c in adoption] == [
+        ("iql", True, ["slider", "cabinet"], 10, None, 1), ("iql", False, ["slider", "cabinet"], 10, None, 1)]
+    assert adoption[1].offline_updates == 20_000
+
+
+def test_mean_curves_average_the_evaluations_every_seed_made():
+    from app.reproduce.report import curve_lines, mean_curves
+
+    def unit(key, *evaluations):
+        return {"method_key": key, "curves": {"evaluations": [[ep, s, 3.0] for ep, s in evaluations]}}
+
+    results = [unit("iql_practice", (0, 0.5), (50, 1.0), (100, 0.75)), unit("iql_practice", (0, 1.0), (50, 0.5)),
+               unit("iql_offline", (0, 0.5))]
+    # episode 100 was evaluated by one seed only (a run cut short): no mean over the other seed's absence
+    assert mean_curves(results) == {"iql_practice": {0: 0.75, 50: 0.75}, "iql_offline": {0: 0.5}}
+    table = curve_lines(results)
+    assert "| `iql_practice` | 0.75 | 0.75 |" in table and not any("iql_offline" in line for line in table)
 
 
 def test_paired_difference_and_its_bootstrap_interval():

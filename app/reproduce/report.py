@@ -173,7 +173,7 @@ def write_markdown(suite: Suite, document: dict[str, Any], results: list[dict[st
             row.append(suite.paper.get(key, "—"))
         lines.append("| " + " | ".join(row) + " |")
     lines += ["", suite.paper_note, ""]
-    lines += paired_lines(document) + skill_lines(document)
+    lines += paired_lines(document) + curve_lines(results) + skill_lines(document)
     unit_wall = sum(r.get("wall_s", 0.0) for r in results)
     runner = f"Ray ({ray_address})" if ray_address else f"{workers} worker process(es)" if workers > 1 else "in process"
     lines += [f"Wall-clock: this invocation {wall_s:.0f} s ({ran} of {len(results)} units run, {runner}); "
@@ -192,6 +192,31 @@ def paired_lines(document: dict[str, Any]) -> list[str]:
     for name, d in document["paired"].items():
         lines.append(f"| {name} | {d['mean']:+.3f} | [{d['ci95'][0]:+.3f}, {d['ci95'][1]:+.3f}] | "
                      f"{d['seeds']} × {d['tasks_per_seed']} | {d['treated_only']} / {d['control_only']} |")
+    return [*lines, ""]
+
+
+def mean_curves(results: list[dict[str, Any]]) -> dict[str, dict[int, float]]:
+    """Per method key, the mean over seeds of success at each evaluated episode that every seed
+    evaluated: whether practice holds its start (the adoption check) reads off these rows."""
+    curves: dict[str, dict[int, list[float]]] = {}
+    for r in results:
+        for episode, success, _ in r.get("curves", {}).get("evaluations", []):
+            curves.setdefault(r["method_key"], {}).setdefault(int(episode), []).append(success)
+    seeds = {key: sum(1 for r in results if r["method_key"] == key) for key in curves}
+    return {key: {ep: sum(v) / len(v) for ep, v in sorted(by_ep.items()) if len(v) == seeds[key]}
+            for key, by_ep in curves.items()}
+
+
+def curve_lines(results: list[dict[str, Any]]) -> list[str]:
+    curves = {k: c for k, c in mean_curves(results).items() if len(c) > 1}
+    if not curves:
+        return []
+    episodes = sorted({ep for c in curves.values() for ep in c})
+    lines = ["Success at each evaluation (mean over seeds; episode 0 = right after pretraining; a control's "
+             "column N is after the offline updates N practice episodes could make).", "",
+             "| method | " + " | ".join(f"ep {ep}" for ep in episodes) + " |", "|" + " --- |" * (len(episodes) + 1)]
+    for key, c in curves.items():
+        lines.append(f"| `{key}` | " + " | ".join(f"{c[ep]:.2f}" if ep in c else "—" for ep in episodes) + " |")
     return [*lines, ""]
 
 

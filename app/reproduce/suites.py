@@ -21,6 +21,9 @@ Kind = Literal["practice", "chain", "ideal", "demos"]
 LEARNER_NAMES = ("awac", "iql", "sac")  # core.agents.LEARNERS
 # The fine-tuning comparison's setting: three elements, a reset every 50 episodes, the arm home after a failure
 FINETUNE_SWITCHES: dict[str, Any] = {"reset_every": 50, "arm_home": "after_failure"}
+# The adoption check's: two elements, a reset every 10 episodes (sim2's), the preset's arm home. A suite's
+# setting overrides its methods' switches (units.unit_config), so the learners' methods serve both suites.
+ADOPTION_SETTING: dict[str, Any] = {"elements": list(SIM2_ELEMENTS), "reset_every": 10, "arm_home": None}
 
 # RunConfig switches per method (paper, Experimental Evaluation i-vi, and the real-world table).
 PRACTICE_METHODS: dict[str, dict[str, Any]] = {
@@ -67,8 +70,9 @@ METHOD_DESCRIPTIONS = {
     "on_demand_learned": "DBAP, resets on demand, planning on learned edge weights",
     "reset50_home": "DBAP, a human reset every 50 episodes, the arm driven home after a failure",
     "on_demand_home": "DBAP, resets on demand, the arm driven home after a failure",
-    **{f"{name}_practice": f"{LEARNER_TITLES[name]}: pretrained, then practice with a reset every 50 episodes "
-                           "and the arm home after a failure" for name in LEARNER_NAMES},
+    **{f"{name}_practice": f"{LEARNER_TITLES[name]}: pretrained, then practice (finetune: a reset every 50 "
+                           "episodes and the arm home after a failure; adoption: a reset every 10)"
+       for name in LEARNER_NAMES},
     **{f"{name}_offline": f"{LEARNER_TITLES[name]}: the same pretrained policy, then as many updates on the "
                           "demos alone as that practice can make" for name in LEARNER_NAMES},
     "graph_search": "graph search (Algorithm 1 / shortest paths), perfect low level",
@@ -146,6 +150,14 @@ SUITES: dict[str, Suite] = {s.name: s for s in (
           "DBAP 0.95 against 0.83 for offline RL on the same data. paired = practice − control, task by task on "
           "the same seeds and evaluation passes, with a bootstrap 95 % interval over seeds and tasks.",
           paired={n: (f"{n}_practice", f"{n}_offline") for n in LEARNER_NAMES}, edges=True),
+    Suite("adoption", "practice", tuple(f"{n}_{kind}" for n in LEARNER_NAMES for kind in ("practice", "offline")),
+          (Setting("", ADOPTION_SETTING),),
+          "each learner's practice against its own offline control on 2 elements (slider, cabinet), a reset "
+          "every 10 episodes: the check a learner passes before it becomes the quick preset's",
+          {"iql_practice": "≥ 0.90 and ≥ its control; its mean curve not below its start after episode 50"},
+          "Beyond the paper: a learner that beats its control on three elements must hold on two (the paper's "
+          "sim figure: DBAP about 0.5 → 0.9). paired = practice − control, task by task on the same seeds.",
+          paired={n: (f"{n}_practice", f"{n}_offline") for n in LEARNER_NAMES}),
     Suite("chain", "chain", ("graph_search", "random_walk"), (Setting("", {"n_states": 32}),),
           "32-state chain MDP, perfect low level: entropy (bits) of the visitation density",
           {"graph_search": "much higher than the random walk's", "random_walk": "—"},

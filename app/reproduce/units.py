@@ -38,12 +38,13 @@ class UnitContext:
 
 
 def unit_config(unit: Unit) -> RunConfig:
-    """The RunConfig of a practice or demos unit: the suite's setting plus the method's switches."""
+    """The RunConfig of a practice or demos unit: the method's switches, overridden by the suite's setting
+    (so the adoption suite runs the fine-tuning methods with its own resets)."""
     params = dict(unit.setting.params)
     if "n_elements" in params:
         params = {"elements": list(DEMO_ELEMENTS[params.pop("n_elements")])}
     episodes = SIZES[unit.preset].episodes.get(unit.suite, 1)
-    config = RunConfig(**params, **PRACTICE_METHODS.get(unit.method, {}), episodes=episodes, seed=unit.seed,
+    config = RunConfig(**{**PRACTICE_METHODS.get(unit.method, {}), **params}, episodes=episodes, seed=unit.seed,
                        preset=unit.preset, eval_trials=unit.eval_trials, auto_reset=True)
     if unit.method in OFFLINE_CONTROLS:
         config = config.model_copy(update={"offline_updates": matched_offline_updates(config)})
