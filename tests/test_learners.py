@@ -104,6 +104,30 @@ def test_sac_online_actor_climbs_the_critic_and_the_temperature_tracks_the_entro
     assert agent.log_alpha.exp().item() < alpha1
 
 
+def test_sacs_bc_term_holds_the_actor_near_the_data_when_the_critic_misleads() -> None:
+    """With `bc_weight` the online actor also fits AWAC's weighted likelihood of the batch's actions, so
+    a critic whose action gradient points away from the data (here: perturbed at random) moves it less."""
+    drift = {}
+    for bc_weight in (0.0, 10.0):
+        torch.manual_seed(0)
+        agent, batch = SAC(OBS, ACT, SACConfig(**SMALL, beta=0.1, actor_lr=1e-3, bc_weight=bc_weight)), two_action_batch()
+        for _ in range(300):  # offline: the actor learns the better action, +0.5
+            agent.update(batch)
+        x = batch["obs"][:128]
+        with torch.no_grad():
+            assert agent.actor.mode(x).mean().item() == pytest.approx(0.5, abs=0.05)
+            for p in agent.critic.parameters():
+                p.add_(torch.randn_like(p) * 0.5)
+        for _ in range(101):  # the last an actor step (one every actor_every = 2)
+            stats = agent.update(batch, online=True)
+        assert ("bc_loss" in stats) is (bc_weight > 0)
+        with torch.no_grad():
+            drift[bc_weight] = (agent.actor.mode(x) - 0.5).abs().mean().item()
+    assert drift[10.0] < 0.5 * drift[0.0], drift
+    with pytest.raises(ValueError, match="bc_weight"):
+        SACConfig(bc_weight=-1.0)
+
+
 def test_layer_norm_bounds_the_critic_far_from_the_data() -> None:
     """With LayerNorm every hidden feature is normalized, so Q stays bounded for inputs a million times
     the data's scale; the plain MLP's Q grows with the input."""

@@ -57,22 +57,25 @@ class AWAC(ActorCritic):
         """One AWAC step. As in rlkit's AWAC trainer, the actor's advantages come from the critic
         before this step's critic update, which lets Q(s, a) be read off the critic's own forward pass
         (one ensemble forward fewer than computing it again after the step)."""
-        obs, action = batch["obs"], batch["action"]
         critic_loss, q = self.critic_loss(batch)
+        actor_loss, stats = self.weighted_likelihood(self.actor(batch["obs"]), batch, q)
+        self.step(self.critic_optim, critic_loss)
+        self.step(self.actor_optim, actor_loss)
+        self.finish_update()
+        return self.stats({"critic_loss": critic_loss, "actor_loss": actor_loss, "q_mean": q.mean(), **stats})
 
-        dist = self.actor(obs)
+    def weighted_likelihood(self, dist: torch.distributions.Normal, batch: dict[str, torch.Tensor],
+                            q: torch.Tensor) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+        """AWAC's actor loss -mean[w · log π(a | s, g)] for the policy `dist` at the batch's states, with
+        Q(s, a) given (E, B); SAC reuses it as its behaviour-cloning term."""
+        obs = batch["obs"]
         with torch.no_grad():
             v = self.critic(obs, draw(dist, self.generator)).min(0).values
             adv = q.detach().min(0).values - v
             weights = advantage_weights(adv, self.config.beta)
-        log_prob = dist.log_prob(action).sum(-1)
-        actor_loss = -(weights * log_prob).mean()
-
-        self.step(self.critic_optim, critic_loss)
-        self.step(self.actor_optim, actor_loss)
-        self.finish_update()
-        return self.stats({"critic_loss": critic_loss, "actor_loss": actor_loss, "q_mean": q.mean(),
-                           "adv_mean": adv.mean(), "weight_max": weights.max(), "log_prob": log_prob.mean()})
+        log_prob = dist.log_prob(batch["action"]).sum(-1)
+        return -(weights * log_prob).mean(), {"adv_mean": adv.mean(), "weight_max": weights.max(),
+                                              "log_prob": log_prob.mean()}
 
     def critic_loss(self, batch: dict[str, torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor]:
         """TD loss Σ_e mean (Q_e(s, a) - y)² against the target ensemble, and Q (E, B) with its graph."""

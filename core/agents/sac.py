@@ -9,11 +9,16 @@ temperature of 1e-2, no entropy term in the critic's backup, and (the loop's sid
       actor:   L_π = mean[ α log π(ã | s, g) - mean_e Q_e(s, g, ã) ],  ã = μ + σ ε  (reparameterized),
                every `actor_every` critic steps (HIL-SERL's critic-to-actor ratio)
       α:       L_α = -mean[ log α · (log π(ã | s, g) + H̄) ],  H̄ = -act_dim / 2 unless set
+      with `bc_weight` λ > 0 (TD3+BC's regulariser, with AWAC's weights so failed practice is not copied):
+               L_π = mean[ α log π(ã) - mean_e Q_e(s, g, ã) ] / mean|Q(s, g, ã)| + λ · L_AWAC(π)
 
 Why pretrain with AWAC: SAC's actor climbs the critic's gradient, which is only right near the data;
 an AWAC critic is trained toward the policy's own actions on the demonstrations, so practice starts
 from an actor that already works and a critic whose target (min Q̄ at a' ~ π) is the one SAC keeps.
 The critic's backup is AWAC's, unchanged, so switching rules moves only the actor's objective.
+Why the optional BC term: without it the actor left the demonstrated actions within 50 episodes on
+three elements (single toggles from home 0.68 → 0.03, docs/design.md "Fine-tuning learners"), warm-up or
+not; dividing the SAC loss by |Q| (TD3+BC) makes λ a share of the step whatever Q's scale.
 """
 from __future__ import annotations
 
@@ -33,10 +38,12 @@ class SACConfig(AWACConfig):
     target_entropy: float | None = None  # H̄; None: -act_dim / 2 (HIL-SERL)
     temperature_lr: float = 3e-4
     actor_every: int = 2  # critic steps per actor step in practice (HIL-SERL's cta_ratio 2)
+    bc_weight: float = 0.0  # λ of the AWAC-weighted likelihood in the online actor loss (0: SAC's alone)
 
     def checks(self) -> dict[str, bool]:
         return {**super().checks(), "initial_temperature": self.initial_temperature > 0,
-                "temperature_lr": self.temperature_lr > 0, "actor_every": self.actor_every >= 1}
+                "temperature_lr": self.temperature_lr > 0, "actor_every": self.actor_every >= 1,
+                "bc_weight": self.bc_weight >= 0}
 
 
 class SAC(AWAC):
@@ -61,12 +68,13 @@ class SAC(AWAC):
         self.step(self.critic_optim, critic_loss)
         stats = {"critic_loss": critic_loss, "q_mean": q.mean()}
         if self.online_updates % self.config.actor_every == 0:
-            stats.update(self._actor_and_temperature_step(batch["obs"]))
+            stats.update(self._actor_and_temperature_step(batch, q))
         self.online_updates += 1
         self.finish_update()
         return self.stats(stats)
 
-    def _actor_and_temperature_step(self, obs: torch.Tensor) -> dict[str, torch.Tensor]:
+    def _actor_and_temperature_step(self, batch: dict[str, torch.Tensor], q: torch.Tensor) -> dict[str, torch.Tensor]:
+        obs = batch["obs"]
         dist = self.actor(obs)
         noise = torch.randn(dist.loc.shape, generator=self.generator, device=self.device)
         action = dist.loc + dist.scale * noise  # reparameterized: the gradient reaches μ and σ
@@ -76,10 +84,15 @@ class SAC(AWAC):
         self.critic.requires_grad_(True)
         alpha = self.log_alpha.exp().detach()
         actor_loss = (alpha * log_prob - q_pi).mean()
+        stats = {}
+        if self.config.bc_weight:
+            bc_loss, _ = self.weighted_likelihood(dist, batch, q)
+            actor_loss = actor_loss / q_pi.abs().mean().detach().clamp_min(1e-6) + self.config.bc_weight * bc_loss
+            stats["bc_loss"] = bc_loss
         self.step(self.actor_optim, actor_loss)
         alpha_loss = -(self.log_alpha * (log_prob.detach() + self.target_entropy)).mean()
         self.step(self.alpha_optim, alpha_loss)
-        return {"actor_loss": actor_loss, "alpha": alpha, "log_prob": log_prob.mean()}
+        return {"actor_loss": actor_loss, "alpha": alpha, "log_prob": log_prob.mean(), **stats}
 
     def parts(self) -> dict:
         return {**super().parts(), "alpha_optim": self.alpha_optim}
