@@ -94,7 +94,7 @@ def pretrained_cache(config: RunConfig, preset: Preset, cache_dir: Path | None =
     if config.dataset and Path(config.dataset).exists():
         stat = Path(config.dataset).stat()
         demos += f":{stat.st_size}:{stat.st_mtime_ns}"
-    key = {"version": PRETRAIN_CACHE_VERSION, "agent": asdict(preset.bc if imitation else preset.learner_config(config)),
+    key = {"version": PRETRAIN_CACHE_VERSION, "agent": asdict(preset.low_level_config(config)),
            "low_level": config.low_level, "learner": name, "updates": settings.pretrain_steps, "batch": settings.batch_size,
            "demos": demos, "elements": config.elements, "goal_encoding": config.goal_encoding,
            "relabel_window": config.relabel_window, "seed": config.seed}

@@ -47,6 +47,12 @@ class Preset:
         base = getattr(self, self.learner_name(config))
         return base if config.actor_ema is None else replace(base, actor_ema=config.actor_ema)
 
+    def low_level_config(self, config: RunConfig) -> ActorCriticConfig | BCConfig:
+        """The config of the low level the run trains: BC's for imitation, else its learner's. With the
+        demonstrations it names a pretrained policy (app.assembly.pretrained_cache) and a stored result
+        (app.reproduce.units.learner_identity)."""
+        return self.bc if config.low_level == "bc" else self.learner_config(config)
+
     def practice_settings(self, config: RunConfig) -> PracticeSettings:
         imitation = config.low_level == "bc"
         learner = self.learner_name(config)

@@ -57,9 +57,8 @@ def learner_identity(config: RunConfig) -> dict[str, Any]:
     since a preset's learner can change (its inputs, sizes, rule) while the unit's RunConfig stays."""
     from core.presets import PRESETS
 
-    preset = PRESETS[config.preset]
     # as a JSON file or a run's summary holds it (tuples become lists), so the two compare equal
-    return json.loads(json.dumps(asdict(preset.bc if config.low_level == "bc" else preset.learner_config(config))))
+    return json.loads(json.dumps(asdict(PRESETS[config.preset].low_level_config(config))))
 
 
 def matched_offline_updates(config: RunConfig) -> int:
