@@ -49,10 +49,10 @@ class RunConfig(BaseModel):
     selector: SelectorName = Field("graph_search", description="high-level practice policy")
     patience: int = Field(0, ge=0, le=1_000, description="graph_search: after this many failed commands in a row "
                           "of one first step from the same goal state, command another (0 = Algorithm 1 exactly)")
-    actor_ema: float | None = Field(None, ge=0.0, lt=1.0, description="AWAC acts with an exponential moving "
-                                    "average of its actor's weights with this decay; 0 = the last iterate (the "
+    actor_ema: float | None = Field(None, ge=0.0, lt=1.0, description="the RL learner acts with an exponential "
+                                    "moving average of its actor's weights with this decay; 0 = the last iterate (the "
                                     "paper); null = the preset's (quick 0.999, paper 0)")
-    n_step: int | None = Field(None, ge=1, le=100, description="AWAC learns from practice episodes through "
+    n_step: int | None = Field(None, ge=1, le=100, description="the RL learner learns from practice episodes through "
                                "n-step returns (1 = one-step targets, the paper); null = the preset's (quick 20, "
                                "paper 1); the demonstrations stay one-step")
     arm_home: ArmHome | None = Field(
@@ -62,7 +62,8 @@ class RunConfig(BaseModel):
                              "each with its own reset noise (1 = the paper's protocol; more = a steadier curve)")
     auto_reset: bool = Field(False, description="acknowledge resets automatically (unattended simulation)")
     dataset: str | None = Field(None, max_length=4096, description="demo file; None = scripted demonstrator")
-    pretrain: bool = Field(True, description="bootstrap the low level with offline AWAC on the demos")
+    pretrain: bool = Field(True, description="bootstrap the low level offline on the demos (its "
+                         "learner's update, or BC's)")
     low_level: Literal["awac", "bc"] = Field("awac", description="awac = the RL low level (its algorithm: learner); "
                                              "bc = imitation low level, no practice updates")
     learner: LearnerName | None = Field(None, description="the RL low level's learner, for pretraining and "

@@ -33,7 +33,7 @@ RunPhase = Literal["queued", "starting", "demos", "pretraining", "practising", "
 
 
 class PhaseProgress(BaseModel):
-    """demos: toggles played; pretraining: AWAC updates; practising: episodes; evaluating: passes over the tasks."""
+    """demos: toggles played; pretraining: the learner's (or BC's) updates; practising: episodes; evaluating: passes over the tasks."""
 
     done: int
     total: int

@@ -55,7 +55,7 @@ def practice(
     selector: Annotated[str, typer.Option(help="graph_search | random | bc | reset_controller")] = "graph_search",
     patience: Annotated[int, typer.Option(help="graph_search: failed commands in a row of one first step before "
                                                "another is commanded (0 = the paper's Algorithm 1)")] = 0,
-    actor_ema: Annotated[float | None, typer.Option(help="act with a moving average of the AWAC actor's weights "
+    actor_ema: Annotated[float | None, typer.Option(help="act with a moving average of the actor's weights "
                                                          "with this decay (0 = the last iterate, the paper; "
                                                          "default: the preset's, quick 0.999)")] = None,
     n_step: Annotated[int | None, typer.Option(help="learn from practice episodes through n-step returns (1 = "
