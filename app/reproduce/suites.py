@@ -116,6 +116,11 @@ def _practice(name: str, methods: tuple[str, ...], elements: tuple[str, ...], re
 PRACTICE_AGAINST_CONTROL = {"dbap - offline_rl": ("dbap", "offline_rl")}
 
 
+# The fine-tuning methods (every learner's practice and its control) and their pairs, of finetune and adoption
+LEARNER_METHODS = tuple(f"{n}_{kind}" for n in LEARNER_NAMES for kind in ("practice", "offline"))
+LEARNER_PAIRS = {n: (f"{n}_practice", f"{n}_offline") for n in LEARNER_NAMES}
+
+
 SUITES: dict[str, Suite] = {s.name: s for s in (
     _practice("sim2", ("dbap", "no_pretrain", "random", "bc_task_selection", "reset_controller", "imitation", "relay",
                        "offline_rl"),
@@ -141,7 +146,7 @@ SUITES: dict[str, Suite] = {s.name: s for s in (
            "reset50_3el": "0.95 ± 0.05 / 3.37 (real robot, a reset every 50)"},
           "Beyond the paper: on demand should need fewer human resets than a reset every 50 episodes at a "
           "success within 0.05 of it. The paper resets on a fixed schedule only.", plots=("resets",)),
-    Suite("finetune", "practice", tuple(f"{n}_{kind}" for n in LEARNER_NAMES for kind in ("practice", "offline")),
+    Suite("finetune", "practice", LEARNER_METHODS,
           (Setting("", {"elements": list(REAL3_ELEMENTS)}),),
           "each learner's practice against its own offline control on 3 elements (a reset every 50 episodes, "
           "the arm home after a failure), from the same pretrained policy",
@@ -149,15 +154,15 @@ SUITES: dict[str, Suite] = {s.name: s for s in (
           "Beyond the paper: does practice beat training as long on the demonstrations alone? The paper's robot: "
           "DBAP 0.95 against 0.83 for offline RL on the same data. paired = practice − control, task by task on "
           "the same seeds and evaluation passes, with a bootstrap 95 % interval over seeds and tasks.",
-          paired={n: (f"{n}_practice", f"{n}_offline") for n in LEARNER_NAMES}, edges=True),
-    Suite("adoption", "practice", tuple(f"{n}_{kind}" for n in LEARNER_NAMES for kind in ("practice", "offline")),
+          paired=LEARNER_PAIRS, edges=True),
+    Suite("adoption", "practice", LEARNER_METHODS,
           (Setting("", ADOPTION_SETTING),),
           "each learner's practice against its own offline control on 2 elements (slider, cabinet), a reset "
           "every 10 episodes: the check a learner passes before it becomes the quick preset's",
           {"iql_practice": "≥ 0.90 and ≥ its control; its mean curve not below its start after episode 50"},
           "Beyond the paper: a learner that beats its control on three elements must hold on two (the paper's "
           "sim figure: DBAP about 0.5 → 0.9). paired = practice − control, task by task on the same seeds.",
-          paired={n: (f"{n}_practice", f"{n}_offline") for n in LEARNER_NAMES}),
+          paired=LEARNER_PAIRS),
     Suite("chain", "chain", ("graph_search", "random_walk"), (Setting("", {"n_states": 32}),),
           "32-state chain MDP, perfect low level: entropy (bits) of the visitation density",
           {"graph_search": "much higher than the random walk's", "random_walk": "—"},
