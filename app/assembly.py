@@ -15,7 +15,8 @@ import torch
 from pydantic import ValidationError
 
 from core.agents import make_learner
-from core.agents.bc import BC
+from core.agents.actor_critic import ActorCriticConfig
+from core.agents.bc import BC, BCConfig
 from core.agents.common import resolve_device
 from core.config import RunConfig
 from core.graph import TaskGraph
@@ -79,6 +80,12 @@ def demonstrations(config: RunConfig, preset: Preset, cache_dir: Path | None = N
     return demos
 
 
+def _pretraining_fields(config: ActorCriticConfig | BCConfig) -> dict:
+    """What a pretrained low level depends on: BC's whole config, a learner's less the fields only its
+    practice updates read (ActorCriticConfig.ONLINE_FIELDS)."""
+    return config.pretraining_fields() if isinstance(config, ActorCriticConfig) else asdict(config)
+
+
 def pretrained_cache(config: RunConfig, preset: Preset, cache_dir: Path | None = None) -> Path | None:
     """Where the run's policy right after pretraining is cached (core.practice.PracticeLoop), named
     by a hash of all the pretraining depends on: the agent's config, updates, batch, demonstrations
@@ -94,7 +101,7 @@ def pretrained_cache(config: RunConfig, preset: Preset, cache_dir: Path | None =
     if config.dataset and Path(config.dataset).exists():
         stat = Path(config.dataset).stat()
         demos += f":{stat.st_size}:{stat.st_mtime_ns}"
-    key = {"version": PRETRAIN_CACHE_VERSION, "agent": asdict(preset.low_level_config(config)),
+    key = {"version": PRETRAIN_CACHE_VERSION, "agent": _pretraining_fields(preset.low_level_config(config)),
            "low_level": config.low_level, "learner": name, "updates": settings.pretrain_steps, "batch": settings.batch_size,
            "demos": demos, "elements": config.elements, "goal_encoding": config.goal_encoding,
            "relabel_window": config.relabel_window, "seed": config.seed}

@@ -63,6 +63,21 @@ def test_iql_actor_follows_the_action_with_the_higher_advantage() -> None:
     assert abs(start) < 0.2 and agent.act(x, deterministic=True).mean() > 0.35
 
 
+def test_iql_online_temperature_sets_beta_in_practice_updates_only() -> None:
+    """With `online_temperature`, an offline update (pretraining, the offline control) is the default's
+    and a practice update is the one an agent with that β as its `temperature` makes."""
+    batch = fixed_batch()
+    def after(config: IQLConfig, online: bool) -> dict[str, float]:
+        torch.manual_seed(0)
+        return IQL(OBS, ACT, config).update(batch, online=online)
+    tuned = IQLConfig(**SMALL, online_temperature=10.0)
+    assert after(tuned, online=False) == after(IQLConfig(**SMALL), online=False)
+    assert after(tuned, online=True) == after(IQLConfig(**SMALL, temperature=10.0), online=True)
+    assert after(tuned, online=True)["actor_loss"] != after(IQLConfig(**SMALL), online=True)["actor_loss"]
+    with pytest.raises(ValueError, match="online_temperature"):
+        IQLConfig(online_temperature=0.0)
+
+
 def test_sac_pretrains_with_awacs_update() -> None:
     """Offline, SAC is AWAC (same weights after the same steps, LayerNorm off to compare the networks)."""
     torch.manual_seed(0)

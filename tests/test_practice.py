@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import shutil
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -207,6 +208,14 @@ def test_pretrained_cache_is_shared_only_by_runs_with_the_same_pretraining(tmp_p
                 key(action_mode="ee"), key(actor_ema=0.999), key(learner="iql"), key(learner="sac")}) == 9
     assert key(learner="sac").name.startswith("sac-seed0-")
     assert key(pretrain=False) is None
+    # a learner's practice-only fields (ONLINE_FIELDS) leave it; the ones pretraining reads do not
+    smoke = PRESETS["smoke"]
+    def tuned(learner: str, **preset_fields) -> object:
+        return pretrained_cache(smoke_config(learner=learner), replace(smoke, **preset_fields), tmp_path)
+    assert tuned(learner="iql", iql=replace(smoke.iql, online_temperature=10.0)) == key(learner="iql")
+    assert tuned(learner="sac", sac=replace(smoke.sac, bc_weight=0.4, actor_every=1)) == key(learner="sac")
+    assert tuned(learner="iql", iql=replace(smoke.iql, temperature=10.0)) != key(learner="iql")
+    assert tuned(learner="sac", sac=replace(smoke.sac, initial_temperature=0.1)) != key(learner="sac")
 
 
 def test_practice_episodes_enter_the_buffer_as_n_step_transitions(finished_run):

@@ -45,6 +45,14 @@ class ActorCriticConfig:
     # takes (core.agents.networks.HandleProximity); the agent is then built with the observation's
     # `hand_handles` indices.
     proximity_scale: float = 0.0
+    # The fields only practice updates (`update(online=True)`) read, and no checkpoint holds: the
+    # pretrained policy does not depend on them, so its cache key leaves them out
+    # (app.assembly.pretrained_cache) and a sweep of them starts every run from one pretrained policy.
+    ONLINE_FIELDS: ClassVar[tuple[str, ...]] = ()
+
+    def pretraining_fields(self) -> dict:
+        """The config as plain values, less ONLINE_FIELDS: what a pretrained policy depends on."""
+        return {k: v for k, v in asdict(self).items() if k not in self.ONLINE_FIELDS}
 
     def __post_init__(self) -> None:
         self.actor_hidden, self.critic_hidden = tuple(self.actor_hidden), tuple(self.critic_hidden)

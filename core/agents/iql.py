@@ -10,7 +10,8 @@ adroit 21.7 -> 45.0) where AWAC does not (18.1 -> 16.5, 22.8 -> 21.8).
 No action the data did not show is ever evaluated: V is an upper expectile of Q over the data's own
 actions, so the critic cannot be pulled up by an actor's out-of-distribution query, the failure that
 makes off-policy fine-tuning from demonstrations collapse. The same update runs offline and in
-practice (`online` is ignored), as in the IQL paper's fine-tuning.
+practice, as in the IQL paper's fine-tuning; only the actor's β may differ in practice
+(`online_temperature`).
 
 Settings: the IQL paper's kitchen ones are τ = 0.7 and β = 0.5 (its antmaze fine-tuning 0.9 and 10),
 with rewards of 0-4 per step. The kitchen reward here is −20 × (hand distance + angle error) per step
@@ -36,10 +37,15 @@ class IQLConfig(ActorCriticConfig):
     weight_max: float = 100.0  # the actor weights' clip
     value_lr: float = 3e-4
     reward_scale: float = 0.05  # −20 per metre and radian → −1
+    # β of practice updates (None: `temperature`); the offline-RL control keeps `temperature`, as it
+    # trains on as it pretrained
+    online_temperature: float | None = None
+    ONLINE_FIELDS = ("online_temperature",)
 
     def checks(self) -> dict[str, bool]:
         return {**super().checks(), "expectile": 0 < self.expectile < 1, "temperature": self.temperature > 0,
-                "weight_max": self.weight_max > 0, "value_lr": self.value_lr > 0}
+                "weight_max": self.weight_max > 0, "value_lr": self.value_lr > 0,
+                "online_temperature": self.online_temperature is None or self.online_temperature > 0}
 
 
 def expectile_loss(diff: torch.Tensor, expectile: float) -> torch.Tensor:
@@ -72,7 +78,8 @@ class IQL(ActorCritic):
         value_loss = expectile_loss(adv, c.expectile)
         q = self.critic(obs, action)
         critic_loss = F.mse_loss(q, y.expand_as(q), reduction="none").mean(1).sum()
-        weights = torch.exp(c.temperature * adv.detach()).clamp(max=c.weight_max)
+        beta = c.online_temperature if online and c.online_temperature is not None else c.temperature
+        weights = torch.exp(beta * adv.detach()).clamp(max=c.weight_max)
         log_prob = self.actor.log_prob(obs, action)
         actor_loss = -(weights * log_prob).mean()
 

@@ -39,6 +39,8 @@ class SACConfig(AWACConfig):
     temperature_lr: float = 3e-4
     actor_every: int = 2  # critic steps per actor step in practice (HIL-SERL's cta_ratio 2)
     bc_weight: float = 0.0  # λ of the AWAC-weighted likelihood in the online actor loss (0: SAC's alone)
+    # (initial_temperature and temperature_lr are not: the checkpoint holds α and its optimizer)
+    ONLINE_FIELDS = ("target_entropy", "actor_every", "bc_weight")
 
     def checks(self) -> dict[str, bool]:
         return {**super().checks(), "initial_temperature": self.initial_temperature > 0,
