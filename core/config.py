@@ -69,7 +69,8 @@ class RunConfig(BaseModel):
     learner: LearnerName | None = Field(None, description="the RL low level's learner, for pretraining and "
                                         "practice alike: awac (the paper), iql (implicit Q-learning) or sac (SAC "
                                         "fine-tuning from an AWAC-pretrained actor and LayerNorm critics, half of "
-                                        "every practice batch from the demonstrations); null = the preset's")
+                                        "every practice batch from the demonstrations); null = the preset's (quick and "
+                                        "smoke: iql; paper: awac)")
     warmup_steps: int = Field(0, ge=0, le=10_000_000, description="practice steps the pretrained policy collects "
                               "before the first practice update (WSRL's warm-up; 0 = update from the first episode)")
     demo_fraction: float | None = Field(None, ge=0.0, le=1.0, description="share of every practice batch drawn "

@@ -21,7 +21,7 @@ DEMO_FRACTION: dict[str, float] = {"awac": 0.0, "iql": 0.0, "sac": 0.5}
 @dataclass(frozen=True)
 class Preset:
     name: str
-    learner: LearnerName = "awac"  # the RL low level's learner (RunConfig.learner)
+    learner: LearnerName = "awac"  # the RL low level's learner (RunConfig.learner); the paper's: AWAC
     awac: AWACConfig = field(default_factory=AWACConfig)
     iql: IQLConfig = field(default_factory=IQLConfig)
     sac: SACConfig = field(default_factory=SACConfig)
@@ -90,18 +90,26 @@ PAPER = Preset("paper")
 # 12 of 12 tries after 15,000 and 30,000 updates, against 0 of 12 without them.
 # IQL and SAC take the same sizes, weight average and features as AWAC in each preset, so the learners
 # differ in their updates only; BC takes the features too, so imitation and RL see the same inputs.
+# Its learner is IQL, the fine-tuning suites' choice (docs/design.md, "Fine-tuning learners";
+# `dbap reproduce finetune` and `dbap reproduce adoption`): on three elements (a reset every 50, the arm
+# home after a failure, 200 episodes, seeds 0-2, 4 passes) IQL's practice ended at 0.97 against its offline
+# control's 0.78 (paired +0.19 [+0.09, +0.29]); AWAC's, on seeds 0-1, at 0.83 against 0.78. In practice its
+# actor weighs advantages with β = 10, the IQL paper's fine-tuning value: with the kitchen's 0.5 throughout,
+# two-element practice (a reset every 10) rose from 0.73 to 0.96 at 100 episodes, then fell to 0.85 at 200.
 PROXIMITY_SCALE = 0.04
-QUICK = replace(PAPER, name="quick",
+QUICK = replace(PAPER, name="quick", learner="iql",
                 awac=AWACConfig(critic_hidden=(256, 256), actor_ema=0.999, proximity_scale=PROXIMITY_SCALE),
-                iql=IQLConfig(critic_hidden=(256, 256), actor_ema=0.999, proximity_scale=PROXIMITY_SCALE),
+                iql=IQLConfig(critic_hidden=(256, 256), actor_ema=0.999, proximity_scale=PROXIMITY_SCALE,
+                              online_temperature=10.0),
                 sac=SACConfig(critic_hidden=(256, 256), actor_ema=0.999, proximity_scale=PROXIMITY_SCALE),
                 bc=BCConfig(proximity_scale=PROXIMITY_SCALE),
                 demo_toggles=1_500,
                 pretrain_steps=60_000, bc_steps=30_000, batch_size=256, updates_per_step=0.5, n_step=20,
                 eval_every=50, checkpoint_every=50)
-# smoke wires quick's inputs (the features) at tiny sizes.
+# smoke wires quick's learner and inputs (the features) at tiny sizes.
 _TINY = dict(actor_hidden=(32, 32), critic_hidden=(32, 32), proximity_scale=PROXIMITY_SCALE)
-SMOKE = replace(PAPER, name="smoke", awac=AWACConfig(**_TINY), iql=IQLConfig(**_TINY), sac=SACConfig(**_TINY),
+SMOKE = replace(PAPER, name="smoke", learner="iql", awac=AWACConfig(**_TINY),
+                iql=IQLConfig(**_TINY, online_temperature=10.0), sac=SACConfig(**_TINY),
                 bc=BCConfig(hidden=(32, 32), proximity_scale=PROXIMITY_SCALE), demo_toggles=8, pretrain_steps=50, bc_steps=50, batch_size=64,
                 updates_per_step=0.05, n_step=3, eval_every=0, checkpoint_every=0, max_episode_steps=60,
                 max_high_level_steps=3, replay_capacity=50_000)

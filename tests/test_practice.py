@@ -137,7 +137,7 @@ def test_dbap_practice_smoke_writes_files_that_parse(tmp_path, monkeypatch):
     evaluations = [json.loads(line) for line in (out / "evaluations.jsonl").read_text().splitlines()]
     assert evaluations and 0.0 <= evaluations[-1]["success_rate"] <= 1.0
     assert json.loads((out / "summary.json").read_text()) == summary
-    assert list((tmp_path / "cache").glob("demos-slider-*.npz")) and list((tmp_path / "cache" / "pretrained").glob("awac-*.pt"))
+    assert list((tmp_path / "cache").glob("demos-slider-*.npz")) and list((tmp_path / "cache" / "pretrained").glob("iql-*.pt"))
     evaluated = CliRunner().invoke(app, ["evaluate", "--run", str(out), "--json"])
     assert evaluated.exit_code == 0, evaluated.output
     assert len(json.loads(evaluated.output.strip().splitlines()[-1])["tasks"]) == 2
@@ -155,7 +155,7 @@ def test_dbap_practice_goal_encoding_vector_feeds_the_goal_observation(tmp_path,
     assert result.exit_code == 0, result.output
     assert json.loads((out / "config.json").read_text())["goal_encoding"] == "vector"
     ts = KitchenTaskSpace("slider", goal_encoding="vector")
-    (cached,) = (tmp_path / "cache" / "pretrained").glob("awac-*.pt")
+    (cached,) = (tmp_path / "cache" / "pretrained").glob("iql-*.pt")  # smoke's learner
     assert load_agent(cached)["agent"]["obs_dim"] == 2 * ts.dim != ts.dim + ts.n_goals
 
 
@@ -203,9 +203,9 @@ def test_pretrained_cache_is_shared_only_by_runs_with_the_same_pretraining(tmp_p
     key = lambda **kw: pretrained_cache(smoke_config(**kw), PRESETS["smoke"], tmp_path)  # noqa: E731
     assert key() == key(selector="random", reset_every=7, episodes=9) == key(patience=3) == key(eval_trials=3) \
         == key(n_step=7)  # n-step returns are for practice episodes only
-    assert key() == key(warmup_steps=100) == key(demo_fraction=0.5) == key(learner="awac")  # awac: smoke's
+    assert key() == key(warmup_steps=100) == key(demo_fraction=0.5) == key(learner="iql")  # iql: smoke's
     assert len({key(), key(seed=1), key(low_level="bc"), key(relabel_window=3), key(goal_encoding="vector"),
-                key(action_mode="ee"), key(actor_ema=0.999), key(learner="iql"), key(learner="sac")}) == 9
+                key(action_mode="ee"), key(actor_ema=0.999), key(learner="awac"), key(learner="sac")}) == 9
     assert key(learner="sac").name.startswith("sac-seed0-")
     assert key(pretrain=False) is None
     # a learner's practice-only fields (ONLINE_FIELDS) leave it; the ones pretraining reads do not
@@ -265,7 +265,7 @@ def test_an_unreadable_pretrained_cache_is_trained_again(cache_dir, tmp_path):
     path.write_bytes(b"not a torch file")
     events = list(build_loop(config, tmp_path, ImmediateResetGate(), cache_dir=cache_dir).run())
     assert [e.cached for e in events if isinstance(e, Pretrained)] == [False]
-    assert load_agent(path)["agent"]["kind"] == "awac"
+    assert load_agent(path)["agent"]["kind"] == "iql"  # smoke's learner
 
 
 def test_device_auto_on_this_cpu_gives_the_cpu_run_bit_for_bit(cache_dir, tmp_path):

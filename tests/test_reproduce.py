@@ -471,7 +471,7 @@ def test_results_page_is_made_from_the_json_files(tmp_path):
     assert result.exit_code == 0, result.output
     text = page.read_text()
     assert "## `real3`" in text and "## `sim2`" not in text
-    assert "| `dbap` — AWAC-pretrained" in text and "0.500 ± 0.250 [0.39, 0.61] (36/72)" in text
+    assert "| `dbap` — the preset's learner" in text and "0.500 ± 0.250 [0.39, 0.61] (36/72)" in text
     assert "0.95 ± 0.05 / 3.37 ± 0.3" in text  # the paper's figure beside it
     assert "![real3_training](../results/real3_training.png)" in text
     assert f"commit `{'a' * 12}`" in text and "3 pass(es)" in text

@@ -64,7 +64,8 @@ def practice(
                                                       "the robot drives its arm home by itself (no human; "
                                                       "default: the preset's)")] = None,
     learner: Annotated[str | None, typer.Option(help="awac (the paper) | iql | sac: the RL low level's learner, "
-                                                     "pretraining and practice (default: the preset's)")] = None,
+                                                     "pretraining and practice (default: the preset's: quick iql, "
+                                                     "paper awac)")] = None,
     warmup_steps: Annotated[int, typer.Option(help="practice steps with the pretrained policy before the first "
                                                    "practice update (0 = none)")] = 0,
     demo_fraction: Annotated[float | None, typer.Option(help="share of every practice batch from the "

@@ -27,14 +27,14 @@ ADOPTION_SETTING: dict[str, Any] = {"elements": list(SIM2_ELEMENTS), "reset_ever
 
 # RunConfig switches per method (paper, Experimental Evaluation i-vi, and the real-world table).
 PRACTICE_METHODS: dict[str, dict[str, Any]] = {
-    "dbap": {},  # AWAC-pretrained low level + graph-search practicing (Algorithms 1-2)
+    "dbap": {},  # the preset's learner, pretrained, + graph-search practicing (Algorithms 1-2)
     "no_pretrain": {"pretrain": False},  # (i) low level from scratch, graph search from the demos
     "random": {"selector": "random"},  # (ii) random high level, practice and test time
     "bc_task_selection": {"selector": "bc"},  # (iii) relabelled-BC high level
     "reset_controller": {"selector": "reset_controller"},  # (iv) random goal / return to goal 0
     "imitation": {"low_level": "bc", "selector": "bc", "practice": False},  # (v) evaluated offline
     "relay": {"low_level": "bc", "selector": "bc", "practice": False, "relabel_window": RELAY_WINDOW},  # (vi)
-    # real-world table: AWAC pretrained, no practice; then as many more AWAC updates on the demos alone
+    # real-world table: pretrained, no practice; then as many more of the learner's updates on the demos alone
     # as the practice of DBAP's run could make (units.unit_config sets offline_updates): more training
     # alone is the control that shows whether practice earns DBAP's rise
     "offline_rl": {"practice": False},
@@ -56,15 +56,15 @@ OFFLINE_CONTROLS = frozenset({"offline_rl", *(f"{name}_offline" for name in LEAR
 LEARNER_TITLES = {"awac": "AWAC (the paper)", "iql": "IQL", "sac": "SAC fine-tuning (AWAC-pretrained, half-demo batches)"}
 
 METHOD_DESCRIPTIONS = {
-    "dbap": "AWAC-pretrained low level, graph-search practicing and planning (DBAP)",
+    "dbap": "the preset's learner (quick: IQL; paper: AWAC) pretrained, graph-search practicing and planning (DBAP)",
     "no_pretrain": "(i) low level from scratch, graph search high level",
     "random": "(ii) pretrained low level, random high level",
     "bc_task_selection": "(iii) pretrained low level, BC task selection",
     "reset_controller": "(iv) pretrained low level, reset controller",
     "imitation": "(v) BC low level, BC high level, evaluated offline",
     "relay": "(vi) relay policy learning, fully relabelled (BC low and high level, offline)",
-    "offline_rl": "AWAC pretrained, then as many more AWAC updates on the demos alone as DBAP's practice "
-                  "can make; no practice",
+    "offline_rl": "the same learner pretrained, then as many more of its updates on the demos alone as DBAP's "
+                  "practice can make; no practice",
     "reset50": "DBAP, a human reset every 50 episodes (the paper's schedule)",
     "on_demand": "DBAP, a human reset only when practice is stuck",
     "on_demand_learned": "DBAP, resets on demand, planning on learned edge weights",

@@ -36,7 +36,7 @@ const ARM_HOME = {
 };
 // The RL low level's learner (RunConfig.learner); "" sends null: the preset's.
 const LEARNERS = {
-  "": "the preset's (AWAC, the paper)",
+  "": "the preset's (quick: IQL; paper: AWAC, the paper's)",
   awac: "AWAC (the paper)",
   iql: "IQL — implicit Q-learning",
   sac: "SAC fine-tuning, half-demo batches",
