@@ -160,12 +160,14 @@ def stored_runs(ctx: UnitContext) -> list:
 # task selection, reset controller) differ from dbap only by `make_selector`, tested in test_selection;
 # dbap itself runs in the three `resets` units; `ondemand` runs the method that changes both the reset
 # policy and the graph's weights (reset50 is dbap with another reset_every).
-# finetune runs the learner whose practice rule differs from its offline one (SAC), against its control.
+# finetune runs the learner whose practice rule differs from its offline one (SAC), against its control;
+# budget the smoke preset's learner (IQL) for its longer budget.
 SMOKE_METHODS = {"sim2": ["no_pretrain", "imitation", "relay", "offline_rl"], "real3": ["offline_rl"], "resets": None,
-                 "ondemand": ["on_demand_learned"], "finetune": ["sac_practice", "sac_offline"]}
+                 "ondemand": ["on_demand_learned"], "finetune": ["sac_practice", "sac_offline"],
+                 "budget": ["iql_practice"]}
 
 
-@pytest.mark.parametrize("suite", ["sim2", "real3", "resets", "ondemand", "finetune"])
+@pytest.mark.parametrize("suite", ["sim2", "real3", "resets", "ondemand", "finetune", "budget"])
 def test_practice_suite_smoke_runs_through_the_loop_and_storage(tmp_path, ctx, suite):
     before = len(stored_runs(ctx))
     from core.presets import PRESETS
@@ -207,6 +209,9 @@ def test_practice_suite_smoke_runs_through_the_loop_and_storage(tmp_path, ctx, s
         unit = json.loads((tmp_path / suite / "units" / "smoke-sac_practice-seed0.json").read_text())
         assert all(0.0 <= v <= 1.0 for v in unit["skills"]["after"]["home"].values())
         assert "| sac |" in outcome.markdown_path.read_text()
+    if suite == "budget":  # finetune's setting for its own, longer budget
+        assert [(r.config["learner"], r.config["episodes"], r.config["reset_every"], r.config["arm_home"])
+                for r in runs] == [("iql", 3, 50, "after_failure")]
     if suite == "ondemand":  # every run resets on demand and plans on learned weights, as its method says
         assert "human resets to first reach 0.9" in outcome.markdown_path.read_text()
         assert all((r.config["reset_policy"], r.config["graph_weights"]) == ("on_demand", "learned") for r in runs)
@@ -268,6 +273,11 @@ def test_suites_evaluate_with_three_passes_unless_told_otherwise():
     assert [(c.learner, c.practice, c.elements, c.reset_every, c.arm_home, c.seed) for c in adoption] == [
         ("iql", True, ["slider", "cabinet"], 10, None, 1), ("iql", False, ["slider", "cabinet"], 10, None, 1)]
     assert adoption[1].offline_updates == 20_000
+    # budget: finetune's setting and passes for 600 episodes, its control matched to them
+    assert SIZES["quick"].passes("budget") == 4
+    budget = [unit_config(u) for u in units(SUITES["budget"], [0], "quick", 4) if u.method.startswith("iql")]
+    assert [(c.learner, c.practice, c.episodes, c.reset_every, c.arm_home, c.offline_updates) for c in budget] == [
+        ("iql", True, 600, 50, "after_failure", 0), ("iql", False, 600, 50, "after_failure", 60_000)]
 
 
 def test_mean_curves_average_the_evaluations_every_seed_made():

@@ -21,7 +21,7 @@ class SuiteSizes:
     # gave 0.75 and 1.00 for one policy, so the tables use 3; smoke only wires the suites (1).
     eval_trials: int = 3
     # Suites that need more outcomes per cell: finetune's >= 96 per method over 3 seeds (4 passes × 8 tasks × 3),
-    # adoption's 4 passes (48 outcomes over 3 seeds of 4 tasks)
+    # adoption's 4 passes (48 outcomes over 3 seeds of 4 tasks), budget's as finetune's
     suite_eval_trials: dict[str, int] = field(default_factory=dict)
 
     def passes(self, suite: str) -> int:
@@ -30,10 +30,13 @@ class SuiteSizes:
 
 
 SIZES: dict[str, SuiteSizes] = {
-    "smoke": SuiteSizes({"sim2": 2, "real3": 2, "resets": 2, "ondemand": 2, "finetune": 2, "adoption": 2}, chain_steps=200, ideal_toggles=60, ideal_repeats=3,
+    "smoke": SuiteSizes({"sim2": 2, "real3": 2, "resets": 2, "ondemand": 2, "finetune": 2, "adoption": 2, "budget": 3},
+                         chain_steps=200, ideal_toggles=60, ideal_repeats=3,
                          eval_trials=1),
-    "quick": SuiteSizes({"sim2": 200, "real3": 100, "resets": 200, "ondemand": 200, "finetune": 200, "adoption": 200}, chain_steps=1000,
-                         ideal_toggles=200, ideal_repeats=20, suite_eval_trials={"finetune": 4, "adoption": 4}),
-    "paper": SuiteSizes({"sim2": 1000, "real3": 1250, "resets": 1000, "ondemand": 1000, "finetune": 1250, "adoption": 1000}, chain_steps=1000,
-                        ideal_toggles=200, ideal_repeats=20, suite_eval_trials={"finetune": 4, "adoption": 4}),
+    "quick": SuiteSizes({"sim2": 200, "real3": 100, "resets": 200, "ondemand": 200, "finetune": 200, "adoption": 200,
+                          "budget": 600}, chain_steps=1000,
+                         ideal_toggles=200, ideal_repeats=20, suite_eval_trials={"finetune": 4, "adoption": 4, "budget": 4}),
+    "paper": SuiteSizes({"sim2": 1000, "real3": 1250, "resets": 1000, "ondemand": 1000, "finetune": 1250, "adoption": 1000,
+                          "budget": 1250}, chain_steps=1000,
+                        ideal_toggles=200, ideal_repeats=20, suite_eval_trials={"finetune": 4, "adoption": 4, "budget": 4}),
 }

@@ -163,6 +163,14 @@ SUITES: dict[str, Suite] = {s.name: s for s in (
           "Beyond the paper: a learner that beats its control on three elements must hold on two (the paper's "
           "sim figure: DBAP about 0.5 → 0.9). paired = practice − control, task by task on the same seeds.",
           paired=LEARNER_PAIRS),
+    Suite("budget", "practice", LEARNER_METHODS,
+          (Setting("", {"elements": list(REAL3_ELEMENTS)}),),
+          "each learner's practice on 3 elements as finetune's (a reset every 50 episodes, the arm home after a "
+          "failure), for a practice budget nearer the paper robot's: where does practice level off?",
+          {"awac_practice": "0.95 ± 0.05 / 3.37 (DBAP, real robot, about 1,250 practice episodes)"},
+          "Beyond the paper: the paper's robot practised for 25 hours, a reset every 50 episodes once an hour, about "
+          "1,250 episodes. Its units start from finetune's pretrained policies (the same cache keys).",
+          paired=LEARNER_PAIRS, edges=True),
     Suite("chain", "chain", ("graph_search", "random_walk"), (Setting("", {"n_states": 32}),),
           "32-state chain MDP, perfect low level: entropy (bits) of the visitation density",
           {"graph_search": "much higher than the random walk's", "random_walk": "—"},
