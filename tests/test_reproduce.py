@@ -94,6 +94,47 @@ def test_resume_skips_finished_units_and_reruns_a_missing_one(tmp_path, ctx):
     assert third.ran == ["smoke-random_walk-seed1"] and seeded_part(third.json_path) == document
 
 
+def _make_stale(unit_file, engine_url: str | None = None) -> None:
+    """Stamp a unit's file (and its run in the database) with a commit this repository does not have:
+    as a unit of older code looks to `--rerun-stale`."""
+    stored = json.loads(unit_file.read_text())
+    unit_file.write_text(json.dumps({**stored, "commit": "0" * 40}))
+    if engine_url is not None:
+        from storage.db import make_engine, make_session_factory
+        from storage.models import Run
+
+        engine = make_engine(engine_url)
+        with make_session_factory(engine)() as s:
+            run = s.get(Run, stored["run_id"])
+            run.summary = {**run.summary, "commit": "0" * 40}
+            s.commit()
+        engine.dispose()
+
+
+def test_rerun_stale_runs_again_the_units_older_code_made(tmp_path, ctx):
+    """By default a resumed suite reuses every unit whose config matches; with rerun_stale only those made
+    at or after the learning code's last commit, from the unit files and the database alike."""
+    run_suite("chain", seeds=[0], preset="smoke", out=tmp_path, ctx=ctx, progress=False)
+    _make_stale(tmp_path / "chain" / "units" / "smoke-random_walk-seed0.json")
+    assert not run_suite("chain", seeds=[0], preset="smoke", out=tmp_path, ctx=ctx, progress=False).ran
+    again = run_suite("chain", seeds=[0], preset="smoke", out=tmp_path, ctx=ctx, progress=False, rerun_stale=True)
+    assert again.ran == ["smoke-random_walk-seed0"] and again.skipped == ["smoke-graph_search-seed0"]
+    assert json.loads(again.json_path.read_text())["unit_commits"] == {code_commit(): 2}
+
+    practice = dict(seeds=[0], preset="smoke", out=tmp_path, ctx=ctx, methods=["offline_rl"], progress=False)
+    first = run_suite("real3", **practice)
+    unit_file = tmp_path / "real3" / "units" / "smoke-offline_rl-seed0.json"
+    stale_run = json.loads(unit_file.read_text())["run_id"]
+    _make_stale(unit_file, ctx.db_url)
+    assert not run_suite("real3", **practice).ran  # found, older code and all
+    assert run_suite("real3", **practice, rerun_stale=True).ran == first.ran
+    fresh = json.loads(unit_file.read_text())
+    assert fresh["commit"] == code_commit() and fresh["run_id"] != stale_run
+    unit_file.unlink()  # from the database now: the older, stale run is passed over for the current one
+    assert not run_suite("real3", **practice, rerun_stale=True).ran
+    assert json.loads(unit_file.read_text())["run_id"] == fresh["run_id"]
+
+
 def test_two_worker_processes_give_the_same_json_as_one(tmp_path, ctx):
     serial = run_suite("chain", seeds=[0, 1], preset="smoke", out=tmp_path / "serial", ctx=ctx, progress=False)
     parallel = run_suite("chain", seeds=[0, 1], preset="smoke", out=tmp_path / "parallel", ctx=ctx, workers=2,
@@ -135,7 +176,7 @@ def test_cli_runs_a_suite(tmp_path):
     from app.commands.cli import app
 
     result = CliRunner().invoke(app, ["reproduce", "ideal", "--seeds", "1", "--preset", "smoke", "--out", str(tmp_path),
-                                      "--db", f"sqlite:///{tmp_path}/x.db"])
+                                      "--db", f"sqlite:///{tmp_path}/x.db", "--rerun-stale"])
     assert result.exit_code == 0, result.output
     check_shape(json.loads((tmp_path / "ideal.json").read_text()), "ideal", "smoke", [0])
     assert (tmp_path / "ideal.md").exists() and (tmp_path / "ideal_path_length.png").exists()

@@ -32,6 +32,9 @@ def reproduce(
     data_dir: Annotated[Path | None, typer.Option(help="run work dirs (default: the server's data_dir)")] = None,
     check: Annotated[bool, typer.Option("--check", help="list the --out/*.json files older than the learning "
                                                         "code; exit 1 if any is stale or of unknown age")] = False,
+    rerun_stale: Annotated[bool, typer.Option("--rerun-stale", help="run again the units made before the "
+                                                                    "learning code's last commit (default: reuse "
+                                                                    "every finished unit whose config matches)")] = False,
     report: Annotated[Path | None, typer.Option(help="write this results page (e.g. docs/results.md) from the "
                                                      "--out/*.json files: every suite's table beside the "
                                                      "paper's numbers, with its plots")] = None,
@@ -54,7 +57,7 @@ def reproduce(
         outcome = run_suite(suite, seeds=list(range(seeds)), preset=preset, out=out, ctx=ctx, workers=workers,
                             ray_address=ray, methods=methods.split(",") if methods else None,
                             settings=setting_labels.split(",") if setting_labels else None,
-                            eval_trials=eval_trials)
+                            eval_trials=eval_trials, rerun_stale=rerun_stale)
     except ReproduceError as e:
         raise typer.BadParameter(str(e), param_hint=e.param) from None
     typer.echo(f"{suite}: {len(outcome.ran)} unit(s) run, {len(outcome.skipped)} already finished, "

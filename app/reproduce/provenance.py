@@ -78,6 +78,20 @@ def result_commits(document: dict) -> tuple[str, ...]:
     return tuple(dict.fromkeys(commits))
 
 
+def commit_status(commit: str, learning: str, root: Path = REPO_ROOT) -> tuple[Status, str]:
+    """Whether one commit (a file's or a unit's, "-dirty" allowed) was made at or after the commit
+    `learning`, and why not."""
+    base = commit.removesuffix(DIRTY)
+    if base == UNKNOWN:
+        return "unknown", "made outside a git checkout"
+    ancestor = _git("merge-base", "--is-ancestor", learning, base, root=root)
+    if ancestor.returncode == 1:
+        return "stale", f"{base[:12]} predates the learning code's {learning[:12]}"
+    if ancestor.returncode != 0:
+        return "unknown", f"commit {base[:12]} is not in this repository"
+    return "current", "made at or after the learning code's last commit"
+
+
 def check_result(path: Path, learning: str, root: Path = REPO_ROOT) -> ResultAge:
     """Is one result file made by code at or after the commit `learning`?"""
     try:
@@ -88,14 +102,9 @@ def check_result(path: Path, learning: str, root: Path = REPO_ROOT) -> ResultAge
     if not commits:
         return ResultAge(path, "unknown", (), "no commit recorded")
     for commit in commits:
-        base = commit.removesuffix(DIRTY)
-        if base == UNKNOWN:
-            return ResultAge(path, "unknown", commits, "made outside a git checkout")
-        ancestor = _git("merge-base", "--is-ancestor", learning, base, root=root)
-        if ancestor.returncode == 1:
-            return ResultAge(path, "stale", commits, f"{base[:12]} predates the learning code's {learning[:12]}")
-        if ancestor.returncode != 0:
-            return ResultAge(path, "unknown", commits, f"commit {base[:12]} is not in this repository")
+        status, reason = commit_status(commit, learning, root)
+        if status != "current":
+            return ResultAge(path, status, commits, reason)
     return ResultAge(path, "current", commits, "made at or after the learning code's last commit")
 
 

@@ -8,6 +8,7 @@ invocation, so a resumed suite and a fresh one compute their figures from the sa
 """
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -80,13 +81,14 @@ def end_run(sessions: sessionmaker[Session], run_id: int, error: str | None = No
         run_store.transition(s, run_id, "failed" if error else "finished", finished_at=utcnow(), error=error)
 
 
-def finished_run_id(session: Session, config: dict[str, Any], demos: str, learner: dict[str, Any] | None) -> int | None:
+def finished_run_id(session: Session, config: dict[str, Any], demos: str, learner: dict[str, Any] | None,
+                    reusable: Callable[[str], bool] = lambda commit: True) -> int | None:
     """The oldest finished run with exactly this config, learned from the same demonstrations by the
-    same learner (a unit done before), or None. The config alone is not enough: a run made before the
-    scripted demonstrator or the preset's learner changed has the same config."""
+    same learner (a unit done before), whose commit is `reusable`, or None. The config alone is not
+    enough: a run made before the scripted demonstrator or the preset's learner changed has the same config."""
     finished, _ = run_store.list_runs(session, offset=0, limit=ALL, status="finished")
     matches = [r.id for r in finished if r.config == config and r.summary and r.summary.get("demos") == demos
-               and r.summary.get("learner") == learner]
+               and r.summary.get("learner") == learner and reusable(r.summary.get("commit", UNKNOWN))]
     return min(matches) if matches else None
 
 

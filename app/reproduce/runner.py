@@ -3,7 +3,10 @@ processes or as Ray tasks, and write results/SUITE.json, SUITE.md and the plots.
 
 Resume: every finished unit leaves results/SUITE/units/UNIT.json, and every practice unit is also a
 finished run in the database; a unit found in either is not run again. A unit file is written by the
-driver as soon as its unit finishes, so an interrupted suite loses at most the units in flight.
+driver as soon as its unit finishes, so an interrupted suite loses at most the units in flight. A unit
+is found whichever commit made it, if its config, demonstrations and learner config match; with
+`rerun_stale` only one made at or after the learning code's last commit is (provenance), so a suite
+resumed after a change to the learning code reruns what that change made stale.
 
 Same results whichever way they ran: each unit is seeded, runs alone in its process or task with one
 torch thread, and SUITE.json holds only seeded figures (no wall-clock times) besides its provenance
@@ -23,6 +26,7 @@ from typing import Any
 from pydantic import ValidationError
 from tqdm import tqdm
 
+from app.reproduce.provenance import UNKNOWN, GitUnavailable, commit_status, learning_code_commit
 from app.reproduce.report import aggregate, write_markdown
 from app.reproduce.plots import write_plots
 from app.reproduce.sizes import SIZES
@@ -56,11 +60,12 @@ Task = tuple[Callable[..., Any], tuple[Any, ...]]
 def run_suite(name: str, *, seeds: list[int], preset: str, out: Path, ctx: UnitContext, workers: int = 1,
               ray_address: str | None = None, methods: list[str] | None = None,
               settings: list[str] | None = None, progress: bool = True,
-              eval_trials: int | None = None) -> SuiteOutcome:
+              eval_trials: int | None = None, rerun_stale: bool = False) -> SuiteOutcome:
     """Run (or resume) a suite; `methods` and `settings` (labels such as "2el" or "reset50") restrict
     it to some of its methods and settings (SUITE.json then holds only those, so a suite too long for
     one sitting runs in parts that resume from their unit files); `eval_trials` = passes over the
-    long-horizon tasks per evaluation (default: the preset's, app.reproduce.sizes)."""
+    long-horizon tasks per evaluation (default: the preset's, app.reproduce.sizes); `rerun_stale`: reuse
+    only units made at or after the learning code's last commit (module docstring)."""
     if name not in SUITES:
         raise ReproduceError(f"unknown suite {name!r}; choose from {sorted(SUITES)}", "SUITE")
     suite = SUITES[name]
@@ -86,6 +91,7 @@ def run_suite(name: str, *, seeds: list[int], preset: str, out: Path, ctx: UnitC
         raise ReproduceError(f"eval trials {eval_trials}: {e.errors()[0]['msg']}", "--eval-trials") from None
     if not seeds:
         raise ReproduceError("at least one seed is needed", "--seeds")
+    reusable = _current_commits() if rerun_stale else (lambda commit: True)
     t0 = time.monotonic()
     unit_dir = out / name / "units"
     unit_dir.mkdir(parents=True, exist_ok=True)
@@ -94,7 +100,7 @@ def run_suite(name: str, *, seeds: list[int], preset: str, out: Path, ctx: UnitC
         _prepare_database(ctx)
     results: dict[str, dict[str, Any]] = {}
     for unit in planned:
-        found = _finished(unit, unit_dir, ctx)
+        found = _finished(unit, unit_dir, ctx, reusable)
         if found is not None:
             results[unit.key] = found
     todo = [u for u in planned if u.key not in results]
@@ -130,10 +136,19 @@ def run_suite(name: str, *, seeds: list[int], preset: str, out: Path, ctx: UnitC
     return SuiteOutcome(json_path, md_path, plots, [u.key for u in todo], skipped, wall)
 
 
-def _finished(unit: Unit, unit_dir: Path, ctx: UnitContext) -> dict[str, Any] | None:
+def _current_commits() -> Callable[[str], bool]:
+    """Whether a commit was made at or after the learning code's last commit (`--rerun-stale`)."""
+    try:
+        learning = learning_code_commit()
+    except GitUnavailable as e:
+        raise ReproduceError(f"cannot tell stale units without git: {e}", "--rerun-stale") from None
+    return lambda commit: commit_status(commit, learning)[0] == "current"
+
+
+def _finished(unit: Unit, unit_dir: Path, ctx: UnitContext, reusable: Callable[[str], bool]) -> dict[str, Any] | None:
     """A unit's stored result: its unit file, or (practice) a finished run with its config, demos and
-    learner in the DB. A unit file cut short by a crash, or made for another unit, from other demos or
-    by another learner config (the preset's changed since), is not a result."""
+    learner in the DB, made by a `reusable` commit. A unit file cut short by a crash, or made for another
+    unit, from other demos or by another learner config (the preset's changed since), is not a result."""
     path = unit_dir / f"{unit.key}.json"
     if path.exists():
         try:
@@ -141,7 +156,7 @@ def _finished(unit: Unit, unit_dir: Path, ctx: UnitContext) -> dict[str, Any] | 
         except json.JSONDecodeError:
             stored = {}
         if (stored.get("unit") == asdict(unit) and stored.get("demos") == _unit_demos(unit)
-                and stored.get("learner") == _unit_learner(unit)):
+                and stored.get("learner") == _unit_learner(unit) and reusable(stored.get("commit", UNKNOWN))):
             return stored
     if unit.kind != "practice":
         return None
@@ -153,7 +168,7 @@ def _finished(unit: Unit, unit_dir: Path, ctx: UnitContext) -> dict[str, Any] | 
     try:
         with make_session_factory(engine)() as s:
             run_id = recording.finished_run_id(s, config.model_dump(mode="json"), _unit_demos(unit),
-                                               _unit_learner(unit))
+                                               _unit_learner(unit), reusable)
             if run_id is None:
                 return None
             return _write_unit(unit_dir, unit, recording.run_result(s, run_id))
