@@ -164,7 +164,10 @@ def test_missing_ray_is_a_clear_error(tmp_path, ctx, monkeypatch):
                                         (["sim2", "--methods", "dbap,magic"], "--methods"),
                                         (["ondemand", "--settings", "2el,4el"], "--settings"),
                                         (["chain", "--workers", "2", "--ray", "auto"], "--ray"),
-                                        (["sim2", "--eval-trials", "21"], "--eval-trials"), ([], "SUITE")])
+                                        (["sim2", "--eval-trials", "21"], "--eval-trials"), ([], "SUITE"),
+                                        (["chain", "--seeds", "two"], "--seeds"), (["chain", "--seeds", "0"], "--seeds"),
+                                        (["chain", "--seeds", "3-1"], "--seeds"), (["chain", "--seeds", "1,1"], "--seeds"),
+                                        (["chain", "--seeds", "99-100"], "--seeds")])
 def test_cli_rejects_bad_input_naming_the_flag(tmp_path, args, flag):
     from app.commands.cli import app
 
@@ -172,13 +175,20 @@ def test_cli_rejects_bad_input_naming_the_flag(tmp_path, args, flag):
     assert result.exit_code == 2 and flag in result.output and "Traceback" not in result.output
 
 
+@pytest.mark.parametrize("text, seeds", [("3", [0, 1, 2]), ("2-2", [2]), ("3-4", [3, 4]), ("2,0", [0, 2])])
+def test_seeds_are_a_count_a_range_or_a_list(text, seeds):
+    from app.commands.reproduce import parse_seeds
+
+    assert parse_seeds(text) == seeds
+
+
 def test_cli_runs_a_suite(tmp_path):
     from app.commands.cli import app
 
-    result = CliRunner().invoke(app, ["reproduce", "ideal", "--seeds", "1", "--preset", "smoke", "--out", str(tmp_path),
+    result = CliRunner().invoke(app, ["reproduce", "ideal", "--seeds", "1-1", "--preset", "smoke", "--out", str(tmp_path),
                                       "--db", f"sqlite:///{tmp_path}/x.db", "--rerun-stale"])
     assert result.exit_code == 0, result.output
-    check_shape(json.loads((tmp_path / "ideal.json").read_text()), "ideal", "smoke", [0])
+    check_shape(json.loads((tmp_path / "ideal.json").read_text()), "ideal", "smoke", [1])
     assert (tmp_path / "ideal.md").exists() and (tmp_path / "ideal_path_length.png").exists()
 
 

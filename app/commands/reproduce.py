@@ -18,7 +18,8 @@ from app.config import Settings
 def reproduce(
     suite: Annotated[str | None, typer.Argument(help="a suite of docs/reproduce.md: sim2, real3, resets, ... "
                                                      "(an unknown name lists them all)")] = None,
-    seeds: Annotated[int, typer.Option(help="number of seeds (0 .. N-1)", min=1, max=100)] = 3,
+    seeds: Annotated[str, typer.Option(help="N: seeds 0 .. N-1; or which seeds, e.g. 2 as '2-2', '3-4' or "
+                                            "'0,2' (a suite too long for one sitting runs seed by seed)")] = "3",
     preset: Annotated[str, typer.Option(help="smoke | quick | paper (sizes: docs/reproduce.md)")] = "quick",
     out: Annotated[Path, typer.Option(help="results directory")] = Path("results"),
     workers: Annotated[int, typer.Option(help="units run in parallel processes", min=1, max=256)] = 1,
@@ -54,7 +55,7 @@ def reproduce(
     ctx = UnitContext(db_url=settings.db_url, runs_dir=settings.runs_dir.resolve(),
                       demo_cache=settings.cache_dir.resolve())
     try:
-        outcome = run_suite(suite, seeds=list(range(seeds)), preset=preset, out=out, ctx=ctx, workers=workers,
+        outcome = run_suite(suite, seeds=parse_seeds(seeds), preset=preset, out=out, ctx=ctx, workers=workers,
                             ray_address=ray, methods=methods.split(",") if methods else None,
                             settings=setting_labels.split(",") if setting_labels else None,
                             eval_trials=eval_trials, rerun_stale=rerun_stale)
@@ -64,6 +65,25 @@ def reproduce(
                f"{outcome.wall_s:.0f} s")
     for path in (outcome.json_path, outcome.markdown_path, *outcome.plots):
         typer.echo(f"  {path}")
+
+
+def parse_seeds(text: str) -> list[int]:
+    """`--seeds`: a count N (seeds 0 .. N-1, the suites' usual form), a range 'A-B' or a list 'A,B,...'
+    of seeds in 0 .. 99, so one seed's units (a 600-episode budget unit is about an hour) run alone."""
+    try:
+        if "," in text:
+            seeds = [int(part) for part in text.split(",")]
+        elif "-" in text:
+            low, high = (int(part) for part in text.split("-"))
+            seeds = list(range(low, high + 1))
+        else:
+            seeds = list(range(int(text)))
+    except ValueError:
+        raise typer.BadParameter(f"{text!r} is not a count, a range A-B or a list A,B of seeds",
+                                 param_hint="--seeds") from None
+    if not seeds or len(set(seeds)) != len(seeds) or not all(0 <= s < 100 for s in seeds):
+        raise typer.BadParameter(f"{text!r}: give at least one seed, each once, in 0 .. 99", param_hint="--seeds")
+    return sorted(seeds)
 
 
 def _check(out: Path) -> int:
