@@ -299,36 +299,78 @@ def test_practice_suite_smoke_runs_through_the_loop_and_storage(tmp_path, ctx, s
     assert json.loads(unit_file.read_text())["learner"] == stored["learner"]
 
 
-def test_suites_evaluate_with_three_passes_unless_told_otherwise():
+def test_suites_evaluate_with_four_passes_unless_told_otherwise():
+    from app.reproduce.sizes import SIZES
     from app.reproduce.suites import Unit, units
     from app.reproduce.units import unit_config
 
+    assert SIZES["quick"].eval_trials == SIZES["paper"].eval_trials == 4
     for name in ("sim2", "real3", "resets", "ondemand"):
         suite = SUITES[name]
         assert {unit_config(u).eval_trials for u in units(suite, [0], "quick", 3)} == {3}
+    # an RL low level names its learner (the preset's), a BC one none: real3's DBAP and its control are
+    # finetune's IQL practice and control, sim2's adoption's (the same runs, made once)
+    for (suite, method), (other, same) in {("real3", "dbap"): ("finetune", "iql_practice"),
+                                           ("real3", "offline_rl"): ("finetune", "iql_offline"),
+                                           ("sim2", "dbap"): ("adoption", "iql_practice"),
+                                           ("resets", "dbap_reset10"): ("adoption", "iql_practice"),
+                                           ("ondemand", "reset50_home_3el"): ("finetune", "iql_practice")}.items():
+        mine = next(u for u in units(SUITES[suite], [1], "quick", 4) if u.method_key == method)
+        theirs = next(u for u in units(SUITES[other], [1], "quick", 4) if u.method == same)
+        assert unit_config(mine) == unit_config(theirs) and unit_config(mine).learner == "iql"
+    imitation = next(u for u in units(SUITES["real3"], [0], "quick", 4) if u.method == "imitation")
+    assert unit_config(imitation).learner is None
     with pytest.raises(ReproduceError, match="eval trials"):
         run_suite("sim2", seeds=[0], preset="smoke", out=Path("unused"), ctx=None, eval_trials=0)
     # the offline-RL control gets the most updates DBAP's practice could make: 200 episodes × 200 steps × 0.5
     offline = unit_config(Unit("sim2", "practice", "offline_rl", SUITES["sim2"].settings[0], 0, "quick", 3))
     assert (offline.practice, offline.offline_updates, offline.episodes) == (False, 20_000, 200)
-    # finetune: 4 passes (>= 96 outcomes per method over 3 seeds); each learner's control is matched the same way
-    from app.reproduce.sizes import SIZES
-
-    assert SIZES["quick"].passes("finetune") == 4 and SIZES["quick"].passes("sim2") == 3
+    # finetune: each learner's control is matched the same way
     control = unit_config(Unit("finetune", "practice", "iql_offline", SUITES["finetune"].settings[0], 0, "quick", 4))
     assert (control.learner, control.practice, control.offline_updates, control.reset_every, control.arm_home) == (
         "iql", False, 20_000, 50, "after_failure")
     # adoption: the same methods, run under its own setting (two elements, a reset every 10, the preset's arm home)
-    assert SIZES["quick"].passes("adoption") == 4
     adoption = [unit_config(u) for u in units(SUITES["adoption"], [1], "quick", 4) if u.method.startswith("iql")]
     assert [(c.learner, c.practice, c.elements, c.reset_every, c.arm_home, c.seed) for c in adoption] == [
         ("iql", True, ["slider", "cabinet"], 10, None, 1), ("iql", False, ["slider", "cabinet"], 10, None, 1)]
     assert adoption[1].offline_updates == 20_000
     # budget: finetune's setting and passes for 600 episodes, its control matched to them
-    assert SIZES["quick"].passes("budget") == 4
     budget = [unit_config(u) for u in units(SUITES["budget"], [0], "quick", 4) if u.method.startswith("iql")]
     assert [(c.learner, c.practice, c.episodes, c.reset_every, c.arm_home, c.offline_updates) for c in budget] == [
         ("iql", True, 600, 50, "after_failure", 0), ("iql", False, 600, 50, "after_failure", 60_000)]
+
+
+def test_a_unit_another_suite_made_is_the_same_run_and_is_not_run_again(tmp_path, ctx):
+    def fresh(name: str) -> UnitContext:  # a database of its own; the module's demos and pretrained policies
+        return UnitContext(db_url=f"sqlite:///{tmp_path / name}", runs_dir=ctx.runs_dir, demo_cache=ctx.demo_cache)
+
+    finetune = run_suite("finetune", seeds=[0], preset="smoke", out=tmp_path, ctx=fresh("finetune.sqlite"),
+                         methods=["iql_practice", "iql_offline"], progress=False)
+    assert len(finetune.ran) == 2
+    # another database, so only the unit files can tell real3 that its DBAP and control have been run
+    elsewhere = fresh("other.sqlite")
+    real3 = run_suite("real3", seeds=[0], preset="smoke", out=tmp_path, ctx=elsewhere, methods=["dbap", "offline_rl"],
+                      progress=False)
+    assert real3.ran == [] and stored_runs(elsewhere) == []
+    for mine, theirs in (("dbap", "iql_practice"), ("offline_rl", "iql_offline")):
+        copy = json.loads((tmp_path / "real3" / "units" / f"smoke-{mine}-seed0.json").read_text())
+        original = json.loads((tmp_path / "finetune" / "units" / f"smoke-{theirs}-seed0.json").read_text())
+        assert copy["same_run_as"] == f"finetune/smoke-{theirs}-seed0" and copy["unit"]["suite"] == "real3"
+        assert {k: copy[k] for k in ("run_id", "outcomes", "curves", "commit")} == {
+            k: original[k] for k in ("run_id", "outcomes", "curves", "commit")}
+    real3_paired = json.loads(real3.json_path.read_text())["paired"]["dbap - offline_rl"]
+    assert real3_paired == json.loads(finetune.json_path.read_text())["paired"]["iql"]
+    # a suite that checks skills takes no copy without them; a stale original is no result
+    budget = run_suite("budget", seeds=[0], preset="smoke", out=tmp_path, ctx=elsewhere, methods=["iql_practice"],
+                       progress=False)
+    assert budget.ran == ["smoke-iql_practice-seed0"]  # 3 episodes, not finetune's 2: another run
+    copied = tmp_path / "real3" / "units" / "smoke-dbap-seed0.json"
+    copied.unlink()
+    original = tmp_path / "finetune" / "units" / "smoke-iql_practice-seed0.json"
+    original.write_text(json.dumps({**json.loads(original.read_text()), "commit": "0" * 40}))
+    again = run_suite("real3", seeds=[0], preset="smoke", out=tmp_path, ctx=elsewhere, methods=["dbap", "offline_rl"],
+                      progress=False, rerun_stale=True)
+    assert again.ran == ["smoke-dbap-seed0"]
 
 
 def test_mean_curves_average_the_evaluations_every_seed_made():

@@ -2,7 +2,10 @@
 processes or as Ray tasks, and write results/SUITE.json, SUITE.md and the plots.
 
 Resume: every finished unit leaves results/SUITE/units/UNIT.json, and every practice unit is also a
-finished run in the database; a unit found in either is not run again. A unit file is written by the
+finished run in the database; a unit found in either is not run again. Nor is a practice unit that is
+the same run as another suite's finished unit (the same config, demonstrations and learner config:
+real3's DBAP and finetune's IQL practice, sim2's DBAP and adoption's): its file is copied into this
+suite's units with `same_run_as` naming the original. A unit file is written by the
 driver as soon as its unit finishes, so an interrupted suite loses at most the units in flight. A unit
 is found whichever commit made it, if its config, demonstrations and learner config match; with
 `rerun_stale` only one made at or after the learning code's last commit is (provenance), so a suite
@@ -30,7 +33,7 @@ from app.reproduce.provenance import UNKNOWN, GitUnavailable, commit_status, lea
 from app.reproduce.report import aggregate, write_markdown
 from app.reproduce.plots import write_plots
 from app.reproduce.sizes import SIZES
-from app.reproduce.suites import SUITES, Unit, units
+from app.reproduce.suites import SUITES, Setting, Unit, units
 from app.reproduce.units import (UnitContext, execute_unit, learner_identity, prepare_demos, prepare_pretraining,
                                  unit_config)
 from core.config import RunConfig
@@ -84,7 +87,7 @@ def run_suite(name: str, *, seeds: list[int], preset: str, out: Path, ctx: UnitC
         raise ReproduceError(f"unknown preset {preset!r}; choose from {sorted(SIZES)}", "--preset")
     if workers < 1:
         raise ReproduceError(f"workers must be at least 1, got {workers}", "--workers")
-    eval_trials = SIZES[preset].passes(name) if eval_trials is None else eval_trials
+    eval_trials = SIZES[preset].eval_trials if eval_trials is None else eval_trials
     try:  # the run's own bounds, checked before any unit starts
         RunConfig(eval_trials=eval_trials)
     except ValidationError as e:
@@ -99,8 +102,9 @@ def run_suite(name: str, *, seeds: list[int], preset: str, out: Path, ctx: UnitC
     if suite.kind == "practice":
         _prepare_database(ctx)
     results: dict[str, dict[str, Any]] = {}
+    elsewhere = _RunsElsewhere(out, name)
     for unit in planned:
-        found = _finished(unit, unit_dir, ctx, reusable)
+        found = _finished(unit, unit_dir, ctx, reusable, elsewhere)
         if found is not None:
             results[unit.key] = found
     todo = [u for u in planned if u.key not in results]
@@ -145,21 +149,22 @@ def _current_commits() -> Callable[[str], bool]:
     return lambda commit: commit_status(commit, learning)[0] == "current"
 
 
-def _finished(unit: Unit, unit_dir: Path, ctx: UnitContext, reusable: Callable[[str], bool]) -> dict[str, Any] | None:
-    """A unit's stored result: its unit file, or (practice) a finished run with its config, demos and
-    learner in the DB, made by a `reusable` commit. A unit file cut short by a crash, or made for another
-    unit, from other demos or by another learner config (the preset's changed since), is not a result."""
+def _finished(unit: Unit, unit_dir: Path, ctx: UnitContext, reusable: Callable[[str], bool],
+              elsewhere: _RunsElsewhere) -> dict[str, Any] | None:
+    """A unit's stored result: its unit file, or (practice) the same run in another suite's unit files or
+    a finished run with its config, demos and learner in the DB, made by a `reusable` commit. A unit file
+    cut short by a crash, or made for another unit, from other demos or by another learner config (the
+    preset's changed since), is not a result."""
     path = unit_dir / f"{unit.key}.json"
-    if path.exists():
-        try:
-            stored = json.loads(path.read_text())
-        except json.JSONDecodeError:
-            stored = {}
-        if (stored.get("unit") == asdict(unit) and stored.get("demos") == _unit_demos(unit)
-                and stored.get("learner") == _unit_learner(unit) and reusable(stored.get("commit", UNKNOWN))):
-            return stored
+    stored = _read_unit_file(path)
+    if (stored is not None and stored.get("unit") == asdict(unit) and stored.get("demos") == _unit_demos(unit)
+            and stored.get("learner") == _unit_learner(unit) and reusable(stored.get("commit", UNKNOWN))):
+        return stored
     if unit.kind != "practice":
         return None
+    same = elsewhere.find(unit, reusable)
+    if same is not None:
+        return _write_unit(unit_dir, unit, same)
     from app.reproduce import recording
     from storage.db import make_engine, make_session_factory
 
@@ -174,6 +179,68 @@ def _finished(unit: Unit, unit_dir: Path, ctx: UnitContext, reusable: Callable[[
             return _write_unit(unit_dir, unit, recording.run_result(s, run_id))
     finally:
         engine.dispose()
+
+
+def _read_unit_file(path: Path) -> dict[str, Any] | None:
+    """A unit file's content; None where there is none or it was cut short."""
+    try:
+        return json.loads(path.read_text())
+    except (FileNotFoundError, json.JSONDecodeError):
+        return None
+
+
+def _run_identity(unit: Unit) -> str:
+    """What makes two practice units the same run: the run config, the demonstrations, the learner config."""
+    config = unit_config(unit).model_dump(mode="json")
+    return json.dumps([config, _unit_demos(unit), _unit_learner(unit)], sort_keys=True)
+
+
+class _RunsElsewhere:
+    """The finished practice units of the other suites under `out`, by run identity (read on first use).
+    A unit file whose suite or method no longer exists, or whose stored demos or learner differ from what
+    its unit would train today, is the same run as nothing."""
+
+    def __init__(self, out: Path, suite: str) -> None:
+        self._out, self._suite = out, suite
+        self._index: dict[str, list[tuple[Path, dict[str, Any]]]] | None = None
+
+    def find(self, unit: Unit, reusable: Callable[[str], bool]) -> dict[str, Any] | None:
+        """The result of another suite's unit that is the same run as `unit`, made by a `reusable`
+        commit (with the skill checks where `unit`'s suite asks for them), ready for `_write_unit`."""
+        wants_skills = SUITES[unit.suite].edges
+        for path, stored in self._runs().get(_run_identity(unit), []):
+            if reusable(stored.get("commit", UNKNOWN)) and (not wants_skills or "skills" in stored):
+                origin = stored.get("same_run_as") or f"{path.parent.parent.name}/{path.stem}"
+                result = {k: v for k, v in stored.items() if k not in ("unit", "method_key", "demos", "learner")}
+                return {**result, "same_run_as": origin}
+        return None
+
+    def _runs(self) -> dict[str, list[tuple[Path, dict[str, Any]]]]:
+        if self._index is None:
+            self._index = {}
+            for path in sorted(self._out.glob("*/units/*.json")):
+                if path.parent.parent.name == self._suite:
+                    continue
+                stored = _read_unit_file(path)
+                other = _stored_unit(stored)
+                if other is None or other.kind != "practice":
+                    continue
+                if stored.get("demos") == _unit_demos(other) and stored.get("learner") == _unit_learner(other):
+                    self._index.setdefault(_run_identity(other), []).append((path, stored))
+        return self._index
+
+
+def _stored_unit(stored: dict[str, Any] | None) -> Unit | None:
+    """The Unit a unit file names, or None where it names none that exists today."""
+    try:
+        fields = dict(stored["unit"])  # type: ignore[index]
+        unit = Unit(**{**fields, "setting": Setting(**fields["setting"])})
+        if unit.suite not in SUITES or unit.method not in SUITES[unit.suite].methods:
+            return None
+        unit_config(unit)
+    except (KeyError, TypeError, ValidationError):
+        return None
+    return unit
 
 
 def _unit_demos(unit: Unit) -> str | None:

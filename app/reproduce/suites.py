@@ -107,8 +107,9 @@ class Suite:
 
 def _practice(name: str, methods: tuple[str, ...], elements: tuple[str, ...], resets: tuple[int, ...],
               description: str, paper: dict[str, str], note: str,
-              paired: dict[str, tuple[str, str]] | None = None) -> Suite:
-    settings = tuple(Setting("" if len(resets) == 1 else f"reset{n}", {"elements": list(elements), "reset_every": n})
+              paired: dict[str, tuple[str, str]] | None = None, switches: dict[str, Any] | None = None) -> Suite:
+    settings = tuple(Setting("" if len(resets) == 1 else f"reset{n}",
+                             {"elements": list(elements), "reset_every": n, **(switches or {})})
                      for n in resets)
     return Suite(name, "practice", methods, settings, description, paper, note, paired=paired or {})
 
@@ -130,11 +131,12 @@ SUITES: dict[str, Suite] = {s.name: s for s in (
               "occasionally and take longer paths. The optimal path length for the inverted tasks is 2.",
               PRACTICE_AGAINST_CONTROL),
     _practice("real3", ("dbap", "offline_rl", "imitation", "no_pretrain"), REAL3_ELEMENTS, (50,),
-              "3-element kitchen (slider, cabinet, knob), a human reset every 50 episodes (the real-world table)",
+              "3-element kitchen (slider, cabinet, knob), a human reset every 50 episodes and the arm driven home "
+              "after a failure (the real-world table; finetune's setting, so its units serve both)",
               {"dbap": "0.95 ± 0.05 / 3.37 ± 0.3", "offline_rl": "0.83 ± 0.058 / 3.5 ± 0.17",
                "imitation": "0.62 ± 0.0 / 4.3 ± 0.15", "no_pretrain": "0.0 ± 0.0 / 6.0 ± 0.0"},
               "Paper column: success rate / path length on the real robot (8 inverted-goal tasks; optimum 3).",
-              PRACTICE_AGAINST_CONTROL),
+              PRACTICE_AGAINST_CONTROL, switches={"arm_home": "after_failure"}),
     _practice("resets", ("dbap",), SIM2_ELEMENTS, (10, 20, 50), "DBAP on sim2 with a human reset every 10, 20, 50 episodes",
               {"dbap_reset50": "0.96 success (appendix)"},
               "Paper: no significant degradation from 10 to 20 episodes per reset; the appendix reports 96% "

@@ -39,13 +39,19 @@ class UnitContext:
 
 def unit_config(unit: Unit) -> RunConfig:
     """The RunConfig of a practice or demos unit: the method's switches, overridden by the suite's setting
-    (so the adoption suite runs the fine-tuning methods with its own resets)."""
+    (so the adoption suite runs the fine-tuning methods with its own resets). An RL low level's learner is
+    named, the preset's where the method leaves it open, so DBAP's unit in real3 and IQL's practice in
+    finetune, the same run, have the same config (runner: a unit another suite made is reused)."""
+    from core.presets import PRESETS
+
     params = dict(unit.setting.params)
     if "n_elements" in params:
         params = {"elements": list(DEMO_ELEMENTS[params.pop("n_elements")])}
     episodes = SIZES[unit.preset].episodes.get(unit.suite, 1)
     config = RunConfig(**{**PRACTICE_METHODS.get(unit.method, {}), **params}, episodes=episodes, seed=unit.seed,
                        preset=unit.preset, eval_trials=unit.eval_trials, auto_reset=True)
+    if config.low_level == "awac" and config.learner is None:
+        config = config.model_copy(update={"learner": PRESETS[unit.preset].learner_name(config)})
     if unit.method in OFFLINE_CONTROLS:
         config = config.model_copy(update={"offline_updates": matched_offline_updates(config)})
     return config
