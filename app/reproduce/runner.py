@@ -189,16 +189,16 @@ def _read_unit_file(path: Path) -> dict[str, Any] | None:
         return None
 
 
-def _run_identity(unit: Unit) -> str:
+def _run_identity(config: RunConfig, demos: str | None, learner: dict[str, Any] | None) -> str:
     """What makes two practice units the same run: the run config, the demonstrations, the learner config."""
-    config = unit_config(unit).model_dump(mode="json")
-    return json.dumps([config, _unit_demos(unit), _unit_learner(unit)], sort_keys=True)
+    return json.dumps([config.model_dump(mode="json"), demos, learner], sort_keys=True)
 
 
 class _RunsElsewhere:
-    """The finished practice units of the other suites under `out`, by run identity (read on first use).
-    A unit file whose suite or method no longer exists, or whose stored demos or learner differ from what
-    its unit would train today, is the same run as nothing."""
+    """The finished practice units of the other suites under `out`, by run identity (read on first use):
+    today's config of the unit a file names, with the demos and learner config the file stored. Demos
+    and learner config follow from the config, so a file made from other demos or by another learner
+    config than its unit's today is the same run as nothing; so is one whose suite or method is gone."""
 
     def __init__(self, out: Path, suite: str) -> None:
         self._out, self._suite = out, suite
@@ -208,7 +208,8 @@ class _RunsElsewhere:
         """The result of another suite's unit that is the same run as `unit`, made by a `reusable`
         commit (with the skill checks where `unit`'s suite asks for them), ready for `_write_unit`."""
         wants_skills = SUITES[unit.suite].edges
-        for path, stored in self._runs().get(_run_identity(unit), []):
+        identity = _run_identity(unit_config(unit), _unit_demos(unit), _unit_learner(unit))
+        for path, stored in self._runs().get(identity, []):
             if reusable(stored.get("commit", UNKNOWN)) and (not wants_skills or "skills" in stored):
                 origin = stored.get("same_run_as") or f"{path.parent.parent.name}/{path.stem}"
                 result = {k: v for k, v in stored.items() if k not in ("unit", "method_key", "demos", "learner")}
@@ -225,8 +226,11 @@ class _RunsElsewhere:
                 other = _stored_unit(stored)
                 if other is None or other.kind != "practice":
                     continue
-                if stored.get("demos") == _unit_demos(other) and stored.get("learner") == _unit_learner(other):
-                    self._index.setdefault(_run_identity(other), []).append((path, stored))
+                try:
+                    identity = _run_identity(unit_config(other), stored.get("demos"), stored.get("learner"))
+                except ValidationError:  # its method's switches are no longer a valid run
+                    continue
+                self._index.setdefault(identity, []).append((path, stored))
         return self._index
 
 
@@ -235,12 +239,9 @@ def _stored_unit(stored: dict[str, Any] | None) -> Unit | None:
     try:
         fields = dict(stored["unit"])  # type: ignore[index]
         unit = Unit(**{**fields, "setting": Setting(**fields["setting"])})
-        if unit.suite not in SUITES or unit.method not in SUITES[unit.suite].methods:
-            return None
-        unit_config(unit)
-    except (KeyError, TypeError, ValidationError):
+    except (KeyError, TypeError):
         return None
-    return unit
+    return unit if unit.suite in SUITES and unit.method in SUITES[unit.suite].methods else None
 
 
 def _unit_demos(unit: Unit) -> str | None:
