@@ -28,7 +28,7 @@ def reproduce(
     setting_labels: Annotated[str | None, typer.Option("--settings", help="comma-separated subset of the suite's settings "
                                                       "(e.g. 2el for ondemand, reset50 for resets)")] = None,
     eval_trials: Annotated[int | None, typer.Option(help="passes over the 2^k long-horizon tasks per evaluation "
-                                                         "(default: the preset's, 3; smoke 1)")] = None,
+                                                         "(default: 4 on quick and paper, 1 on smoke)")] = None,
     db: Annotated[str | None, typer.Option(help="database URL (default: the server's, DBAP_DB_URL)")] = None,
     data_dir: Annotated[Path | None, typer.Option(help="run work dirs (default: the server's data_dir)")] = None,
     check: Annotated[bool, typer.Option("--check", help="list the --out/*.json files older than the learning "
