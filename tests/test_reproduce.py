@@ -17,6 +17,7 @@ from typer.testing import CliRunner
 
 from app.reproduce import SUITES, ReproduceError, UnitContext, run_suite
 from app.reproduce.provenance import code_commit
+from app.reproduce.suites import paired_keys, units
 from core.density import max_entropy_bits
 
 METRICS = {"success_rate", "path_length", "human_resets", "final_entropy"}
@@ -33,20 +34,23 @@ PROVENANCE = {"eval_trials", "commit", "made_at", "unit_commits"}
 
 def check_shape(document: dict, suite: str, preset: str, seeds: list[int]) -> None:
     spec = SUITES[suite]
-    optional = ({"paired"} if spec.paired else set()) | ({"skills"} if spec.edges else set())
+    optional = ({"paired", "paired_seeds"} if spec.paired else set()) | ({"skills"} if spec.edges else set())
     assert {"suite", "preset", "seeds", "methods"} | PROVENANCE <= set(document) <= (
         {"suite", "preset", "seeds", "methods"} | PROVENANCE | optional)
     assert (document["suite"], document["preset"], document["seeds"]) == (suite, preset, seeds)
     assert document["commit"] == code_commit() and re.fullmatch(r"[0-9a-f]{40}(-dirty)?", document["commit"])
     assert datetime.fromisoformat(document["made_at"]).utcoffset() == timedelta(0)
-    assert sum(document["unit_commits"].values()) == len(seeds) * len(document["methods"])
+    method_seeds = {key: document.get("paired_seeds", seeds) if key in paired_keys(spec) else seeds
+                    for key in document["methods"]}
+    assert sum(document["unit_commits"].values()) == sum(len(s) for s in method_seeds.values())
     assert document["methods"]
-    for metrics in document["methods"].values():
+    for key, metrics in document["methods"].items():
         assert metrics and set(metrics) <= METRICS
+        n = len(method_seeds[key])
         for name, summary in metrics.items():
             pooled = {"successes", "tasks", "wilson95"} if name == "success_rate" and document["eval_trials"] else set()
-            assert set(summary) == {"mean", "std", "per_seed"} | pooled and len(summary["per_seed"]) == len(seeds)
-            assert summary["mean"] == pytest.approx(sum(summary["per_seed"]) / len(seeds))
+            assert set(summary) == {"mean", "std", "per_seed"} | pooled and len(summary["per_seed"]) == n
+            assert summary["mean"] == pytest.approx(sum(summary["per_seed"]) / n)
             if pooled:  # every task of every seed's last evaluation, pooled
                 low, high = summary["wilson95"]
                 assert 0 <= low <= summary["successes"] / summary["tasks"] <= high <= 1
@@ -167,7 +171,10 @@ def test_missing_ray_is_a_clear_error(tmp_path, ctx, monkeypatch):
                                         (["sim2", "--eval-trials", "21"], "--eval-trials"), ([], "SUITE"),
                                         (["chain", "--seeds", "two"], "--seeds"), (["chain", "--seeds", "0"], "--seeds"),
                                         (["chain", "--seeds", "3-1"], "--seeds"), (["chain", "--seeds", "1,1"], "--seeds"),
-                                        (["chain", "--seeds", "99-100"], "--seeds")])
+                                        (["chain", "--seeds", "99-100"], "--seeds"),
+                                        (["chain", "--paired-seeds", "5"], "--paired-seeds"),
+                                        (["sim2", "--paired-seeds", "five"], "--paired-seeds"),
+                                        (["sim2", "--seeds", "3", "--paired-seeds", "1-4"], "--paired-seeds")])
 def test_cli_rejects_bad_input_naming_the_flag(tmp_path, args, flag):
     from app.commands.cli import app
 
@@ -338,6 +345,23 @@ def test_suites_evaluate_with_four_passes_unless_told_otherwise():
     budget = [unit_config(u) for u in units(SUITES["budget"], [0], "quick", 4) if u.method.startswith("iql")]
     assert [(c.learner, c.practice, c.episodes, c.reset_every, c.arm_home, c.offline_updates) for c in budget] == [
         ("iql", True, 600, 50, "after_failure", 0), ("iql", False, 600, 50, "after_failure", 60_000)]
+
+
+def test_the_paired_methods_run_the_paired_seeds_and_the_rest_their_own(tmp_path, ctx):
+    """--paired-seeds: the methods compared in pairs run more seeds than the rest (sim2: DBAP and its
+    offline-RL control at 5, the other baselines at 3); SUITE.json and .md say which ran which, and the
+    paired difference spans every paired seed."""
+    planned = units(SUITES["sim2"], [0, 1, 2], "quick", 4, paired_seeds=[0, 1, 2, 3, 4])
+    assert sorted(u.seed for u in planned if u.method == "offline_rl") == [0, 1, 2, 3, 4]
+    assert len(planned) == 6 * 3 + 2 * 5
+    outcome = run_suite("real3", seeds=[0], paired_seeds=[0, 1], preset="smoke", out=tmp_path, ctx=ctx, workers=2,
+                        methods=["dbap", "offline_rl", "imitation"], progress=False)
+    assert len(outcome.ran) == 5
+    document = json.loads(outcome.json_path.read_text())
+    check_shape(document, "real3", "smoke", [0])
+    assert document["paired_seeds"] == [0, 1] and document["paired"]["dbap - offline_rl"]["seeds"] == 2
+    assert len(document["methods"]["imitation"]["success_rate"]["per_seed"]) == 1
+    assert "(the methods compared in pairs: seeds [0, 1])" in outcome.markdown_path.read_text()
 
 
 def test_a_unit_another_suite_made_is_the_same_run_and_is_not_run_again(tmp_path, ctx):

@@ -20,6 +20,9 @@ def reproduce(
                                                      "(an unknown name lists them all)")] = None,
     seeds: Annotated[str, typer.Option(help="N: seeds 0 .. N-1; or which seeds, e.g. 2 as '2-2', '3-4' or "
                                             "'0,2' (a suite too long for one sitting runs seed by seed)")] = "3",
+    paired_seeds: Annotated[str | None, typer.Option(help="seeds, as --seeds, of the methods the suite compares "
+                                                          "in pairs (sim2's dbap and offline_rl): more seeds for "
+                                                          "the paired difference; include --seeds' own")] = None,
     preset: Annotated[str, typer.Option(help="smoke | quick | paper (sizes: docs/reproduce.md)")] = "quick",
     out: Annotated[Path, typer.Option(help="results directory")] = Path("results"),
     workers: Annotated[int, typer.Option(help="units run in parallel processes", min=1, max=256)] = 1,
@@ -58,7 +61,8 @@ def reproduce(
         outcome = run_suite(suite, seeds=parse_seeds(seeds), preset=preset, out=out, ctx=ctx, workers=workers,
                             ray_address=ray, methods=methods.split(",") if methods else None,
                             settings=setting_labels.split(",") if setting_labels else None,
-                            eval_trials=eval_trials, rerun_stale=rerun_stale)
+                            eval_trials=eval_trials, rerun_stale=rerun_stale,
+                            paired_seeds=parse_seeds(paired_seeds, "--paired-seeds") if paired_seeds else None)
     except ReproduceError as e:
         raise typer.BadParameter(str(e), param_hint=e.param) from None
     typer.echo(f"{suite}: {len(outcome.ran)} unit(s) run, {len(outcome.skipped)} already finished, "
@@ -67,7 +71,7 @@ def reproduce(
         typer.echo(f"  {path}")
 
 
-def parse_seeds(text: str) -> list[int]:
+def parse_seeds(text: str, flag: str = "--seeds") -> list[int]:
     """`--seeds`: a count N (seeds 0 .. N-1, the suites' usual form), a range 'A-B' or a list 'A,B,...'
     of seeds in 0 .. 99, so one seed's units (a 600-episode budget unit is about an hour) run alone."""
     try:
@@ -80,9 +84,9 @@ def parse_seeds(text: str) -> list[int]:
             seeds = list(range(int(text)))
     except ValueError:
         raise typer.BadParameter(f"{text!r} is not a count, a range A-B or a list A,B of seeds",
-                                 param_hint="--seeds") from None
+                                 param_hint=flag) from None
     if not seeds or len(set(seeds)) != len(seeds) or not all(0 <= s < 100 for s in seeds):
-        raise typer.BadParameter(f"{text!r}: give at least one seed, each once, in 0 .. 99", param_hint="--seeds")
+        raise typer.BadParameter(f"{text!r}: give at least one seed, each once, in 0 .. 99", param_hint=flag)
     return sorted(seeds)
 
 

@@ -79,13 +79,14 @@ def skill_summary(rows: list[dict[str, Any]]) -> dict[str, Any]:
 
 
 def aggregate(suite: Suite, seeds: list[int], preset: str, results: list[dict[str, Any]],
-              eval_trials: int | None = None) -> dict[str, Any]:
-    """Mean, std (ddof 0) and per-seed values of every metric, per method key, seeds in `seeds` order;
-    for practice suites the success rate's pooled task outcomes too (`pooled_success`). The provenance:
+              eval_trials: int | None = None, paired_seeds: list[int] | None = None) -> dict[str, Any]:
+    """Mean, std (ddof 0) and per-seed values of every metric, per method key, seeds in ascending order
+    (`seeds`; `paired_seeds`, where given, for the methods compared in pairs: suites.units); for
+    practice suites the success rate's pooled task outcomes too (`pooled_success`). The provenance:
     passes per evaluation (None where the suite does not evaluate a low level), the code's commit now
     and the units' (a resumed suite keeps units older code made), and when."""
-    by_key = {key: sorted((r for r in results if r["method_key"] == key), key=lambda r: seeds.index(r["unit"]["seed"]))
-              for key in method_keys(suite)}  # every method has a unit per seed, in `seeds` order
+    by_key = {key: sorted((r for r in results if r["method_key"] == key), key=lambda r: r["unit"]["seed"])
+              for key in method_keys(suite)}  # every method has a unit per seed, in ascending order
     methods: dict[str, dict[str, Any]] = {}
     for key, rows in by_key.items():
         metrics = [m for m in METRICS if all(m in r["metrics"] for r in rows)]
@@ -94,6 +95,7 @@ def aggregate(suite: Suite, seeds: list[int], preset: str, results: list[dict[st
             methods[key]["success_rate"].update(pooled_success(rows))
     unit_commits = Counter(r.get("commit", UNKNOWN) for r in results)
     document = {"suite": suite.name, "preset": preset, "seeds": list(seeds),
+                **({"paired_seeds": list(paired_seeds)} if paired_seeds else {}),
                 "eval_trials": eval_trials if suite.kind == "practice" else None, "commit": code_commit(),
                 "made_at": made_at(), "unit_commits": dict(sorted(unit_commits.items())), "methods": methods}
     paired = {}
@@ -117,6 +119,14 @@ def cell(summary: dict[str, Any] | None) -> str:
     if "wilson95" in summary:
         low, high = summary["wilson95"]
         text += f" [{low:.2f}, {high:.2f}] ({summary['successes']}/{summary['tasks']})"
+    return text
+
+
+def seeds_text(document: dict[str, Any]) -> str:
+    """The seeds a SUITE.json's methods ran, the paired methods' own where they have more."""
+    text = f"seeds {document['seeds']}"
+    if "paired_seeds" in document:
+        text += f" (the methods compared in pairs: seeds {document['paired_seeds']})"
     return text
 
 
@@ -158,7 +168,7 @@ def write_markdown(suite: Suite, document: dict[str, Any], results: list[dict[st
                     "seeds' last evaluations")
     units = ", ".join(f"{c[:12]} × {n}" for c, n in document["unit_commits"].items())
     lines = [f"# `{suite.name}`: {suite.description}", "",
-             f"Preset `{document['preset']}`, seeds {document['seeds']} ({protocol}).",
+             f"Preset `{document['preset']}`, {seeds_text(document)} ({protocol}).",
              f"Sizes: {sizes_text(suite, document['preset'])}.",
              f"Made {document['made_at']} by commit {document['commit']} (units: {units}).", "",
              "| " + " | ".join(head) + " |", "|" + " --- |" * len(head)]

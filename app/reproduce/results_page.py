@@ -9,7 +9,7 @@ import os
 from pathlib import Path
 from typing import Any
 
-from app.reproduce.report import HEADERS, METRICS, cell, paired_lines, skill_lines
+from app.reproduce.report import HEADERS, METRICS, cell, paired_lines, seeds_text, skill_lines
 from app.reproduce.suites import METHOD_DESCRIPTIONS, SUITES, Suite, Unit
 
 
@@ -26,7 +26,7 @@ def _provenance(document: dict[str, Any]) -> str:
     passes = document.get("eval_trials")
     made = (f"made {document['made_at']} by commit `{document['commit'][:12]}`" if document.get("commit")
             else "made by code that recorded no commit (older than `dbap reproduce --check`'s provenance)")
-    return (f"Preset `{document['preset']}`, seeds {document['seeds']}"
+    return (f"Preset `{document['preset']}`, {seeds_text(document)}"
             + (f", {passes} pass(es) over the 2^k tasks per evaluation" if passes else "") + f"; {made}.")
 
 

@@ -63,12 +63,14 @@ Task = tuple[Callable[..., Any], tuple[Any, ...]]
 def run_suite(name: str, *, seeds: list[int], preset: str, out: Path, ctx: UnitContext, workers: int = 1,
               ray_address: str | None = None, methods: list[str] | None = None,
               settings: list[str] | None = None, progress: bool = True,
-              eval_trials: int | None = None, rerun_stale: bool = False) -> SuiteOutcome:
+              eval_trials: int | None = None, rerun_stale: bool = False,
+              paired_seeds: list[int] | None = None) -> SuiteOutcome:
     """Run (or resume) a suite; `methods` and `settings` (labels such as "2el" or "reset50") restrict
     it to some of its methods and settings (SUITE.json then holds only those, so a suite too long for
     one sitting runs in parts that resume from their unit files); `eval_trials` = passes over the
     long-horizon tasks per evaluation (default: the preset's, app.reproduce.sizes); `rerun_stale`: reuse
-    only units made at or after the learning code's last commit (module docstring)."""
+    only units made at or after the learning code's last commit (module docstring); `paired_seeds`: more
+    seeds for the methods the suite compares in pairs (suites.units), a superset of `seeds`."""
     if name not in SUITES:
         raise ReproduceError(f"unknown suite {name!r}; choose from {sorted(SUITES)}", "SUITE")
     suite = SUITES[name]
@@ -94,11 +96,18 @@ def run_suite(name: str, *, seeds: list[int], preset: str, out: Path, ctx: UnitC
         raise ReproduceError(f"eval trials {eval_trials}: {e.errors()[0]['msg']}", "--eval-trials") from None
     if not seeds:
         raise ReproduceError("at least one seed is needed", "--seeds")
+    if paired_seeds is not None:
+        if not suite.paired:
+            raise ReproduceError(f"suite {name} compares no methods in pairs", "--paired-seeds")
+        if not set(seeds) <= set(paired_seeds):
+            raise ReproduceError(f"the paired methods' seeds {paired_seeds} must include every seed of --seeds "
+                                 f"{seeds}", "--paired-seeds")
+        paired_seeds = sorted(paired_seeds) if sorted(paired_seeds) != sorted(seeds) else None
     reusable = _current_commits() if rerun_stale else (lambda commit: True)
     t0 = time.monotonic()
     unit_dir = out / name / "units"
     unit_dir.mkdir(parents=True, exist_ok=True)
-    planned = units(suite, seeds, preset, eval_trials)
+    planned = units(suite, seeds, preset, eval_trials, paired_seeds)
     if suite.kind == "practice":
         _prepare_database(ctx)
     results: dict[str, dict[str, Any]] = {}
@@ -130,7 +139,7 @@ def run_suite(name: str, *, seeds: list[int], preset: str, out: Path, ctx: UnitC
         results[unit.key] = _write_unit(unit_dir, unit, result)
         bar.update(1)
     bar.close()
-    document = aggregate(suite, seeds, preset, [results[u.key] for u in planned], eval_trials)
+    document = aggregate(suite, seeds, preset, [results[u.key] for u in planned], eval_trials, paired_seeds)
     json_path = out / f"{name}.json"
     json_path.write_text(json.dumps(document, indent=2) + "\n")
     plots = write_plots(suite, [results[u.key] for u in planned], out)

@@ -9,7 +9,7 @@ low level and run core's experiments directly.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any, Literal
 
 SIM2_ELEMENTS = ("slider", "cabinet")
@@ -211,10 +211,24 @@ class Unit:
         return f"{self.preset}-{self.method_key}-seed{self.seed}"
 
 
-def units(suite: Suite, seeds: list[int], preset: str, eval_trials: int = 1) -> list[Unit]:
-    """Every unit of the suite, in a fixed order (setting, method, seed)."""
-    return [Unit(suite.name, suite.kind, m, s, seed, preset, eval_trials)
-            for s in suite.settings for m in suite.methods for seed in seeds]
+def paired_keys(suite: Suite) -> set[str]:
+    """The method keys the suite compares in pairs: both sides of every `paired` entry."""
+    return {key for pair in suite.paired.values() for key in pair}
+
+
+def units(suite: Suite, seeds: list[int], preset: str, eval_trials: int = 1,
+          paired_seeds: list[int] | None = None) -> list[Unit]:
+    """Every unit of the suite, in a fixed order (setting, method, seed). `paired_seeds`, where given,
+    are the seeds of the methods compared in pairs (paired_keys): a paired difference narrows with
+    more seeds, and the pair is the one comparison worth the extra units (sim2: DBAP against its
+    offline-RL control at 5 seeds, the other baselines at 3)."""
+    planned = []
+    for s in suite.settings:
+        for m in suite.methods:
+            unit = Unit(suite.name, suite.kind, m, s, 0, preset, eval_trials)
+            for seed in paired_seeds if paired_seeds and unit.method_key in paired_keys(suite) else seeds:
+                planned.append(replace(unit, seed=seed))
+    return planned
 
 
 def method_keys(suite: Suite) -> list[str]:
