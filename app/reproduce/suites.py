@@ -222,12 +222,12 @@ def units(suite: Suite, seeds: list[int], preset: str, eval_trials: int = 1,
     are the seeds of the methods compared in pairs (paired_keys): a paired difference narrows with
     more seeds, and the pair is the one comparison worth the extra units (sim2: DBAP against its
     offline-RL control at 5 seeds, the other baselines at 3)."""
+    paired = paired_keys(suite) if paired_seeds else set()
     planned = []
     for s in suite.settings:
         for m in suite.methods:
             unit = Unit(suite.name, suite.kind, m, s, 0, preset, eval_trials)
-            for seed in paired_seeds if paired_seeds and unit.method_key in paired_keys(suite) else seeds:
-                planned.append(replace(unit, seed=seed))
+            planned += [replace(unit, seed=seed) for seed in (paired_seeds if unit.method_key in paired else seeds)]
     return planned
 
 
