@@ -354,8 +354,9 @@ def test_the_paired_methods_run_the_paired_seeds_and_the_rest_their_own(tmp_path
     planned = units(SUITES["sim2"], [0, 1, 2], "quick", 4, paired_seeds=[0, 1, 2, 3, 4])
     assert sorted(u.seed for u in planned if u.method == "offline_rl") == [0, 1, 2, 3, 4]
     assert len(planned) == 6 * 3 + 2 * 5
-    outcome = run_suite("real3", seeds=[0], paired_seeds=[0, 1], preset="smoke", out=tmp_path, ctx=ctx, workers=2,
-                        methods=["dbap", "offline_rl", "imitation"], progress=False)
+    own = UnitContext(db_url=f"sqlite:///{tmp_path / 'own.sqlite'}", runs_dir=ctx.runs_dir, demo_cache=ctx.demo_cache)
+    outcome = run_suite("real3", seeds=[0], paired_seeds=[0, 1], preset="smoke", out=tmp_path, ctx=own, workers=2,
+                        methods=["dbap", "offline_rl", "imitation"], progress=False)  # no other test's units
     assert len(outcome.ran) == 5
     document = json.loads(outcome.json_path.read_text())
     check_shape(document, "real3", "smoke", [0])
