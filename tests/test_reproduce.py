@@ -362,7 +362,7 @@ def test_the_paired_methods_run_the_paired_seeds_and_the_rest_their_own(tmp_path
     check_shape(document, "real3", "smoke", [0])
     assert document["paired_seeds"] == [0, 1] and document["paired"]["dbap - offline_rl"]["seeds"] == 2
     assert len(document["methods"]["imitation"]["success_rate"]["per_seed"]) == 1
-    assert "(the methods compared in pairs: seeds [0, 1])" in outcome.markdown_path.read_text()
+    assert "seeds [0] and, for the methods compared in pairs, [0, 1] (" in outcome.markdown_path.read_text()
 
 
 def test_a_unit_another_suite_made_is_the_same_run_and_is_not_run_again(tmp_path, ctx):

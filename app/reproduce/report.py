@@ -126,7 +126,7 @@ def seeds_text(document: dict[str, Any]) -> str:
     """The seeds a SUITE.json's methods ran, the paired methods' own where they have more."""
     text = f"seeds {document['seeds']}"
     if "paired_seeds" in document:
-        text += f" (the methods compared in pairs: seeds {document['paired_seeds']})"
+        text += f" and, for the methods compared in pairs, {document['paired_seeds']}"
     return text
 
 
