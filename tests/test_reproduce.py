@@ -347,6 +347,11 @@ def test_suites_evaluate_with_four_passes_unless_told_otherwise():
         ("iql", True, 600, 50, "after_failure", 0), ("iql", False, 600, 50, "after_failure", 60_000)]
 
 
+def own_database(ctx: UnitContext, path) -> UnitContext:
+    """A database of its own at `path`, the module's demos and pretrained policies: no other test's runs."""
+    return UnitContext(db_url=f"sqlite:///{path}", runs_dir=ctx.runs_dir, demo_cache=ctx.demo_cache)
+
+
 def test_the_paired_methods_run_the_paired_seeds_and_the_rest_their_own(tmp_path, ctx):
     """--paired-seeds: the methods compared in pairs run more seeds than the rest (sim2: DBAP and its
     offline-RL control at 5, the other baselines at 3); SUITE.json and .md say which ran which, and the
@@ -354,9 +359,9 @@ def test_the_paired_methods_run_the_paired_seeds_and_the_rest_their_own(tmp_path
     planned = units(SUITES["sim2"], [0, 1, 2], "quick", 4, paired_seeds=[0, 1, 2, 3, 4])
     assert sorted(u.seed for u in planned if u.method == "offline_rl") == [0, 1, 2, 3, 4]
     assert len(planned) == 6 * 3 + 2 * 5
-    own = UnitContext(db_url=f"sqlite:///{tmp_path / 'own.sqlite'}", runs_dir=ctx.runs_dir, demo_cache=ctx.demo_cache)
-    outcome = run_suite("real3", seeds=[0], paired_seeds=[0, 1], preset="smoke", out=tmp_path, ctx=own, workers=2,
-                        methods=["dbap", "offline_rl", "imitation"], progress=False)  # no other test's units
+    outcome = run_suite("real3", seeds=[0], paired_seeds=[0, 1], preset="smoke", out=tmp_path,
+                        ctx=own_database(ctx, tmp_path / "own.sqlite"), workers=2,
+                        methods=["dbap", "offline_rl", "imitation"], progress=False)
     assert len(outcome.ran) == 5
     document = json.loads(outcome.json_path.read_text())
     check_shape(document, "real3", "smoke", [0])
@@ -366,14 +371,12 @@ def test_the_paired_methods_run_the_paired_seeds_and_the_rest_their_own(tmp_path
 
 
 def test_a_unit_another_suite_made_is_the_same_run_and_is_not_run_again(tmp_path, ctx):
-    def fresh(name: str) -> UnitContext:  # a database of its own; the module's demos and pretrained policies
-        return UnitContext(db_url=f"sqlite:///{tmp_path / name}", runs_dir=ctx.runs_dir, demo_cache=ctx.demo_cache)
-
-    finetune = run_suite("finetune", seeds=[0], preset="smoke", out=tmp_path, ctx=fresh("finetune.sqlite"),
-                         methods=["iql_practice", "iql_offline"], progress=False)
+    finetune = run_suite("finetune", seeds=[0], preset="smoke", out=tmp_path,
+                         ctx=own_database(ctx, tmp_path / "finetune.sqlite"), methods=["iql_practice", "iql_offline"],
+                         progress=False)
     assert len(finetune.ran) == 2
     # another database, so only the unit files can tell real3 that its DBAP and control have been run
-    elsewhere = fresh("other.sqlite")
+    elsewhere = own_database(ctx, tmp_path / "other.sqlite")
     real3 = run_suite("real3", seeds=[0], preset="smoke", out=tmp_path, ctx=elsewhere, methods=["dbap", "offline_rl"],
                       progress=False)
     assert real3.ran == [] and stored_runs(elsewhere) == []
