@@ -1,5 +1,6 @@
 """`run_suite`: plan a suite's units, skip those already finished, run the rest serially, in worker
-processes or as Ray tasks, and write results/SUITE.json, SUITE.md and the plots.
+processes or as Ray tasks (app.reproduce.dispatch: each unit as soon as the play and the pretrained
+policy it loads are made), and write results/SUITE.json, SUITE.md and the plots.
 
 Resume: every finished unit leaves results/SUITE/units/UNIT.json, and every practice unit is also a
 finished run in the database; a unit found in either is not run again. Nor is a practice unit that is
@@ -18,10 +19,8 @@ torch thread, and SUITE.json holds only seeded figures (no wall-clock times) bes
 from __future__ import annotations
 
 import json
-import multiprocessing
 import time
-from collections.abc import Callable, Iterator
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from collections.abc import Callable, Hashable
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any
@@ -29,6 +28,7 @@ from typing import Any
 from pydantic import ValidationError
 from tqdm import tqdm
 
+from app.reproduce.dispatch import Job, MissingExtra, dispatch
 from app.reproduce.provenance import UNKNOWN, GitUnavailable, commit_status, learning_code_commit
 from app.reproduce.report import aggregate, write_markdown
 from app.reproduce.plots import write_plots
@@ -56,8 +56,6 @@ class SuiteOutcome:
     skipped: list[str]  # unit keys found finished
     wall_s: float
 
-
-Task = tuple[Callable[..., Any], tuple[Any, ...]]
 
 
 def run_suite(name: str, *, seeds: list[int], preset: str, out: Path, ctx: UnitContext, workers: int = 1,
@@ -118,27 +116,24 @@ def run_suite(name: str, *, seeds: list[int], preset: str, out: Path, ctx: UnitC
             results[unit.key] = found
     todo = [u for u in planned if u.key not in results]
     skipped = [u.key for u in planned if u.key in results]
-    if suite.kind == "practice" and todo:
-        configs = {tuple(c.elements) + (c.seed,): c for c in (unit_config(u) for u in todo)}
-        for _ in _dispatch([(prepare_demos, (c, ctx)) for c in configs.values()], workers, ray_address):
-            pass
-        from app.assembly import pretrained_cache  # torch is imported only where a unit trains
-        from core.presets import PRESETS
-
-        shared = {}
-        for config in (unit_config(u) for u in todo):
-            path = pretrained_cache(config, PRESETS[config.preset], ctx.demo_cache)
-            if path is not None and not path.exists():
-                shared.setdefault(path, config)
-        with tqdm(total=len(shared), desc=f"{name} shared pretraining", unit="policy",
-                  disable=not progress or not shared) as bar:
-            for _ in _dispatch([(prepare_pretraining, (c, ctx)) for c in shared.values()], workers, ray_address):
-                bar.update(1)
+    jobs = _jobs(suite.kind, todo, ctx)
+    sharing = sum(1 for job in jobs if job.fn is prepare_pretraining)
+    shared_bar = tqdm(total=sharing, desc=f"{name} shared pretraining", unit="policy",
+                      disable=not progress or not sharing)
     bar = tqdm(total=len(todo), desc=f"{name} units", unit="unit", disable=not progress)
-    for unit, result in _dispatch([(execute_unit, (u, ctx)) for u in todo], workers, ray_address):
-        results[unit.key] = _write_unit(unit_dir, unit, result)
-        bar.update(1)
-    bar.close()
+    try:
+        for job, result in dispatch(jobs, workers, ray_address):
+            if job.fn is execute_unit:
+                unit = job.args[0]
+                results[unit.key] = _write_unit(unit_dir, unit, result)
+                bar.update(1)
+            elif job.fn is prepare_pretraining:
+                shared_bar.update(1)
+    except MissingExtra as e:
+        raise ReproduceError(f"--ray: {e}", "--ray") from None
+    finally:
+        shared_bar.close()
+        bar.close()
     document = aggregate(suite, seeds, preset, [results[u.key] for u in planned], eval_trials, paired_seeds)
     json_path = out / f"{name}.json"
     json_path.write_text(json.dumps(document, indent=2) + "\n")
@@ -292,36 +287,28 @@ def _prepare_database(ctx: UnitContext) -> None:
     engine.dispose()
 
 
-def _dispatch(tasks: list[Task], workers: int, ray_address: str | None) -> Iterator[tuple[Any, Any]]:
-    """Run tasks, yielding (first argument, result) as each finishes; the first failure is raised."""
-    if not tasks:
-        return
-    if ray_address is not None:
-        yield from _dispatch_ray(tasks, ray_address)
-    elif workers == 1:
-        for fn, args in tasks:
-            yield args[0], fn(*args)
-    else:
-        context = multiprocessing.get_context("spawn")  # fork would copy torch's threads and MuJoCo state
-        with ProcessPoolExecutor(max_workers=workers, mp_context=context) as pool:
-            futures = {pool.submit(fn, *args): args[0] for fn, args in tasks}
-            for future in as_completed(futures):
-                yield futures[future], future.result()
+def _jobs(kind: str, todo: list[Unit], ctx: UnitContext) -> list[Job]:
+    """The jobs that run `todo`: for practice units, first each (elements, seed)'s play and each
+    pretrained low level that several units share and the cache lacks (so side-by-side units do not
+    each make the same file), then the units, each after the play and pretraining it loads."""
+    if kind != "practice" or not todo:
+        return [Job(("unit", u.key), execute_unit, (u, ctx)) for u in todo]
+    from app.assembly import pretrained_cache  # torch is imported only where a unit trains
+    from core.presets import PRESETS
 
-
-def _dispatch_ray(tasks: list[Task], address: str) -> Iterator[tuple[Any, Any]]:
-    try:
-        import ray
-    except ImportError:
-        raise ReproduceError("--ray needs Ray, the optional extra: pip install 'dbap[ray]'", "--ray") from None
-    if not ray.is_initialized():
-        try:
-            ray.init(address=address)
-        except (ConnectionError, RuntimeError, ValueError) as e:
-            raise ReproduceError(f"--ray {address}: cannot connect to a Ray cluster ({e})", "--ray") from None
-    remote = {fn: ray.remote(num_cpus=1)(fn) for fn in {fn for fn, _ in tasks}}  # one CPU, one torch thread
-    pending = {remote[fn].remote(*args): args[0] for fn, args in tasks}
-    while pending:
-        done, _ = ray.wait(list(pending), num_returns=1)
-        for ref in done:
-            yield pending.pop(ref), ray.get(ref)
+    play: dict[Hashable, Job] = {}
+    pretraining: dict[Hashable, Job] = {}
+    units_after: list[tuple[Unit, tuple[Hashable, ...]]] = []
+    for unit in todo:
+        config = unit_config(unit)
+        play_name = ("play", *config.elements, config.seed)
+        play.setdefault(play_name, Job(play_name, prepare_demos, (config, ctx)))
+        after: tuple[Hashable, ...] = (play_name,)
+        path = pretrained_cache(config, PRESETS[config.preset], ctx.demo_cache)
+        if path is not None and not path.exists():
+            name = ("pretraining", str(path))
+            pretraining.setdefault(name, Job(name, prepare_pretraining, (config, ctx), after=(play_name,)))
+            after += (name,)
+        units_after.append((unit, after))
+    units = [Job(("unit", u.key), execute_unit, (u, ctx), after=after) for u, after in units_after]
+    return [*play.values(), *pretraining.values(), *units]
