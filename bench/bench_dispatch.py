@@ -1,16 +1,18 @@
 """Dependency-order dispatch against phases, on the job graph of sim2's four practising baselines at
 seeds 0-2 with nothing cached.
 
-    .venv/bin/python bench/bench_dispatch.py [--workers 2] [--seconds-per-minute 0.2]
+    .venv/bin/python bench/bench_dispatch.py [--workers 2] [--seconds-per-minute 0.1]
 
 Each job sleeps for its measured duration, scaled (a minute of the real run = `--seconds-per-minute`):
 play 10 min a seed, IQL pretraining 25 / 26 / 23 min (seeds 0 / 1 / 2), and each unit its own
 `wall_s` from results/sim2/units. `no_pretrain` waits on its seed's play only; the other units wait
 on their seed's pretraining too. "phases" dispatches all play, then all pretraining, then all units,
 each phase in a pool of its own (the runner's earlier layout); "dependency order" dispatches the one
-job list (app.reproduce.dispatch). Both run in the same invocation, on the same worker count, so the
-ratio does not depend on the machine's load; sleeping jobs need no CPU, so it measures the schedule
-only, not contention between real units.
+job list (app.reproduce.dispatch). Each schedule is timed at the scale and at twice it, and the
+difference is its time: a pool's spawned workers take seconds to start (three pools for phases, one
+for dependency order), which a real run's minutes-long jobs make negligible but a scaled one would
+not. Both run in the same invocation on the same worker count; sleeping jobs need no CPU, so it
+measures the schedule only, not contention between real units.
 """
 from __future__ import annotations
 
@@ -54,21 +56,28 @@ def timed(phases: list[list[Job]], workers: int) -> float:
     return time.monotonic() - t0
 
 
+def schedule_minutes(jobs: list[Job], scale: float, workers: int, phased: bool) -> float:
+    """Minutes of the real run the schedule takes: timed at `scale` and at twice it, so the fixed cost
+    of starting each pool's spawned workers (seconds, against minutes in a real run) drops out."""
+    times = []
+    for factor in (1, 2):
+        scaled = [Job(j.name, j.fn, (j.args[0] * factor,), () if phased else j.after) for j in jobs]
+        # in phases a job's dependencies are all in earlier phases, so it waits on none within its own
+        phases = [[j for j in scaled if j.name[0] == kind] for kind in ("play", "pretraining", "unit")]
+        times.append(timed(phases if phased else [scaled], workers))
+    return (times[1] - times[0]) / scale
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--workers", type=int, default=2)
-    parser.add_argument("--seconds-per-minute", type=float, default=0.2)
+    parser.add_argument("--seconds-per-minute", type=float, default=0.1)
     args = parser.parse_args()
     jobs = job_graph(args.seconds_per_minute)
-    # in phases a job's dependencies are all in earlier phases, so it waits on none within its own
-    by_phase = [[Job(j.name, j.fn, j.args) for j in jobs if j.name[0] == kind]
-                for kind in ("play", "pretraining", "unit")]
-    phased = timed(by_phase, args.workers)
-    ordered = timed([jobs], args.workers)
-    real = 1 / args.seconds_per_minute  # minutes of the real run per second here
-    print(f"{len(jobs)} jobs on {args.workers} workers: phases {phased:.1f} s (≈ {phased * real:.0f} min of the "
-          f"real run), dependency order {ordered:.1f} s (≈ {ordered * real:.0f} min); "
-f"dependency order / phases = {ordered / phased:.2f}")
+    phased = schedule_minutes(jobs, args.seconds_per_minute, args.workers, phased=True)
+    ordered = schedule_minutes(jobs, args.seconds_per_minute, args.workers, phased=False)
+    print(f"{len(jobs)} jobs on {args.workers} workers: phases {phased:.0f} min of the real run, dependency "
+          f"order {ordered:.0f} min; dependency order / phases = {ordered / phased:.2f}")
 
 
 if __name__ == "__main__":

@@ -6,7 +6,7 @@ pretraining starts once that seed's play is made and its units once their policy
 for the slowest play or pretraining of another seed. Run in phases (all play, then all pretraining,
 then all units), three seeds on two workers leave one worker idle while the third seed's play
 (10-17 min on sim2) and then its pretraining (23-26 min on IQL) run alone. On that job graph with
-the measured durations (bench/bench_dispatch.py), dependency order takes 0.80 of the phases' time.
+the measured durations (bench/bench_dispatch.py), dependency order takes 0.92 of the phases' time.
 Among the jobs ready to start, the first listed goes first, so a caller lists play, then pretraining,
 then units: a free worker then takes the job that unblocks the most.
 """

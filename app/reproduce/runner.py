@@ -57,7 +57,6 @@ class SuiteOutcome:
     wall_s: float
 
 
-
 def run_suite(name: str, *, seeds: list[int], preset: str, out: Path, ctx: UnitContext, workers: int = 1,
               ray_address: str | None = None, methods: list[str] | None = None,
               settings: list[str] | None = None, progress: bool = True,
@@ -298,7 +297,7 @@ def _jobs(kind: str, todo: list[Unit], ctx: UnitContext) -> list[Job]:
 
     play: dict[Hashable, Job] = {}
     pretraining: dict[Hashable, Job] = {}
-    units_after: list[tuple[Unit, tuple[Hashable, ...]]] = []
+    units: list[Job] = []
     for unit in todo:
         config = unit_config(unit)
         play_name = ("play", *config.elements, config.seed)
@@ -309,6 +308,5 @@ def _jobs(kind: str, todo: list[Unit], ctx: UnitContext) -> list[Job]:
             name = ("pretraining", str(path))
             pretraining.setdefault(name, Job(name, prepare_pretraining, (config, ctx), after=(play_name,)))
             after += (name,)
-        units_after.append((unit, after))
-    units = [Job(("unit", u.key), execute_unit, (u, ctx), after=after) for u, after in units_after]
+        units.append(Job(("unit", unit.key), execute_unit, (unit, ctx), after=after))
     return [*play.values(), *pretraining.values(), *units]
