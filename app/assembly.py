@@ -14,12 +14,15 @@ from pathlib import Path
 import torch
 from pydantic import ValidationError
 
+from app.robot.target import RobotTarget
+
 from core.agents import make_learner
 from core.agents.actor_critic import ActorCriticConfig
 from core.agents.bc import BC, BCConfig
 from core.agents.common import resolve_device
 from core.config import RunConfig
 from core.graph import TaskGraph
+from core.interfaces import SetupGate
 from core.practice import PracticeLoop
 from core.presets import PRESETS, Preset
 from core.relabel import relabel_demonstrations
@@ -29,6 +32,7 @@ from core.selection import make_planner, make_selector
 from sim.dataset import Demonstrations
 from sim.demos import DEMONSTRATOR_VERSION, generate_demos, load_demonstrations
 from sim.env import make_env
+from sim.task_space import KitchenTaskSpace
 
 Progress = Callable[[str, int, int], None]
 DEFAULT_CACHE = Path("var/cache")
@@ -112,14 +116,33 @@ def pretrained_cache(config: RunConfig, preset: Preset, cache_dir: Path | None =
     return (cache_dir or DEFAULT_CACHE) / "pretrained" / f"{name}-seed{config.seed}-{digest}.pt"
 
 
+def robot_env(config: RunConfig, robot: RobotTarget):
+    """The run's robot behind its robot server, as the loop's env (app/robot/remote_env.py): connected,
+    its elements checked against the run's. gRPC is imported only for a robot run."""
+    from app.robot.client import RobotClient
+    from app.robot.remote_env import RemotePracticeEnv
+
+    client = RobotClient(robot.address, robot.token, client_name=f"dbap supervisor ({robot.name})")
+    env = RemotePracticeEnv(client, KitchenTaskSpace(config.elements, goal_encoding=config.goal_encoding),
+                            action_mode=config.action_mode)
+    if config.auto_setup and not env.simulated:
+        env.close()
+        raise ValueError(f"auto_setup: robot {robot.name!r} is real, only the operator can set its scene")
+    return env
+
+
 def build_loop(config: RunConfig, work_dir: Path, reset_gate, cache_dir: Path | None = None,
-               on_progress: Progress | None = None, resume_from: Path | None = None) -> PracticeLoop:
+               on_progress: Progress | None = None, resume_from: Path | None = None,
+               robot: RobotTarget | None = None, setup_gate: SetupGate | None = None) -> PracticeLoop:
     """Everything a run needs, wired: env, demos → task graph and relabelled replay, agent,
-    selector and planner for the config's method, and the reset gate. With `resume_from`, the
-    loop continues from that checkpoint (core.checkpoint.CheckpointError if it is unreadable)."""
+    selector and planner for the config's method, and the reset gate. With `robot`, the env is that
+    robot (config.robot, resolved by the caller) and `setup_gate` asks a human for each evaluation
+    task's start state; practice and evaluation share the one robot. With `resume_from`, the loop
+    continues from that checkpoint (core.checkpoint.CheckpointError if it is unreadable)."""
     preset = PRESETS[config.preset]
-    env = make_env(config.elements, goal_encoding=config.goal_encoding, seed=config.seed,
-                   action_mode=config.action_mode)
+    env = (robot_env(config, robot) if robot is not None else
+           make_env(config.elements, goal_encoding=config.goal_encoding, seed=config.seed,
+                    action_mode=config.action_mode))
     task_space = env.task_space
     demos = demonstrations(config, preset, cache_dir, on_progress)
     graph = TaskGraph.from_demos(demos, task_space.n_goals, weights=config.graph_weights)
@@ -158,9 +181,11 @@ def build_loop(config: RunConfig, work_dir: Path, reset_gate, cache_dir: Path | 
     settings = replace(preset.practice_settings(config), offline_updates=config.offline_updates)
     loop = PracticeLoop(env, agent, replay, graph, selector, planner, reset_gate, settings,
                         work_dir=Path(work_dir),
-                        eval_env_factory=lambda: make_env(config.elements, goal_encoding=config.goal_encoding,
-                                                          seed=config.seed + 1, action_mode=config.action_mode),
-                        on_progress=on_progress, pretrained_cache=pretrained_cache(config, preset, cache_dir))
+                        eval_env_factory=(lambda: env) if robot is not None else (
+                            lambda: make_env(config.elements, goal_encoding=config.goal_encoding,
+                                             seed=config.seed + 1, action_mode=config.action_mode)),
+                        on_progress=on_progress, pretrained_cache=pretrained_cache(config, preset, cache_dir),
+                        setup_gate=setup_gate)
     if resume_from is not None:
         loop.restore(resume_from)
     return loop

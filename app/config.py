@@ -6,11 +6,41 @@ from pathlib import Path
 from typing import Literal
 from urllib.parse import urlsplit
 
-from pydantic import Field, field_validator
+from pydantic import BaseModel, ConfigDict, Field, SecretStr, field_validator, model_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
+
+from app.robot.target import RobotTarget
 
 WILDCARD_HOSTS = ("0.0.0.0", "::", "")  # bind addresses that mean "every interface"
 WEB_DIR = Path(__file__).resolve().parents[1] / "web"  # the browser UI, top-level web/ (the layout card); served from the checkout
+
+
+class RobotDeclaration(BaseModel):
+    """A robot the operator declares (docs/robot.md): where its robot server listens and its token,
+    given inline or, better, as a file readable only by the supervisor's user."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    address: str = Field(pattern=r"^[A-Za-z0-9_.:\[\]-]+:[0-9]{1,5}$", max_length=300,
+                         description="host:port of its `dbap robot serve`")
+    token: SecretStr | None = Field(None, description="the robot token (prefer token_file)")
+    token_file: Path | None = Field(None, description="a file holding the robot token on its first line")
+
+    @model_validator(mode="after")
+    def _one_token(self) -> "RobotDeclaration":
+        if (self.token is None) == (self.token_file is None):
+            raise ValueError("give the robot's token as exactly one of token or token_file")
+        return self
+
+    def target(self, name: str) -> RobotTarget:
+        """Resolved for a run's worker; a token file that cannot be read is a ValueError naming it."""
+        if self.token is not None:
+            return RobotTarget(name, self.address, self.token.get_secret_value())
+        try:
+            token = self.token_file.read_text().splitlines()[0].strip()
+        except (OSError, IndexError) as e:
+            raise ValueError(f"robot {name!r}: cannot read its token from {self.token_file}: {e}") from None
+        return RobotTarget(name, self.address, token)
 
 
 class Settings(BaseSettings):
@@ -59,6 +89,10 @@ class Settings(BaseSettings):
     max_streams_per_client: int = Field(16, ge=1, le=1024, description="event streams (GET /api/events) one client "
                                         "address may hold open; more get 429")
     max_dataset_bytes: int = Field(1024**3, ge=1024, le=64 * 1024**3, description="larger dataset uploads get 413")
+    robots: dict[str, RobotDeclaration] = Field(default_factory=dict, description="the robots runs may practise "
+                                                "on, by name (DBAP_ROBOTS, JSON: {\"kitchen\": {\"address\": "
+                                                "\"127.0.0.1:50051\", \"token_file\": \"var/robot.token\"}}); "
+                                                "a run names one, never an address (docs/robot.md)")
 
     @field_validator("executor")
     @classmethod

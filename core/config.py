@@ -61,6 +61,13 @@ class RunConfig(BaseModel):
     eval_trials: int = Field(1, ge=1, le=20, description="passes over the 2^k long-horizon tasks per evaluation, "
                              "each with its own reset noise (1 = the paper's protocol; more = a steadier curve)")
     auto_reset: bool = Field(False, description="acknowledge resets automatically (unattended simulation)")
+    robot: str | None = Field(None, pattern=r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$",
+                              description="practise on this robot, by the name the server's settings declare it "
+                              "under (DBAP_ROBOTS: name -> address, docs/robot.md); null = the simulated kitchen in "
+                              "the run's own worker")
+    auto_setup: bool = Field(False, description="a simulated robot sets each evaluation task's start state itself "
+                             "when asked (unattended tests and CI), as auto_reset acknowledges resets; a real "
+                             "robot's are always set by the operator")
     dataset: str | None = Field(None, max_length=4096, description="demo file; None = scripted demonstrator")
     pretrain: bool = Field(True, description="bootstrap the low level offline on the demos (its "
                          "learner's update, or BC's)")

@@ -16,9 +16,17 @@ import numpy as np
 from core.config import ArmHome
 from core.events import TaskResult
 from core.graph import Unreachable
-from core.interfaces import Planner, PracticeEnv
+from core.interfaces import EnvFault, Planner, PracticeEnv
 
 Act = Callable[[np.ndarray], np.ndarray]
+# Puts the scene in a goal state and returns the observation there: the env's own reset_to in a
+# simulator, a human's setup on a robot (core.practice.PracticeLoop.place).
+Place = Callable[[int], dict[str, np.ndarray]]
+
+
+def placed_by_env(env: PracticeEnv) -> Place:
+    """The simulator's shortcut: the env puts the elements in the goal state (RESET_TO)."""
+    return lambda goal: env.reset_to(goal)[0]
 
 
 def policy_input(obs: dict[str, np.ndarray]) -> np.ndarray:
@@ -69,7 +77,11 @@ def rollout(env: PracticeEnv, obs: dict[str, np.ndarray], goal: int, act: Act, m
     for _ in range(max_steps):
         x = policy_input(obs)
         a = act(x)
-        obs, r, _, _, info = env.step(a)
+        try:
+            obs, r, _, _, info = env.step(a)
+        except EnvFault as fault:
+            fault.steps = len(acts)
+            raise
         reached = bool(info["reached"])
         xs.append(x)
         acts.append(a)
@@ -96,10 +108,11 @@ def inverted(goal: int, n_goals: int) -> int:
 
 
 def run_task(env: PracticeEnv, act: Act, planner: Planner, start: int, goal: int, max_steps: int,
-             max_high_level_steps: int, arm_home: ArmHome = "never") -> TaskResult:
+             max_high_level_steps: int, arm_home: ArmHome = "never", place: Place | None = None) -> TaskResult:
     """Reach `goal` from the goal state `start` by chaining sub-goals, re-planning after each; with
-    `arm_home` the arm goes home between sub-goals as it does between practice episodes."""
-    obs, _ = env.reset_to(start)
+    `arm_home` the arm goes home between sub-goals as it does between practice episodes. `place` puts
+    the scene in `start` (default: the env's reset_to)."""
+    obs = (place or placed_by_env(env))(start)
     state, path, subgoals = start, [start], []
     while state != goal and len(subgoals) < max_high_level_steps:
         try:
@@ -119,10 +132,11 @@ def run_task(env: PracticeEnv, act: Act, planner: Planner, start: int, goal: int
 
 
 def evaluate_long_horizon(env: PracticeEnv, act: Act, planner: Planner, max_steps: int,
-                          max_high_level_steps: int, arm_home: ArmHome = "never") -> list[TaskResult]:
+                          max_high_level_steps: int, arm_home: ArmHome = "never",
+                          place: Place | None = None) -> list[TaskResult]:
     """Every goal state → its inverted goal: the paper's 2^k long-horizon tasks."""
     n = env.task_space.n_goals
-    return [run_task(env, act, planner, s, inverted(s, n), max_steps, max_high_level_steps, arm_home)
+    return [run_task(env, act, planner, s, inverted(s, n), max_steps, max_high_level_steps, arm_home, place)
             for s in range(n)]
 
 

@@ -62,6 +62,51 @@ class ResetDone(Event):
 
 
 @dataclass(frozen=True)
+class SetupDue(Event):
+    """An evaluation task's start state, for a human to set on an env that cannot place its scene
+    itself (no RESET_TO capability: a robot). Asked again, with `reason`, while the robot's own
+    reading disagrees."""
+
+    episode: int  # practice episodes done
+    goal_state: int
+    label: str  # the goal state in words: "slider open · cabinet closed"
+    attempt: int  # 1, then 2, 3, ... while the robot reads another state
+    reading: int  # the goal state the robot reads when asked
+    reason: str | None = None  # why it is asked again
+
+
+@dataclass(frozen=True)
+class EpisodeAborted(Event):
+    """A practice episode the env failed under (core.interfaces.EnvFault): its data are kept out of
+    the replay buffer, the density and the task graph, and the next episode takes its index."""
+
+    episode: int  # the index it would have had
+    commanded_goal: int
+    start_state: int
+    steps: int  # steps it ran before the fault
+    reason: str
+
+
+@dataclass(frozen=True)
+class RobotLost(Event):
+    """The env's robot stopped answering (or restarted): the run waits for it, reconnecting."""
+
+    episode: int
+    reason: str
+    restarted: bool
+
+
+@dataclass(frozen=True)
+class RobotBack(Event):
+    """The robot answers again after `down_s` seconds; `restarted`: a new session, the scene unknown
+    (a human reset follows)."""
+
+    episode: int
+    restarted: bool
+    down_s: float
+
+
+@dataclass(frozen=True)
 class TaskResult:
     start: int
     goal: int

@@ -11,6 +11,13 @@
 The loop owns no I/O beyond its checkpoints: whoever iterates `run()` decides what to do with the
 events (the CLI writes JSONL, the server stores them in SQLite). The selector, the planner and the
 reset gate are passed in, so the loop does not know which baseline it runs.
+
+On a robot (an env without the RESET_TO capability) an evaluation task's start state is set by a
+human through the setup gate, unless the robot already reads it; the one robot is practice's and
+evaluation's, so practice goes on from where evaluation left the scene. A robot that stops answering
+(core.interfaces.EnvFault) costs the episode under way (EpisodeAborted: kept out of the replay, the
+density and the graph, its index taken by the next) and the run waits (RobotLost) until it is back
+(RobotBack); a restarted robot is then reset by a human, since only a human knows the scene.
 """
 from __future__ import annotations
 
@@ -28,10 +35,11 @@ from core.checkpoint import CheckpointError, load_agent, read_checkpoint, save_a
 from core.config import ArmHome
 from core.density import entropy_bits
 from core.evaluation import evaluate_long_horizon, homes_after, rollout, run_task, summarize
-from core.events import (Checkpointed, EpisodeEnded, Evaluated, Event, Finished, Pretrained, ResetDone,
-                         ResetDue, TaskResult)
+from core.events import (Checkpointed, EpisodeAborted, EpisodeEnded, Evaluated, Event, Finished, Pretrained,
+                         ResetDone, ResetDue, RobotBack, RobotLost, SetupDue, TaskResult)
 from core.graph import TaskGraph
-from core.interfaces import GoalSelector, Planner, PracticeEnv, ResetGate
+from core.interfaces import (RECONNECT, RESET_TO, EnvFault, GoalSelector, Planner, PracticeEnv, Reconnected, ResetGate,
+                             SetupGate)
 from core.replay import ReplayBuffer, n_step_returns
 from core.resets import make_reset_policy
 from core.selection import NoReachableGoal
@@ -90,9 +98,14 @@ class PracticeSettings:
         return max(1, int(round(self.max_episode_steps * self.updates_per_step)))
 
 
+class RunStopping(Exception):
+    """The run is being stopped while a human was asked to set up the scene: the evaluation ends."""
+
+
 class PracticeLoop:
     """One practice run: an env, a goal-conditioned agent with its replay buffer, a task graph, a
-    practice-goal selector, a test-time planner and a reset gate.
+    practice-goal selector, a test-time planner, a reset gate and, for an env that cannot place its
+    scene (a robot), a setup gate.
 
     `pretrained_cache`: a file for the agent right after pretraining. When it exists the offline
     phase loads it instead of training again; otherwise the phase trains and writes it. The caller
@@ -103,9 +116,12 @@ class PracticeLoop:
                  selector: GoalSelector, planner: Planner, reset_gate: ResetGate, settings: PracticeSettings,
                  work_dir: Path, eval_env_factory: Callable[[], PracticeEnv],
                  on_progress: Callable[[str, int, int], None] | None = None,
-                 pretrained_cache: Path | None = None) -> None:
+                 pretrained_cache: Path | None = None, setup_gate: SetupGate | None = None) -> None:
         self.env, self.agent, self.replay, self.graph = env, agent, replay, graph
         self.selector, self.planner, self.reset_gate, self.settings = selector, planner, reset_gate, settings
+        self.setup_gate = setup_gate
+        if RESET_TO not in env.capabilities and setup_gate is None:
+            raise ValueError("an env that cannot place its scene (no reset_to: a robot) needs a setup gate")
         self.work_dir = Path(work_dir)
         self.task_space = env.task_space
         self._eval_env_factory = eval_env_factory
@@ -142,7 +158,7 @@ class PracticeLoop:
         if not self.pretrained:
             yield self.pretrain()
             if s.eval_every:  # the "after pretraining" point of the learning curve
-                yield self.evaluate()
+                yield from self._evaluation()
         yield from self._offline_training()
         while self.episode < s.episodes and not self._stop.is_set():
             call = self.resets.due(self.episodes_since_reset, self.current_state,
@@ -158,15 +174,23 @@ class PracticeLoop:
                 if not (yield from self._human_reset(reason)):
                     break
                 continue
-            yield self._practice_episode(goal)
+            try:
+                ended = self._practice_episode(goal)
+            except EnvFault as fault:
+                yield EpisodeAborted(episode=self.episode + 1, commanded_goal=goal, start_state=self.current_state,
+                                     steps=fault.steps, reason=fault.reason)
+                if not (yield from self._recover(fault)):
+                    break
+                continue
+            yield ended
             if s.eval_every and self.episode % s.eval_every == 0:
-                yield self.evaluate()
+                yield from self._evaluation()
             if s.checkpoint_every and self.episode % s.checkpoint_every == 0:
                 yield self.checkpoint()
         # The final evaluation, unless the last episode was just evaluated or the run is being
         # stopped (an operator stopping a run wants it to stop, not to evaluate for minutes).
         if not self._stop.is_set() and (self.last_evaluation is None or (s.eval_every and self.episode % s.eval_every)):
-            yield self.evaluate()
+            yield from self._evaluation()
         yield self.checkpoint()
         yield Finished(self.summary())
 
@@ -224,22 +248,24 @@ class PracticeLoop:
             return None
 
     def _practice_episode(self, goal: int) -> EpisodeEnded:
+        """One episode toward `goal`, the arm's way home after it, then its data and updates. The env
+        may fail (EnvFault) only before anything is learned from the episode or counted."""
         s = self.settings
         start = self.current_state
         self.commanded_goal = goal
         ep = rollout(self.env, self._obs, goal, self._explore, s.max_episode_steps, s.stop_on_reach)
+        obs, state, home_ticks = ep.last_obs, ep.end_state, 0
+        if homes_after(s.arm_home, ep.reached):
+            obs, home_ticks = self.env.home_arm()
+            state = self.task_space.discretize(obs["observation"])  # the arm may drag an element
         self.replay.add(ep.observations, ep.actions, **n_step_returns(ep.rewards, ep.next_observations, ep.dones,
                                                                       s.gamma, s.n_step))
         learning_steps = min(ep.steps, max(0, self.env_steps + ep.steps - s.warmup_steps))  # after the warm-up
-        self.env_steps += ep.steps
+        self.env_steps += ep.steps + home_ticks
         if s.practice_updates:
             for _ in range(int(round(learning_steps * s.updates_per_step))):
                 self._update(online=True)
-        self._obs, self.current_state = ep.last_obs, ep.end_state
-        if homes_after(s.arm_home, ep.reached):
-            self._obs, ticks = self.env.home_arm()
-            self.env_steps += ticks
-            self.current_state = self.task_space.discretize(self._obs["observation"])  # the arm may drag an element
+        self._obs, self.current_state = obs, state
         self.density[ep.end_state] += 1
         self.graph.add_practice_command(start, goal, ep.reached)
         self.resets.observe(start, goal, ep.reached)
@@ -260,13 +286,56 @@ class PracticeLoop:
         yield request
         if not self.reset_gate.wait(request) or self._stop.is_set():
             return False
-        self._obs, _ = self.env.reset()
+        while True:  # the human's part is done; the robot's (its arm home) is retried after a fault
+            try:
+                self._obs, _ = self.env.reset()
+                break
+            except EnvFault as fault:
+                if (yield from self._reconnect(fault)) == "stopped":
+                    return False
         self.current_state = self.task_space.discretize(self._obs["observation"])
         self.human_resets += 1
         self.episodes_since_reset = 0
         self.resets.reset_done()
         yield ResetDone(episode=self.episode, human_resets=self.human_resets)
         return True
+
+    # -- a robot that stops answering ------------------------------------------------------------
+    def _reconnect(self, fault: EnvFault) -> Iterator[Event]:
+        """Announce the fault, wait for the robot (the env retries with backoff) and announce its
+        return; returns (via StopIteration) how it came back. An env that cannot reconnect fails the run."""
+        if RECONNECT not in self.env.capabilities:
+            raise fault
+        down = time.monotonic()
+        yield RobotLost(episode=self.episode, reason=fault.reason, restarted=fault.restarted)
+        outcome: Reconnected = self.env.reconnect(self._stop.is_set)
+        if outcome == "stopped":
+            return outcome
+        restarted = fault.restarted or outcome == "restarted"
+        yield RobotBack(episode=self.episode, restarted=restarted, down_s=time.monotonic() - down)
+        return "restarted" if restarted else "back"
+
+    def _recover(self, fault: EnvFault) -> Iterator[Event]:
+        """After a fault in practice or evaluation: wait for the robot; a restarted one is reset by a
+        human (its scene is unknown), one that held still goes on from where it is. Returns (via
+        StopIteration) False when the run is stopped meanwhile."""
+        while True:
+            outcome = yield from self._reconnect(fault)
+            if outcome == "stopped":
+                return False
+            if outcome == "restarted":
+                return (yield from self._human_reset(f"the robot restarted ({fault.reason}): only a human knows "
+                                                     "the scene now; put it back"))
+            try:
+                self._observe()
+                return True
+            except EnvFault as again:  # gone again before it could be read
+                fault = again
+
+    def _observe(self) -> None:
+        """Take the world as the env reads it now (after an evaluation or a fault on the one robot)."""
+        self._obs = self.env.observe()
+        self.current_state = self.task_space.discretize(self._obs["observation"])
 
     def _update(self, online: bool = False) -> dict[str, float]:
         """One learner update; `online`: a practice update, on a batch with `demo_fraction` demos."""
@@ -293,6 +362,41 @@ class PracticeLoop:
             self._eval_env = self._eval_env_factory()
         return self._eval_env
 
+    def _evaluation(self) -> Iterator[Event]:
+        """An evaluation as run() makes it: started again from its first task after a fault once the
+        robot is back; on the practice env itself (a robot), practice then goes on from where the
+        evaluation left the scene. Nothing is yielded when the run is stopped during it."""
+        while True:
+            try:
+                evaluated = self.evaluate()
+                if self._eval_env is self.env:
+                    self._observe()
+                break
+            except EnvFault as fault:
+                if not (yield from self._recover(fault)):
+                    return
+            except RunStopping:
+                return
+        yield evaluated
+
+    def place(self, env: PracticeEnv, goal: int) -> dict[str, np.ndarray]:
+        """Put `env`'s scene in goal state `goal` for an evaluation task, arm at home. A simulator does
+        it itself (RESET_TO); on a robot a human is asked through the setup gate, unless the robot
+        already reads that state, and asked again while its reading disagrees; the robot then drives its
+        arm home. RunStopping when the run is stopped meanwhile."""
+        if RESET_TO in env.capabilities:
+            return env.reset_to(goal)[0]
+        space, attempt, reason = env.task_space, 0, None
+        while (reading := space.discretize(env.observe()["observation"])) != goal:
+            if attempt:
+                reason = f"the robot reads {space.label(reading)}, not {space.label(goal)}: set it again"
+            attempt += 1
+            request = SetupDue(episode=self.episode, goal_state=goal, label=space.label(goal), attempt=attempt,
+                               reading=reading, reason=reason)
+            if not self.setup_gate.wait(request) or self._stop.is_set():
+                raise RunStopping
+        return env.home_arm()[0]
+
     def evaluate(self, episode: int | None = None) -> Evaluated:
         """The paper's long-horizon protocol over all 2^k inverted-goal tasks, `eval_trials` times, on a
         separate env; reported at `episode` (default: the practice episodes so far; the offline control
@@ -304,8 +408,9 @@ class PracticeLoop:
             for trial in range(s.eval_trials):
                 if self._on_progress:  # ("evaluate", passes done, passes)
                     self._on_progress("evaluate", trial, s.eval_trials)
-                tasks += evaluate_long_horizon(self._evaluation_env(), act, self.planner, s.max_episode_steps,
-                                               s.max_high_level_steps, s.arm_home)
+                env = self._evaluation_env()
+                tasks += evaluate_long_horizon(env, act, self.planner, s.max_episode_steps, s.max_high_level_steps,
+                                               s.arm_home, place=lambda g, env=env: self.place(env, g))
         if self._on_progress:
             self._on_progress("evaluate", s.eval_trials, s.eval_trials)
         self.last_evaluation = summarize(tasks)
@@ -317,6 +422,9 @@ class PracticeLoop:
         n = self.task_space.n_goals
         if not (0 <= start < n and 0 <= goal < n):
             raise ValueError(f"goal states are 0..{n - 1}")
+        if RESET_TO not in self.env.capabilities:
+            raise ValueError("this run practises on a robot: a query would move it under practice (ask once the run "
+                             "has ended, on the simulator)")
         act = self.policy()
         with self._eval_lock:
             return run_task(self._evaluation_env(), act, self.planner, start, goal, self.settings.max_episode_steps,
@@ -360,8 +468,8 @@ class PracticeLoop:
     def restore(self, path: Path) -> None:
         """Continue from a checkpoint written by `checkpoint()`: policy, critic, optimizers, replay
         buffer, density, counters, the task graph's counts and the reset policy's streaks. In
-        simulation the elements are put back in the checkpoint's goal state (arm at home), as a robot
-        would simply be where it was."""
+        simulation the elements are put back in the checkpoint's goal state (arm at home); a robot is
+        simply where it is."""
         agent_state, state = read_checkpoint(Path(path), self.replay)
         self.agent.load_state_dict(agent_state)
         for key in self._COUNTERS:
@@ -377,7 +485,7 @@ class PracticeLoop:
         self.resets.load_state_dict(state.get("reset_policy", {}))
         self.last_evaluation = tuple(state["last_evaluation"]) if state["last_evaluation"] else None
         self.rng.bit_generator.state = state["rng"]
-        self._obs, _ = self.env.reset_to(self.current_state)
+        self._where_it_was(self.current_state)
 
     def continue_after(self, episodes: Sequence[Mapping[str, Any]], human_resets: int, episodes_since_reset: int,
                        current_state: int, last_evaluation: tuple[float, float] | None) -> None:
@@ -402,8 +510,15 @@ class PracticeLoop:
             self.commanded_goal = int(episodes[-1]["commanded_goal"])
         self.human_resets, self.episodes_since_reset = human_resets, episodes_since_reset
         self.last_evaluation = last_evaluation
-        self.current_state = current_state
-        self._obs, _ = self.env.reset_to(current_state)
+        self._where_it_was(current_state)
+
+    def _where_it_was(self, state: int) -> None:
+        """A resumed run's scene: a simulator's elements put back in goal state `state`, a robot read as it is."""
+        if RESET_TO in self.env.capabilities:
+            self._obs, _ = self.env.reset_to(state)
+            self.current_state = state
+        else:
+            self._observe()
 
 
 class ImmediateResetGate:

@@ -26,6 +26,7 @@ from gymnasium import spaces
 
 from sim.arm import (EE_DAMPING, EE_NULL_GAIN, EE_POS_SCALE, EE_ROT_SCALE, ArmKinematics, arrived, dls_step,
                      ee_action_from_joint, home_step, joint_action)
+from sim.goals import GoalCommands
 from sim.scene import HOME_ARM, KitchenScene
 from sim.task_space import KitchenTaskSpace
 
@@ -43,12 +44,14 @@ FINGER_OPEN_TICKS = 8
 HOME_TICKS = 160
 
 
-class KitchenPracticeEnv(gym.Env):
+class KitchenPracticeEnv(GoalCommands, gym.Env):
     """Dict observation {"observation": state (sim/task_space.py layout), "desired_goal":
     task_space.encode_goal(commanded goal)}; reward = task_space.reward(state, goal, start state),
     where the start state is the goal state the world was in when the goal was commanded."""
 
     metadata = {"render_modes": [], "render_fps": 12}
+    # core.interfaces.RESET_TO: a simulator puts its scene in any goal state itself.
+    capabilities = frozenset({"reset_to"})
 
     def __init__(
         self,
@@ -80,11 +83,8 @@ class KitchenPracticeEnv(gym.Env):
         self._place(self.task_space.goal_theta(0), HOME_ARM)
 
     # --- core.interfaces.PracticeEnv -------------------------------------------------------------
-    def set_goal(self, goal: int) -> None:
-        if not 0 <= goal < self.task_space.n_goals:
-            raise ValueError(f"goal must be in [0, {self.task_space.n_goals}), not {goal}")
-        self.goal = int(goal)
-        self.start_state = self.task_space.discretize(self._state)
+    def observe(self) -> dict[str, np.ndarray]:
+        return self._obs()
 
     def step(self, action: np.ndarray) -> tuple[dict[str, np.ndarray], float, bool, bool, dict[str, Any]]:
         self.data.ctrl[:] = np.clip(self.position_target(action), ROBOT_POS_BOUNDS[:, 0], ROBOT_POS_BOUNDS[:, 1])
@@ -92,8 +92,7 @@ class KitchenPracticeEnv(gym.Env):
         # mj_step leaves positions one substep ahead of the kinematics; refresh them for the observation.
         mujoco.mj_kinematics(self.model, self.data)
         self._observe()
-        reward = self.task_space.reward(self._state, self.goal, self.start_state)
-        return self._obs(), reward, False, False, self._info()
+        return self._stepped()
 
     def reset(self, *, seed: int | None = None, options: dict | None = None) -> tuple[dict[str, np.ndarray], dict]:
         """The human reset: every element closed, arm at home with uniform ±reset_noise rad per arm joint.
@@ -180,14 +179,6 @@ class KitchenPracticeEnv(gym.Env):
         self._q_obs = self.data.qpos[:9] + noise
         self._state = self.scene.observe(self._q_obs)
 
-    def _obs(self) -> dict[str, np.ndarray]:
-        return {"observation": self._state.astype(np.float32),
-                "desired_goal": self.task_space.encode_goal(self.goal).copy()}
-
-    def _info(self) -> dict[str, Any]:
-        return {"state": self.task_space.discretize(self._state),
-                "reached": self.task_space.reached(self._state, self.goal),
-                "start_state": self.start_state}
 
 
 def make_env(elements: str | tuple[str, ...] | list[str] = "slider,cabinet", goal_encoding: str = "onehot",

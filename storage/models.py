@@ -10,10 +10,15 @@ from typing import Any
 from sqlalchemy import JSON, DateTime, ForeignKey, LargeBinary, String, Text, TypeDecorator, UniqueConstraint, false
 from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column, relationship
 
-RUN_STATUSES = ("queued", "running", "waiting_for_reset", "paused", "stopped", "finished", "failed", "interrupted")
-ACTIVE_STATUSES = ("queued", "running", "waiting_for_reset", "paused")  # a worker owns (or will own) the run
+RUN_STATUSES = ("queued", "running", "waiting_for_reset", "waiting_for_robot", "paused", "stopped", "finished", "failed",
+                "interrupted")
+# a worker owns (or will own) the run
+ACTIVE_STATUSES = ("queued", "running", "waiting_for_reset", "waiting_for_robot", "paused")
 FINAL_STATUSES = ("stopped", "finished", "failed", "interrupted")  # no worker: the run may be deleted
 RESET_STATUSES = ("pending", "acknowledged", "cancelled")
+# What a human is asked to do: a reset (the paper's), or the setup of an evaluation task's start
+# state on a robot that cannot place its scene itself (core.events.SetupDue).
+RESET_KINDS = ("reset", "setup")
 JOB_STATUSES = ("queued", "running", "done", "failed")
 NAME_MAX, NOTES_MAX = 100, 4000  # a run's name and notes, as the operator gives them
 REASON_MAX = 200  # why a reset was asked for (core.events.ResetDue.reason)
@@ -68,6 +73,7 @@ class Run(Base):
     work_dir: Mapped[str | None] = mapped_column(String(4096))
     name: Mapped[str | None] = mapped_column(String(NAME_MAX))  # the operator's label for the run
     notes: Mapped[str | None] = mapped_column(Text)  # the operator's notes (at most NOTES_MAX characters)
+    robot: Mapped[dict[str, Any] | None]  # a robot run's link as its worker last reported it (app/runs/robot_link.py)
 
 
 class Episode(Base):
@@ -110,11 +116,13 @@ class EpisodeTrajectory(Base):
 
 
 class Reset(Base):
-    """A human reset the run asked for. `number` is the run's reset ordinal (1 = first), so a run
-    resumed from a checkpoint that asks for the same reset again finds this row instead of a new one."""
+    """What the run asked a human to do: a reset, or (`kind` "setup") an evaluation task's start
+    state set by hand. `number` is the run's ordinal of its kind (1 = first), so a run resumed from a
+    checkpoint that asks for the same reset again finds this row instead of a new one; every setup
+    asked is a row of its own."""
 
     __tablename__ = "resets"
-    __table_args__ = (UniqueConstraint("run_id", "number", name="uq_resets_run_number"),)
+    __table_args__ = (UniqueConstraint("run_id", "kind", "number", name="uq_resets_run_kind_number"),)
 
     id: Mapped[int] = mapped_column(primary_key=True)
     run_id: Mapped[int] = mapped_column(ForeignKey("runs.id", ondelete="CASCADE"), index=True)
@@ -126,6 +134,28 @@ class Reset(Base):
     acknowledged_at: Mapped[datetime | None]
     acknowledged_by: Mapped[str | None] = mapped_column(String(200))
     reason: Mapped[str | None] = mapped_column(String(REASON_MAX))  # None: asked for before reasons were kept
+    kind: Mapped[str] = mapped_column(String(16), default="reset", server_default="reset")
+    target_state: Mapped[int | None]  # a setup's goal state
+    reading: Mapped[int | None]  # the goal state the robot read when the setup was asked
+    run: Mapped[Run] = relationship(lazy="select", viewonly=True)
+
+
+class RobotFault(Base):
+    """A time the run's robot stopped answering (or restarted): the practice episode it cost, if any
+    (aborted, kept out of the replay buffer and the density; the next episode took its index), and
+    how long the run waited."""
+
+    __tablename__ = "robot_faults"
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    run_id: Mapped[int] = mapped_column(ForeignKey("runs.id", ondelete="CASCADE"), index=True)
+    episode: Mapped[int]  # practice episodes done when it happened
+    reason: Mapped[str] = mapped_column(String(REASON_MAX))
+    restarted: Mapped[bool] = mapped_column(default=False)
+    aborted_episode: Mapped[int | None]  # the index of the episode it cost
+    aborted_steps: Mapped[int | None]
+    started_at: Mapped[datetime] = mapped_column(default=utcnow)
+    resolved_at: Mapped[datetime | None]
 
 
 class GraphEdge(Base):

@@ -24,11 +24,25 @@ def request_reset(session: Session, run_id: int, number: int, episode: int, epis
     """The run's `number`-th reset: created pending, or the existing row if a run resumed from a
     checkpoint asks for a reset it had already asked for (never a second record). `reason` is kept
     to its column's length."""
-    existing = session.scalars(select(Reset).where(Reset.run_id == run_id, Reset.number == number)).first()
+    existing = session.scalars(select(Reset).where(Reset.run_id == run_id, Reset.kind == "reset",
+                                                   Reset.number == number)).first()
     if existing is not None:
         return existing
-    reset = Reset(run_id=run_id, number=number, status="pending", episode=episode,
-                  episodes_since_last=episodes_since_last, reason=reason[:REASON_MAX] if reason else None)
+    return _pending(session, Reset(run_id=run_id, number=number, kind="reset", episode=episode,
+                                   episodes_since_last=episodes_since_last), reason)
+
+
+def request_setup(session: Session, run_id: int, episode: int, target_state: int, reading: int,
+                  reason: str | None = None) -> Reset:
+    """A setup of goal state `target_state` for an evaluation task, pending: always a new row (a
+    resumed run's evaluation asks a human again, the scene having changed since)."""
+    last = session.scalar(select(func.max(Reset.number)).where(Reset.run_id == run_id, Reset.kind == "setup"))
+    return _pending(session, Reset(run_id=run_id, number=(last or 0) + 1, kind="setup", episode=episode,
+                                   episodes_since_last=0, target_state=target_state, reading=reading), reason)
+
+
+def _pending(session: Session, reset: Reset, reason: str | None) -> Reset:
+    reset.status, reset.reason = "pending", reason[:REASON_MAX] if reason else None
     session.add(reset)
     session.flush()
     return reset
@@ -56,8 +70,8 @@ def cancel_pending(session: Session, run_id: int) -> int:
 def reopen_cancelled(session: Session, run_id: int, after_episode: int) -> int:
     """A failed run resumed from the checkpoint of `after_episode` owes again the resets its failure
     cancelled after that episode: its loop asks for them again, as the same resets."""
-    return session.execute(update(Reset).where(Reset.run_id == run_id, Reset.status == "cancelled",
-                                               Reset.episode > after_episode)
+    return session.execute(update(Reset).where(Reset.run_id == run_id, Reset.kind == "reset",
+                                               Reset.status == "cancelled", Reset.episode > after_episode)
                            .values(status="pending").execution_options(synchronize_session=False)).rowcount
 
 
@@ -66,9 +80,11 @@ def get_reset(session: Session, reset_id: int) -> Reset | None:
 
 
 def list_resets(session: Session, *, offset: int, limit: int, status: str | None = None,
-                run_id: int | None = None) -> tuple[list[Reset], int]:
-    """Newest first, optionally only one status and/or one run."""
+                run_id: int | None = None, kind: str | None = None) -> tuple[list[Reset], int]:
+    """Newest first, optionally only one status, one run and/or one kind (reset, setup)."""
     query = select(Reset)
+    if kind is not None:
+        query = query.where(Reset.kind == kind)
     if status is not None:
         query = query.where(Reset.status == status)
     if run_id is not None:

@@ -43,17 +43,18 @@ def list_runs(session: Session, *, offset: int, limit: int, status: str | None =
     return list(rows), total
 
 
-# status -> the statuses it may become. A run is queued, trains (running, waiting for a human reset,
-# paused) and ends stopped, finished or failed; a server that stops under it leaves it interrupted,
+# status -> the statuses it may become. A run is queued, trains (running, waiting for a human reset
+# or setup, waiting for its robot to answer again, paused) and ends stopped, finished or failed; a server that stops under it leaves it interrupted,
 # and resume queues it again. An interrupted run may also end finished or failed: a reproduce suite
 # (app/reproduce) owns its runs outside any server, and a server started meanwhile marks them interrupted.
 # A failed run with a checkpoint may be queued again too (resume: its worker died, or storage failed).
 _TRAINING_ENDS = {"finished", "stopped", "failed", "interrupted"}
 TRANSITIONS: dict[str, frozenset[str]] = {
     "queued": frozenset({"running", "stopped"}),
-    "running": frozenset({"waiting_for_reset", "paused", *_TRAINING_ENDS}),
-    "waiting_for_reset": frozenset({"running", "paused", *_TRAINING_ENDS}),
-    "paused": frozenset({"running", "waiting_for_reset", *_TRAINING_ENDS}),
+    "running": frozenset({"waiting_for_reset", "waiting_for_robot", "paused", *_TRAINING_ENDS}),
+    "waiting_for_reset": frozenset({"running", "waiting_for_robot", "paused", *_TRAINING_ENDS}),
+    "waiting_for_robot": frozenset({"running", "waiting_for_reset", "paused", *_TRAINING_ENDS}),
+    "paused": frozenset({"running", "waiting_for_reset", "waiting_for_robot", *_TRAINING_ENDS}),
     "interrupted": frozenset({"queued", "stopped", "finished", "failed"}),
     "failed": frozenset({"queued"}),
     "stopped": frozenset(), "finished": frozenset(),

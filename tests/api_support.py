@@ -1,7 +1,9 @@
 """Shared by the tests/test_api_*.py files: settings on a temp SQLite file, an operator token in it, a
-small real run, polling until the server shows a state, and a real uvicorn server on a free loopback port."""
+small real run, polling until the server shows a state, a real uvicorn server on a free loopback port, and a
+webhook receiver."""
 from __future__ import annotations
 
+import json
 import os
 import socket
 import subprocess
@@ -10,6 +12,7 @@ import threading
 import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
+from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from pathlib import Path
 from typing import Any, TypeVar
 
@@ -164,3 +167,30 @@ class ServerProcess:
         if self.proc is not None and self.proc.poll() is None:
             self.proc.kill()
             self.proc.wait()
+
+
+class WebhookReceiver(ThreadingHTTPServer):
+    """A local webhook receiver (as Slack's or ntfy's): keeps every JSON body POSTed to it, and
+    answers the first with 500, as a receiver that hiccups does."""
+
+    def __init__(self) -> None:
+        self.bodies: list[dict] = []
+        self.refused = 0
+        receiver = self
+
+        class Handler(BaseHTTPRequestHandler):
+            def do_POST(self) -> None:  # noqa: N802 (http.server's name)
+                body = json.loads(self.rfile.read(int(self.headers["Content-Length"])))
+                if not receiver.refused:
+                    receiver.refused += 1
+                    self.send_response(500)
+                else:
+                    receiver.bodies.append(body)
+                    self.send_response(204)
+                self.end_headers()
+
+            def log_message(self, *_: object) -> None:
+                pass
+
+        super().__init__(("127.0.0.1", 0), Handler)
+        threading.Thread(target=self.serve_forever, daemon=True).start()

@@ -10,15 +10,14 @@ import re
 import threading
 import time
 import zipfile
-from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 
 import pytest
 from fastapi.testclient import TestClient
 
 from app.api.application import create_app
 from app.viz.headless import viser_client
-from tests.api_support import (SMOKE_RUN, answered_query, demo_cache_dir, free_port, operator_headers, settings_for,
-                               wait_for)
+from tests.api_support import (SMOKE_RUN, WebhookReceiver, answered_query, demo_cache_dir, free_port, operator_headers,
+                               settings_for, wait_for)
 
 START_S = 180  # a run's worker process imports torch and MuJoCo and builds the run: slow on 2 loaded cores
 
@@ -41,37 +40,10 @@ def _pending(client: TestClient, run_id: int) -> list[dict]:
     return page["items"]
 
 
-class _Receiver(ThreadingHTTPServer):
-    """A local webhook receiver (as Slack's or ntfy's): keeps every JSON body POSTed to it, and
-    answers the first with 500, as a receiver that hiccups does."""
-
-    def __init__(self) -> None:
-        self.bodies: list[dict] = []
-        self.refused = 0
-        receiver = self
-
-        class Handler(BaseHTTPRequestHandler):
-            def do_POST(self) -> None:  # noqa: N802 (http.server's name)
-                body = json.loads(self.rfile.read(int(self.headers["Content-Length"])))
-                if not receiver.refused:
-                    receiver.refused += 1
-                    self.send_response(500)
-                else:
-                    receiver.bodies.append(body)
-                    self.send_response(204)
-                self.end_headers()
-
-            def log_message(self, *_: object) -> None:
-                pass
-
-        super().__init__(("127.0.0.1", 0), Handler)
-        threading.Thread(target=self.serve_forever, daemon=True).start()
-
-
 @pytest.fixture
 def notified(tmp_path, tmp_path_factory):
     """A server whose DBAP_NOTIFY_URL is a local receiver; yields the client and the receiver."""
-    receiver = _Receiver()
+    receiver = WebhookReceiver()
     settings = settings_for(tmp_path, demo_cache_dir(tmp_path_factory),
                             notify_url=f"http://127.0.0.1:{receiver.server_port}/hook")
     with TestClient(create_app(settings), headers=operator_headers(settings)) as c:
@@ -117,7 +89,7 @@ def test_run_waits_for_reset_until_acknowledged(notified):
     assert reset["reason"] == "scheduled: every 2 episodes" and reset["waited_s"] >= 0
     due = wait_for(lambda: receiver.bodies and receiver.bodies[0], "the webhook to be told", 10)  # retried after 0.5 s
     page = f"http://127.0.0.1:8000/#/runs/{run_id}"
-    assert due == {"event": "reset_due", "run_id": run_id, "reset_id": reset["id"], "episode": 2,
+    assert due == {"event": "reset_due", "run_id": run_id, "reset_id": reset["id"], "episode": 2, "kind": "reset",
                    "reason": "scheduled: every 2 episodes", "acknowledged_by": None, "url": page,
                    "text": f"Reset needed: run #{run_id} waits after episode 2 (scheduled: every 2 episodes). {page}"}
     run = _run(client, run_id)

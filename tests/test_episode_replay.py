@@ -163,7 +163,7 @@ def test_the_export_zips_what_the_run_recorded(api):
     with zipfile.ZipFile(io.BytesIO(response.content)) as archive:
         files = sorted(archive.namelist())
         assert files == ["README.md", "config.json", "density.json", "episodes.jsonl", "evaluations.jsonl",
-                         "goal_states.json", "graph.json", "resets.jsonl", "resolved_config.json", "summary.json",
+                         "faults.jsonl", "goal_states.json", "graph.json", "resets.jsonl", "resolved_config.json", "summary.json",
                          "trajectories.jsonl"]
         readme = archive.read("README.md").decode()
         assert all(f"| {name} |" in readme for name in files if name != "README.md")  # each file is described

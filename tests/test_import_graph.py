@@ -19,9 +19,11 @@ MAX_TOP_LEVEL = 10  # modules at app/'s top level; the rest of app/ lives in pac
 # What each part of app/ may import of the other parts, as its docstring says: a module, or a package
 # and everything in it. Within a part anything goes; a new part of app/ must be added here.
 MAY_IMPORT = {
-    "app.config": (),
-    "app.assembly": (),
-    "app.runs": ("app.config", "app.assembly", "app.api.bus", "app.api.public", "app.api.schemas", "app.viz.remote"),
+    "app.config": ("app.robot.target",),
+    "app.assembly": ("app.robot",),
+    "app.robot": (),
+    "app.runs": ("app.config", "app.assembly", "app.api.bus", "app.api.public", "app.api.schemas", "app.viz.remote",
+                 "app.robot"),
     "app.viz": ("app.runs.messages", "app.runs.trajectories"),
     "app.reproduce": ("app.assembly", "app.runs.messages", "app.runs.recorder", "app.runs.trajectories"),
     "app.api": ("app.config", "app.runs", "app.viz"),

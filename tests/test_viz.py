@@ -18,7 +18,7 @@ from app.viz.client_view import ClientView
 from app.viz.headless import viser_client
 from app.viz.scene import HIGHLIGHT_RGB, geom_rgba
 from core.density import entropy_bits
-from core.events import EpisodeEnded, Evaluated, ResetDone
+from core.events import EpisodeEnded, Evaluated, ResetDone, SetupDue
 from core.graph import TaskGraph
 from sim.elements import ELEMENTS
 from sim.env import make_env
@@ -151,6 +151,46 @@ def test_events_feed_curves_graph_and_path(watched):
                                                      f"p̂ {edge['p_hat']:.2f}")
     assert view.graph._path_node is not None and len(view.graph._path_node.points) == 2
     assert "entropy 2.00 / 2 bits" in view.status.content
+
+
+ROBOT_LINK = {"name": "kitchen", "robot_id": "kitchen-sim", "session_id": "a1b2c3d4e5", "simulated": False,
+              "control_rate_hz": 12.5, "state": "connected", "since": "2025-01-01T14:02:05+00:00",
+              "rtt_p50_ms": 1.25, "rtt_p99_ms": 3.5, "steps": 40, "reads": 0,
+              "reading": [{"element": "slider", "value": 0.01, "open": False},
+                          {"element": "cabinet", "value": 0.0, "open": False}]}
+
+
+def test_a_robot_runs_link_and_pending_setup_show_beside_its_kitchen(watched):
+    """The robot line names the robot, its link and round trip; a pending setup marks the goal state to
+    set on the graph and the elements to move in the kitchen, until it is acknowledged."""
+    viewer, loop, view = watched
+    assert not view.robot_line.visible  # a run in process has no robot line
+    viewer.robot_link("r1", ROBOT_LINK)
+    _wait(viewer, lambda: view.robot_line.visible)
+    assert "**Robot kitchen** (kitchen-sim)" in view.robot_line.content
+    assert "link connected since 14:02:05 UTC" in view.robot_line.content
+    assert "round trip 1.2 / 3.5 ms" in view.robot_line.content
+    assert view.graph.target is None
+    viewer.setup("r1", SetupDue(episode=3, goal_state=1, label="slider open · cabinet closed", attempt=2, reading=0,
+                                reason="the robot reads slider closed · cabinet closed, not slider open · cabinet closed"))
+    _wait(viewer, lambda: view.graph.target == 1)
+    assert "**Set the scene to: slider open · cabinet closed** — the robot reads slider closed · cabinet closed" \
+        in view.robot_line.content
+    assert "asked again: the robot reads slider closed" in view.robot_line.content
+    assert "/graph/setup/cage" in _scene_names(view)
+    slider = view.kitchen.element_slots["slider"]
+    assert all(tuple(view.kitchen.nodes[s].color) == HIGHLIGHT_RGB for s in slider)  # the element to move
+    assert len(view.kitchen._ghost_nodes) == len(slider)  # where it goes
+    viewer.robot_link("r1", {**ROBOT_LINK, "reads": 1, "state": "unreachable"})  # the human moved it
+    _wait(viewer, lambda: "✓" in view.robot_line.content)
+    assert "link **unreachable**" in view.robot_line.content
+    assert all(tuple(view.kitchen.nodes[s].color) != HIGHLIGHT_RGB for s in slider)
+    viewer.setup("r1", None)  # acknowledged
+    _wait(viewer, lambda: view.graph.target is None)
+    assert "Set the scene" not in view.robot_line.content
+    assert "/graph/setup/cage" not in _scene_names(view)
+    viewer.robot_link("r9", ROBOT_LINK)  # a run the viewer does not watch: ignored
+    viewer.setup("r9", None)
 
 
 def test_run_picker_switches_the_shown_run(watched):

@@ -23,7 +23,7 @@ from app.api.body_limit import BodyLimit
 from app.api.bus import EventBus
 from app.api.limits import Slots
 from app.api.notify import Notifier
-from app.api.routes import datasets, episodes, events, export, info, planning, resets, runs
+from app.api.routes import datasets, episodes, events, export, info, planning, resets, robots, runs
 from app.api.schemas import Message
 from app.config import Settings
 from app.runs.errors import RunConflict, RunNotFound
@@ -149,7 +149,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.state.stream_slots = Slots("event streams", settings.max_streams_per_client, 2**31, STREAM_RETRY_S)
     # Reads need the token only with auth_reads; the schema then says so (state changes always do).
     guard = [Depends(require_reader)] if settings.auth_reads else []
-    for module in (runs, episodes, export, datasets, resets, planning, events, info):
+    for module in (runs, episodes, export, datasets, resets, planning, robots, events, info):
         app.include_router(module.router, prefix="/api", dependencies=guard, responses=ERROR_RESPONSES)
     app.add_middleware(BodyLimit, max_bytes=settings.max_body_bytes,
                        larger={"/api/datasets": settings.max_dataset_bytes})

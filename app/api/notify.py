@@ -1,5 +1,6 @@
-"""Telling an operator who is not looking: every reset that falls due (and its acknowledgement) is
-POSTed as JSON to `DBAP_NOTIFY_URL`, e.g. a Slack incoming webhook or an ntfy topic.
+"""Telling an operator who is not looking: every reset or setup that falls due (and its
+acknowledgement), and every time a run's robot stops answering (and comes back), is POSTed as JSON to
+`DBAP_NOTIFY_URL`, e.g. a Slack incoming webhook or an ntfy topic.
 
     {"event": "reset_due", "run_id": 3, "reset_id": 7, "episode": 12, "reason": "scheduled: every 2 episodes",
      "acknowledged_by": null, "url": "http://127.0.0.1:8000/#/runs/3",
@@ -22,23 +23,36 @@ import httpx
 from app.api.bus import Message
 
 log = logging.getLogger(__name__)
-EVENTS = ("reset_due", "reset_acknowledged")
+EVENTS = ("reset_due", "reset_acknowledged", "robot_lost", "robot_back")
 RETRY_DELAYS_S = (0.5, 1.0, 2.0)  # after the first try: four tries in about 3.5 s plus their timeouts
 TIMEOUT_S = 5.0
 QUEUE_LIMIT = 200  # notifications waiting to be sent; beyond, new ones are dropped (and logged)
 
 
-def payload(event: str, reset: dict[str, Any], dashboard_url: str) -> dict[str, Any]:
-    """The JSON POSTed for one reset message of the bus (`reset` as the API shows a reset)."""
-    url = f"{dashboard_url.rstrip('/')}/#/runs/{reset['run_id']}"
-    why = f" ({reset['reason']})" if reset.get("reason") else ""
+def payload(event: str, item: dict[str, Any], dashboard_url: str) -> dict[str, Any]:
+    """The JSON POSTed for one message of the bus: a reset or setup (`item` as the API shows a reset),
+    or a robot fault (as the API shows a fault, with the robot's name)."""
+    url = f"{dashboard_url.rstrip('/')}/#/runs/{item['run_id']}"
+    if event in ("robot_lost", "robot_back"):
+        robot = item.get("robot") or "the robot"
+        since = str(item.get("started_at", ""))[11:16]
+        text = (f"Robot {robot} unreachable since {since} UTC: run #{item['run_id']} waits, reconnecting "
+                f"({item.get('reason')}). {url}" if event == "robot_lost" else
+                f"Robot {robot} is back{' (restarted: a reset follows)' if item.get('restarted') else ''}: "
+                f"run #{item['run_id']} goes on. {url}")
+        return {"event": event, "run_id": item["run_id"], "fault_id": item.get("id"), "robot": item.get("robot"),
+                "reason": item.get("reason"), "url": url, "text": text}
+    why = f" ({item['reason']})" if item.get("reason") else ""
+    setup = item.get("kind") == "setup"
     if event == "reset_due":
-        text = f"Reset needed: run #{reset['run_id']} waits after episode {reset['episode']}{why}. {url}"
+        text = (f"Setup needed: run #{item['run_id']} waits for the scene set to {item.get('target_label')}{why}. {url}"
+                if setup else f"Reset needed: run #{item['run_id']} waits after episode {item['episode']}{why}. {url}")
     else:
-        text = (f"Reset of run #{reset['run_id']} after episode {reset['episode']} acknowledged by "
-                f"{reset.get('acknowledged_by') or 'someone'}. {url}")
-    return {"event": event, "run_id": reset["run_id"], "reset_id": reset["id"], "episode": reset["episode"],
-            "reason": reset.get("reason"), "acknowledged_by": reset.get("acknowledged_by"), "url": url, "text": text}
+        text = (f"{'Setup' if setup else 'Reset'} of run #{item['run_id']} after episode {item['episode']} "
+                f"acknowledged by {item.get('acknowledged_by') or 'someone'}. {url}")
+    return {"event": event, "run_id": item["run_id"], "reset_id": item["id"], "episode": item["episode"],
+            "kind": item.get("kind", "reset"), "reason": item.get("reason"),
+            "acknowledged_by": item.get("acknowledged_by"), "url": url, "text": text}
 
 
 class Notifier:

@@ -4,28 +4,36 @@ from __future__ import annotations
 
 from sqlalchemy.orm import Session
 
-from app.api.schemas import PhaseProgress, ResetPublic, RunPublic, TrajectoryPublic
+from app.api.schemas import PhaseProgress, ResetPublic, RobotFaultPublic, RobotLinkPublic, RunPublic, TrajectoryPublic
 from app.runs.phases import timing
 from app.runs.trajectories import STEP_S, Trajectory
-from storage import records
+from storage import faults, records
 from storage import runs as run_store
 from storage.models import Episode, Reset, Run, utcnow
 
 
 def run_public(session: Session, run: Run) -> RunPublic:
-    """A run with its phase, timing and pending reset, if one waits for the operator."""
+    """A run with its phase, timing, the pending reset or setup, if one waits for the operator, and, on
+    a robot, its link and the fault it waits on."""
     pending = run_store.pending_reset(session, run.id)
+    fault = faults.open_fault(session, run.id) if run.robot is not None else None
     public = RunPublic.model_validate(run)
+    public.robot = RobotLinkPublic.model_validate(run.robot) if run.robot else None
+    public.robot_fault = RobotFaultPublic.model_validate(fault) if fault else None
     now = timing(run)
     public.phase, public.elapsed_s, public.eta_s = now["phase"], now["elapsed_s"], now["eta_s"]
     public.phase_progress = PhaseProgress(**now["phase_progress"]) if now["phase_progress"] else None
-    public.pending_reset = reset_public(pending) if pending else None
+    public.pending_reset = reset_public(pending, run) if pending else None
     return public
 
 
-def reset_public(reset: Reset) -> ResetPublic:
-    """A reset with how long the robot waited for it (so far, while it is pending)."""
+def reset_public(reset: Reset, run: Run | None = None) -> ResetPublic:
+    """A reset with how long the robot waited for it (so far, while it is pending); a setup with its
+    goal state in words (from `run`, or the reset's own run)."""
     public = ResetPublic.model_validate(reset)
+    if reset.target_state is not None:
+        labels = (run or reset.run).goal_labels or []
+        public.target_label = labels[reset.target_state] if reset.target_state < len(labels) else None
     if reset.status != "cancelled":
         public.waited_s = max(0.0, ((reset.acknowledged_at or utcnow()) - reset.requested_at).total_seconds())
     return public

@@ -9,7 +9,8 @@ server recorded about the run, as the API shows it, and on request its latest ch
     trajectories.jsonl  every episode's replay frames (the arm's and the elements' joint positions)
     goal_states.json    every goal state's id and label
     evaluations.jsonl   every long-horizon evaluation with its tasks
-    resets.jsonl        every human reset, oldest first
+    resets.jsonl        every human reset and setup, oldest first
+    faults.jsonl        every time the run's robot stopped answering, oldest first (a robot run)
     graph.json          the task graph (nodes and counted edges)
     density.json        the goal density's entropy curve and the latest density
     checkpoint/NAME/…   with ?checkpoint=true: the latest checkpoint's files (policy, replay, state)
@@ -33,8 +34,8 @@ from sqlalchemy.orm import Session
 
 from app.api.export_review import write_review_files
 from app.api.public import reset_public, run_public
-from app.api.schemas import DensityPublic, EpisodePublic, EvaluationPublic, GraphPublic
-from storage import records, resets
+from app.api.schemas import DensityPublic, EpisodePublic, EvaluationPublic, GraphPublic, RobotFaultPublic
+from storage import faults, records, resets
 from storage.models import Run
 
 PAGE = 1000  # rows read at a time
@@ -73,8 +74,10 @@ def write_records(session: Session, run: Run, graph: GraphPublic, density: Densi
         write_review_files(archive, session, run, [node.model_dump() for node in graph.nodes], episodes())
         _write_lines(archive, "evaluations.jsonl", (EvaluationPublic.model_validate(e) for e in _pages(
             lambda offset, limit: records.list_evaluations(session, run.id, offset=offset, limit=limit))))
-        _write_lines(archive, "resets.jsonl", reversed([reset_public(r) for r in _pages(
+        _write_lines(archive, "resets.jsonl", reversed([reset_public(r, run) for r in _pages(
             lambda offset, limit: resets.list_resets(session, run_id=run.id, offset=offset, limit=limit))]))
+        _write_lines(archive, "faults.jsonl", reversed([RobotFaultPublic.model_validate(f) for f in _pages(
+            lambda offset, limit: faults.list_faults(session, run.id, offset=offset, limit=limit))]))
         _write_json(archive, "graph.json", graph.model_dump(mode="json"))
         _write_json(archive, "density.json", density.model_dump(mode="json"))
 

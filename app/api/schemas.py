@@ -12,7 +12,8 @@ from storage.models import NAME_MAX, NOTES_MAX
 
 T = TypeVar("T")
 
-RunStatus = Literal["queued", "running", "waiting_for_reset", "paused", "stopped", "finished", "failed", "interrupted"]
+RunStatus = Literal["queued", "running", "waiting_for_reset", "waiting_for_robot", "paused", "stopped", "finished",
+                    "failed", "interrupted"]
 ResetStatus = Literal["pending", "acknowledged", "cancelled"]
 JobStatus = Literal["queued", "running", "done", "failed"]
 
@@ -29,7 +30,7 @@ class Public(BaseModel):
 
 
 RunPhase = Literal["queued", "starting", "demos", "pretraining", "practising", "evaluating", "waiting_for_reset",
-                   "paused", "stopping", "stopped", "finished", "failed", "interrupted"]
+                   "waiting_for_robot", "paused", "stopping", "stopped", "finished", "failed", "interrupted"]
 
 
 class PhaseProgress(BaseModel):
@@ -44,7 +45,13 @@ class PhaseProgress(BaseModel):
 class ResetPublic(Public):
     id: int
     run_id: int
-    number: int = Field(description="the run's n-th reset (1 = first)")
+    number: int = Field(description="the run's n-th reset, or n-th setup (1 = first)")
+    kind: Literal["reset", "setup"] = Field("reset", description="reset: put the scene back (the paper's human "
+                                            "reset); setup: set the scene to `target_state` for an evaluation task "
+                                            "(a robot cannot place its scene itself)")
+    target_state: int | None = Field(None, description="a setup's goal state (bit i = element i open)")
+    target_label: str | None = Field(None, description='a setup\'s goal state in words: "slider open · cabinet closed"')
+    reading: int | None = Field(None, description="the goal state the robot read when the setup was asked")
     status: ResetStatus = Field(description="cancelled: the run stopped before anyone acknowledged it")
     episode: int = Field(description="practice episodes done when the reset was asked for")
     episodes_since_last: int
@@ -55,6 +62,43 @@ class ResetPublic(Public):
                                "(null: asked for before reasons were kept)")
     waited_s: float | None = Field(None, description="seconds from the request to its acknowledgement "
                                    "(so far, while pending; null when cancelled)")
+
+
+class ElementReading(BaseModel):
+    element: str
+    value: float = Field(description="the element's position θ as the robot reads it")
+    open: bool = Field(description="past halfway from closed to open (the task space's threshold)")
+
+
+class RobotLinkPublic(BaseModel):
+    """A robot run's link (app/robot/remote_env.py robot_report)."""
+
+    model_config = ConfigDict(extra="allow")
+
+    name: str | None = Field(None, description="the robot's name in this server's settings (RunConfig.robot)")
+    robot_id: str | None = None
+    session_id: str | None = Field(None, description="new at each start of the robot's server")
+    state: str | None = Field(None, description="connected, unreachable or closed")
+    since: str | None = Field(None, description="when the link entered its state")
+    rtt_p50_ms: float | None = None
+    rtt_p99_ms: float | None = None
+    reading: list[ElementReading] | None = Field(None, description="the robot's reading of each element now")
+    reads: int | None = Field(None, description="the goal state the robot reads now")
+
+
+class RobotFaultPublic(Public):
+    """A time the run's robot stopped answering or restarted, and the practice episode it cost."""
+
+    id: int
+    run_id: int
+    episode: int = Field(description="practice episodes done when it happened")
+    reason: str
+    restarted: bool = Field(description="the robot came back as a new session: a human reset followed")
+    aborted_episode: int | None = Field(None, description="the index of the episode it aborted (kept out of the "
+                                        "replay buffer and the density; the next episode took its index)")
+    aborted_steps: int | None = None
+    started_at: datetime
+    resolved_at: datetime | None
 
 
 class RunPublic(Public):
@@ -83,6 +127,8 @@ class RunPublic(Public):
     eta_s: float | None = Field(None, description="about how many seconds the current phase has left, at the pace "
                                 "it has gone so far (null: no pace yet, or the run is not moving)")
     pending_reset: ResetPublic | None = None
+    robot: RobotLinkPublic | None = Field(None, description="a robot run's link, as its worker last reported it")
+    robot_fault: RobotFaultPublic | None = Field(None, description="the robot fault the run waits on, if any")
 
 
 

@@ -8,7 +8,7 @@ import typer
 
 app = typer.Typer(no_args_is_help=True, add_completion=False, help="DBAP: demonstration-bootstrapped autonomous practicing.")
 
-COMMANDS = ("demos", "practice", "serve", "reproduce", "token")
+COMMANDS = ("demos", "practice", "serve", "reproduce", "token", "robot")
 
 for _name in COMMANDS:
     importlib.import_module(f"app.commands.{_name}").register(app)

@@ -13,10 +13,11 @@ import typer
 from pydantic import ValidationError
 
 from app.config import Settings
+from app.robot.target import RobotTarget
 from core.config import RunConfig
 
 if TYPE_CHECKING:
-    from core.events import EpisodeEnded
+    from core.events import EpisodeEnded, SetupDue
 
 ElementsOpt = Annotated[str, typer.Option(help="comma-separated elements, e.g. slider,cabinet")]
 
@@ -84,6 +85,11 @@ def practice(
                                                       "demos alone, evaluated at the episode equivalents (the "
                                                       "offline-RL control)")] = 0,
     device: Annotated[str, typer.Option(help="auto (CUDA when torch sees a GPU) | cpu | cuda")] = "auto",
+    robot: Annotated[str | None, typer.Option(help="practise on this robot, declared by name in DBAP_ROBOTS "
+                                              "(docs/robot.md); default: the simulated kitchen in process")] = None,
+    auto_setup: Annotated[bool, typer.Option("--auto-setup", help="with a simulated --robot: it sets each "
+                                             "evaluation start state itself; otherwise you are asked at the "
+                                             "terminal")] = False,
     out: Annotated[Path, typer.Option(help="run directory")] = Path("runs/practice"),
     json_out: Annotated[bool, typer.Option("--json", help="print the summary as JSON, alone on stdout (progress "
                                            "and the human lines go to stderr)")] = False,
@@ -104,11 +110,17 @@ def practice(
                      learner=learner, warmup_steps=warmup_steps, demo_fraction=demo_fraction,
                      action_mode=action_mode,
                      goal_encoding=goal_encoding, dataset=str(dataset) if dataset else None, auto_reset=True,
-                     practice=not no_practice, offline_updates=offline_updates, device=device)
+                     practice=not no_practice, offline_updates=offline_updates, device=device, robot=robot,
+                     auto_setup=auto_setup)
+    settings = Settings()
+    target = _robot_target(settings, robot)
     out.mkdir(parents=True, exist_ok=True)
     (out / "config.json").write_text(config.model_dump_json(indent=2))
     # the server's cache (DBAP_CACHE_DIR), so a CLI run and a server run of one seed share demos and pretraining
-    loop = build_loop(config, out, ImmediateResetGate(), cache_dir=Settings().cache_dir, on_progress=_progress_printer())
+    setups = TerminalSetupGate(auto_setup)
+    loop = build_loop(config, out, ImmediateResetGate(), cache_dir=settings.cache_dir, on_progress=_progress_printer(),
+                      robot=target, setup_gate=setups)
+    setups.env = loop.env
     bar = tqdm(total=config.episodes, desc="practice", unit="ep")
     human = sys.stderr if json_out else sys.stdout  # with --json, stdout holds the JSON alone (it pipes into jq)
     success = float("nan")
@@ -137,6 +149,36 @@ def practice(
                                file=human)
                 if json_out:
                     print(json.dumps(event.summary))
+
+
+def _robot_target(settings: Settings, name: str | None) -> RobotTarget | None:
+    if name is None:
+        return None
+    if name not in settings.robots:
+        raise typer.BadParameter(f"{name!r} is not declared in DBAP_ROBOTS (declared: {sorted(settings.robots) or 'none'}; "
+                                 "docs/robot.md)", param_hint="--robot")
+    try:
+        return settings.robots[name].target(name)
+    except ValueError as e:
+        raise typer.BadParameter(str(e), param_hint="--robot") from None
+
+
+class TerminalSetupGate:
+    """core.interfaces.SetupGate at the terminal: the operator sets the scene and presses Enter (a
+    simulated robot then arranges it, as a simulated reset does); with `auto` a simulated robot sets
+    it alone. `env` is the loop's, set once the loop is built."""
+
+    def __init__(self, auto: bool) -> None:
+        self.auto, self.env = auto, None
+
+    def wait(self, request: SetupDue) -> bool:
+        if not (self.auto and self.env.simulated):
+            why = f" ({request.reason})" if request.reason else ""
+            typer.prompt(f"Set the scene to: {request.label}{why}; press Enter when it is set", default="",
+                         show_default=False, err=True)
+        if self.env.simulated:
+            self.env.arrange(request.goal_state)
+        return True
 
 
 def _episode_row(e: EpisodeEnded) -> dict:

@@ -11,7 +11,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal
 
-from core.events import Event, ResetDue
+from app.robot.target import RobotTarget
+from core.events import Event, ResetDue, SetupDue
 
 
 @dataclass(frozen=True)
@@ -52,6 +53,7 @@ class RunSpec:
     torch_threads: int
     view_rate_hz: float | None  # send poses this often for the 3D view; None: no view is open
     history: PracticeHistory | None = None  # no checkpoint to resume from: go on after these episodes
+    robot: RobotTarget | None = None  # practise on this robot (RunConfig.robot, resolved by the server)
 
 
 # -- worker → server ---------------------------------------------------------------------------
@@ -88,10 +90,20 @@ class LoopEvent:
 
 @dataclass(frozen=True)
 class ResetAsked:
-    """The loop's reset gate waits: the run's `number`-th reset (resets done + 1)."""
+    """The loop's reset gate waits: the run's `number`-th reset (resets done + 1); or its setup gate
+    waits for a human to set an evaluation task's start state (a SetupDue; `number` unused)."""
 
-    request: ResetDue
+    request: ResetDue | SetupDue
     number: int
+
+
+@dataclass(frozen=True)
+class RobotReport:
+    """A robot run's link as the worker sees it, about once a second (app/robot/remote_env.py
+    `robot_report`): the robot, its session, link state and round trips, and its reading of each
+    element, live while a human sets the scene."""
+
+    robot: dict[str, Any]
 
 
 @dataclass(frozen=True)
@@ -120,7 +132,7 @@ class Ended:
     error: str | None = None
 
 
-ToServer = Progress | Built | LoopEvent | ResetAsked | Pose | QueryAnswered | Ended
+ToServer = Progress | Built | LoopEvent | ResetAsked | RobotReport | Pose | QueryAnswered | Ended
 
 
 # -- server → worker ---------------------------------------------------------------------------

@@ -1,12 +1,13 @@
 """What watches live runs beside the database, e.g. the viser 3D view (app/viz): told when a run's
-kitchen can be drawn, each of its events, its name, a long-horizon path to show, and when it is gone."""
+kitchen can be drawn, each of its events, its name, a long-horizon path to show, a robot run's link and
+the setup it waits for, and when it is gone."""
 from __future__ import annotations
 
 import logging
 from collections.abc import Sequence
 from typing import Any, Protocol
 
-from core.events import Event
+from core.events import Event, SetupDue
 
 log = logging.getLogger(__name__)
 
@@ -25,6 +26,10 @@ class RunObserver(Protocol):
     def show_path(self, run_id: str, path: Sequence[int]) -> None: ...
 
     def rename(self, run_id: str, name: str | None) -> None: ...
+
+    def robot_link(self, run_id: str, report: dict[str, Any]) -> None: ...
+
+    def setup(self, run_id: str, request: SetupDue | None) -> None: ...
 
 
 class Observers:

@@ -26,17 +26,21 @@ from sqlalchemy.orm import Session, sessionmaker
 
 from app.api.bus import EventBus
 from app.api.public import reset_public, run_public
+from app.api.schemas import RobotFaultPublic
 from app.runs.messages import Built, LoopEvent, LoopState, Progress
 from app.runs.phases import STAGE_PHASE, progress_fields, progress_kept, with_took
 from app.runs.trajectories import Trajectory
-from core.events import Checkpointed, EpisodeEnded, Evaluated, Event, Finished, Pretrained, ResetDone
-from storage import records, resets
+from core.events import (Checkpointed, EpisodeAborted, EpisodeEnded, Evaluated, Event, Finished, Pretrained, ResetDone,
+                         RobotBack, RobotLost)
+from storage import faults, records, resets
 from storage import runs as run_store
 from storage.models import utcnow
 
 log = logging.getLogger(__name__)
 
 RUN_STATUS = "run_status"  # the SSE event that carries the run itself
+# SSE events about a run's robot; each changes the run too, so the run is published after it.
+ROBOT_EVENTS = ("episode_aborted", "robot_lost", "robot_back")
 RETRY_S = 60.0  # how long a write that meets a lock (or a full pool) is retried before its run fails
 BACKOFF_S = (0.05, 2.0)  # the first wait between tries, doubled up to the second
 T = TypeVar("T")
@@ -102,7 +106,33 @@ def store_event(session: Session, run_id: int, event: Event, state: LoopState,
         return "pretrained", data
     if isinstance(event, Finished):
         run_store.update_run(session, run_id, summary=data["summary"])
-    return None
+        return None
+    return _store_robot_event(session, run_id, event)
+
+
+def _store_robot_event(session: Session, run_id: int, event: Event) -> tuple[str, dict[str, Any]] | None:
+    """A robot's fault, the episode it cost and its return (app/robot: the run waits meanwhile)."""
+    if isinstance(event, EpisodeAborted):
+        fault = faults.record_fault(session, run_id, event.episode - 1, event.reason,
+                                    aborted_episode=event.episode, aborted_steps=event.steps)
+        name = "episode_aborted"
+    elif isinstance(event, RobotLost):
+        fault = faults.record_fault(session, run_id, event.episode, event.reason, event.restarted)
+        run_store.transition(session, run_id, "waiting_for_robot", only_from=("running",))
+        name = "robot_lost"
+    elif isinstance(event, RobotBack):
+        fault = faults.resolve_fault(session, run_id, event.restarted)
+        run_store.transition(session, run_id, "running", only_from=("waiting_for_robot",))
+        name = "robot_back"
+    else:
+        return None
+    robot = run_store.get_run(session, run_id).config.get("robot")
+    return name, {"robot": robot, **(RobotFaultPublic.model_validate(fault).model_dump(mode="json") if fault else {})}
+
+
+def store_robot_link(session: Session, run_id: int, report: dict[str, Any]) -> None:
+    """A robot run's link as its worker reports it (app/runs/messages.RobotReport)."""
+    run_store.update_run(session, run_id, robot=report)
 
 
 class Recorder:
@@ -170,3 +200,11 @@ class Recorder:
             self.publish_run(run_id)
         else:
             self._bus.publish(name, {"run_id": run_id, **data})
+            if name in ROBOT_EVENTS:
+                self.publish_run(run_id)
+
+    def robot(self, run_id: int, report: dict[str, Any]) -> None:
+        """A robot run's link, stored and published as `robot_link` (not the whole run: the page
+        patches its robot panel only)."""
+        self.store(f"run {run_id}'s robot link", lambda s: store_robot_link(s, run_id, report))
+        self._bus.publish("robot_link", {"run_id": run_id, "robot": report})

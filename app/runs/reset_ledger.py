@@ -9,7 +9,7 @@ from __future__ import annotations
 from sqlalchemy.orm import Session
 
 from app.runs.recorder import Recorder
-from core.events import ResetDue
+from core.events import ResetDue, SetupDue
 from storage import resets
 from storage import runs as run_store
 from storage.resets import AckResult
@@ -21,17 +21,22 @@ class ResetLedger:
     def __init__(self, recorder: Recorder) -> None:
         self._recorder = recorder
 
-    def open(self, run_id: int, number: int, request: ResetDue) -> tuple[int, str]:
-        """The run's `number`-th reset: (its id, its status). A run resumed from a checkpoint that asks
-        again for a reset it had asked for gets the same one (still pending, or already done)."""
+    def open(self, run_id: int, number: int, request: ResetDue | SetupDue) -> tuple[int, str]:
+        """The run's `number`-th reset, or a setup: (its id, its status). A run resumed from a checkpoint
+        that asks again for a reset it had asked for gets the same one (still pending, or already done);
+        every setup is new."""
         def write(s: Session) -> tuple[int, str]:
-            reset = resets.request_reset(s, run_id, number, request.episode, request.episodes_since_last,
-                                         request.reason)
+            if isinstance(request, SetupDue):
+                reset = resets.request_setup(s, run_id, request.episode, request.goal_state, request.reading,
+                                             request.reason)
+            else:
+                reset = resets.request_reset(s, run_id, number, request.episode, request.episodes_since_last,
+                                             request.reason)
             if reset.status == "pending":
-                run_store.transition(s, run_id, "waiting_for_reset", only_from=("running",))
+                run_store.transition(s, run_id, "waiting_for_reset", only_from=("running", "waiting_for_robot"))
             return reset.id, reset.status
 
-        reset_id, status = self._recorder.store(f"run {run_id}'s reset {number}", write)
+        reset_id, status = self._recorder.store(f"run {run_id}'s {type(request).__name__}", write)
         if status == "pending":
             self._recorder.publish_reset("reset_due", reset_id)
             self._recorder.publish_run(run_id)

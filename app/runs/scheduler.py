@@ -35,6 +35,7 @@ from app.runs.local_executor import LocalWorker
 from app.runs.messages import PracticeHistory, RunSpec
 from app.runs.observers import Observers, RunObserver
 from app.runs.phases import with_pause
+from app.robot.target import RobotTarget
 from app.runs.recorder import Recorder, StorageFailed
 from app.runs.reset_ledger import ResetLedger
 from app.runs.worker_link import STOP_GRACE_S, WorkerLink
@@ -60,7 +61,7 @@ def make_executor(settings: Settings) -> WorkerFactory:
 def _history(session: Session, run: Run) -> PracticeHistory:
     """A run's stored practice, for a worker that goes on after it without a checkpoint."""
     episodes, _ = records.list_episodes(session, run.id, offset=0, limit=run.episodes)
-    done, _ = resets.list_resets(session, offset=0, limit=1, status="acknowledged", run_id=run.id)
+    done, _ = resets.list_resets(session, offset=0, limit=1, status="acknowledged", run_id=run.id, kind="reset")
     fields = ("index", "start_state", "commanded_goal", "end_state", "reached", "env_steps")
     evaluated = (run.success_rate, run.path_length) if run.success_rate is not None else None
     return PracticeHistory([{k: getattr(e, k) for k in fields} for e in episodes], run.human_resets,
@@ -116,8 +117,9 @@ class JobRunner:
                 return
             with self._sessions.begin() as s:
                 queued = run_store.queued_run_ids(s)[:free]
-                specs = [self._spec(s, rid) for rid in queued
-                         if run_store.transition(s, rid, "running", started_at=func.coalesce(Run.started_at, utcnow()))]
+                specs = [spec for rid in queued
+                         if run_store.transition(s, rid, "running", started_at=func.coalesce(Run.started_at, utcnow()))
+                         and (spec := self._spec(s, rid)) is not None]
             for spec in specs:
                 link = WorkerLink(spec, self._recorder, self._resets, self._sessions, self.observers, self._lock,
                                   self._gone)
@@ -126,18 +128,37 @@ class JobRunner:
         for spec in specs:
             self._recorder.publish_run(spec.run_id)
 
-    def _spec(self, session: Session, run_id: int) -> RunSpec:
+    def _spec(self, session: Session, run_id: int) -> RunSpec | None:
         """How the worker builds the run: from its last checkpoint if it has one (a resumed run), else
-        after the episodes it stored, if any (a run ended before its first checkpoint)."""
+        after the episodes it stored, if any (a run ended before its first checkpoint). None, the run
+        failed with the reason, when the robot it names is no longer declared or its token unreadable."""
         run = run_store.get_run(session, run_id)
         checkpoint = run_store.latest_checkpoint(session, run_id)
+        try:
+            robot = self._robot(run.config.get("robot"))
+        except ValueError as e:
+            run_store.transition(session, run_id, "failed", error=str(e), finished_at=utcnow())
+            return None
         return RunSpec(run_id, run.config, Path(run.work_dir), self.settings.cache_dir.resolve(),
                        Path(checkpoint.path) if checkpoint else None, self.settings.torch_threads,
-                       self.observers.rate_hz, _history(session, run) if checkpoint is None and run.episodes else None)
+                       self.observers.rate_hz, _history(session, run) if checkpoint is None and run.episodes else None,
+                       robot)
+
+    def _robot(self, name: str | None) -> RobotTarget | None:
+        """The robot a run names, from this server's settings (a request never gives an address)."""
+        if name is None:
+            return None
+        declared = self.settings.robots.get(name)
+        if declared is None:
+            raise ValueError(f"robot {name!r} is not declared in this server's settings (DBAP_ROBOTS); declared: "
+                             f"{sorted(self.settings.robots) or 'none'}")
+        return declared.target(name)
 
     # -- operator requests ----------------------------------------------------------------------
     def submit(self, config: RunConfig) -> int:
-        """Queue a run; its id. Its files go to a folder of its own (storage.runs.create_run)."""
+        """Queue a run; its id. Its files go to a folder of its own (storage.runs.create_run). A robot
+        this server does not declare is a ValueError naming the robots it does."""
+        self._robot(config.robot)
         with self._sessions.begin() as s:
             run_id = run_store.create_run(s, config.model_dump(mode="json"), self.settings.runs_dir).id
         self._recorder.publish_run(run_id)
@@ -159,7 +180,8 @@ class JobRunner:
                 run = run_store.get_run(s, run_id)
                 progress = with_pause(run.progress if run is not None else None, paused=True)
                 paused = (link is not None and not link.stop_requested
-                          and run_store.transition(s, run_id, "paused", only_from=("running", "waiting_for_reset"),
+                          and run_store.transition(s, run_id, "paused",
+                                                   only_from=("running", "waiting_for_reset", "waiting_for_robot"),
                                                    progress=progress))
             if not paused:
                 raise RunConflict(f"run {run_id} is {self._status(run_id)}"
@@ -175,7 +197,8 @@ class JobRunner:
             link = self._links.get(run_id)
             status = self._status(run_id)
             if status == "paused" and link is not None:
-                to = "waiting_for_reset" if link.waiting_reset is not None else "running"
+                to = ("waiting_for_reset" if link.waiting_reset is not None
+                      else "waiting_for_robot" if link.waiting_robot else "running")
                 with self._sessions.begin() as s:
                     progress = with_pause(run_store.get_run(s, run_id).progress, paused=False)
                     run_store.transition(s, run_id, to, only_from=("paused",), progress=progress)

@@ -21,11 +21,12 @@ from dataclasses import asdict, replace
 from typing import Any, Protocol
 
 from app.runs.messages import (Built, Control, Ended, LoopEvent, LoopState, Pose, Progress, Query, QueryAnswered,
-                               ResetAcknowledged, ResetAsked, ResetOpened, RunSpec, ToServer)
+                               ResetAcknowledged, ResetAsked, ResetOpened, RobotReport, RunSpec, ToServer)
 from app.runs.trajectories import episode_trajectory
-from core.events import Event, ResetDue
+from core.events import Event, ResetDue, SetupDue
 
 PROGRESS_INTERVAL_S = 0.5  # demo/pretrain progress is sent at most this often
+ROBOT_REPORT_S = 1.0  # a robot run's link and reading are sent this often
 WATCHDOG_S = 0.5  # how often the worker checks that its server still lives
 
 
@@ -102,8 +103,9 @@ class _Controls:
             self._cond.wait_for(lambda: not self._paused or self.stopping)
             return self.stopping
 
-    def reset(self, request: ResetDue, number: int) -> bool:
-        """core.interfaces.ResetGate.wait over the pipe: the server records the reset and answers."""
+    def reset(self, request: ResetDue | SetupDue, number: int) -> bool:
+        """core.interfaces.ResetGate.wait (and SetupGate.wait) over the pipe: the server records what a
+        human is asked and answers once they say it is done."""
         with self._cond:
             self._opened = None
         self.send(ResetAsked(request, number))
@@ -124,6 +126,23 @@ class _PipeResetGate:
 
     def wait(self, request: ResetDue) -> bool:
         return self._controls.reset(request, self._controls.loop.human_resets + 1)
+
+
+class _PipeSetupGate:
+    """core.interfaces.SetupGate over the pipe: the operator (or "auto", for `auto_setup` runs) says the
+    scene is set; a simulated robot then arranges it itself, as a simulated reset does (the loop checks
+    the robot's reading either way)."""
+
+    def __init__(self, controls: _Controls) -> None:
+        self._controls = controls
+
+    def wait(self, request: SetupDue) -> bool:
+        if not self._controls.reset(request, 0):
+            return False
+        env = self._controls.loop.env
+        if env.simulated:
+            env.arrange(request.goal_state)
+        return True
 
 
 def _progress_sender(controls: _Controls) -> Callable[[str, int, int], None]:
@@ -151,12 +170,22 @@ def _watch_parent(parent: int) -> None:
 
 
 def _send_poses(controls: _Controls, loop: Any, rate_hz: float) -> None:
-    """The kitchen's pose at the 3D view's rate (a torn read between steps is drawn and replaced)."""
-    data = loop.env.data
+    """The kitchen's pose at the 3D view's rate (a torn read between steps is drawn and replaced; a
+    robot's env poses a kitchen as the robot last reported, at each read of `data`)."""
     while True:
         time.sleep(1.0 / rate_hz)
+        data = loop.env.data
         controls.send(Pose(data.geom_xpos.copy(), data.geom_xmat.copy(), data.qpos.copy(),
                            int(loop.current_state), loop.commanded_goal))
+
+
+def _report_robot(controls: _Controls, env: Any) -> None:
+    """A robot run's link and live reading, for the console (app/robot/remote_env.py)."""
+    from app.robot.remote_env import robot_report
+
+    while True:
+        controls.send(RobotReport(robot_report(env)))
+        time.sleep(ROBOT_REPORT_S)
 
 
 def main(conn: Channel, spec: RunSpec, parent: int) -> None:
@@ -200,7 +229,16 @@ def _train(controls: _Controls, spec: RunSpec) -> Ended:
 
     torch.set_num_threads(spec.torch_threads)
     loop = build_loop(RunConfig.model_validate(spec.config), spec.work_dir, _PipeResetGate(controls),
-                      cache_dir=spec.cache_dir, on_progress=_progress_sender(controls), resume_from=spec.resume_from)
+                      cache_dir=spec.cache_dir, on_progress=_progress_sender(controls), resume_from=spec.resume_from,
+                      robot=spec.robot, setup_gate=_PipeSetupGate(controls))
+    try:
+        return _practise(controls, spec, loop)
+    finally:
+        if spec.robot is not None:
+            loop.env.close()  # the robot's lease goes back at once, not when it expires
+
+
+def _practise(controls: _Controls, spec: RunSpec, loop: Any) -> Ended:
     if spec.history is not None:  # the pretrained policy (cached), then on after the stored episodes
         loop.pretrain()
         history = spec.history
@@ -211,6 +249,8 @@ def _train(controls: _Controls, spec: RunSpec) -> Ended:
     if spec.view_rate_hz:
         threading.Thread(target=_send_poses, args=(controls, loop, spec.view_rate_hz), name="poses",
                          daemon=True).start()
+    if spec.robot is not None:
+        threading.Thread(target=_report_robot, args=(controls, loop.env), name="robot", daemon=True).start()
     k = len(loop.task_space.elements)
     for event in loop.run():
         controls.send(_loop_event(event, LoopState.of(loop), k))

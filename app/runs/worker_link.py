@@ -22,12 +22,13 @@ from sqlalchemy.orm import Session, sessionmaker
 from app.runs.executor import Worker, WorkerFactory
 from app.runs.live_queries import LiveQueries
 from app.runs.messages import (Built, Control, Ended, LoopEvent, Pose, Progress, QueryAnswered, ResetAcknowledged,
-                               ResetAsked, ResetOpened, RunSpec, ToServer)
+                               ResetAsked, ResetOpened, RobotReport, RunSpec, ToServer)
 from app.runs.observers import Observers
 from app.runs.phases import ended_progress
 from app.runs.recorder import RETRY_S, Recorder, StorageFailed
 from app.runs.reset_ledger import ResetLedger
 from core.config import RunConfig
+from core.events import RobotBack, RobotLost, SetupDue
 from storage import resets
 from storage import runs as run_store
 from storage.models import utcnow
@@ -49,7 +50,8 @@ class WorkerLink:
         self.worker: Worker | None = None
         self.built = False
         self.view: Any = None  # app.viz.remote.RemoteLoop, while a 3D view watches
-        self.waiting_reset: int | None = None  # id of the reset the worker waits for
+        self.waiting_reset: int | None = None  # id of the reset (or setup) the worker waits for
+        self.waiting_robot = False  # the worker waits for its robot to answer again
         self.ended: Ended | None = None
         self.storage_error: str | None = None  # an event could not be stored: the run fails, nothing later is stored
         self.stop_requested = False
@@ -96,6 +98,7 @@ class WorkerLink:
                 if self.waiting_reset == reset_id:
                     self.waiting_reset = None
             self.worker.send(ResetAcknowledged(reset_id))
+            self._observers.notify("setup", self.run_id, None)  # a setup the 3D view shows is done (a reset: no-op)
         return result
 
     def ask(self, start: int, goal: int) -> Future[dict[str, Any]] | None:
@@ -133,6 +136,9 @@ class WorkerLink:
             if self.view is not None:
                 self.view.pose(message)
         elif isinstance(message, LoopEvent):
+            if isinstance(message.event, (RobotLost, RobotBack)):
+                with self._lock:  # before the status changes, so a resume in between goes back to the right one
+                    self.waiting_robot = isinstance(message.event, RobotLost)
             self._recorder.event(self.run_id, message)
             if self.view is not None:
                 self.view.update(message.state)
@@ -144,8 +150,15 @@ class WorkerLink:
                 reset_id, status = self._ledger.open(self.run_id, message.number, message.request)
                 self.waiting_reset = reset_id if status == "pending" else None
             self.worker.send(ResetOpened(reset_id, status))
-            if status == "pending" and self.config.auto_reset:
+            if status == "pending" and isinstance(message.request, SetupDue):
+                self._observers.notify("setup", self.run_id, message.request)
+            automatic = self.config.auto_setup if isinstance(message.request, SetupDue) else self.config.auto_reset
+            if status == "pending" and automatic:
                 self.acknowledge(reset_id, by="auto")
+        elif isinstance(message, RobotReport):
+            report = {"name": self.config.robot, **message.robot}
+            self._recorder.robot(self.run_id, report)
+            self._observers.notify("robot_link", self.run_id, report)
         elif isinstance(message, Built):
             self._recorder.built(self.run_id, message)
             self.built = True

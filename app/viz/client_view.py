@@ -19,6 +19,7 @@ import viser
 from app.viz.graph_view import COLUMN_WIDTH, TaskGraphView, layout
 from app.viz.plots import CurveData, PracticeCurves
 from app.viz.replay import EpisodeReplay, ReplayControls
+from app.viz.robot_view import robot_text, setup_states
 from app.viz.scene import KitchenScene
 from sim.elements import ELEMENTS
 
@@ -39,6 +40,9 @@ class ShownRun:
     status: str = "practising"
     version: int = 0  # bumped by every event; a view redraws when it changes
     name: str | None = None  # the operator's name for the run (PATCH /api/runs/{id})
+    robot: dict[str, Any] | None = None  # a robot run's link, as last reported (app/robot/remote_env.py)
+    setup: dict[str, Any] | None = None  # the setup it waits for: goal_state, label, reason, attempt
+    robot_version: int = 0  # bumped by each report and setup; only the robot line and marks redraw
 
     @classmethod
     def of(cls, run_id: str, loop: Any, curves: CurveData | None = None) -> ShownRun:
@@ -78,6 +82,7 @@ class ClientView:
         self.kitchen: KitchenScene | None = None
         self.graph: TaskGraphView | None = None
         self._drawn: tuple[ShownRun, int] | None = None  # the run drawn and the version drawn
+        self._robot_drawn = -1  # the shown run's robot_version drawn
         self._states: tuple[int | None, int | None] = (None, None)
         self.replay: ShownRun | None = None
         self.replay_run: str | None = None  # the run the replay belongs to (forgetting it removes the replay)
@@ -86,6 +91,7 @@ class ClientView:
         self.picker = gui.add_dropdown("Run", (NO_RUN,), initial_value=NO_RUN,
                                        hint="which practice run this tab shows (other tabs keep theirs)")
         self.status = gui.add_markdown("Waiting for a run to start.")
+        self.robot_line = gui.add_markdown("", order=self.status.order + 0.25, visible=False)
         self._rate = gui.add_slider("Update rate (Hz)", min=1, max=60, step=1, initial_value=self.rate_hz)
         self._rate.on_update(lambda _: setattr(self, "rate_hz", float(self._rate.value)))
         self._ghost_box = gui.add_checkbox("Goal ghost", initial_value=ghost,
@@ -175,13 +181,17 @@ class ClientView:
         loop = run.loop
         with self.client.atomic():
             self.kitchen.update(loop.env.data)
-            states = (getattr(loop, "current_state", None), getattr(loop, "commanded_goal", None))
+            current = getattr(loop, "current_state", None)
+            states = setup_states(run.robot, run.setup, current) or (current, getattr(loop, "commanded_goal", None))
             if states != self._states:
                 self._states = states
                 self._draw_states(run)
             if self._drawn[1] != run.version:
                 self._drawn = (run, run.version)
                 self._draw_run(run)
+            if self._robot_drawn != run.robot_version:
+                self._robot_drawn = run.robot_version
+                self._draw_robot(run)
 
     def _say_no_scene(self) -> None:
         text = (f"**Run {self.wanted}** has no 3D scene yet: the kitchen appears here once its worker "
@@ -201,7 +211,7 @@ class ClientView:
         half_width = np.abs(layout(n_goals)[:, 0]).max() + COLUMN_WIDTH / 2
         origin = (1.5 + half_width, 0.3, 0.5)  # right of the kitchen (its geoms end near x = 1.2 m)
         self.graph = TaskGraphView(scene, n_goals, run.loop.task_space.label, origin)
-        self._drawn, self._states = (run, -1), (None, None)
+        self._drawn, self._states, self._robot_drawn = (run, -1), (None, None), -1
 
     def teardown(self) -> None:
         if self.kitchen is not None:
@@ -209,6 +219,7 @@ class ClientView:
         if self.graph is not None:
             self.graph.remove()
         self.kitchen, self.graph, self._drawn = None, None, None
+        self._show_robot_line("")
 
     def _draw_states(self, run: ShownRun) -> None:
         assert self.kitchen is not None and self.graph is not None
@@ -236,6 +247,20 @@ class ClientView:
         self.status.content = (f"**Run {run.run_id}** — {run.status}  \n"
                                f"episodes {len(c.entropy_bits)} · entropy {entropy} / {c.max_entropy:.0f} bits · "
                                f"success {success} · human resets {resets}")
+
+    def _draw_robot(self, run: ShownRun) -> None:
+        """The robot line, and the goal state a pending setup asks for marked on the graph."""
+        assert self.graph is not None
+        self._show_robot_line(robot_text(run.robot, run.setup, run.loop.task_space.label))
+        self.graph.set_target(None if run.setup is None else int(run.setup["goal_state"]))
+
+    def _show_robot_line(self, text: str) -> None:
+        """Each change is a message to the tab: only what changed is sent (teardown runs every frame
+        while nothing is shown)."""
+        if self.robot_line.content != text:
+            self.robot_line.content = text
+        if self.robot_line.visible != bool(text):
+            self.robot_line.visible = bool(text)
 
     def _toggle_ghost(self, _: Any) -> None:
         self.ghost = bool(self._ghost_box.value)

@@ -7,7 +7,8 @@ at the top), so every single-element edge climbs or descends one row — the 2^k
 from its side. Sphere size shows the practice density ρ (bigger = visited more), arrow colour the
 share of practice in an edge's count (blue: demonstrations only, red: practice only), arrow width
 its total count (three buckets); each arrow's label gives its counts and p̂, the posterior success of
-practice commands along it (what `graph_weights: learned` plans on, as −log p̂).
+practice commands along it (what `graph_weights: learned` plans on, as −log p̂). While a robot run
+waits for a human to set its scene, a magenta cage marks the goal state to set.
 """
 from __future__ import annotations
 
@@ -26,6 +27,7 @@ DEMO_RGB = np.array([50, 110, 230])
 PRACTICE_RGB = np.array([220, 50, 50])
 PLANNER_OFF_RGB = (190, 190, 190)  # counted in practice but not an edge the planner uses
 PATH_RGB = (250, 210, 0)
+SETUP_RGB = (200, 40, 200)  # the goal state a human is asked to set the robot's scene to
 ROW_HEIGHT = 0.7
 COLUMN_WIDTH = 0.9
 _SHAFT_RADII = (0.005, 0.009, 0.014)  # total count < 5, < 50, >= 50
@@ -74,6 +76,8 @@ class TaskGraphView:
                        for g in range(n_goals)]
         self._edge_nodes: list[viser.SceneNodeHandle] = []
         self._path_node: viser.SceneNodeHandle | None = None
+        self.target: int | None = None  # the goal state a pending setup asks for
+        self._target_nodes: list[viser.SceneNodeHandle] = []
 
     @staticmethod
     def _radius(share: float) -> float:
@@ -134,8 +138,25 @@ class TaskGraphView:
         points = np.stack([[self.positions[a] + lift, self.positions[b] + lift] for a, b in zip(path[:-1], path[1:])])
         self._path_node = self._scene.add_line_segments(f"{self.root}/path", points, PATH_RGB, thickness=0.025)
 
+    def set_target(self, goal: int | None) -> None:
+        """Mark the goal state a setup asks a human to set (a magenta wire cage and a label), or none."""
+        if goal == self.target:
+            return
+        for node in self._target_nodes:
+            node.remove()
+        self.target, self._target_nodes = goal, []
+        if goal is None:
+            return
+        at = self.positions[goal]
+        self._target_nodes = [
+            self._scene.add_icosphere(f"{self.root}/setup/cage", radius=0.16, color=SETUP_RGB, subdivisions=1,
+                                      wireframe=True, position=at),
+            self._scene.add_label(f"{self.root}/setup/label", "set the scene to this", anchor="top-center",
+                                  font_screen_scale=0.8, position=at - (0.0, 0.0, 0.18))]
+
     def remove(self) -> None:
         self.show_path([])
+        self.set_target(None)
         for node in [*self.nodes, *self.labels, *self._edge_nodes]:
             node.remove()
         self.nodes, self.labels, self._edge_nodes = [], [], []

@@ -143,6 +143,11 @@ class PracticeViewer:
                 del self._offers[number]
         self._refresh_views(forgotten=run_id)
 
+    def _run(self, run_id: str) -> ShownRun | None:
+        """The watched run `run_id`, or None (the runner tells of runs the viewer may not watch)."""
+        with self._lock:
+            return self._runs.get(str(run_id))
+
     def rename(self, run_id: str, name: str | None) -> None:
         """The operator named the run: the pickers list it by that name (unknown runs are ignored)."""
         with self._lock:
@@ -182,8 +187,7 @@ class PracticeViewer:
     def on_event(self, run_id: str, event: Any) -> None:
         """Feed one core.events event (or its to_dict()) of a watched run; unknown runs are ignored."""
         d = event.to_dict() if hasattr(event, "to_dict") else dict(event)
-        with self._lock:
-            run = self._runs.get(str(run_id))
+        run = self._run(run_id)
         if run is None:
             return
         kind, c = d["type"], run.curves
@@ -208,10 +212,28 @@ class PracticeViewer:
             run.status = "finished"
         run.version += 1
 
+    def robot_link(self, run_id: str, report: dict[str, Any]) -> None:
+        """A robot run's link as its worker reports it, about once a second (app/robot/remote_env.py
+        `robot_report`): its name, link state, round trips and the robot's own reading. Only the view's
+        robot line and setup marks redraw for it, never the graph or the curves."""
+        run = self._run(run_id)
+        if run is not None:
+            run.robot = dict(report)
+            run.robot_version += 1
+
+    def setup(self, run_id: str, request: Any) -> None:
+        """A robot run waits for a human to set its scene to an evaluation task's start state (a
+        core.events.SetupDue or its to_dict()), or, with None, no longer does."""
+        run = self._run(run_id)
+        if run is None:
+            return
+        d = request.to_dict() if hasattr(request, "to_dict") else request
+        run.setup = None if d is None else {key: d.get(key) for key in ("goal_state", "label", "reason", "attempt")}
+        run.robot_version += 1
+
     def show_path(self, run_id: str, path: Sequence[int]) -> None:
         """Draw a long-horizon query's path (goal states visited, start first) on the task graph."""
-        with self._lock:
-            run = self._runs.get(str(run_id))
+        run = self._run(run_id)
         if run is None:
             raise KeyError(f"run {run_id} is not watched by the viewer")
         n = int(run.loop.task_space.n_goals)

@@ -42,3 +42,27 @@ export function swap(container, key, build) {
   shown.set(container, serial);
   container.replaceChildren(build());
 }
+
+/** Keyed children: `container` shows one child per item, in order. A child whose `key(item)` was shown
+ *  before with the same `signature(item)` (any JSON-able summary of what it shows) is kept as it is,
+ *  with its focus, hover and half-made click; only new or changed items are built anew. */
+const keyedShown = new WeakMap();
+export function keyed(container, items, key, signature, build) {
+  const before = keyedShown.get(container) ?? new Map();
+  const after = new Map();
+  const nodes = items.map((item) => {
+    const serial = JSON.stringify(signature(item));
+    const old = before.get(key(item));
+    const node = old?.serial === serial ? old.node : build(item);
+    after.set(key(item), { node, serial });
+    return node;
+  });
+  keyedShown.set(container, after);
+  const same = nodes.length === container.childNodes.length && nodes.every((node, i) => container.childNodes[i] === node);
+  if (!same) container.replaceChildren(...nodes);
+}
+
+/** Set a node's text only when it changed (a text node rewritten under the pointer is a new node). */
+export function patchText(node, text) {
+  if (node.textContent !== text) node.textContent = text;
+}

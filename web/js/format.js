@@ -1,10 +1,12 @@
 // How figures and goal states read on screen.
 import { h } from "./dom.js";
 
-export const STATUSES = ["queued", "running", "waiting_for_reset", "paused", "stopped", "finished", "failed", "interrupted"];
-const STATUS_TEXT = { waiting_for_reset: "waiting for reset", stopping: "stopping…" };
-export const ACTIVE = new Set(["queued", "running", "waiting_for_reset", "paused"]);
-const MOVING = new Set(["running", "waiting_for_reset"]); // the clock runs (a paused run's stands still)
+export const STATUSES = ["queued", "running", "waiting_for_reset", "waiting_for_robot", "paused", "stopped", "finished", "failed",
+  "interrupted"];
+const STATUS_TEXT = { waiting_for_reset: "waiting for reset", waiting_for_robot: "waiting for robot", stopping: "stopping…" };
+export const ACTIVE = new Set(["queued", "running", "waiting_for_reset", "waiting_for_robot", "paused"]);
+// the clock runs (a paused run's stands still; a run waiting for its robot is still under way)
+const MOVING = new Set(["running", "waiting_for_reset", "waiting_for_robot"]);
 
 export function statusPill(status) {
   return h("span", { class: `pill pill-${status}`, testid: "run-status" }, STATUS_TEXT[status] ?? status);
@@ -48,6 +50,11 @@ export function when(iso) {
   if (!iso) return h("span", { class: "muted" }, "—");
   const date = new Date(iso);
   return h("time", { datetime: iso, title: date.toLocaleString(), "data-tick": "when" }, relative(date));
+}
+
+/** "09:31" in the operator's own time zone. */
+export function localTime(iso) {
+  return new Date(iso).toLocaleTimeString([], { hour: "2-digit", minute: "2-digit" });
 }
 
 /** 75 → "1 min 15 s", 4000 → "1 h 7 min". */
@@ -101,7 +108,8 @@ export function startTicking() {
 
 const PHASE_TEXT = {
   starting: "starting", demos: "generating demos", pretraining: "pretraining", practising: "practising",
-  evaluating: "evaluating", waiting_for_reset: "waiting for reset", paused: "paused", stopping: "stopping…",
+  evaluating: "evaluating", waiting_for_reset: "waiting for reset", waiting_for_robot: "waiting for robot",
+  paused: "paused", stopping: "stopping…",
 };
 const PHASE_UNIT = { demos: "toggles", pretraining: "updates", practising: "episodes", evaluating: "passes" };
 

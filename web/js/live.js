@@ -5,7 +5,8 @@
 import { eventsUrl } from "./api.js";
 
 const EVENT_TYPES = ["run_status", "episode_ended", "reset_due", "reset_acknowledged", "evaluation",
-  "long_horizon", "checkpoint", "pretrained", "progress", "run_deleted"];
+  "long_horizon", "checkpoint", "pretrained", "progress", "run_deleted",
+  "robot_link", "robot_lost", "robot_back", "episode_aborted"]; // a robot run's (app/robot)
 const POLL_MS = 2000; // while the stream is down
 const SAFETY_MS = 15000; // even while live, in case an event was missed
 const RETRY_MS = 3000;

@@ -30,7 +30,11 @@ def start_run(config: RunConfig, runner: RunnerDep, settings: SettingsDep, sessi
         except dataset_folder.DatasetRefused as e:
             raise HTTPException(422, str(e)) from None
         config = config.model_copy(update={"dataset": str(path)})
-    return _now(session, runner.submit(config))
+    try:
+        run_id = runner.submit(config)
+    except ValueError as e:  # a robot this server does not declare
+        raise HTTPException(422, f"robot: {e}") from None
+    return _now(session, run_id)
 
 
 def _now(session: Session, run_id: int) -> RunPublic:

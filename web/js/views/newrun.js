@@ -64,6 +64,15 @@ function numberInput(name, value, min, max) {
   return h("input", { id: `f-${name}`, name, type: "number", value, min, max, step: 1, inputmode: "numeric", testid: `input-${name}` });
 }
 
+/** The robots this server declares (GET /api/robots, DBAP_ROBOTS) as the robot field's options, after
+ *  the simulated kitchen that runs in the run's own worker (null, the default). */
+async function fillRobots(robotSelect) {
+  const robots = await api("/robots").catch(() => []);
+  robotSelect.append(...robots.map((r) => h("option", { value: r.name }, `${r.name} — ${r.address}`)));
+  const hint = robotSelect.closest("[data-field]").querySelector(".hint");
+  if (!robots.length) hint.textContent = "This server declares no robot (DBAP_ROBOTS): runs practise in its simulated kitchen.";
+}
+
 /** The server's datasets (GET /api/datasets) as the dataset field's suggestions. */
 async function fillDatasets(list) {
   const page = await api("/datasets?limit=1000").catch(() => ({ items: [] }));
@@ -98,6 +107,13 @@ export function mountNewRun(root) {
       field("selector", "Practice goal selector", select("selector", SELECTORS, "graph_search")),
       field("learner", "Learner", select("learner", LEARNERS, ""),
         "Pretrains the policy and keeps training it in practice (docs/agents.md).")),
+    h("div", { class: "grid-2" },
+      field("robot", "Robot", select("robot", { "": "simulated kitchen (this server)" }, ""),
+        "A robot served by dbap robot serve and declared in this server's settings; on a real robot you set each evaluation task's scene when asked."),
+      h("label", { class: "check toggle", "data-field": "auto_setup", hidden: true },
+        h("input", { type: "checkbox", name: "auto_setup", testid: "input-auto_setup" }),
+        h("span", {}, h("strong", {}, "Auto setup (simulated robot only)"),
+          h("span", { class: "hint" }, " — a simulated robot arranges each evaluation task's start state itself; a real robot's you always set.")))),
     field("dataset", "Demonstrations file (optional)",
       h("input", { id: "f-dataset", name: "dataset", type: "text", list: "f-dataset-list", placeholder: "leave empty to generate them with the scripted demonstrator", testid: "input-dataset" }),
       "A file in the server's datasets folder (.npz, Minari or D4RL hdf5), by its name there."),
@@ -111,6 +127,10 @@ export function mountNewRun(root) {
       h("a", { class: "btn", href: "#/runs" }, "Cancel"),
       h("button", { class: "btn btn-primary", type: "submit", testid: "start-run" }, "Start run")));
 
+  const robotSelect = form.querySelector('select[name="robot"]');
+  fillRobots(robotSelect);
+  const autoSetup = form.querySelector('[data-field="auto_setup"]');
+  robotSelect.addEventListener("change", () => (autoSetup.hidden = !robotSelect.value)); // a robot is picked: it may set up by itself
   const estimate = form.querySelector('[data-testid="resets-estimate"]');
   const cost = form.querySelector('[data-testid="preset-cost"]');
   const resetEvery = form.querySelector('input[name="reset_every"]');
@@ -216,6 +236,8 @@ function readConfig(form) {
     selector: data.get("selector"),
     learner: data.get("learner") || null,
     auto_reset: data.get("auto_reset") === "on",
+    robot: data.get("robot") || null,
+    auto_setup: Boolean(data.get("robot")) && data.get("auto_setup") === "on",
     dataset: data.get("dataset").trim() || null,
   };
 }
@@ -226,7 +248,10 @@ function showErrors(form, errors) {
     el.textContent = "";
   }
   for (const el of form.querySelectorAll(".invalid")) el.classList.remove("invalid");
-  for (const { field, message } of errors) {
+  for (const error of errors) {
+    // a refusal of the whole request that names its field ("robot: robot 'x' is not declared …") goes under it
+    const named = !error.field && error.message.match(/^(\w+): (.*)$/s);
+    const { field, message } = named && form.querySelector(`[data-testid="error-${named[1]}"]`) ? { field: named[1], message: named[2] } : error;
     const slot = field && form.querySelector(`[data-testid="error-${field}"]`);
     const target = slot ?? form.querySelector('[data-testid="form-error"]');
     target.textContent = target.textContent ? `${target.textContent} ${message}` : field && !slot ? `${field}: ${message}` : message;
@@ -242,7 +267,8 @@ async function submit(form) {
   button.textContent = "Starting…";
   try {
     const run = await api("/runs", { method: "POST", body: readConfig(form) });
-    if (!run.config.auto_reset) offerNotifications(run.id); // it will ask for the operator
+    const asks = [!run.config.auto_reset && "human resets", run.config.robot && !run.config.auto_setup && "scene setups"].filter(Boolean);
+    if (asks.length) offerNotifications(run.id, asks.join(" and ")); // it will ask for the operator
     location.hash = `#/runs/${run.id}`;
   } catch (error) {
     showErrors(form, error.fieldErrors);

@@ -1,12 +1,14 @@
 // One run's page: live status, controls, the entropy and success curves, the task graph, the
-// long-horizon query and the episodes table (flag, note, replay in viser). Every part refetches on
-// the events that touch it.
+// long-horizon query, a robot run's link and faults, and the episodes table (flag, note, replay in
+// viser). Every part refetches on the events that touch it; the robot's link, which comes once a
+// second, is patched in place.
 import { api, query, readUrl } from "../api.js";
 import { h, swap } from "../dom.js";
 import { taskGraph } from "../graph.js";
 import { ACTIVE, counting, elapsedText, eta, goalLabel, number, percent, phaseText, plural, statusPill, when } from "../format.js";
 import { throttle } from "../live.js";
 import { lineChart } from "../plots.js";
+import { faultsTable, robotPanel } from "../robot.js";
 import { queryPanel } from "./query.js";
 
 const EPISODES_PAGE = 15;
@@ -17,6 +19,7 @@ const ACTIONS = {
   queued: ["stop"],
   running: ["pause", "stop"],
   waiting_for_reset: ["pause", "stop"],
+  waiting_for_robot: ["pause", "stop"],
   paused: ["resume", "stop"],
   interrupted: ["resume", "delete"],
   stopped: ["delete"],
@@ -52,6 +55,7 @@ function configChips(cfg) {
     [cfg.elements.join(" · "), resetSchedule(cfg), `${cfg.episodes} episodes`, `seed ${cfg.seed}`,
       cfg.preset, cfg.selector.replaceAll("_", " "), cfg.graph_weights === "learned" && "learned graph",
       cfg.auto_reset ? "auto reset" : "human resets",
+      cfg.robot && `robot: ${cfg.robot}`, cfg.robot && cfg.auto_setup && "auto setup",
       cfg.dataset && `demos: ${cfg.dataset}`].filter(Boolean).map((t) => h("li", {}, t)));
 }
 
@@ -76,13 +80,19 @@ function progress(run) {
     h("div", { class: "progress" }, h("div", { class: `progress-bar ${building ? "building" : ""}`, style: `width:${(share * 100).toFixed(1)}%` })));
 }
 
+/** Why a reset was asked; a setup (a robot run's evaluation) says which scene, and why it was asked again. */
+function resetWhy(r) {
+  if (r.kind !== "setup") return r.reason ?? "—";
+  return `setup: ${r.target_label ?? `state ${r.target_state}`}${r.reason ? ` (${r.reason})` : ""}`;
+}
+
 function resetRow(r) {
   // a pending reset's wait counts on until the operator acknowledges it
   const waited = r.waited_s === null || r.waited_s === undefined ? "—" : counting(r.waited_s, r.status === "pending");
-  return h("tr", { testid: "reset-row" },
+  return h("tr", { testid: "reset-row", "data-kind": r.kind },
     h("td", { class: "num" }, r.number),
     h("td", { class: "num" }, r.episode),
-    h("td", { class: "muted" }, r.reason ?? "—"),
+    h("td", { class: "muted" }, resetWhy(r)),
     h("td", {}, when(r.requested_at)),
     h("td", { testid: "reset-by" }, r.status === "acknowledged" ? r.acknowledged_by : h("span", { class: `pill pill-${r.status}` }, r.status)),
     h("td", {}, when(r.acknowledged_at)),
@@ -133,15 +143,23 @@ function episodeRow(run, e, mark, replay) {
 }
 
 export function mountRun(root, { id }) {
-  const view = { run: null, path: [], episodesPage: 0, resetsOffset: 0, graph: null, density: null, closed: false, editing: false, flaggedOnly: false, viser: false };
-  const parts = Object.fromEntries(["head", "banner", "progress", "stats", "entropy", "success", "graph", "resets", "episodes"]
+  const view = { run: null, path: [], episodesPage: 0, resetsOffset: 0, graph: null, density: null, closed: false, editing: false, flaggedOnly: false, viser: false, robot: null };
+  const parts = Object.fromEntries(["head", "banner", "progress", "stats", "entropy", "success", "graph", "resets", "faults", "episodes"]
     .map((name) => [name, h("div", { class: `part part-${name}` })]));
   const queryHost = h("div", {});
   root.replaceChildren(h("div", { class: "loading" }, "Loading run…"));
 
-  function layout() {
+  /** A robot run's link (patched by robot_link events, never rebuilt) and its faults. */
+  function robotCard(run) {
+    view.robot = robotPanel(run);
+    return card("Robot", "robot-card", h("p", { class: "card-sub" }, "The robot this run practises on, behind its robot server: the link as the run's worker sees it, and the robot's own reading."),
+      view.robot.node, h("h3", { class: "card-subtitle" }, "Faults"),
+      h("p", { class: "card-sub" }, "Each time the robot stopped answering or restarted: the episode it cost, how long the run waited."), parts.faults);
+  }
+
+  function layout(run) {
     root.replaceChildren(
-      parts.head, parts.banner, parts.progress, parts.stats,
+      parts.head, parts.banner, parts.progress, parts.stats, ...(run.config.robot ? [robotCard(run)] : []),
       h("div", { class: "grid-2" },
         card("Practice entropy", "entropy-card", h("p", { class: "card-sub" }, "Entropy of the goal-state visit density ρ after each episode; the dashed line is a uniform density."), parts.entropy),
         card("Long-horizon success", "success-card", h("p", { class: "card-sub" }, "Success rate over all inverted-goal tasks at each evaluation."), parts.success)),
@@ -350,7 +368,8 @@ export function mountRun(root, { id }) {
     const first = view.run === null;
     view.run = run;
     view.graph = graph;
-    if (first) layout();
+    if (first) layout(run);
+    view.robot?.show(run.robot);
     drawHead(run);
     // The query panel once there is a task graph to plan on; "Execute" only where a policy can run it.
     swap(queryHost, [run.goal_labels, run.config.elements, Boolean(run.goal_labels) && hasPolicy(run)], () => run.goal_labels
@@ -362,15 +381,17 @@ export function mountRun(root, { id }) {
     const flagged = view.flaggedOnly ? { flagged: "true" } : {};
     const total = view.flaggedOnly ? (await api(`/runs/${id}/episodes${query({ ...flagged, limit: 1 })}`).catch(() => null))?.total ?? 0 : run.episodes;
     const slice = newestFirst(total, view.episodesPage);
-    const [episodes, density, evaluations, resets] = await Promise.all([
+    const [episodes, density, evaluations, resets, faults] = await Promise.all([
       api(`/runs/${id}/episodes${query({ ...slice, ...flagged })}`),
       api(`/runs/${id}/density`), api(`/runs/${id}/evaluations?limit=1000`),
-      api(`/runs/${id}/resets${query({ offset: view.resetsOffset, limit: RESETS_PAGE })}`)]).catch(() => []);
+      api(`/runs/${id}/resets${query({ offset: view.resetsOffset, limit: RESETS_PAGE })}`),
+      run.config.robot ? api(`/runs/${id}/faults?limit=20`) : null]).catch(() => []);
     if (!episodes || view.closed) return;
     view.density = density;
     drawPlots(evaluations.items);
     drawGraph();
     drawResets(resets);
+    if (faults) swap(parts.faults, faults, () => faultsTable(faults));
     drawEpisodes(episodes, slice.offset);
   }
 
@@ -378,5 +399,10 @@ export function mountRun(root, { id }) {
   const soon = throttle(load, 600);
   // run_status events carry the run itself (its id is `id`); the others name it as `run_id`.
   const concerns = (event) => event.type === "poll" || (event.type === "run_status" ? event.id : event.run_id) === id;
-  return { onEvent: (event) => concerns(event) && soon(), close: () => { view.closed = true; } };
+  const onEvent = (event) => {
+    if (!concerns(event)) return;
+    if (event.type === "robot_link") view.robot?.show(event.robot); // once a second: the panel alone, in place
+    else soon();
+  };
+  return { onEvent, close: () => { view.closed = true; } };
 }
