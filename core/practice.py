@@ -324,7 +324,7 @@ class PracticeLoop:
             if outcome == "stopped":
                 return False
             if outcome == "restarted":
-                return (yield from self._human_reset(f"the robot restarted ({fault.reason}): only a human knows "
+                return (yield from self._human_reset("the robot restarted while it was away: only a human knows "
                                                      "the scene now; put it back"))
             try:
                 self._observe()

@@ -106,3 +106,23 @@ def test_a_killed_robot_pauses_the_run_which_resumes_once_it_is_back(tmp_path, r
         practice_rows = int((~replay["offline"]).sum())
     assert practice_rows == sum(e["steps"] for e in episodes)
     assert sum(density) == len(episodes)
+
+
+def test_a_run_waiting_for_its_robot_can_be_paused_resumed_and_stopped(tmp_path, robot, tmp_path_factory):
+    settings = settings_for(tmp_path, tmp_path_factory.getbasetemp() / "demo-cache",
+                            robots=json.loads(robot.declaration()))
+    with live_server(settings) as url, httpx.Client(base_url=url, headers=operator_headers(settings),
+                                                    timeout=30) as http:
+        run_id = http.post("/api/runs", json={**RUN, "episodes": 5000}).json()["id"]
+        wait_for(lambda: http.get(f"/api/runs/{run_id}").json()["episodes"] >= 2, "practice on the robot", 240)
+        robot.kill()
+        status = lambda: http.get(f"/api/runs/{run_id}").json()["status"]  # noqa: E731
+        wait_for(lambda: status() == "waiting_for_robot", "the run to wait for its robot", 60)
+        assert http.post(f"/api/runs/{run_id}/pause").json()["status"] == "paused"
+        assert http.post(f"/api/runs/{run_id}/resume").json()["status"] == "waiting_for_robot"  # what it was doing
+        http.post(f"/api/runs/{run_id}/stop").raise_for_status()
+        wait_for(lambda: status() == "stopped", "the waiting run to stop", 30)
+        run = http.get(f"/api/runs/{run_id}").json()
+        episodes = http.get(f"/api/runs/{run_id}/episodes", params={"limit": 1000}).json()["items"]
+    assert [e["index"] for e in episodes] == list(range(1, run["episodes"] + 1))
+    assert run["robot_fault"] is None or run["robot_fault"]["resolved_at"] is None  # it never came back

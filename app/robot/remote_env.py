@@ -145,13 +145,9 @@ class RemotePracticeEnv(GoalCommands):
         try:
             return method(*args)
         except RobotRestarted as e:
-            raise EnvFault(f"robot {self._name} restarted: {e}", restarted=True) from e
+            raise EnvFault(e.reason, restarted=True) from e
         except RobotUnavailable as e:
-            raise EnvFault(f"robot {self._name} unreachable: {e.reason}") from e
-
-    @property
-    def _name(self) -> str:
-        return self.client.info.spec.robot_id if self.client.info else self.client.address
+            raise EnvFault(e.reason) from e
 
 
 
