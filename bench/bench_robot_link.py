@@ -19,11 +19,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import re
-import signal
-import subprocess
 import sys
-import tempfile
 import time
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -36,34 +32,23 @@ from app.reproduce.provenance import code_commit, made_at
 from app.robot.client import RobotClient
 from sim.env import make_env
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from served import ROBOT_TOKEN, served_robot  # noqa: E402
+
 ROOT = Path(__file__).resolve().parents[1]
 OUT = ROOT / "results" / "robot.json"
-DBAP = Path(sys.executable).with_name("dbap")
-TOKEN = "bench-robot-token"
-READY = re.compile(r"serving \S+ on 127\.0\.0\.1:(\d+)")
 DELAY = ["--latency-ms", "20", "--jitter-ms", "5"]
 GOAL_DIM = 4  # one-hot goals of 2 elements
 
 
 @contextmanager
 def robot_server(*flags: str) -> Iterator[RobotClient]:
-    """`dbap robot serve --sim kitchen --port 0 FLAGS` and a client connected to it."""
-    with tempfile.NamedTemporaryFile(suffix=".log") as log:
-        proc = subprocess.Popen([str(DBAP), "robot", "serve", "--sim", "kitchen", "--port", "0", *flags],
-                                env={**os.environ, "DBAP_ROBOT_TOKEN": TOKEN}, stdout=log, stderr=log)
-        try:
-            deadline = time.monotonic() + 60
-            while not (ready := READY.search(Path(log.name).read_text())):
-                if proc.poll() is not None or time.monotonic() > deadline:
-                    raise RuntimeError(f"dbap robot serve did not start:\n{Path(log.name).read_text()}")
-                time.sleep(0.1)
-            client = RobotClient(f"127.0.0.1:{ready.group(1)}", TOKEN, client_name="bench", timeout_s=10)
-            client.connect()
-            yield client
-            client.close()
-        finally:
-            proc.send_signal(signal.SIGTERM)
-            proc.wait(timeout=30)
+    """`dbap robot serve --sim kitchen FLAGS` and a client connected to it."""
+    with served_robot("--sim", "kitchen", *flags) as address:
+        client = RobotClient(address, ROBOT_TOKEN, client_name="bench", timeout_s=10)
+        client.connect()
+        yield client
+        client.close()
 
 
 def percentiles_ms(seconds: list[float]) -> dict[str, float]:

@@ -1,10 +1,12 @@
 """A real `dbap serve` for the bench scripts: its own process on a free loopback port, a temp SQLite
 file, and an operator token made with `dbap token create`, so benches measure what an
-operator's server does, auth included."""
+operator's server does, auth included; and a real `dbap robot serve`, as a robot's computer runs it."""
 from __future__ import annotations
 
 import argparse
 import os
+import re
+import signal
 import socket
 import subprocess
 import sys
@@ -19,6 +21,8 @@ import httpx
 
 ROOT = Path(__file__).resolve().parents[1]
 DBAP = [sys.executable, "-c", "from app.commands.cli import main; main()"]
+ROBOT_TOKEN = "bench-robot-token"
+ROBOT_READY = re.compile(r"serving \S+ on 127\.0\.0\.1:(\d+)")
 
 
 @dataclass(frozen=True)
@@ -78,3 +82,22 @@ def served(cache_dir: Path, *, start_timeout_s: float = 60, env: dict[str, str] 
         finally:
             server.terminate()
             server.wait(timeout=120)
+
+
+@contextmanager
+def served_robot(*flags: str, start_timeout_s: float = 60) -> Iterator[str]:
+    """`dbap robot serve --port 0 FLAGS` (the token ROBOT_TOKEN) until the block ends; yields its
+    address, HOST:PORT."""
+    with tempfile.NamedTemporaryFile(suffix=".log") as log:
+        proc = subprocess.Popen([*DBAP, "robot", "serve", "--port", "0", *flags], cwd=ROOT,
+                                env={**os.environ, "DBAP_ROBOT_TOKEN": ROBOT_TOKEN}, stdout=log, stderr=log)
+        try:
+            deadline = time.monotonic() + start_timeout_s
+            while not (ready := ROBOT_READY.search(Path(log.name).read_text())):
+                if proc.poll() is not None or time.monotonic() > deadline:
+                    raise RuntimeError(f"dbap robot serve did not start:\n{Path(log.name).read_text()}")
+                time.sleep(0.1)
+            yield f"127.0.0.1:{ready.group(1)}"
+        finally:
+            proc.send_signal(signal.SIGTERM)
+            proc.wait(timeout=30)
