@@ -80,14 +80,23 @@ class Settings(BaseSettings):
     web_dir: Path = Field(WEB_DIR, description="the browser UI's static files, served at /")
     datasets_dir: Path | None = Field(None, description="the only folder a run's `dataset` may name a file in, "
                                       "and where uploads go (default: data_dir/datasets, i.e. var/datasets)")
-    max_exports_per_client: int = Field(2, ge=1, le=64, description="exports one client address may download at "
-                                        "once; more get 429 with Retry-After")
+    max_exports_per_client: int = Field(2, ge=1, le=64, description="exports one client (its operator token, "
+                                        "else its address) may download at once; more get 429 with Retry-After")
     max_exports: int = Field(4, ge=1, le=256, description="exports all clients may download at once (each holds a "
                              "temporary zip until it is read)")
     export_stall_s: float = Field(60.0, gt=0, le=3600, description="an export whose client takes no bytes for this "
                                   "long is ended, giving its slot back (DBAP_EXPORT_STALL_S)")
     max_streams_per_client: int = Field(16, ge=1, le=1024, description="event streams (GET /api/events) one client "
-                                        "address may hold open; more get 429")
+                                        "(its operator token, else its address) may hold open; more get 429")
+    max_streams: int = Field(64, ge=1, le=4096, description="event streams all clients may hold open at once, "
+                             "however many addresses they come from (DBAP_MAX_STREAMS); more get 429, and a "
+                             "dashboard refused one polls instead")
+    stream_stall_s: float = Field(60.0, gt=0, le=3600, description="an event stream whose client takes no bytes "
+                                  "for this long is ended, giving its slot back (DBAP_STREAM_STALL_S)")
+    replays_per_minute: int = Field(30, ge=1, le=10_000, description="replay links (GET …/episodes/{n}/replay) one "
+                                    "client may follow a minute; more get 429 with Retry-After")
+    replays_per_minute_in_all: int = Field(120, ge=1, le=100_000, description="replay links all clients together "
+                                           "may follow a minute (DBAP_REPLAYS_PER_MINUTE_IN_ALL)")
     max_dataset_bytes: int = Field(1024**3, ge=1024, le=64 * 1024**3, description="larger dataset uploads get 413")
     robots: dict[str, RobotDeclaration] = Field(default_factory=dict, description="the robots runs may practise "
                                                 "on, by name (DBAP_ROBOTS, JSON: {\"kitchen\": {\"address\": "
@@ -119,6 +128,15 @@ class Settings(BaseSettings):
         """The hosts the 3D view answers (app/viz/trusted.py): the API's, and the one its configured URL names."""
         named = urlsplit(self.viser_url).hostname if self.viser_url else None
         return list(dict.fromkeys([*self.trusted_hosts, *([named] if named else [])]))
+
+    @property
+    def viser_origins(self) -> list[str]:
+        """The pages besides the 3D view's own port that may open its websocket: the origin its
+        configured URL names (a proxy in front, https), if one is configured."""
+        if not self.viser_url:
+            return []
+        parts = urlsplit(self.viser_url)
+        return [f"{parts.scheme}://{parts.netloc}"]
 
     @property
     def browser_host(self) -> str:

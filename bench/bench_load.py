@@ -1,7 +1,7 @@
 """Load: concurrent clients against a real `dbap serve` while a run trains, and against the idle server.
 
     .venv/bin/python bench/bench_load.py [--seconds 60] [--readers 40] [--sse 10] [--rate 4] \\
-        [--light-readers 20] [--preset quick] [--elements slider,cabinet] [--dataset FILE]
+        [--light-readers 20] [--preset quick] [--elements slider,cabinet] [--dataset FILE] [--practice]
 
 One server process (loopback, temp SQLite file, an operator token) trains one run with auto resets in
 its worker process. Once the run trains (pretraining, or practice), four phases of --seconds
@@ -22,7 +22,8 @@ step it reports) and the load average when the phase ended;
 then the ratios: speed under heavy load / alone, and light p99 training / idle. The speed phases must
 stay in one training phase: a run that leaves pretraining meanwhile is an error (use fewer --seconds).
 `--dataset` uploads a demonstrations file (POST /api/datasets) for the run, so a cold cache does not
-spend its first ten minutes on scripted play. Clients and server share this machine's CPUs.
+spend its first ten minutes on scripted play; `--practice` waits for the run's first practice
+episodes, so the speed is practice episodes/s. Clients and server share this machine's CPUs.
 """
 from __future__ import annotations
 
@@ -67,8 +68,8 @@ class Speedometer:
     def _poll(self) -> None:
         while not self._done.wait(0.1):
             run = self._http.get(self._path).raise_for_status().json()
-            progress = run["progress"] or {}
-            now = ("pretrain", progress["done"]) if progress.get("phase") == "pretrain" else ("practice", run["episodes"])
+            progress = run["phase_progress"] or {}
+            now = ("pretrain", progress["done"]) if run["phase"] == "pretraining" else ("practice", run["episodes"])
             if not self.changes or self.changes[-1][1:] != now:
                 self.changes.append((time.monotonic(), *now))
 
@@ -166,6 +167,8 @@ def main() -> None:
     parser.add_argument("--rate", type=float, default=4.0, help="requests per second of each reader")
     parser.add_argument("--light-readers", type=int, default=20, help="readers of the light phases")
     parser.add_argument("--dataset", type=Path, help="demonstrations to upload and train on (else scripted play)")
+    parser.add_argument("--practice", action="store_true", help="measure practice (episodes/s): wait for the run's "
+                        "first episodes, past its pretraining (quick: minutes unless its pretrained policy is cached)")
     add_run_flags(parser)
     args = parser.parse_args()
 
@@ -180,8 +183,9 @@ def main() -> None:
                    "seconds": args.seconds}
         phases: dict[str, dict] = {}
         with Speedometer(server.url, server.headers, run_id) as meter:
-            wait_until(lambda: (c := meter.latest) and (c[1] == "pretrain" and c[2] > 0 or c[2] >= 2),
-                       "the run to train (pretraining or practice)", 3600, every_s=1.0)
+            wait_until(lambda: (c := meter.latest) and (c[1] == "practice" and c[2] >= 2 or
+                                                         not args.practice and c[1] == "pretrain" and c[2] > 0),
+                       "the run to train (practice, or with no --practice pretraining)", 3600, every_s=1.0)
             t0 = time.monotonic()
             time.sleep(args.seconds)
             t1 = time.monotonic()

@@ -13,7 +13,7 @@ import numpy as np
 
 from app.runs.trajectories import Trajectory
 from app.viz import PracticeViewer
-from app.viz.replay import EpisodeReplay
+from app.viz.replay import EpisodeReplay, OfferedReplay
 from app.viz.snapshot import capture
 from sim.demos import generate_demos
 
@@ -29,15 +29,19 @@ def main() -> None:
     start, end, target = int(demos.seg_start[0]), int(demos.seg_end[0]), int(demos.seg_target[0])
     states = np.concatenate([demos.observations[start:start + 1], demos.next_observations[start:end]])
     trajectory = Trajectory.of_states(states, len(ELEMENTS))
-    viewer = PracticeViewer(port=0)
+    frame = int(args.frame * (len(trajectory.frames) - 1))  # paused where the arm is at work
+
+    def replay(run_id: str, index: int) -> OfferedReplay:
+        """The episode, as the server's source builds it for the tab that asks (app/api/replays.py)."""
+        return OfferedReplay(f"run {run_id} · episode {index} (replay)", EpisodeReplay(
+            ELEMENTS, trajectory, target, [], [0] * 2 ** len(ELEMENTS), playing=False, frame=frame))
+
+    viewer = PracticeViewer(port=0, replays=replay)
     viewer.start()
-    replay = EpisodeReplay(ELEMENTS, trajectory, target, [], [0] * 2 ** len(ELEMENTS), playing=False,
-                           frame=int(args.frame * (len(trajectory.frames) - 1)))  # paused where the arm is at work
-    path = viewer.offer_replay("run 1 · episode 1 (replay)", replay)
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    shot = capture(viewer.link(viewer.url, path), args.out, settle_s=6.0, timeout_s=120.0)
+    shot = capture(viewer.link(viewer.url, viewer.replay_path("1", 1)), args.out, settle_s=6.0, timeout_s=120.0)
     viewer.stop()
-    print(f"wrote {args.out} ({len(shot.png)} bytes, {replay.n_frames} frames, stride {trajectory.stride}); "
+    print(f"wrote {args.out} ({len(shot.png)} bytes, {len(trajectory.frames)} frames, stride {trajectory.stride}); "
           f"requests blocked as non-local: {len(shot.blocked)}")
 
 

@@ -62,9 +62,9 @@ def wait_until(probe, what: str, timeout_s: float, every_s: float = 0.2):
 
 @contextmanager
 def served(cache_dir: Path, *, start_timeout_s: float = 60, env: dict[str, str] | None = None,
-           viser: bool = False) -> Iterator[Served]:
+           viser: bool = False, log: Path | None = None) -> Iterator[Served]:
     """`dbap serve` (`--no-viser` unless `viser`; `env` adds DBAP_* settings) until the block ends
-    (then SIGTERM: runs stop at an episode boundary)."""
+    (then SIGTERM: runs stop at an episode boundary); its output goes to `log` if given."""
     port, viser_port = free_port(), free_port() if viser else None
     with tempfile.TemporaryDirectory(prefix="dbap-bench-") as tmp:
         db_url = f"sqlite:///{tmp}/bench.sqlite"
@@ -72,8 +72,9 @@ def served(cache_dir: Path, *, start_timeout_s: float = 60, env: dict[str, str] 
                                capture_output=True, text=True).stdout.strip().splitlines()[-1]
         env = {**os.environ, "DBAP_DATA_DIR": f"{tmp}/var", "DBAP_CACHE_DIR": str(cache_dir), **(env or {})}
         view = ["--viser-port", str(viser_port)] if viser_port else ["--no-viser"]
+        out = log.open("wb") if log is not None else subprocess.DEVNULL
         server = subprocess.Popen([*DBAP, "serve", "--port", str(port), "--db", db_url, *view],
-                                  cwd=ROOT, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+                                  cwd=ROOT, env=env, stdout=out, stderr=subprocess.STDOUT)
         url = f"http://127.0.0.1:{port}"
         try:
             wait_until(lambda: httpx.get(f"{url}/api/info", timeout=5).status_code == 200, "the server to start",
@@ -82,6 +83,8 @@ def served(cache_dir: Path, *, start_timeout_s: float = 60, env: dict[str, str] 
         finally:
             server.terminate()
             server.wait(timeout=120)
+            if log is not None:
+                out.close()
 
 
 @contextmanager

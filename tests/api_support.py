@@ -18,6 +18,7 @@ from typing import Any, TypeVar
 
 import httpx
 import uvicorn
+from fastapi import FastAPI
 
 from app.api.application import create_app
 from app.api.server import Server
@@ -72,11 +73,14 @@ def answered_query(client: Any, run_id: int, start: int, goal: int, what: str) -
     return wait_for(lambda: (j := client.get(url).json())["status"] in ("done", "failed") and j, what, 120)
 
 
-def stalled_get(base: str, path: str) -> socket.socket:
-    """A GET whose client never reads the answer, through a 2 KB receive window (a stalled download)."""
+def stalled_get(base: str, path: str, source: str | None = None) -> socket.socket:
+    """A GET whose client never reads the answer, through a 2 KB receive window (a stalled download);
+    from the loopback address `source` (127.0.0.2, ...: every 127/8 address is this machine) if given."""
     host, port = base.removeprefix("http://").split(":")
     sock = socket.socket()
     sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 2048)
+    if source is not None:
+        sock.bind((source, 0))
     sock.connect((host, int(port)))
     sock.sendall(f"GET {path} HTTP/1.1\r\nHost: 127.0.0.1\r\n\r\n".encode())
     return sock
@@ -95,19 +99,26 @@ def free_port() -> int:
 
 
 @contextmanager
-def live_server(settings: Settings) -> Iterator[str]:
-    """`create_app(settings)` on a real uvicorn server in a thread; yields its base URL."""
+def live_app(settings: Settings) -> Iterator[tuple[str, FastAPI]]:
+    """`create_app(settings)` on a real uvicorn server in a thread; yields its base URL and the app."""
     port = free_port()
-    server = Server(uvicorn.Config(create_app(settings), host="127.0.0.1", port=port, log_level="warning",
-                                   timeout_graceful_shutdown=2))
+    app = create_app(settings)
+    server = Server(uvicorn.Config(app, host="127.0.0.1", port=port, log_level="warning", timeout_graceful_shutdown=2))
     thread = threading.Thread(target=server.run, daemon=True)
     thread.start()
     wait_for(lambda: server.started, "uvicorn to start", timeout_s=30)
     try:
-        yield f"http://127.0.0.1:{port}"
+        yield f"http://127.0.0.1:{port}", app
     finally:
         server.should_exit = True
         thread.join(timeout=90)
+
+
+@contextmanager
+def live_server(settings: Settings) -> Iterator[str]:
+    """`create_app(settings)` on a real uvicorn server in a thread; yields its base URL."""
+    with live_app(settings) as (url, _):
+        yield url
 
 
 def demo_cache_dir(tmp_path_factory: Any) -> Path:

@@ -251,6 +251,7 @@ def test_a_robot_that_stops_answering_is_shown_on_every_page_until_it_is_back(
         assert time.monotonic() < deadline, f"no reset and no practice after the robot came back: {run}"
         time.sleep(0.3)
     assert run["status"] in ("running", "waiting_for_reset")
+    page.once("dialog", lambda dialog: dialog.accept())  # Stop asks first
     page.get_by_test_id("action-stop").click()
     expect(page.locator(".page-head").get_by_test_id("run-status")).to_have_text("stopped", timeout=30_000)
     expect(page.get_by_test_id("robot-banner")).to_have_count(0)

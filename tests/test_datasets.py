@@ -3,8 +3,10 @@ names. Real app (TestClient), real SQLite file, a real smoke run trained from a 
 the API and through `dbap practice --dataset`."""
 from __future__ import annotations
 
+import io
 import json
 import os
+import zipfile
 from pathlib import Path
 
 import pytest
@@ -12,7 +14,10 @@ from fastapi.testclient import TestClient
 from typer.testing import CliRunner
 
 from app.api.application import create_app
+from app.api.public import shown_dataset
 from app.commands.cli import app as cli
+from app.runs.recorder import Recorder
+from storage import runs as run_store
 from tests.api_support import SMOKE_RUN, demo_cache_dir, operator_headers, settings_for, wait_for
 from tests.kitchen_files import episode_qpos, write_d4rl
 
@@ -115,13 +120,40 @@ def test_upload_list_and_train_from_a_dataset(client, settings, tmp_path):
 
     run = client.post("/api/runs", json={**SMOKE_RUN, "dataset": "play.hdf5", "auto_reset": True})
     assert run.status_code == 201, run.text
-    assert run.json()["config"]["dataset"] == str((settings.datasets_folder / "play.hdf5").resolve())
+    assert run.json()["config"]["dataset"] == "play.hdf5"  # the name it was given, not the server's path
     done = wait_for(lambda: (r := client.get(f"/api/runs/{run.json()['id']}").json())["status"]
                     in ("finished", "failed") and r, "the run to finish", timeout_s=600, every_s=0.5)
     assert done["status"] == "finished", done["error"]
     assert done["episodes"] == SMOKE_RUN["episodes"]
     edges = client.get(f"/api/runs/{done['id']}/graph").json()["edges"]
     assert {(e["source"], e["target"]): e["demo_count"] for e in edges} == {(0, 1): 3, (1, 0): 3}
+
+
+def test_runs_show_their_dataset_by_its_name_in_the_folder_in_reads_events_and_exports(client, settings):
+    """A run stores its dataset's full path on the server (its worker opens it), but no read shows
+    it: GETs, the run's event on the bus and every file of its export name the dataset relative to
+    the datasets folder, as a new run names it; a loader's error names it so too."""
+    folder = settings.datasets_folder.resolve()
+    stored = str(folder / "minari" / "play.hdf5")
+    with client.app.state.sessions.begin() as s:
+        run_id = run_store.create_run(s, {**SMOKE_RUN, "dataset": stored}).id
+        run_store.update_run(s, run_id, status="failed", error=f"dataset {stored} holds elements ['cabinet']")
+    seen = [client.get(f"/api/runs/{run_id}").json(), client.get("/api/runs").json()["items"][0]]
+    published: list = []
+    client.app.state.bus.listen(published.append)
+    Recorder(client.app.state.sessions, client.app.state.bus).publish_run(run_id)  # as SSE run_status sends it
+    seen.append(published[-1].data)
+    for run in seen:
+        assert run["config"]["dataset"] == "minari/play.hdf5"
+        assert run["error"] == "dataset minari/play.hdf5 holds elements ['cabinet']"
+    export = client.get(f"/api/runs/{run_id}/export")
+    with zipfile.ZipFile(io.BytesIO(export.content)) as archive:
+        files = {name: archive.read(name).decode() for name in archive.namelist()}
+    assert json.loads(files["config.json"])["dataset"] == "minari/play.hdf5"
+    assert json.loads(files["resolved_config.json"])["run"]["dataset"] == "minari/play.hdf5"
+    assert json.loads(files["summary.json"])["config"]["dataset"] == "minari/play.hdf5"
+    assert not [name for name, text in files.items() if str(folder) in text]  # the server's path in no file
+    assert shown_dataset("/elsewhere/play.npz", folder) == "play.npz"  # outside the folder: its name alone
 
 
 def test_uploads_are_bounded(tmp_path, tmp_path_factory):

@@ -10,22 +10,35 @@ import zipfile
 
 import numpy as np
 import pytest
+import websockets.asyncio.server as ws_server
 from fastapi.testclient import TestClient
 
 from app.api.application import create_app
 from app.runs.trajectories import MAX_FRAMES, STEP_S, Trajectory, episode_trajectory
 from app.viz import PracticeViewer
 from app.viz.headless import viser_client
-from app.viz.replay import EpisodeReplay
+from app.viz.replay import EpisodeReplay, OfferedReplay
 from core.events import EpisodeEnded
 from sim.env import make_env
 from storage import resets
 from storage.db import make_engine, make_session_factory, upgrade
-from tests.api_support import demo_cache_dir, operator_headers, settings_for
+from tests.api_support import demo_cache_dir, free_port, operator_headers, settings_for, wait_for
 from tests.episode_rows import finished_run, random_episode, renumbered
 
 ELEMENTS = ["slider", "cabinet"]
 STEPS = 200  # T, the appendix's episode length
+
+
+def _stored_run(db_url: str, episode: EpisodeEnded) -> int:
+    """A finished two-episode run in the database at `db_url`: `episode` with its trajectory, then a
+    copy renumbered 2."""
+    engine = make_engine(db_url)
+    upgrade(engine)
+    with make_session_factory(engine).begin() as s:
+        run_id = finished_run(s, {"elements": ELEMENTS, "preset": "smoke", "episodes": 2},
+                              [episode, renumbered(episode, 2)])
+    engine.dispose()
+    return run_id
 
 
 @pytest.fixture(scope="module")
@@ -55,12 +68,7 @@ def api(tmp_path_factory, episode):
     episode 1 with its trajectory, episode 2 without one (an older server's)."""
     tmp_path = tmp_path_factory.mktemp("replay-api")
     settings = settings_for(tmp_path, demo_cache_dir(tmp_path_factory))
-    engine = make_engine(settings.db_url)
-    upgrade(engine)
-    with make_session_factory(engine).begin() as s:
-        run_id = finished_run(s, {"elements": ELEMENTS, "preset": "smoke", "episodes": 2},
-                              [episode, renumbered(episode, 2)])
-    engine.dispose()
+    run_id = _stored_run(settings.db_url, episode)
     with TestClient(create_app(settings)) as client:
         yield client, operator_headers(settings), run_id
 
@@ -105,11 +113,16 @@ def test_viser_plays_pauses_and_scrubs_a_replay(episode):
     """A replay plays in the tab that opens it, with its own copy of the kitchen: a second tab on the
     same replay scrubs alone, and deleting the run takes the replay away."""
     trajectory = episode_trajectory(episode, len(ELEMENTS))
-    viewer = PracticeViewer(port=0, rate_hz=30)
+    stored = {("1", 1)}  # the episodes the source holds (a deleted run's are gone)
+
+    def source(run_id: str, index: int) -> OfferedReplay | None:
+        return OfferedReplay(f"run {run_id} · episode {index} (replay)", EpisodeReplay(
+            ELEMENTS, trajectory, 3, [], [1, 0, 0, 0]), run_id) if (run_id, index) in stored else None
+
+    viewer = PracticeViewer(port=0, rate_hz=30, replays=source)
     viewer.start()
     try:
-        path = viewer.offer_replay("run 1 · episode 1 (replay)", EpisodeReplay(ELEMENTS, trajectory, 3, [], [1, 0, 0, 0]), "1")
-        assert viewer.views == []  # offering it shows it nowhere
+        path = viewer.replay_path("1", 1)
         with viser_client(viewer.port, path), viser_client(viewer.port, path):
             deadline = time.monotonic() + 20
             while len(viewer.views) < 2 or any(v.controls is None or v.controls.replay.frame < 3 for v in viewer.views):
@@ -132,12 +145,16 @@ def test_viser_plays_pauses_and_scrubs_a_replay(episode):
             np.testing.assert_allclose(view.kitchen._sent_pos, replay.env.data.geom_xpos[view.kitchen.geom_ids],
                                        atol=1e-4)  # the scene shows the scrubbed frame
             assert other.controls.playing and other.controls.replay.frame != 40  # the other tab plays on
+            for sent, shown in ((10**9, replay.n_frames - 1), (-5, 0), (12, 12)):  # any number a client sends
+                controls.scrubber.value = sent
+                assert replay.frame == shown and controls.scrubber.value == shown, sent
             controls.scrubber.value = replay.n_frames - 1
             controls.toggle()  # at the end, play starts over
             assert replay.frame == 0 and controls.playing
             viewer.forget("1")  # run 1 deleted: its replay goes with it, in every tab
+            stored.clear()
             assert view.controls is None and view.shown is None and other.replay is None
-        with viser_client(viewer.port, path):  # and the offer too: a new tab finds nothing to play
+        with viser_client(viewer.port, path):  # and from the source too: a new tab finds nothing to play
             deadline = time.monotonic() + 20
             while not viewer.views:
                 assert time.monotonic() < deadline, "the client did not connect"
@@ -145,6 +162,38 @@ def test_viser_plays_pauses_and_scrubs_a_replay(episode):
             assert viewer.views[0].controls is None
     finally:
         viewer.stop()
+
+
+def test_the_replay_link_changes_no_viewer_and_is_rate_limited(tmp_path, tmp_path_factory, episode, monkeypatch):
+    """GET …/replay (which any page's `<img>` can send) only redirects: it builds no replay (no
+    kitchen) and changes no viewer; the tab that follows it builds its own from the stored episode.
+    Per client (its token, else its address) and in all, the links are rate-limited (bursts of 2 and 3 here)."""
+    monkeypatch.setattr(ws_server, "serve", ws_server.serve)  # the app's viser guard, undone after the test
+    settings = settings_for(tmp_path, demo_cache_dir(tmp_path_factory), replays_per_minute=8,
+                            replays_per_minute_in_all=12).model_copy(update={"viser": True, "viser_port": free_port()})
+    run_id = _stored_run(settings.db_url, episode)
+    built = []
+    original = EpisodeReplay.__init__
+    monkeypatch.setattr(EpisodeReplay, "__init__", lambda self, *a, **k: (built.append(1), original(self, *a, **k))[1])
+    headers = operator_headers(settings)
+    with TestClient(create_app(settings)) as client:
+        viewer = client.app.state.viewer
+        link = client.get(f"/api/runs/{run_id}/episodes/1/replay", follow_redirects=False)
+        assert link.status_code == 307 and link.headers["location"].endswith(f"/replays/{run_id}/1")
+        assert client.get(f"/api/runs/{run_id}/episodes/2/replay").status_code == 404  # no trajectory
+        refused = client.get(f"/api/runs/{run_id}/episodes/1/replay", follow_redirects=False)
+        assert refused.status_code == 429 and refused.headers["retry-after"].isdigit()
+        assert "a minute per client" in refused.json()["detail"]
+        assert client.get(f"/api/runs/{run_id}/episodes/1/replay", headers=headers,
+                          follow_redirects=False).status_code == 307  # an operator's token is a client of its own
+        overall = client.get(f"/api/runs/{run_id}/episodes/1/replay", headers=headers, follow_redirects=False)
+        assert overall.status_code == 429 and "in all" in overall.json()["detail"]
+        assert built == [] and viewer.views == []  # nothing built, no viewer changed
+        with viser_client(viewer.port, viewer.replay_path(str(run_id), 1)):
+            wait_for(lambda: viewer.views and viewer.views[0].controls, "the tab to build its replay", 30)
+            (view,) = viewer.views
+            assert view.shown == f"run {run_id} · episode 1 (replay)" and view.controls.replay.n_frames == 68
+            assert built == [1]
 
 
 def test_the_export_zips_what_the_run_recorded(api):

@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import pytest
+from fastapi import HTTPException
 from fastapi.testclient import TestClient
 
+from app.api import limits
 from app.api.application import create_app
 from tests.api_support import SMOKE_RUN, demo_cache_dir, operator_headers, settings_for
 
@@ -99,3 +101,37 @@ def test_oversized_bodies_are_refused_before_they_are_read(client):
     _refused(client.post("/api/runs", content=b"{}", headers={"Content-Type": "application/json",
                                                               "Content-Length": "999999999"}), 413)
     assert client.get("/api/runs").json()["total"] == 0
+
+
+def test_no_page_may_frame_the_dashboard(client):
+    """Every answer, the page, the API, the docs, an error and a refused host alike, tells the browser
+    that no page may frame it (clickjacking: a decoy over an invisible run page's Stop)."""
+    for path, headers in (("/", {}), ("/app.js", {}), ("/api/runs", {}), ("/api/runs/999", {}), ("/docs", {}),
+                          ("/api/runs", {"host": "evil.example"})):
+        answer = client.get(path, headers=headers)
+        assert answer.headers["x-frame-options"] == "DENY", path
+        assert answer.headers["content-security-policy"] == "frame-ancestors 'none'", path
+
+
+def test_a_rate_counts_each_client_and_all_and_forgets_idle_ones(monkeypatch):
+    """The replay links' rate (app/api/limits.py): a quarter of a minute's worth at once per client,
+    refilled as the minute goes, one bucket for all; a flood of new addresses cannot grow its table."""
+    now = [1000.0]
+    monkeypatch.setattr(limits.time, "monotonic", lambda: now[0])
+    rate = limits.Rate("replays asked for", per_minute=8, overall_per_minute=1_000_000)
+    rate.take("a")
+    rate.take("a")
+    with pytest.raises(HTTPException) as refused:
+        rate.take("a")
+    assert refused.value.status_code == 429 and refused.value.headers["Retry-After"] == "8"
+    rate.take("b")  # another client has its own bucket
+    now[0] += 7.5  # one request's worth at 8 a minute
+    rate.take("a")
+    for n in range(3 * limits.IDLE_CLIENTS):
+        rate.take(f"address 10.0.{n // 256}.{n % 256}")
+        now[0] += 1.0  # each bucket is full again after 15 s
+    assert len(rate._clients) <= limits.IDLE_CLIENTS + 1
+    overall = limits.Rate("replays asked for", per_minute=100, overall_per_minute=4)
+    overall.take("x")
+    with pytest.raises(HTTPException, match="4 a minute in all"):
+        overall.take("y")

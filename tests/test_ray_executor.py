@@ -29,6 +29,9 @@ def client(tmp_path_factory: pytest.TempPathFactory):
 
     with pytest.MonkeyPatch.context() as env:
         env.setenv(*LOCAL_NICENESS)
+        # Ray waits 30 s by default for its GCS to bind a port; beside the suite's browser tests on 2
+        # loaded cores it once took longer (RuntimeError: "Timed out waiting for file .../gcs_server_port").
+        env.setenv("RAY_gcs_server_port_wait_time_s", "120")
         ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
     try:
         settings = settings_for(tmp_path_factory.mktemp("ray-server"), demo_cache_dir(tmp_path_factory),

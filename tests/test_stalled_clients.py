@@ -1,9 +1,12 @@
 """Clients that stop reading: exports whose downloader never reads hold no database connection (the
-API keeps answering), exports and event streams are capped per client (429 with Retry-After), and a
-slot comes back when its client leaves. A real uvicorn server on a real SQLite file, raw sockets
-with a 2 KB receive buffer as the stalled readers."""
+API keeps answering), exports and event streams are capped per client (its operator token, else its
+address) and in all, however many addresses a flood comes from (429 with Retry-After), a slot comes
+back when its client leaves, and a stream whose client stalls or leaves ends in one log line, not a
+traceback. A real uvicorn server on a real SQLite file, raw sockets with a 2 KB receive buffer as
+the stalled readers."""
 from __future__ import annotations
 
+import logging
 import os
 import time
 from pathlib import Path
@@ -16,7 +19,8 @@ from app.runs.recorder import store_event
 from storage import records
 from storage import runs as run_store
 from storage.db import make_engine, make_session_factory, upgrade
-from tests.api_support import demo_cache_dir, live_server, settings_for, stalled_get, status_of, wait_for
+from tests.api_support import (demo_cache_dir, live_app, live_server, operator_headers, settings_for, stalled_get,
+                               status_of, wait_for)
 from tests.episode_rows import tiny_episode
 
 CHECKPOINT_BYTES = 8 * 1024 * 1024  # more than the kernel buffers of a stalled reader and the server's socket
@@ -113,3 +117,73 @@ def test_a_download_whose_client_takes_nothing_is_ended(tmp_path, cache):
                 pass
         finally:
             reader.close()
+
+
+def test_event_streams_are_capped_in_all_and_an_operator_counts_once_across_addresses(tmp_path, cache):
+    """A flood spread over loopback addresses (every 127/8 address is this machine) meets the overall
+    cap; a token's streams count as its operator's, from whichever address, not as the address's."""
+    settings = settings_for(tmp_path, cache, max_streams_per_client=2, max_streams=5)
+    token = operator_headers(settings)["Authorization"].removeprefix("Bearer ")
+    with live_server(settings) as base:
+        opened: list = []
+
+        def stream(source: str, signed_in: bool = False) -> int:
+            opened.append(stalled_get(base, f"/api/events{f'?access_token={token}' if signed_in else ''}", source))
+            return status_of(opened[-1])
+
+        try:
+            assert [stream("127.0.0.2") for _ in range(3)] == [200, 200, 429]  # 2 per address
+            assert [stream("127.0.0.2", signed_in=True), stream("127.0.0.3", signed_in=True),
+                    stream("127.0.0.4", signed_in=True)] == [200, 200, 429]  # 2 per operator, whatever the address
+            assert [stream("127.0.0.5"), stream("127.0.0.6")] == [200, 429]  # 5 in all
+            refused = httpx.get(f"{base}/api/events", timeout=30)
+            assert refused.status_code == 429 and refused.headers["retry-after"].isdigit()
+            assert "5 in all" in refused.json()["detail"]
+            assert httpx.get(f"{base}/api/runs", timeout=30).status_code == 200
+        finally:
+            for sock in opened:
+                sock.close()
+
+
+class _Records(logging.Handler):
+    def __init__(self) -> None:
+        super().__init__(logging.INFO)
+        self.lines: list[str] = []
+
+    def emit(self, record: logging.LogRecord) -> None:
+        self.lines.append(record.getMessage() + (" TRACEBACK" if record.exc_info else ""))
+
+
+def test_streams_whose_clients_stall_or_leave_end_in_one_line_each(tmp_path, cache):
+    """Two streams that never read while 7 MB of events fill their sockets are ended after the stall
+    limit; two more are closed by their clients with their sockets full. Each ends in one line of
+    the stream's log, none in uvicorn's "Exception in ASGI application" (FastAPI's SSE keep-alive
+    met the closed stream: anyio's BrokenResourceError), and every slot comes back."""
+    settings = settings_for(tmp_path, cache, stream_stall_s=1.0)
+    records = _Records()
+    loggers = [logging.getLogger(name) for name in ("uvicorn.error", "app.api.event_stream")]
+    for logger in loggers:
+        logger.addHandler(records)
+        logger.setLevel(logging.INFO)
+    try:
+        with live_app(settings) as (base, app):
+            stalled = [stalled_get(base, "/api/events") for _ in range(2)]
+            assert [status_of(sock) for sock in stalled] == [200, 200]
+            for _ in range(900):  # 8 KB each: more than the sockets' buffers hold
+                app.state.bus.publish("run_status", {"run_id": 1, "padding": "x" * 8000})
+            wait_for(lambda: app.state.stream_slots.held == 0, "the stalled streams to be ended", 60)
+            leaving = [stalled_get(base, "/api/events") for _ in range(2)]
+            assert [status_of(sock) for sock in leaving] == [200, 200]
+            for _ in range(900):
+                app.state.bus.publish("run_status", {"run_id": 1, "padding": "x" * 8000})
+            time.sleep(0.5)
+            for sock in stalled + leaving:
+                sock.close()
+            wait_for(lambda: app.state.stream_slots.held == 0, "the closed streams' slots to come back", 30)
+            wait_for(lambda: len(records.lines) >= 4, "a line for each stream", 30)
+    finally:
+        for logger in loggers:
+            logger.removeHandler(records)
+    assert not [line for line in records.lines if "Exception in ASGI" in line or "TRACEBACK" in line], records.lines
+    assert sum("took nothing for 1 s" in line for line in records.lines) == 2, records.lines
+    assert sum("event stream of address 127.0.0.1" in line for line in records.lines) == 4, records.lines

@@ -262,6 +262,27 @@ def test_update_thread_survives_a_practice_thread_stepping_the_sim(watched, capl
     assert not [r for r in caplog.records if "frame failed" in r.getMessage()]
 
 
+def test_a_tab_whose_frames_fail_is_logged_once_and_stops_no_other(watched, caplog):
+    """Whatever one view's frame raises, every frame, is one log line with its traceback; the thread
+    and the other tabs go on."""
+    viewer, _, view = watched
+    with viser_client(viewer.port):
+        other = _view(viewer, 2)
+        failed = []
+
+        def broken(now: float) -> None:
+            failed.append(now)
+            raise RuntimeError("a torn read")
+
+        view.frame = broken
+        with caplog.at_level(logging.ERROR, logger="app.viz.viewer"):
+            drawn = other.next_at
+            _wait(viewer, lambda: len(failed) > 5 and other.next_at > drawn)
+        logged = [r for r in caplog.records if "frame failed" in r.getMessage()]
+        assert len(logged) == 1 and logged[0].exc_info is not None
+        assert viewer._thread.is_alive()
+
+
 def test_runs_watched_before_start_are_in_the_picker():
     viewer = PracticeViewer(port=0)
     viewer.watch("early", _loop_like("slider,cabinet"))

@@ -1,6 +1,6 @@
 // The operator's browser UI: a hash router over four views, the reset banners above them, the
 // live connection and the operator-token dialog. Plain ES modules, no build step, no CDN.
-import { api, onTokenRequired, operatorToken } from "./js/api.js";
+import { api, onTokenRequired, operatorOf, operatorToken } from "./js/api.js";
 import { h } from "./js/dom.js";
 import { startTicking } from "./js/format.js";
 import { onConnectionState, start, subscribe } from "./js/live.js";
@@ -59,12 +59,25 @@ async function showTokenState() {
 }
 
 /** A sign-in link (`#token=…`, printed by `dbap serve` for the local operator, as Jupyter does): the
- *  token is kept for this browser and taken out of the address bar and the history at once. */
+ *  token is taken out of the address bar and the history at once and kept for this browser — at once
+ *  when no one is signed in here, else only once the operator agrees: anyone can send a link, and
+ *  it must not silently change who this browser signs in as. Inside a frame it does nothing (a
+ *  page of another origin framing the dashboard; the server refuses framing too). */
 function takeTokenFromUrl() {
   const match = location.hash.match(/^#token=([A-Za-z0-9_-]+)$/);
-  if (!match) return;
-  operatorToken.set(match[1]);
+  if (!match || window.top !== window.self) return;
   history.replaceState(null, "", `${location.pathname}${location.search}`);
+  const [offered, stored] = [match[1], operatorToken.get()];
+  if (!stored) operatorToken.set(offered);
+  else if (offered !== stored) askToSwitch(stored, offered);
+}
+
+/** "Sign in as B instead of A?", each named by the server; the stored token stays unless the operator says yes. */
+async function askToSwitch(stored, offered) {
+  const [now, next] = await Promise.all([operatorOf(stored), operatorOf(offered)]);
+  if (!confirm(`Sign in as ${next ?? "a token this server does not know"} instead of ${now ?? "the token kept here"}?`)) return;
+  operatorToken.set(offered);
+  showTokenState();
 }
 
 function askForToken(reason) {
@@ -98,6 +111,6 @@ onConnectionState((state) => {
 
 mountResetBanners(document.getElementById("reset-banners"), document.getElementById("reset-sound"));
 subscribe((event) => current?.onEvent?.(event));
-window.addEventListener("hashchange", route);
+window.addEventListener("hashchange", () => { takeTokenFromUrl(); route(); }); // a sign-in link followed in an open tab too
 route();
 start();

@@ -16,13 +16,17 @@ from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 from fastapi.staticfiles import StaticFiles
 from fastapi_offline import FastAPIOffline
+from sqlalchemy.orm import Session, sessionmaker
 from starlette.middleware.trustedhost import TrustedHostMiddleware
 
 from app.api.auth import require_reader
 from app.api.body_limit import BodyLimit
 from app.api.bus import EventBus
-from app.api.limits import Slots
+from app.api.limits import Rate, Slots
+from app.api.no_framing import NoFraming
 from app.api.notify import Notifier
+from app.api.public import DATASETS_FOLDER
+from app.api.replays import StoredReplays
 from app.api.routes import datasets, episodes, events, export, info, planning, resets, robots, runs
 from app.api.schemas import Message
 from app.config import Settings
@@ -95,16 +99,16 @@ def _document_validation_errors(app: FastAPI) -> None:
     app.openapi = openapi
 
 
-def _start_viewer(settings: Settings) -> PracticeViewer | None:
-    """The viser 3D view of live runs, in this process, unless --no-viser (viser and MuJoCo's scene
-    are imported only then)."""
+def _start_viewer(settings: Settings, sessions: sessionmaker[Session]) -> PracticeViewer | None:
+    """The viser 3D view of live runs and of the episodes stored in `sessions`' database, in this
+    process, unless --no-viser (viser and MuJoCo's scene are imported only then)."""
     if not settings.viser:
         return None
     from app.viz import PracticeViewer
     from app.viz.trusted import guard_viser
 
-    guard_viser(settings.viser_hosts)  # the API's hosts and origins, for viser's port too
-    viewer = PracticeViewer(port=settings.viser_port, host=settings.host)
+    guard_viser(settings.viser_hosts, settings.viser_origins)  # the API's hosts, for viser's port too
+    viewer = PracticeViewer(port=settings.viser_port, host=settings.host, replays=StoredReplays(sessions))
     viewer.start()
     log.info("viser 3D view at %s", viewer.url)
     return viewer
@@ -118,12 +122,13 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         engine = make_engine(settings.db_url, settings.db_busy_timeout_s)
         upgrade(engine)
         sessions = make_session_factory(engine)
+        sessions.configure(info={DATASETS_FOLDER: settings.datasets_folder.resolve()})  # app/api/public.py
         bus = EventBus()
         notifier = Notifier(settings.notify_url, settings.dashboard_url) if settings.notify_url else None
         if notifier is not None:
             bus.listen(notifier.offer)
             notifier.start()
-        viewer = _start_viewer(settings)
+        viewer = _start_viewer(settings, sessions)
         recorder = Recorder(sessions, bus, settings.storage_retry_s)
         runner = JobRunner(settings, sessions, recorder, make_executor(settings), observers=[viewer] if viewer else [])
         queries = LongHorizonQueries(settings, sessions, bus, runner)
@@ -146,15 +151,18 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app = FastAPIOffline(title="dbap supervisor", version="0.1.0", lifespan=lifespan,
                          description="Practice runs (DBAP), their history, and the operator's resets.")
     app.state.export_slots = Slots("exports", settings.max_exports_per_client, settings.max_exports, EXPORT_RETRY_S)
-    app.state.stream_slots = Slots("event streams", settings.max_streams_per_client, 2**31, STREAM_RETRY_S)
+    app.state.stream_slots = Slots("event streams", settings.max_streams_per_client, settings.max_streams,
+                                   STREAM_RETRY_S)
+    app.state.replay_rate = Rate("replays asked for", settings.replays_per_minute, settings.replays_per_minute_in_all)
     # Reads need the token only with auth_reads; the schema then says so (state changes always do).
     guard = [Depends(require_reader)] if settings.auth_reads else []
     for module in (runs, episodes, export, datasets, resets, planning, robots, events, info):
         app.include_router(module.router, prefix="/api", dependencies=guard, responses=ERROR_RESPONSES)
     app.add_middleware(BodyLimit, max_bytes=settings.max_body_bytes,
                        larger={"/api/datasets": settings.max_dataset_bytes})
-    # Added last, so it runs first: a request naming another host (DNS rebinding) gets 400 before anything.
+    # Added late, so it runs early: a request naming another host (DNS rebinding) gets 400 before anything.
     app.add_middleware(TrustedHostMiddleware, allowed_hosts=settings.trusted_hosts)
+    app.add_middleware(NoFraming)  # outermost: every answer, a 400 included, refuses to be framed
     _install_error_handlers(app)
     _document_validation_errors(app)
     if settings.web_dir.is_dir():

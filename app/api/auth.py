@@ -24,11 +24,15 @@ def _unauthorized(message: str) -> HTTPException:
     return HTTPException(status.HTTP_401_UNAUTHORIZED, message, headers={"WWW-Authenticate": "Bearer"})
 
 
+def _name(request: Request, token: str) -> str | None:
+    with request.app.state.sessions() as session:
+        return operator_for(session, token)
+
+
 def _operator(request: Request, token: str | None, what: str) -> str:
     if not token:
         raise _unauthorized(f"{what} needs an operator token: {CREATE_HINT}")
-    with request.app.state.sessions() as session:
-        name = operator_for(session, token)
+    name = _name(request, token)
     if name is None:
         raise _unauthorized(f"the operator token is not valid (mistyped or revoked): {CREATE_HINT}")
     return name
@@ -44,3 +48,12 @@ def require_reader(request: Request, credentials: Credentials,
     """With `auth_reads` on, the app puts this on every /api route: each request needs a valid token."""
     _operator(request, credentials.credentials if credentials else access_token,
               "this server requires a token for reads too (DBAP_AUTH_READS): the request")
+
+
+def signed_in_as(request: Request) -> str | None:
+    """The operator a read's token (header, or `?access_token=` as a read may carry it) signs in, or
+    None: what the per-client caps count a request by (app/api/limits.py), never a permission."""
+    header = request.headers.get("authorization", "")
+    scheme, _, token = header.partition(" ")
+    token = token.strip() if scheme.lower() == "bearer" else request.query_params.get("access_token", "")
+    return _name(request, token) if token and len(token) <= 256 else None

@@ -9,7 +9,7 @@ from __future__ import annotations
 import asyncio
 import threading
 from collections import deque
-from collections.abc import AsyncIterator, Callable
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -25,7 +25,7 @@ class Message:
 
 
 class Subscription:
-    """One listener's queue; iterate it on the event loop that created it."""
+    """One listener's queue; read it (`next`) on the event loop that created it."""
 
     def __init__(self, loop: asyncio.AbstractEventLoop) -> None:
         self._loop = loop
@@ -43,9 +43,10 @@ class Subscription:
         except RuntimeError:  # the loop is closed: the client is gone
             pass
 
-    async def __aiter__(self) -> AsyncIterator[Message]:
-        while (message := await self._queue.get()) is not None:
-            yield message
+    async def next(self, timeout_s: float) -> Message | None:
+        """The next message, None once the stream has ended; TimeoutError after `timeout_s` without
+        one (an event stream sends its keep-alive then)."""
+        return await asyncio.wait_for(self._queue.get(), timeout_s)
 
 
 class EventBus:

@@ -6,7 +6,8 @@ from `dbap token create`) and gives the token's name, which the reset record sho
 A request's database session ends when its route function returns, before the response is sent
 (`scope="function"`), so a client that reads slowly, or never, holds no connection of the pool: the
 routes build their answer inside the function. `ExportDep` and `StreamSlotDep` hold a slot of their
-client's (app/api/limits.py) until the response has been sent instead."""
+client's (app/api/limits.py) until the response has been sent instead; `ReplayRateDep` counts a
+replay link against its client's rate."""
 from __future__ import annotations
 
 from collections.abc import Iterator
@@ -18,9 +19,9 @@ from fastapi import Depends, Path, Query, Request
 from pydantic import BeforeValidator
 from sqlalchemy.orm import Session, sessionmaker
 
-from app.api.auth import require_operator
+from app.api.auth import require_operator, signed_in_as
 from app.api.bus import EventBus
-from app.api.limits import Slots, client_of
+from app.api.limits import Slots
 from app.config import Settings
 from app.runs.errors import RunNotFound
 from app.runs.long_horizon import LongHorizonQueries
@@ -36,12 +37,23 @@ def get_session(request: Request) -> Iterator[Session]:
         yield session
 
 
+def client_of(request: Request) -> str:
+    """Who a cap counts a request as: its operator where it carries a valid token (an operator's
+    scripts on several addresses are one client), else its peer address (a proxy in front makes
+    every anonymous client one)."""
+    operator = signed_in_as(request)
+    if operator is not None:
+        return f"operator {operator}"
+    return f"address {request.client.host if request.client is not None else 'unknown'}"
+
+
 @contextmanager
-def _slot(request: Request, slots: Slots) -> Iterator[None]:
+def _slot(request: Request, slots: Slots) -> Iterator[str]:
+    """A slot of `slots` held for the request's client (given) until the block ends."""
     client = client_of(request)
     slots.take(client)
     try:
-        yield
+        yield client
     finally:
         slots.give_back(client)
 
@@ -58,10 +70,16 @@ def hold_export(request: Request) -> Iterator[list[FilePath]]:
                 path.unlink(missing_ok=True)
 
 
-def hold_stream(request: Request) -> Iterator[None]:
-    """An event-stream slot of the request's client (429 beyond the cap) while the stream is open."""
-    with _slot(request, request.app.state.stream_slots):
-        yield
+def hold_stream(request: Request) -> Iterator[str]:
+    """An event-stream slot of the request's client (429 beyond the caps) while the stream is open;
+    gives the client, for the stream's log line."""
+    with _slot(request, request.app.state.stream_slots) as client:
+        yield client
+
+
+def count_replay(request: Request) -> None:
+    """One replay link of the request's client against the replay rate (429 beyond it)."""
+    request.app.state.replay_rate.take(client_of(request))
 
 
 def get_sessions(request: Request) -> sessionmaker[Session]:
@@ -96,7 +114,8 @@ def stored_run(session: Session, run_id: int) -> Run:
 SessionDep = Annotated[Session, Depends(get_session, scope="function")]
 SessionsDep = Annotated[sessionmaker[Session], Depends(get_sessions)]
 ExportDep = Annotated[list[FilePath], Depends(hold_export)]
-StreamSlotDep = Annotated[None, Depends(hold_stream)]
+StreamSlotDep = Annotated[str, Depends(hold_stream)]
+ReplayRateDep = Annotated[None, Depends(count_replay)]
 RunnerDep = Annotated[JobRunner, Depends(get_runner)]
 QueriesDep = Annotated[LongHorizonQueries, Depends(get_queries)]
 BusDep = Annotated[EventBus, Depends(get_bus)]

@@ -13,7 +13,7 @@ from typing import Any
 
 from sqlalchemy.orm import Session
 
-from app.api.public import stored_trajectory, trajectory_public
+from app.api.public import config_public, stored_trajectory, trajectory_public
 from core.config import RunConfig
 from core.presets import PRESETS
 from storage.models import Episode, Run
@@ -30,7 +30,7 @@ reset position); `goal_states.json` gives each its label.
 
 | file | what it holds |
 | --- | --- |
-| config.json | the run's configuration as submitted (null: "the preset's value") |
+| config.json | the run's configuration as submitted (null: "the preset's value"; `dataset`: the file's path in the server's datasets folder) |
 | resolved_config.json | `run`: the configuration with its defaults; `practice`: what the practice loop ran with (the preset's values filled in: episodes, reset_every, pretrain_steps (updates), batch_size, max_episode_steps (steps of 0.08 s), arm_home, ...); `preset`: every value of the named preset (network sizes, learning rates, demo_toggles, ...) |
 | summary.json | the run as the API shows it (status, episodes, human_resets, success_rate in [0, 1], path_length in sub-goals, elapsed_s without pauses) with `pretrain` (updates, losses, wall_s) and the final `summary` |
 | goal_states.json | every goal state: `id` and `label` (e.g. "slider open · cabinet closed") |
@@ -62,7 +62,7 @@ def write_review_files(archive: zipfile.ZipFile, session: Session, run: Run, lab
                        episodes: Iterable[Episode]) -> None:
     """README.md, resolved_config.json, goal_states.json (`labels`: the graph's nodes) and
     trajectories.jsonl (of `episodes`, read a page at a time) into `archive`."""
-    config = RunConfig.model_validate(run.config)
+    config = RunConfig.model_validate(config_public(session, run))
     archive.writestr("README.md", README.format(run_id=run.id, name=f" · {run.name}" if run.name else ""))
     archive.writestr("resolved_config.json", json.dumps(resolved_config(config), indent=2))
     archive.writestr("goal_states.json", json.dumps(labels, indent=2))

@@ -2,7 +2,7 @@
 server recorded about the run, as the API shows it, and on request its latest checkpoint.
 
     README.md           what each file holds, and its units (app/api/export_review.py)
-    config.json         the RunConfig as submitted
+    config.json         the RunConfig as submitted (its dataset relative to the datasets folder)
     resolved_config.json  the configuration with the preset's values filled in
     summary.json        the run (status, figures, pending reset) with its pretraining and final summary
     episodes.jsonl      every practice episode, one JSON object a line (flag and note included)
@@ -33,7 +33,7 @@ from pydantic import BaseModel
 from sqlalchemy.orm import Session
 
 from app.api.export_review import write_review_files
-from app.api.public import reset_public, run_public
+from app.api.public import config_public, reset_public, run_public
 from app.api.schemas import DensityPublic, EpisodePublic, EvaluationPublic, GraphPublic, RobotFaultPublic
 from storage import faults, records, resets
 from storage.models import Run
@@ -65,7 +65,7 @@ def write_records(session: Session, run: Run, graph: GraphPublic, density: Densi
     """The run's recorded history as a zip into `out`: everything but the checkpoint, read in the
     session's one transaction (so the files agree with each other)."""
     with zipfile.ZipFile(out, "w", compression=zipfile.ZIP_DEFLATED, compresslevel=6) as archive:
-        _write_json(archive, "config.json", run.config)
+        _write_json(archive, "config.json", config_public(session, run))
         _write_json(archive, "summary.json", {**run_public(session, run).model_dump(mode="json"),
                                               "pretrain": run.pretrain, "summary": run.summary})
         episodes = lambda: _pages(  # noqa: E731 (read twice, a page at a time)

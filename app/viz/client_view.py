@@ -17,13 +17,15 @@ import numpy as np
 import viser
 
 from app.viz.graph_view import COLUMN_WIDTH, TaskGraphView, layout
+from app.viz.inputs import bounded
 from app.viz.plots import CurveData, PracticeCurves
-from app.viz.replay import EpisodeReplay, ReplayControls
+from app.viz.replay import OfferedReplay, ReplayControls
 from app.viz.robot_view import robot_text, setup_states
 from app.viz.scene import KitchenScene
 from sim.elements import ELEMENTS
 
 NO_RUN = "(no run yet)"
+RATE_HZ = (1.0, 60.0)  # the update rates a tab may ask for
 
 
 @dataclass
@@ -73,12 +75,11 @@ class ClientView:
     view shows it as soon as it is."""
 
     def __init__(self, client: viser.ClientHandle, runs: Callable[[], dict[str, ShownRun]], rate_hz: float,
-                 ghost: bool, wanted: str | None = None, replay: EpisodeReplay | None = None,
-                 replay_key: str | None = None, replay_run: str | None = None,
-                 replay_curves: CurveData | None = None) -> None:
+                 ghost: bool, wanted: str | None = None, replay: OfferedReplay | None = None) -> None:
         self.client, self._runs = client, runs
         self.rate_hz, self.ghost, self.wanted = float(rate_hz), ghost, wanted
         self.next_at = time.monotonic()
+        self.failures: set[str] = set()  # the kinds of frame failure the viewer has logged for this tab
         self.kitchen: KitchenScene | None = None
         self.graph: TaskGraphView | None = None
         self._drawn: tuple[ShownRun, int] | None = None  # the run drawn and the version drawn
@@ -92,20 +93,21 @@ class ClientView:
                                        hint="which practice run this tab shows (other tabs keep theirs)")
         self.status = gui.add_markdown("Waiting for a run to start.")
         self.robot_line = gui.add_markdown("", order=self.status.order + 0.25, visible=False)
-        self._rate = gui.add_slider("Update rate (Hz)", min=1, max=60, step=1, initial_value=self.rate_hz)
-        self._rate.on_update(lambda _: setattr(self, "rate_hz", float(self._rate.value)))
+        self._rate = gui.add_slider("Update rate (Hz)", min=RATE_HZ[0], max=RATE_HZ[1], step=1,
+                                    initial_value=self.rate_hz)
+        self._rate.on_update(self._set_rate)
         self._ghost_box = gui.add_checkbox("Goal ghost", initial_value=ghost,
                                            hint="show the commanded goal's target element at its goal position")
         self._ghost_box.on_update(self._toggle_ghost)
-        self.curves = PracticeCurves(gui, replay_curves if replay is not None else None)
+        self.curves = PracticeCurves(gui, replay.curves if replay is not None else None)
         self.shown: str | None = None
         self._picker_lock, self._refreshing = threading.RLock(), False
-        if replay is not None and replay_key is not None:
-            self.replay = ShownRun.of(replay_key, replay, replay_curves)
+        if replay is not None:
+            self.replay = ShownRun.of(replay.key, replay.replay, replay.curves)
             self.replay.status = "replay"
-            self.replay_run = replay_run
-            self.controls = ReplayControls(gui, replay_key, replay, replay_run, order=self.status.order + 0.5)
-            self.shown = replay_key
+            self.replay_run = replay.run_id
+            self.controls = ReplayControls(gui, replay.key, replay.replay, replay.run_id, order=self.status.order + 0.5)
+            self.shown = replay.key
         else:
             watched = runs()
             self.shown = wanted if wanted in watched else None if wanted is not None else next(iter(watched), None)
@@ -261,6 +263,20 @@ class ClientView:
             self.robot_line.content = text
         if self.robot_line.visible != bool(text):
             self.robot_line.visible = bool(text)
+
+    def _set_rate(self, _: Any) -> None:
+        """The tab moved its rate slider: a number is clamped to RATE_HZ (and the slider shows the
+        rate taken), anything else is ignored (app/viz/inputs.py)."""
+        rate = bounded(self._rate.value, *RATE_HZ)
+        if rate is not None:
+            self.rate_hz = rate
+        if self._rate.value != self.rate_hz:
+            self._rate.value = self.rate_hz  # calls this again, with a value it keeps
+
+    @property
+    def period_s(self) -> float:
+        """Seconds between two frames of this view, whatever was set."""
+        return 1.0 / (bounded(self.rate_hz, *RATE_HZ) or RATE_HZ[0])
 
     def _toggle_ghost(self, _: Any) -> None:
         self.ghost = bool(self._ghost_box.value)

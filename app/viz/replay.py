@@ -9,11 +9,14 @@ from __future__ import annotations
 
 import time
 from collections.abc import Sequence
+from dataclasses import dataclass
 from typing import Any
 
 import viser
 
 from app.runs.trajectories import STEP_S, Trajectory
+from app.viz.inputs import bounded
+from app.viz.plots import CurveData
 from app.viz.remote import Edges
 from sim.env import make_env
 
@@ -35,11 +38,6 @@ class EpisodeReplay:
         self.playing = playing  # whether a tab that opens it starts playing (else paused at `frame`)
         self.show(frame)
 
-    def fresh(self) -> EpisodeReplay:
-        """A copy with a kitchen of its own, at the same frame: every tab that opens a replay moves
-        its own copy, so one tab's scrubbing never moves another's."""
-        return EpisodeReplay(self.elements, self.trajectory, self._goal, self.edges, self.density, self.frame, self.playing)
-
     @property
     def n_frames(self) -> int:
         return len(self.trajectory.frames)
@@ -59,6 +57,17 @@ class EpisodeReplay:
         self.frame = frame
 
 
+@dataclass(frozen=True)
+class OfferedReplay:
+    """An episode's replay as the tab that asked for it opens it: its label in the tab's run
+    picker, the replay (a kitchen of its own), the run it belongs to and that run's curves."""
+
+    key: str
+    replay: EpisodeReplay
+    run_id: str | None = None
+    curves: CurveData | None = None
+
+
 class ReplayControls:
     """The replay's GUI folder: a play / pause button, the frame scrubber and where it is in time.
     The viewer's update thread calls `tick` every frame it draws while the replay is shown."""
@@ -76,14 +85,22 @@ class ReplayControls:
             self.scrubber = gui.add_slider("Frame", min=0, max=last, step=1, initial_value=replay.frame,
                                            hint="the frame shown; drag to move through the episode")
         self.button.on_click(lambda _: self.toggle())
-        self.scrubber.on_update(lambda _: self._show(int(self.scrubber.value)))
+        self.scrubber.on_update(lambda _: self._scrubbed())
 
     def _where_text(self) -> str:
         r = self.replay
         return (f"**{self.key}**  \nframe {r.frame + 1} / {r.n_frames} · "
                 f"{r.frame * r.frame_s:.2f} s of {(r.n_frames - 1) * r.frame_s:.2f} s")
 
-    def _show(self, frame: int) -> None:
+    def _scrubbed(self) -> None:
+        """The scrubber moved (the tab, or `tick`): show its frame. A number past the episode is
+        clamped to it and anything else keeps the frame shown (app/viz/inputs.py); the scrubber
+        is put where the frame taken is."""
+        frame = bounded(self.scrubber.value, 0, self.replay.n_frames - 1)
+        frame = self.replay.frame if frame is None else int(frame)
+        if self.scrubber.value != frame:
+            self.scrubber.value = frame  # calls this again, with a value it keeps
+            return
         self.replay.show(frame)
         self._where.content = self._where_text()
 

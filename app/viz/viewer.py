@@ -4,34 +4,38 @@ the practice curves — where every connected client (browser tab) picks its own
 Each client gets a `ClientView` (app/viz/client_view.py) built with viser's per-client scene and
 GUI handles, so what one tab picks, replays or scrubs changes nothing in another. A client's
 address says what it opens with: the web UI's links connect viser's client to
-`ws://<viser>/runs/<id>` (a run) or `ws://<viser>/replays/<n>` (a replay offered by
-`offer_replay`), through viser's own `?websocket=` parameter; a plain address shows the first
-watched run.
+`ws://<viser>/runs/<id>` (a run) or `ws://<viser>/replays/<run>/<episode>` (an episode's replay),
+through viser's own `?websocket=` parameter; a plain address shows the first watched run. A
+replay is built for the tab that asks for it, when it connects, from the `replays` source (the
+server's: the episode as stored, app/api/replays.py): the API's replay link is a GET that only
+redirects, so following it, or an `<img>` flood of it from another site, changes no viewer's state.
 
 Threads: the practice loop steps MjData in its worker thread and calls `on_event` there; the
 viewer's own update thread wakes when a view is due (each at its own rate), copies the MjData pose
 arrays of the run that view shows and sends only the geoms that moved. `on_event` only appends to
 lists and snapshots the graph's edges (a few hundred bytes per episode), so the practice thread
-never waits on a socket.
+never waits on a socket. Whatever one view's frame raises is logged once (per view and kind of
+failure) and that view draws again at its next time: no tab can stop the thread for the others.
 """
 from __future__ import annotations
 
 import logging
+import re
 import threading
 import time
-from collections import OrderedDict
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any
-from urllib.parse import quote, urlsplit
+from urllib.parse import quote, unquote, urlsplit
 
 import viser
 
 from app.viz.client_view import ClientView, ShownRun
-from app.viz.plots import CurveData
-from app.viz.replay import EpisodeReplay
+from app.viz.replay import OfferedReplay
 
 log = logging.getLogger(__name__)
-OFFERED_REPLAYS = 32  # replays kept for tabs still to open them; older offers are dropped
+# The replay of episode `index` of run `run_id` as a tab opens it, or None (no such episode, no trajectory).
+ReplaySource = Callable[[str, int], OfferedReplay | None]
+REPLAY_PATH = re.compile(r"^/replays/([^/]+)/([1-9][0-9]{0,17})$")
 
 
 class PracticeViewer:
@@ -39,17 +43,16 @@ class PracticeViewer:
     registers a run, `on_event()` feeds it events; every client's own run picker chooses what it shows."""
 
     def __init__(self, port: int = 8080, host: str = "127.0.0.1", rate_hz: float = 15.0,
-                 ghost: bool = True) -> None:
+                 ghost: bool = True, replays: ReplaySource | None = None) -> None:
         if not 0.5 <= rate_hz <= 60.0:
             raise ValueError(f"rate_hz must be within [0.5, 60], got {rate_hz}")
         self.host, self.requested_port, self.rate_hz, self.ghost = host, port, float(rate_hz), ghost
+        self._replays = replays
         self.server: viser.ViserServer | None = None
         self.frames = 0  # update-thread passes (tests wait on it)
         self.frame_cpu_s = 0.0  # CPU time the update thread spent drawing (bench/bench_viz_overhead.py)
         self._runs: dict[str, ShownRun] = {}
         self._views: dict[int, ClientView] = {}
-        self._offers: OrderedDict[str, tuple[str, EpisodeReplay, str | None, CurveData | None]] = OrderedDict()
-        self._offered = 0
         self._lock = threading.RLock()
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
@@ -98,17 +101,23 @@ class PracticeViewer:
     def _connected(self, client: viser.ClientHandle) -> None:
         """A tab connected (or reconnected): give it its own view of what its address asks for."""
         path = _socket_path(self.server, client)
-        with self._lock:
-            offer = self._offers.get(path[len("/replays/"):]) if path.startswith("/replays/") else None
-            wanted = path[len("/runs/"):] if path.startswith("/runs/") and len(path) > len("/runs/") else None
-        if offer is not None:
-            key, replay, run_id, curves = offer
-            view = ClientView(client, self._watched, self.rate_hz, self.ghost, replay=replay.fresh(),
-                              replay_key=key, replay_run=run_id, replay_curves=curves)
-        else:
-            view = ClientView(client, self._watched, self.rate_hz, self.ghost, wanted=wanted)
+        replay = self._replay_at(path)
+        wanted = path[len("/runs/"):] if path.startswith("/runs/") and len(path) > len("/runs/") else None
+        view = ClientView(client, self._watched, self.rate_hz, self.ghost, wanted=wanted, replay=replay)
         with self._lock:
             self._views[client.client_id] = view
+
+    def _replay_at(self, path: str) -> OfferedReplay | None:
+        """The replay a tab connected on `/replays/<run>/<episode>` asked for, built for it alone (a
+        kitchen of its own); None for another path, or an episode the source does not know."""
+        match = REPLAY_PATH.match(path)
+        if match is None or self._replays is None:
+            return None
+        try:
+            return self._replays(unquote(match.group(1)), int(match.group(2)))
+        except Exception:  # a database that cannot answer now: the tab opens on the runs instead
+            log.exception("the replay of %s could not be built", path)
+            return None
 
     def _disconnected(self, client: viser.ClientHandle) -> None:
         with self._lock:
@@ -134,13 +143,11 @@ class PracticeViewer:
         self._refresh_views()
 
     def forget(self, run_id: str) -> None:
-        """Drop a run (ended or deleted) and the replays of its episodes; tabs that showed it fall
-        back to another watched run."""
+        """Drop a run (ended or deleted) and the replays of its episodes that tabs show; tabs that
+        showed it fall back to another watched run."""
         run_id = str(run_id)
         with self._lock:
             self._runs.pop(run_id, None)
-            for number in [n for n, offer in self._offers.items() if offer[2] == run_id]:
-                del self._offers[number]
         self._refresh_views(forgotten=run_id)
 
     def _run(self, run_id: str) -> ShownRun | None:
@@ -157,18 +164,10 @@ class PracticeViewer:
             run.name = name
         self._refresh_views()
 
-    def offer_replay(self, key: str, replay: EpisodeReplay, run_id: str | None = None,
-                     curves: CurveData | None = None) -> str:
-        """Keep an episode's replay for a tab to open; returns the socket path that opens it
-        (`link(path)`). Each tab that opens it plays its own copy, listed as `key` in its picker,
-        with `curves` (the run's) beside it. Nothing already shown changes."""
-        with self._lock:
-            self._offered += 1
-            number = str(self._offered)
-            self._offers[number] = (key, replay, None if run_id is None else str(run_id), curves)
-            while len(self._offers) > OFFERED_REPLAYS:
-                self._offers.popitem(last=False)
-        return f"/replays/{number}"
+    @staticmethod
+    def replay_path(run_id: str, index: int) -> str:
+        """The socket path of a tab that opens playing episode `index` of run `run_id` (`link(path)`)."""
+        return f"/replays/{quote(str(run_id), safe='')}/{int(index)}"
 
     @staticmethod
     def run_path(run_id: str) -> str:
@@ -248,17 +247,25 @@ class PracticeViewer:
             started, now = time.thread_time(), time.monotonic()
             views = self.views
             for view in views:
-                if now < view.next_at:
-                    continue
-                try:
-                    view.frame(now)
-                except Exception:  # a torn read, a run torn down or a tab gone mid-frame must not kill the view
-                    log.exception("viser frame failed")
-                view.next_at = max(view.next_at + 1.0 / view.rate_hz, now)
+                if now >= view.next_at:
+                    self._draw(view, now)
             self.frame_cpu_s += time.thread_time() - started
             self.frames += 1
             wake = min((view.next_at for view in views), default=now + 1.0 / self.rate_hz)
             self._stop.wait(max(0.0, wake - time.monotonic()))
+
+    def _draw(self, view: ClientView, now: float) -> None:
+        """One frame of one view, and when its next is due. A torn read, a run torn down or a tab
+        gone mid-frame must not stop the thread: the failure is logged the first time it happens
+        to this view, and the view is drawn again at its next time."""
+        try:
+            view.frame(now)
+        except Exception as e:
+            kind = f"{type(e).__name__}: {e}"[:200]
+            if kind not in view.failures:
+                view.failures.add(kind)
+                log.exception("viser frame failed (logged once for this tab)")
+        view.next_at = max(view.next_at + view.period_s, now)
 
 
 def _socket_path(server: viser.ViserServer | None, client: viser.ClientHandle) -> str:

@@ -72,6 +72,17 @@ export async function api(path, { method = "GET", body, retried = false, ask = t
   throw error;
 }
 
+/** The name of the operator `token` signs in (GET /me with it, not with the stored token), or null:
+ *  not valid, or the server unreachable. */
+export async function operatorOf(token) {
+  try {
+    const response = await fetch("/api/me", { headers: { Accept: "application/json", Authorization: `Bearer ${token}` } });
+    return response.ok ? (await response.json()).name : null;
+  } catch {
+    return null;
+  }
+}
+
 /** The event stream's URL. EventSource cannot send headers, so where reads need the token it goes
  *  as ?access_token= (only then: a URL can end up in logs). */
 export function eventsUrl() {

@@ -2,18 +2,14 @@
 trajectory, an operator's flag and note, and the replay in the viser 3D view."""
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
-
 from fastapi import APIRouter, HTTPException, Request
 from fastapi.responses import RedirectResponse
 from sqlalchemy.orm import Session
 
-if TYPE_CHECKING:
-    from app.viz.plots import CurveData
-
-from app.api.deps import EpisodeIndex, Limit, Offset, OperatorDep, RunId, SessionDep, SettingsDep, stored_run
+from app.api.deps import (EpisodeIndex, Limit, Offset, OperatorDep, ReplayRateDep, RunId, SessionDep, SettingsDep,
+                          stored_run)
 from app.api.public import stored_trajectory, trajectory_public
-from app.api.schemas import EpisodeDetail, EpisodeMark, EpisodePublic, GraphEdgePublic, Message, Page
+from app.api.schemas import EpisodeDetail, EpisodeMark, EpisodePublic, Message, Page
 from core.config import RunConfig
 from storage import records
 from storage.models import Episode
@@ -61,41 +57,20 @@ def mark_episode(run_id: RunId, index: EpisodeIndex, mark: EpisodeMark, session:
 
 
 @router.get("/{index}/replay", response_class=RedirectResponse, status_code=307,
-            responses={307: {"description": "to the viser 3D view, playing this episode in the tab that opens it"},
-                       404: {"model": Message, "description": "unknown run or episode, no trajectory, or no 3D view"}})
+            responses={307: {"description": "to the viser 3D view, whose tab that opens plays this episode"},
+                       404: {"model": Message, "description": "unknown run or episode, no trajectory, or no 3D view"},
+                       429: {"model": Message, "description": "too many replay links followed (Retry-After)"}})
 def replay_episode(run_id: RunId, index: EpisodeIndex, request: Request, session: SessionDep,
-                   settings: SettingsDep) -> RedirectResponse:
-    """The episodes table's "Replay": offers the episode to viser (play / pause and a scrubber there)
-    and redirects to a 3D view that opens it. Only the tab that follows the redirect plays it; what
-    other tabs show does not change."""
-    config, episode = _episode(session, run_id, index)
+                   settings: SettingsDep, _: ReplayRateDep) -> RedirectResponse:
+    """The episodes table's "Replay": redirects to a 3D view tab that plays the episode (play /
+    pause and a scrubber there), built when that tab connects (app/api/replays.py). The GET itself
+    changes nothing, in no viewer; at most `replays_per_minute` a minute per client and
+    `replays_per_minute_in_all` in all: 429 beyond."""
+    _, episode = _episode(session, run_id, index)
     viewer = request.app.state.viewer
     if viewer is None:
         raise HTTPException(404, "the 3D view is off on this server (started with --no-viser)")
-    trajectory = stored_trajectory(session, episode)
-    if trajectory is None:
+    if records.get_trajectory(session, episode) is None:
         raise HTTPException(404, f"episode {index} of run {run_id} was recorded without a trajectory")
-    from app.viz.replay import EpisodeReplay
-
-    edges = [GraphEdgePublic.model_validate(e).model_dump() for e in records.graph_edges(session, run_id)]
-    path = viewer.offer_replay(f"run {run_id} · episode {index} (replay)",
-                               EpisodeReplay(config.elements, trajectory, episode.commanded_goal, edges, episode.density),
-                               run_id, _stored_curves(session, run_id, config.n_goals))
-    return RedirectResponse(viewer.link(settings.viser_address(viewer.port), path), status_code=307)
-
-
-def _stored_curves(session: Session, run_id: int, n_goals: int) -> CurveData:
-    """The run's practice curves as stored (entropy and human resets per episode, success per
-    evaluation): what the replay's tab draws beside the episode."""
-    from app.viz.plots import CurveData
-
-    curves = CurveData(n_goals)
-    for index, entropy, resets in records.episode_series(session, run_id):
-        curves.entropy_episode.append(index)
-        curves.entropy_bits.append(entropy)
-        curves.reset_episode.append(index)
-        curves.human_resets.append(resets)
-    for evaluation in records.list_evaluations(session, run_id, offset=0, limit=10_000)[0]:
-        curves.eval_episode.append(evaluation.episode)
-        curves.success_rate.append(evaluation.success_rate)
-    return curves
+    return RedirectResponse(viewer.link(settings.viser_address(viewer.port), viewer.replay_path(str(run_id), index)),
+                            status_code=307)

@@ -27,6 +27,11 @@ const ACTIONS = {
   failed: ["resume", "delete"], // from its last checkpoint; 409 says so when it has none
 };
 const ACTION_TEXT = { pause: "Pause", resume: "Resume", stop: "Stop", delete: "Delete" };
+// What the actions that cannot be undone ask first (a click that landed by mistake, or a decoy's).
+const ACTION_CONFIRM = {
+  stop: (id) => `Stop run #${id}? A stopped run cannot be resumed.`,
+  delete: (id) => `Delete run #${id} and its whole history?`,
+};
 
 let serverInfo = null; // GET /api/info, fetched once per page load
 
@@ -242,7 +247,7 @@ export function mountRun(root, { id }) {
     h("label", { class: "muted", title: "include the latest checkpoint (policy, replay buffer): can be large" }, withCheckpoint, " with checkpoint"));
 
   async function act(action, button) {
-    if (action === "delete" && !confirm(`Delete run #${id} and its whole history?`)) return;
+    if (ACTION_CONFIRM[action] && !confirm(ACTION_CONFIRM[action](id))) return;
     button.disabled = true;
     actionError.textContent = "";
     try {
