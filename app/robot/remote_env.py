@@ -68,7 +68,6 @@ class RemotePracticeEnv(GoalCommands):
         check_spec(spec, task_space, action_mode)
         self.spec = spec
         self.simulated = spec.simulated
-        self.dt = 1.0 / spec.control_rate_hz
         self.action_space = spaces.Box(np.asarray(spec.action_low, np.float32), np.asarray(spec.action_high, np.float32))
         self.observation_space = spaces.Dict({
             "observation": spaces.Box(-np.inf, np.inf, shape=(task_space.dim,), dtype=np.float32),
@@ -121,11 +120,6 @@ class RemotePracticeEnv(GoalCommands):
             raise ValueError(f"robot {self.spec.robot_id} is real: only a human can arrange its scene")
         self._state = self._call(self.client.arrange, goal, None)
         return self._obs()
-
-    @property
-    def state(self) -> np.ndarray:
-        """The last state the robot reported (float64 copy)."""
-        return self._state.copy()
 
     @property
     def data(self) -> mujoco.MjData:

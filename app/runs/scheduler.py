@@ -125,8 +125,8 @@ class JobRunner:
                                   self._gone)
                 self._links[spec.run_id] = link
                 link.start(self._new_worker)
-        for spec in specs:
-            self._recorder.publish_run(spec.run_id)
+        for run_id in queued:  # started, or failed for a robot no longer declared
+            self._recorder.publish_run(run_id)
 
     def _spec(self, session: Session, run_id: int) -> RunSpec | None:
         """How the worker builds the run: from its last checkpoint if it has one (a resumed run), else
