@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import importlib.util
+import re
 from pathlib import Path
 from typing import Literal
 from urllib.parse import urlsplit
@@ -12,7 +13,16 @@ from pydantic_settings import BaseSettings, SettingsConfigDict
 from app.robot.target import RobotTarget
 
 WILDCARD_HOSTS = ("0.0.0.0", "::", "")  # bind addresses that mean "every interface"
+# What app/api/notify.py can send: by default the events that need a human, on request the rest.
+HUMAN_EVENTS = ("reset_due", "robot_lost", "run_failed", "run_stuck")
+NOTIFY_EVENTS = (*HUMAN_EVENTS, "reset_acknowledged", "robot_back", "run_finished", "auto_resets")
 WEB_DIR = Path(__file__).resolve().parents[1] / "web"  # the browser UI, top-level web/ (the layout card); served from the checkout
+
+
+def split_urls(value: str | None) -> list[str]:
+    """DBAP_NOTIFY's URLs: separated by whitespace, or by commas before the next scheme://."""
+    parts = re.split(r"\s+|,\s*(?=[A-Za-z][A-Za-z0-9+.-]*://)", value or "")
+    return [p for p in (p.strip().rstrip(",") for p in parts) if p]
 
 
 class RobotDeclaration(BaseModel):
@@ -46,7 +56,8 @@ class RobotDeclaration(BaseModel):
 class Settings(BaseSettings):
     """Everything `dbap serve` can be told. The embedded default is a SQLite file under var/."""
 
-    model_config = SettingsConfigDict(env_prefix="DBAP_", extra="ignore")
+    # hide_input_in_errors: a refused setting (a notification URL, a robot token) is not echoed to the terminal
+    model_config = SettingsConfigDict(env_prefix="DBAP_", extra="ignore", hide_input_in_errors=True)
 
     db_url: str = Field("sqlite:///var/dbap.sqlite", description="SQLAlchemy database URL (DBAP_DB_URL)")
     db_busy_timeout_s: float = Field(10.0, gt=0, le=600, description="how long a write waits for another "
@@ -65,9 +76,21 @@ class Settings(BaseSettings):
     allowed_hosts: str = Field("", max_length=4096, description="comma-separated host names this server answers "
                                "to besides 127.0.0.1, localhost and --host (DBAP_ALLOWED_HOSTS); other Host "
                                "headers get 400, against DNS rebinding")
-    notify_url: str | None = Field(None, max_length=2048, pattern=r"^https?://", description="POST every reset "
-                                   "that falls due, and its acknowledgement, as JSON here (DBAP_NOTIFY_URL; a Slack "
-                                   "incoming webhook, an ntfy topic, ...); unset: no notifications")
+    notify: str | None = Field(None, max_length=8192, description="apprise URLs, separated by spaces (DBAP_NOTIFY: "
+                               "ntfy://TOPIC, tgram://BOT_TOKEN/CHAT_ID, slack://..., discord://..., "
+                               "mailto://USER:PASSWORD@gmail.com, json://HOST/PATH, ...): each is told of the "
+                               "events in notify_events; unset: none (app/api/notify.py)")
+    notify_url: str | None = Field(None, max_length=2048, pattern=r"^https?://", description="POST the events in "
+                                   "notify_events as JSON here (DBAP_NOTIFY_URL: a webhook of your own; each body "
+                                   "has an event_id to drop duplicates on); unset: none")
+    notify_events: str = Field(",".join(HUMAN_EVENTS), max_length=512, description="what is "
+                               "sent (DBAP_NOTIFY_EVENTS, comma-separated): by default what needs a human (a reset "
+                               "or setup of a run without auto_reset / auto_setup, the robot unreachable, a run "
+                               "failed or stuck); also reset_acknowledged, robot_back, run_finished, auto_resets")
+    notify_deadline_s: float = Field(10.0, gt=0, le=10, description="how long one notification's delivery may take "
+                                     "in all, retries included (DBAP_NOTIFY_DEADLINE_S)")
+    notify_stuck_s: float = Field(1800.0, ge=0, le=7 * 86400, description="a running run that shows nothing new for "
+                                  "this long is notified as stuck (DBAP_NOTIFY_STUCK_S; 0: never)")
     max_concurrent_runs: int = Field(1, ge=1, le=64, description="runs that train at once; the rest queue")
     executor: Literal["local", "ray"] = Field("local", description="where runs train (DBAP_EXECUTOR): `local`, a "
                                               "worker process of the server's; `ray`, a Ray actor on a cluster")
@@ -102,6 +125,28 @@ class Settings(BaseSettings):
                                                 "on, by name (DBAP_ROBOTS, JSON: {\"kitchen\": {\"address\": "
                                                 "\"127.0.0.1:50051\", \"token_file\": \"var/robot.token\"}}); "
                                                 "a run names one, never an address (docs/robot.md)")
+
+    @field_validator("notify")
+    @classmethod
+    def _apprise_urls(cls, v: str | None) -> str | None:
+        """Refuse at start-up a URL apprise cannot use (named masked), not at the first reset."""
+        urls = split_urls(v)
+        if urls:
+            import apprise  # only for a server with DBAP_NOTIFY set
+
+            for url in urls:
+                if apprise.Apprise.instantiate(url) is None:
+                    raise ValueError(f"apprise cannot use the {url.split('://', 1)[0]}:// URL given (the URL forms "
+                                     "of each service: https://github.com/caronc/apprise/wiki)")
+        return v
+
+    @field_validator("notify_events")
+    @classmethod
+    def _known_events(cls, v: str) -> str:
+        unknown = sorted({e.strip() for e in v.split(",") if e.strip()} - set(NOTIFY_EVENTS))
+        if unknown:
+            raise ValueError(f"unknown notification event(s) {unknown}; known: {', '.join(NOTIFY_EVENTS)}")
+        return v
 
     @field_validator("executor")
     @classmethod

@@ -57,7 +57,7 @@ def test_a_dead_receiver_never_holds_the_publisher():
     from app.api.bus import EventBus
     from app.api.notify import Notifier
 
-    bus, notifier = EventBus(), Notifier(f"http://127.0.0.1:{free_port()}/hook", "http://127.0.0.1:8000/",
+    bus, notifier = EventBus(), Notifier([], f"http://127.0.0.1:{free_port()}/hook", "http://127.0.0.1:8000/",
                                          retry_delays_s=(0.05,))
     bus.listen(notifier.offer)
     notifier.start()
@@ -74,8 +74,9 @@ def test_a_dead_receiver_never_holds_the_publisher():
 
 
 def test_run_waits_for_reset_until_acknowledged(notified):
-    """...and DBAP_NOTIFY_URL is told of the reset, when it falls due and when it is acknowledged,
-    though its receiver failed the first POST."""
+    """...and DBAP_NOTIFY_URL is told of the reset once, with an event_id, though its receiver failed
+    the first POST (a 5xx: surely not delivered, so tried again); its acknowledgement needs no human
+    and is not sent."""
     client, receiver = notified
     response = client.post("/api/runs", json=SMOKE_RUN)
     assert response.status_code == 201, response.text
@@ -91,7 +92,8 @@ def test_run_waits_for_reset_until_acknowledged(notified):
     page = f"http://127.0.0.1:8000/#/runs/{run_id}"
     assert due == {"event": "reset_due", "run_id": run_id, "reset_id": reset["id"], "episode": 2, "kind": "reset",
                    "reason": "scheduled: every 2 episodes", "acknowledged_by": None, "url": page,
-                   "text": f"Reset needed: run #{run_id} waits after episode 2 (scheduled: every 2 episodes). {page}"}
+                   "text": f"Reset needed: run #{run_id} waits after episode 2 (scheduled: every 2 episodes). {page}",
+                   "event_id": f"reset_due:{reset['id']}"}
     run = _run(client, run_id)
     assert run["status"] == "waiting_for_reset" and run["pending_reset"]["id"] == reset["id"]
     assert run["pending_reset"]["reason"] == "scheduled: every 2 episodes"
@@ -109,10 +111,8 @@ def test_run_waits_for_reset_until_acknowledged(notified):
     again = client.post(f"/api/runs/{run_id}/resets/{reset['id']}/ack")
     assert again.status_code == 409  # the losing tab is told who won, and when
     assert re.search(r"already acknowledged by tester at \d{4}-\d\d-\d\dT", again.json()["detail"]), again.text
-    done = wait_for(lambda: len(receiver.bodies) > 1 and receiver.bodies[1], "the acknowledgement's notification", 10)
-    assert (done["event"], done["reset_id"], done["acknowledged_by"]) == ("reset_acknowledged", reset["id"], "tester")
-    assert done["text"] == f"Reset of run #{run_id} after episode 2 acknowledged by tester. {page}"
-    assert receiver.refused == 1 and client.app.state.notifier.sent == 2
+    time.sleep(0.5)  # an acknowledgement's notice would have come by now
+    assert len(receiver.bodies) == 1 and receiver.refused == 1 and client.app.state.notifier.sent == 1
 
     run = wait_for(lambda: (r := _run(client, run_id))["status"] == "finished" and r, "the run to finish", 120)
     assert run["episodes"] == 4 and run["human_resets"] == 1 and run["pending_reset"] is None

@@ -64,7 +64,8 @@ def test_a_killed_robot_pauses_the_run_which_resumes_once_it_is_back(tmp_path, r
     receiver = WebhookReceiver()  # the operator's phone, through a webhook
     settings = settings_for(tmp_path, tmp_path_factory.getbasetemp() / "demo-cache",
                             robots=json.loads(robot.declaration()),
-                            notify_url=f"http://127.0.0.1:{receiver.server_port}/hook")
+                            notify_url=f"http://127.0.0.1:{receiver.server_port}/hook",
+                            notify_events="robot_lost,robot_back")  # robot_back: asked for (no human needed)
     headers = operator_headers(settings)
     with live_server(settings) as url, httpx.Client(base_url=url, headers=headers, timeout=30) as http:
         run_id = http.post("/api/runs", json=RUN).json()["id"]

@@ -4,6 +4,7 @@ import { api, onTokenRequired, operatorOf, operatorToken } from "./js/api.js";
 import { h } from "./js/dom.js";
 import { startTicking } from "./js/format.js";
 import { onConnectionState, start, subscribe } from "./js/live.js";
+import { mountSettings } from "./js/notifications.js";
 import { mountResetBanners } from "./js/resets.js";
 import { comparedIds, mountCompare } from "./js/views/compare.js";
 import { mountNewRun } from "./js/views/newrun.js";
@@ -13,6 +14,7 @@ import { mountRuns } from "./js/views/runs.js";
 const ROUTES = [
   [/^#\/runs\/(\d+)$/, (root, m) => mountRun(root, { id: Number(m[1]) })],
   [/^#\/new$/, (root) => mountNewRun(root)],
+  [/^#\/settings$/, (root) => mountSettings(root)],
   [/^#\/compare(\?.*)?$/, (root, m) => mountCompare(root, { ids: comparedIds(m[0]) })],
   [/^(#\/?(runs)?)?$/, (root) => mountRuns(root)],
 ];

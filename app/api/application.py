@@ -24,10 +24,11 @@ from app.api.body_limit import BodyLimit
 from app.api.bus import EventBus
 from app.api.limits import Rate, Slots
 from app.api.no_framing import NoFraming
-from app.api.notify import Notifier
+from app.api.notify import notifier_from
 from app.api.public import DATASETS_FOLDER
 from app.api.replays import StoredReplays
-from app.api.routes import datasets, episodes, events, export, info, planning, resets, robots, runs
+from app.api.routes import (datasets, episodes, events, export, info, notifications, planning, resets, robots,
+                            runs)
 from app.api.schemas import Message
 from app.config import Settings
 from app.runs.errors import RunConflict, RunNotFound
@@ -124,7 +125,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         sessions = make_session_factory(engine)
         sessions.configure(info={DATASETS_FOLDER: settings.datasets_folder.resolve()})  # app/api/public.py
         bus = EventBus()
-        notifier = Notifier(settings.notify_url, settings.dashboard_url) if settings.notify_url else None
+        notifier = notifier_from(settings)  # DBAP_NOTIFY and DBAP_NOTIFY_URL; None: neither set
         if notifier is not None:
             bus.listen(notifier.offer)
             notifier.start()
@@ -156,7 +157,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.state.replay_rate = Rate("replays asked for", settings.replays_per_minute, settings.replays_per_minute_in_all)
     # Reads need the token only with auth_reads; the schema then says so (state changes always do).
     guard = [Depends(require_reader)] if settings.auth_reads else []
-    for module in (runs, episodes, export, datasets, resets, planning, robots, events, info):
+    for module in (runs, episodes, export, datasets, resets, planning, robots, events, info, notifications):
         app.include_router(module.router, prefix="/api", dependencies=guard, responses=ERROR_RESPONSES)
     app.add_middleware(BodyLimit, max_bytes=settings.max_body_bytes,
                        larger={"/api/datasets": settings.max_dataset_bytes})
