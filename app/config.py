@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import importlib.util
 import re
+import os
 from pathlib import Path
 from typing import Literal
 from urllib.parse import urlsplit
@@ -53,6 +54,23 @@ class RobotDeclaration(BaseModel):
         return RobotTarget(name, self.address, token)
 
 
+MAX_DEFAULT_CONCURRENCY = 4  # without DBAP_MAX_CONCURRENT_RUNS, never more runs at once than this
+
+
+def usable_cores() -> int:
+    """The cores this process may run on (its affinity, which a container's cpuset narrows)."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux
+        return os.cpu_count() or 1
+
+
+def default_concurrency(torch_threads: int) -> int:
+    """Runs that train at once when the operator does not say: one core kept for the API, viser and the
+    database, each run's worker given its torch threads; 1 on a 2-core machine, at most 4."""
+    return max(1, min(MAX_DEFAULT_CONCURRENCY, (usable_cores() - 1) // max(1, torch_threads)))
+
+
 class Settings(BaseSettings):
     """Everything `dbap serve` can be told. The embedded default is a SQLite file under var/."""
 
@@ -91,7 +109,9 @@ class Settings(BaseSettings):
                                      "in all, retries included (DBAP_NOTIFY_DEADLINE_S)")
     notify_stuck_s: float = Field(1800.0, ge=0, le=7 * 86400, description="a running run that shows nothing new for "
                                   "this long is notified as stuck (DBAP_NOTIFY_STUCK_S; 0: never)")
-    max_concurrent_runs: int = Field(1, ge=1, le=64, description="runs that train at once; the rest queue")
+    max_concurrent_runs: int | None = Field(None, ge=1, le=64, description="runs that train at once; the rest "
+                                            "queue (DBAP_MAX_CONCURRENT_RUNS; unset: chosen from the machine, "
+                                            "`default_concurrency`)")
     executor: Literal["local", "ray"] = Field("local", description="where runs train (DBAP_EXECUTOR): `local`, a "
                                               "worker process of the server's; `ray`, a Ray actor on a cluster")
     ray_address: str | None = Field(None, max_length=2048, description="the Ray cluster for `executor=ray` "
@@ -147,6 +167,21 @@ class Settings(BaseSettings):
         if unknown:
             raise ValueError(f"unknown notification event(s) {unknown}; known: {', '.join(NOTIFY_EVENTS)}")
         return v
+
+    @model_validator(mode="after")
+    def _concurrency(self) -> "Settings":
+        if self.max_concurrent_runs is None:
+            # not marked as set (model_fields_set): `concurrency_reason` tells a chosen default from a setting
+            object.__setattr__(self, "max_concurrent_runs", default_concurrency(self.torch_threads))
+        return self
+
+    @property
+    def concurrency_reason(self) -> str:
+        """Why this many runs train at once, in the operator's words (the run page of a queued run says it)."""
+        if "max_concurrent_runs" in self.model_fields_set:
+            return "set by DBAP_MAX_CONCURRENT_RUNS"
+        return (f"chosen from this machine: {usable_cores()} cores, one kept for the API and the 3D view, "
+                f"{self.torch_threads} per run (DBAP_TORCH_THREADS), at most {MAX_DEFAULT_CONCURRENCY}")
 
     @field_validator("executor")
     @classmethod

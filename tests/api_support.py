@@ -38,7 +38,7 @@ def settings_for(tmp_path: Path, cache_dir: Path, **overrides: Any) -> Settings:
     """A server whose database and run files live in `tmp_path`; demos are cached in `cache_dir`
     (shared by the session's tests, as `make run` shares var/cache). It answers to "testserver" too,
     the Host that FastAPI's TestClient sends."""
-    overrides = {"allowed_hosts": TESTCLIENT_HOST, **overrides}
+    overrides = {"allowed_hosts": TESTCLIENT_HOST, "max_concurrent_runs": 1, **overrides}  # on any machine
     return Settings(db_url=f"sqlite:///{tmp_path}/dbap.sqlite", data_dir=tmp_path / "var", cache_dir=cache_dir,
                     viser=False, **overrides)
 

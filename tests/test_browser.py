@@ -22,7 +22,7 @@ from pathlib import Path
 import httpx
 import pytest
 from PIL import Image
-from playwright.sync_api import Browser, Page, expect, sync_playwright
+from playwright.sync_api import Browser, Locator, Page, expect, sync_playwright
 
 CHROMIUM = Path("/usr/bin/chromium")
 # Without the background-networking flags Chromium keeps dialling Google's hosts, which this
@@ -103,6 +103,18 @@ def chromium() -> Iterator[Browser]:
             yield browser
         finally:
             browser.close()
+
+
+PLOTTED_JS = """(figure) => { const u = figure.querySelector('.plot-host').uplot;
+  return { series: u.series.slice(1).map((s, i) => ({ label: s.label, dash: s.dash ?? null, markers: Boolean(s.points?.show),
+             points: u.data[i + 1].filter((y) => y !== null && y !== undefined).length })),
+           x: [u.scales.x.min, u.scales.x.max], episodes: u.data[0].length }; }"""
+
+
+def plotted(figure: Locator) -> dict:
+    """What a uPlot chart (web/js/plots.js) draws on its canvas, read from the chart itself: each
+    series' label, dash, whether its points are marked and how many it has, and the x range shown."""
+    return figure.evaluate(PLOTTED_JS)
 
 
 def distinct_colours(png: Path) -> int:
@@ -295,7 +307,8 @@ def test_operator_starts_a_run_and_acknowledges_its_reset(server: tuple[str, str
     expect(page.get_by_test_id("stat-episodes")).to_have_text("3")
     expect(page.get_by_test_id("stat-resets")).to_have_text("1")
     expect(page.get_by_test_id("episode-row")).to_have_count(3)
-    expect(page.get_by_test_id("entropy-plot").locator("path.line")).to_have_count(1)
+    expect(page.get_by_test_id("entropy-plot").locator("canvas")).to_have_count(1)
+    assert [one["points"] for one in plotted(page.get_by_test_id("entropy-plot"))["series"]] == [3]  # one curve, 3 episodes
     expect(page.get_by_test_id("task-graph").get_by_test_id("graph-edge").first).to_be_attached()
     expect(page.get_by_test_id("task-graph").get_by_test_id("edge-p-hat").first).to_contain_text("p̂ 0.")
     expect(page.get_by_test_id("reset-by")).to_have_text(operator)  # the reset history, as the operator did it

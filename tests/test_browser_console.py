@@ -24,7 +24,7 @@ from storage.db import make_engine, make_session_factory, upgrade
 from storage.models import utcnow
 from tests.api_support import wait_for
 from tests.episode_rows import finished_run, random_episode, renumbered
-from tests.test_browser import chromium, running_server
+from tests.test_browser import chromium, plotted, running_server
 
 pytestmark = pytest.mark.timeout(300)
 ELEMENTS = ["slider", "cabinet"]
@@ -245,19 +245,26 @@ def test_executing_toward_an_unreachable_goal_is_refused_on_the_page(page: Page,
 
 def test_on_a_phone_tables_scroll_sideways_and_edge_labels_sit_above_edges(browser: Browser, server) -> None:
     """A 390 px wide phone: the page itself does not scroll sideways (nothing is cut off past its
-    edge), each wide table scrolls in its own box, and the task graph's labels are drawn after
-    (above) every edge."""
+    edge), the runs list is a card per run, the episodes table scrolls in its own box, and the task
+    graph's labels are drawn after (above) every edge."""
     url, _, (run_id, _), db_url = server
     graphed = _run_with_a_cut_graph(db_url)
     phone = browser.new_context(viewport={"width": 390, "height": 844}, is_mobile=True).new_page()
     try:
-        for address, table in ((f"{url}/#/runs", "runs-table"), (f"{url}/#/runs/{run_id}", "episodes-table")):
-            phone.goto(address)
-            expect(phone.get_by_test_id(table)).to_be_visible()
-            assert phone.evaluate("document.documentElement.scrollWidth") <= 390, address
-            box = phone.get_by_test_id(table).locator("xpath=..")
-            assert box.evaluate("(el) => getComputedStyle(el).overflowX") == "auto"
-            assert box.evaluate("(el) => el.scrollWidth > el.clientWidth"), f"{table} fits: nothing to scroll"
+        phone.goto(f"{url}/#/runs")  # the runs list: a card per run, one labelled line per column
+        expect(phone.get_by_test_id("runs-table")).to_be_visible()
+        assert phone.evaluate("document.documentElement.scrollWidth") <= 390
+        assert phone.get_by_test_id("runs-table").locator("thead").evaluate("(el) => getComputedStyle(el).display") == "none"
+        card = phone.get_by_test_id("run-row").first
+        assert card.bounding_box()["width"] <= 390
+        assert card.locator("td[data-label]").evaluate_all(
+            "(cells) => cells.every((c) => getComputedStyle(c).display === 'block')")
+        phone.goto(f"{url}/#/runs/{run_id}")
+        expect(phone.get_by_test_id("episodes-table")).to_be_visible()
+        assert phone.evaluate("document.documentElement.scrollWidth") <= 390
+        box = phone.get_by_test_id("episodes-table").locator("xpath=..")
+        assert box.evaluate("(el) => getComputedStyle(el).overflowX") == "auto"
+        assert box.evaluate("(el) => el.scrollWidth > el.clientWidth"), "episodes-table fits: nothing to scroll"
         phone.goto(f"{url}/#/runs/{graphed}")
         graph = phone.get_by_test_id("task-graph")
         expect(graph.get_by_test_id("graph-edge").first).to_be_attached()
@@ -303,12 +310,13 @@ def test_an_operator_compares_two_runs(page: Page, server) -> None:
     for plot in ("compare-success", "compare-path-length", "compare-entropy"):
         expect(page.get_by_test_id(plot).get_by_test_id("overlay-series")).to_have_count(2)
         expect(page.get_by_test_id(plot).locator(".legend span")).to_have_count(2)
-    expect(page.get_by_test_id("compare-success").locator("circle.marker")).to_have_count(4)
+    success = plotted(page.get_by_test_id("compare-success"))["series"]
+    assert [(one["markers"], one["points"]) for one in success] == [(True, 2), (True, 2)]  # 4 evaluations, each marked
     legend = page.get_by_test_id("compare-entropy").locator(".legend span")
     expect(legend.first).to_contain_text(f"#{runs[0]} · seed-zero baseline")  # named runs go by their names
-    dashes = page.get_by_test_id("compare-entropy").locator("path.line").evaluate_all(
-        "(paths) => paths.map((p) => getComputedStyle(p).strokeDasharray)")
-    assert dashes[0] == "none" and dashes[1] not in ("none", dashes[0])  # equal curves stay apart
+    dashes = [one["dash"] for one in plotted(page.get_by_test_id("compare-entropy"))["series"]]
+    assert not dashes[0] and dashes[1] and dashes[1] != dashes[0]  # equal curves stay apart
+    assert legend.evaluate_all("(spans) => spans.map((s) => s.dataset.dash)")[0] == "none"
 
     # The curves answer the pointer: values on hover, drag to zoom, double-click back; smoothing.
     entropy = page.get_by_test_id("compare-entropy")
@@ -329,6 +337,8 @@ def test_an_operator_compares_two_runs(page: Page, server) -> None:
     entropy.get_by_test_id("plot-hit").dblclick()
     expect(unzoom).to_have_count(0)
     entropy.get_by_test_id("plot-smooth").check()
-    expect(entropy.locator("path.line-raw")).to_have_count(2)  # the raw curves stay, faint, under the averages
+    expect(entropy).to_have_attribute("data-raw", "2")  # the raw curves stay, faint, under the averages
+    labels = [one["label"] for one in plotted(entropy)["series"]]
+    assert len(labels) == 4 and labels[2:] == [f"{label} (raw)" for label in labels[:2]]
     page.goto(f"{url}/#/compare?runs={runs[0]}")
     expect(page.get_by_test_id("compare-error")).to_contain_text("Pick 2 to 6 runs")

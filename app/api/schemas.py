@@ -278,12 +278,22 @@ class Message(BaseModel):
     detail: str
 
 
+class PresetFacts(BaseModel):
+    """The preset's schedule as the UI states it: when the run evaluates and a failed task's path length."""
+    eval_every: int = Field(description="episodes between long-horizon evaluations; 0: only once, at the end")
+    max_high_level_steps: int = Field(description="sub-goals a task may command; a failed task counts this many")
+
+
 class ServerInfo(BaseModel):
     version: str
     viser: bool = Field(description="whether the viser 3D view runs beside the API")
     viser_port: int = Field(description="the port viser really bound (it moves on when the asked one is taken)")
     viser_url: str = Field(description="where a browser reaches the 3D view (DBAP_VISER_URL, or this server's host)")
-    max_concurrent_runs: int
+    max_concurrent_runs: int = Field(description="runs that train at once; the others wait as queued")
+    max_concurrent_runs_reason: str = Field("", description="why that many: DBAP_MAX_CONCURRENT_RUNS, or "
+                                            "chosen from the machine's cores and DBAP_TORCH_THREADS")
+    presets: dict[str, PresetFacts] = Field(default_factory=dict, description="what each preset does that "
+                                              "a run's own config does not say (core/presets.py)")
 
 
 class PresetCost(BaseModel):

@@ -8,10 +8,6 @@ export const ACTIVE = new Set(["queued", "running", "waiting_for_reset", "waitin
 // the clock runs (a paused run's stands still; a run waiting for its robot is still under way)
 const MOVING = new Set(["running", "waiting_for_reset", "waiting_for_robot"]);
 
-export function statusPill(status) {
-  return h("span", { class: `pill pill-${status}`, testid: "run-status" }, STATUS_TEXT[status] ?? status);
-}
-
 /** A goal state in the paper's terms, e.g. "slider open · cabinet closed": the task space's own
  *  label (sent with the task graph once the run is built), else its id. */
 export function goalLabel(run, goal) {
@@ -45,12 +41,51 @@ function relative(date) {
   return RELATIVE.format(Math.round(seconds / size), unit);
 }
 
-/** "3 minutes ago", with the exact local time as a tooltip; it ticks (see `tick`). */
-export function when(iso) {
-  if (!iso) return h("span", { class: "muted" }, "—");
-  const date = new Date(iso);
-  return h("time", { datetime: iso, title: date.toLocaleString(), "data-tick": "when" }, relative(date));
+/** The helpers that make nodes, for a node factory with h()'s call shape: dom.js's (real DOM nodes)
+ *  or Preact's (ui.js: vnodes that a live view patches). */
+export function nodesWith(h) {
+  function statusPill(status) {
+    return h("span", { class: `pill pill-${status}`, testid: "run-status" }, STATUS_TEXT[status] ?? status);
+  }
+
+  /** "3 minutes ago", with the exact local time as a tooltip; it ticks (see `tick`). */
+  function when(iso) {
+    if (!iso) return h("span", { class: "muted" }, "—");
+    const date = new Date(iso);
+    return h("time", { datetime: iso, title: date.toLocaleString(), "data-tick": "when" }, relative(date));
+  }
+
+  /** `seconds` as a duration that counts on once a second while `ticking` (it started `seconds` ago). */
+  function counting(seconds, ticking, attrs = {}) {
+    const tick = ticking ? { "data-tick": "since", "data-at": Date.now() - seconds * 1000 } : {};
+    return h("span", { ...attrs, ...tick }, duration(seconds));
+  }
+
+  /** A run's elapsed time (the server's elapsed_s, its pauses left out), counting on while the run
+   *  moves; standing still while it is paused, and once it ended, how long it took. */
+  function elapsed(run) {
+    if (run.elapsed_s === null || run.elapsed_s === undefined) return null;
+    return counting(run.elapsed_s, MOVING.has(run.status), { testid: "run-elapsed" });
+  }
+
+  /** "3 min so far", "3 min so far, paused" or, once the run ended, "took 3 min". */
+  function elapsedText(run) {
+    const time = elapsed(run);
+    if (!time) return null;
+    if (!ACTIVE.has(run.status)) return ["took ", time];
+    return [time, run.status === "paused" ? " so far, paused" : " so far"];
+  }
+
+  /** "about 3 min left" for the current phase, counting down (nothing without an estimate). */
+  function eta(run) {
+    if (run.eta_s === null || run.eta_s === undefined) return null;
+    return h("span", { testid: "run-eta", "data-tick": "until", "data-at": Date.now() + run.eta_s * 1000 },
+      `about ${duration(run.eta_s)} left`);
+  }
+  return { statusPill, when, counting, elapsed, elapsedText, eta };
 }
+
+export const { statusPill, when, counting, elapsed, elapsedText, eta } = nodesWith(h);
 
 /** "09:31" in the operator's own time zone. */
 export function localTime(iso) {
@@ -65,34 +100,6 @@ export function duration(seconds) {
   return `${Math.floor(s / 3600)} h${Math.floor((s % 3600) / 60) ? ` ${Math.floor((s % 3600) / 60)} min` : ""}`;
 }
 
-/** `seconds` as a duration that counts on once a second while `ticking` (it started `seconds` ago). */
-export function counting(seconds, ticking, attrs = {}) {
-  const tick = ticking ? { "data-tick": "since", "data-at": Date.now() - seconds * 1000 } : {};
-  return h("span", { ...attrs, ...tick }, duration(seconds));
-}
-
-/** A run's elapsed time (the server's elapsed_s, its pauses left out), counting on while the run
- *  moves; standing still while it is paused, and once it ended, how long it took. */
-export function elapsed(run) {
-  if (run.elapsed_s === null || run.elapsed_s === undefined) return null;
-  return counting(run.elapsed_s, MOVING.has(run.status), { testid: "run-elapsed" });
-}
-
-/** "3 min so far", "3 min so far, paused" or, once the run ended, "took 3 min". */
-export function elapsedText(run) {
-  const time = elapsed(run);
-  if (!time) return null;
-  if (!ACTIVE.has(run.status)) return ["took ", time];
-  return [time, run.status === "paused" ? " so far, paused" : " so far"];
-}
-
-/** "about 3 min left" for the current phase, counting down (nothing without an estimate). */
-export function eta(run) {
-  if (run.eta_s === null || run.eta_s === undefined) return null;
-  return h("span", { testid: "run-eta", "data-tick": "until", "data-at": Date.now() + run.eta_s * 1000 },
-    `about ${duration(run.eta_s)} left`);
-}
-
 const TICKS = {
   when: (el) => relative(new Date(el.getAttribute("datetime"))),
   since: (el) => duration((Date.now() - Number(el.dataset.at)) / 1000),
@@ -102,7 +109,12 @@ const TICKS = {
 /** Relative times, elapsed times and estimates on the page move on by themselves, once a second. */
 export function startTicking() {
   setInterval(() => {
-    for (const el of document.querySelectorAll("[data-tick]")) el.textContent = TICKS[el.dataset.tick](el);
+    for (const el of document.querySelectorAll("[data-tick]")) {
+      const text = TICKS[el.dataset.tick](el);
+      // the text node itself is patched, not replaced: a view's renderer (Preact) keeps its own reference to it
+      const only = el.childNodes.length === 1 && el.firstChild.nodeType === Node.TEXT_NODE ? el.firstChild : null;
+      if (only) { if (only.data !== text) only.data = text; } else el.textContent = text;
+    }
   }, 1000);
 }
 

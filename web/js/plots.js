@@ -1,38 +1,27 @@
-// Line plots as plain SVG: the practice entropy curve (with its ceiling log2 n, the entropy of a
-// uniform density over the n goal states — the paper's Algorithm 1 objective), the long-horizon
-// success rate over evaluations, and Compare's curves, one per run. A few hundred points need no
-// chart library. Every plot answers the pointer: hovering shows the values at that episode,
-// dragging across it zooms into those episodes (double-click or "Reset zoom" goes back), and
-// "Smooth" draws a moving average over the raw curve. Zoom and smoothing are kept per plot while
-// the page stays, so a live redraw does not undo them.
-import { h, s } from "./dom.js";
+// Line plots with uPlot (web/vendor/, made for live data): the practice entropy curve (with its
+// ceiling log2 n, the entropy of a uniform density over the n goal states — the paper's Algorithm 1
+// objective), the long-horizon success rate over evaluations, and Compare's curves, one per run.
+// Every plot answers the pointer: hovering shows the values at the nearest episode (a tip and the
+// cursor), dragging across it zooms into those episodes, the wheel zooms around the pointer,
+// shift-drag or a middle-button drag pans, a double-click or "Reset zoom" goes back; "Smooth" draws
+// a moving average over the faint raw curve. A live update appends the new points with setData and
+// keeps the operator's zoom, hover tip and smoothing (kept per plot while the page stays).
+import uPlot from "../vendor/uPlot.esm.js";
+import { html, useLayoutEffect, useRef, useState } from "./ui.js";
 
-const W = 560;
-const H = 220;
-const M = { left: 46, right: 18, top: 16, bottom: 34 };
-const MAX_POINTS = 600; // more than the plot has pixels for
-const DRAG_PX = 8; // a shorter drag is a click, not a zoom
+const HEIGHT = 220;
+const WHEEL_STEP = 0.8; // one wheel notch shows this share of the episodes shown
+// One colour and one dash per series (style.css .series-N): equal curves stay visible.
+export const COLOURS = ["#4f46e5", "#d97706", "#0d9488", "#db2777", "#65a30d", "#0284c7"];
+export const DASHES = [[], [9, 5], [2, 4], [12, 4, 2, 4], [5, 3], [1, 3]];
+const REFERENCE = "#0d9488";
+const EPISODE_STEPS = [1, 2, 5, 10, 20, 25, 50, 100, 200, 250, 500, 1000, 2000, 2500, 5000, 10000, 20000, 50000, 100000]; // whole episodes
 const views = new Map(); // page + plot -> {zoom: [x0, x1] | null, smooth: boolean}
 
-function niceStep(span, count) {
-  const raw = span / Math.max(1, count);
-  const power = 10 ** Math.floor(Math.log10(raw));
-  return [1, 2, 2.5, 5, 10].map((m) => m * power).find((step) => step >= raw) ?? raw;
-}
-
-function ticks(min, max, count, integer) {
-  let step = niceStep(max - min || 1, count);
-  if (integer) step = Math.max(1, Math.round(step));
-  const out = [];
-  for (let v = Math.ceil(min / step) * step; v <= max + 1e-9; v += step) out.push(Number(v.toFixed(6)));
-  return out;
-}
-
-/** Keep every k-th point (and the last) so the path stays light on long runs. */
-function thin(points) {
-  if (points.length <= MAX_POINTS) return points;
-  const k = Math.ceil(points.length / MAX_POINTS);
-  return points.filter((_, i) => i % k === 0 || i === points.length - 1);
+function viewOf(testid) {
+  const key = `${location.hash}|${testid}`;
+  if (!views.has(key)) views.set(key, { zoom: null, smooth: false });
+  return views.get(key);
 }
 
 /** The centred moving average over about a twelfth of the curve (at least 2 points each side). */
@@ -45,149 +34,278 @@ export function smooth(points) {
   });
 }
 
-/** The points inside [x0, x1], with one on each side so the line runs to the plot's edges. */
-function within(points, x0, x1) {
-  const first = Math.max(0, points.findIndex((p) => p.x >= x0) - 1);
-  const after = points.findIndex((p) => p.x > x1);
-  return points.slice(first, after === -1 ? points.length : after + 1);
+/** uPlot's columns: one x row (every episode any series has) and one y row per curve (null where a
+ *  series has no point at that episode; the line spans the gap). */
+function columns(curves) {
+  const xs = [...new Set(curves.flatMap((c) => c.points.map((p) => p.x)))].sort((a, b) => a - b);
+  const at = new Map(xs.map((x, i) => [x, i]));
+  return [xs, ...curves.map((c) => {
+    const row = new Array(xs.length).fill(null);
+    for (const p of c.points) row[at.get(p.x)] = p.y;
+    return row;
+  })];
 }
 
-/** The axes of a plot over x in [xMin, xMax] and y in [0, yMax]: scales, grid, ticks, label. */
-function axes(xMin, xMax, yMax, format, xLabel) {
-  const x = (v) => M.left + ((v - xMin) / (xMax - xMin)) * (W - M.left - M.right);
-  const y = (v) => H - M.bottom - (Math.min(Math.max(v, 0), yMax) / yMax) * (H - M.top - M.bottom);
-  const nodes = [
-    ticks(0, yMax, 4, false).map((v) => s("g", { class: "grid" },
-      s("line", { x1: M.left, x2: W - M.right, y1: y(v), y2: y(v) }),
-      s("text", { x: M.left - 8, y: y(v) + 4, "text-anchor": "end" }, format(v)))),
-    ticks(xMin, xMax, 6, true).map((v) => s("text", { class: "tick", x: x(v), y: H - M.bottom + 16, "text-anchor": "middle" }, v)),
-    s("text", { class: "axis-label", x: W - M.right, y: H - 4, "text-anchor": "end" }, xLabel)];
-  return { x, y, nodes };
+function extent(data) {
+  const xs = data[0];
+  const lo = Math.min(0, xs[0] ?? 0);
+  return [lo, Math.max(lo + 1, xs.at(-1) ?? 1)];
 }
 
-const pathOf = (data, x, y) => data.map((p, i) => `${i ? "L" : "M"}${x(p.x).toFixed(1)},${y(p.y).toFixed(1)}`).join("");
+const css = (name, fallback) => getComputedStyle(document.documentElement).getPropertyValue(name).trim() || fallback;
 
-/** The point of `data` (sorted by x) nearest to `v`. */
-function nearest(data, v) {
-  return data.reduce((best, p) => (Math.abs(p.x - v) < Math.abs(best.x - v) ? p : best), data[0]);
+/** The plugin that adds what uPlot leaves to its users: wheel zoom around the pointer and panning
+ *  (shift-drag, or the middle button), both within the data's episodes. */
+function wheelAndPan(onUser) {
+  return {
+    hooks: {
+      ready: (u) => {
+        const over = u.over;
+        over.addEventListener("wheel", (event) => {
+          event.preventDefault();
+          const { min, max } = u.scales.x;
+          const [lo, hi] = u.fullX;
+          const at = u.posToVal(event.offsetX, "x");
+          const share = event.deltaY < 0 ? WHEEL_STEP : 1 / WHEEL_STEP;
+          const span = Math.min(hi - lo, Math.max(1, (max - min) * share));
+          let from = at - (at - min) * (span / (max - min));
+          from = Math.min(Math.max(from, lo), hi - span);
+          onUser(() => u.setScale("x", { min: from, max: from + span }));
+        }, { passive: false });
+        // capture on the wrapper: a pan's mousedown must not also start uPlot's drag-to-zoom
+        u.root.addEventListener("mousedown", (event) => {
+          if (!over.contains(event.target) || !(event.shiftKey || event.button === 1)) return;
+          event.preventDefault();
+          event.stopPropagation();
+          const start = { x: event.clientX, min: u.scales.x.min, max: u.scales.x.max };
+          const perPx = (start.max - start.min) / over.clientWidth;
+          over.dataset.panning = "true";
+          const move = (e) => {
+            const [lo, hi] = u.fullX;
+            const span = start.max - start.min;
+            let from = start.min - (e.clientX - start.x) * perPx;
+            from = Math.min(Math.max(from, lo), Math.max(lo, hi - span));
+            onUser(() => u.setScale("x", { min: from, max: from + span }));
+          };
+          const up = () => {
+            delete over.dataset.panning;
+            window.removeEventListener("mousemove", move);
+            window.removeEventListener("mouseup", up);
+          };
+          window.addEventListener("mousemove", move);
+          window.addEventListener("mouseup", up);
+        }, true);
+      },
+    },
+  };
+}
+
+/** The dashed ceiling (log2 n) with its label, and a single curve's last value, drawn on the canvas. */
+function overlays(reference, single, format) {
+  return {
+    hooks: {
+      draw: (u) => {
+        const { ctx } = u;
+        const { left, top, width, height } = u.bbox;
+        ctx.save();
+        ctx.beginPath();
+        ctx.rect(left, top, width, height);
+        ctx.clip();
+        if (reference) {
+          const y = u.valToPos(reference.y, "y", true);
+          ctx.strokeStyle = REFERENCE;
+          ctx.lineWidth = 1.5 * devicePixelRatio;
+          ctx.setLineDash([5 * devicePixelRatio, 4 * devicePixelRatio]);
+          ctx.beginPath();
+          ctx.moveTo(left, y);
+          ctx.lineTo(left + width, y);
+          ctx.stroke();
+          ctx.setLineDash([]);
+          ctx.fillStyle = REFERENCE;
+          ctx.textAlign = "left";
+          ctx.textBaseline = "alphabetic";
+          ctx.font = `600 ${11 * devicePixelRatio}px system-ui, sans-serif`;
+          const below = y - top < 18 * devicePixelRatio; // no room above the line: the label goes under it
+          ctx.fillText(reference.label, left + 8 * devicePixelRatio, y + (below ? 14 : -6) * devicePixelRatio);
+        }
+        if (single) {
+          const ys = u.data[1];
+          let i = ys.length - 1;
+          while (i >= 0 && ys[i] === null) i--;
+          if (i >= 0) {
+            const x = u.valToPos(u.data[0][i], "x", true);
+            const y = u.valToPos(ys[i], "y", true);
+            ctx.fillStyle = COLOURS[0];
+            ctx.beginPath();
+            ctx.arc(x, y, 4.5 * devicePixelRatio, 0, 2 * Math.PI);
+            ctx.fill();
+            ctx.fillStyle = css("--text", "#1b1f27");
+            ctx.font = `700 ${12 * devicePixelRatio}px system-ui, sans-serif`;
+            ctx.textBaseline = "alphabetic";
+            ctx.textAlign = x > left + width - 60 * devicePixelRatio ? "right" : "center";
+            ctx.fillText(format(ys[i]), Math.min(x, left + width - 4 * devicePixelRatio), y - 10 * devicePixelRatio);
+          }
+        }
+        ctx.restore();
+      },
+    },
+  };
+}
+
+/** The series uPlot draws: each curve (smoothed when asked), and under smoothing each raw curve, faint. */
+function seriesOf(labels, smoothOn, markers, single, format) {
+  const curve = (label, i, raw) => ({
+    label: raw ? `${label} (raw)` : label,
+    stroke: raw ? `${COLOURS[i % 6]}55` : COLOURS[i % 6],
+    width: raw ? 1 : 2.2,
+    dash: single || raw ? undefined : DASHES[i % 6],
+    fill: single && !raw && !smoothOn ? `${COLOURS[0]}14` : undefined,
+    spanGaps: true,
+    points: { show: markers && !raw, size: single ? 7 : 6, fill: css("--surface", "#fff"), width: 2 },
+    value: (u, v) => (v === null || v === undefined ? "—" : format(v)),
+  });
+  return [{ label: "episode" }, ...labels.map((l, i) => curve(l, i, false)), ...(smoothOn ? labels.map((l, i) => curve(l, i, true)) : [])];
 }
 
 /**
  * One plot: the curves of `series` ([{label, points: [{x, y}]}]; a series without points is only
- * named in the legend) on shared axes, with the pointer's hover values, drag-to-zoom and smoothing.
- * `single`: one curve, drawn with its area and its last value labelled.
+ * named in the legend) on shared axes. `single`: one curve, drawn with its area and its last value.
+ * The uPlot instance is made once per set of series (and smoothing); live data goes in with setData.
  */
-function chart({ series, yMax, reference, format, xLabel, testid, empty, markers = false, single = false }) {
-  if (!series.some((one) => one.points.length)) return h("div", { class: "plot-empty", testid }, empty);
-  const key = `${location.hash}|${testid}`;
-  const view = views.get(key) ?? { zoom: null, smooth: false };
-  views.set(key, view);
-  const figure = h("figure", { class: `chart ${single ? "" : "overlay"}`, testid });
-  const redraw = () => figure.replaceChildren(...content());
+function Chart({ series, yMax, reference, format, xLabel, testid, empty, markers = false, single = false }) {
+  const view = viewOf(testid);
+  const [, redraw] = useState(0);
+  const host = useRef(null);
+  const tip = useRef(null);
+  const plot = useRef(null); // {u, shape}
+  const latest = useRef(null);
+  const hasData = series.some((one) => one.points.length);
+  const curves = series.filter((one) => one.points.length);
+  const shape = JSON.stringify([curves.map((c) => c.label), view.smooth, markers, single, reference?.label ?? null]);
+  const drawn = curves.map((c) => ({ ...c, points: view.smooth ? smooth(c.points) : c.points }));
+  const data = columns(view.smooth ? [...drawn, ...curves] : drawn);
+  latest.current = { data, yMax, format, curves, single };
 
-  function content() {
-    const curves = series.map((one, i) => ({ ...one, colour: `series-${i}`, raw: thin(one.points),
-      data: thin(view.smooth ? smooth(one.points) : one.points) })).filter((one) => one.data.length);
-    const fullMin = Math.min(0, ...curves.map((one) => one.data[0].x));
-    const fullMax = Math.max(fullMin + 1, ...curves.map((one) => one.data[one.data.length - 1].x));
-    const [xMin, xMax] = view.zoom ?? [fullMin, fullMax];
-    const { x, y, nodes } = axes(xMin, xMax, yMax, format, xLabel);
-    const shown = curves.map((one) => ({ ...one, data: within(one.data, xMin, xMax), raw: within(one.raw, xMin, xMax) }));
-    const cursor = s("line", { class: "cursor", y1: M.top, y2: H - M.bottom, visibility: "hidden" });
-    const band = s("rect", { class: "zoom-band", y: M.top, height: H - M.top - M.bottom, width: 0, visibility: "hidden" });
-    const hit = s("rect", { class: "hit", x: M.left, y: M.top, width: W - M.left - M.right, height: H - M.top - M.bottom, testid: "plot-hit" });
-    const svg = s("svg", { viewBox: `0 0 ${W} ${H}`, class: "plot", role: "img", "aria-label": xLabel },
-      s("defs", {}, s("clipPath", { id: `clip-${testid}` }, s("rect", { x: M.left, y: 0, width: W - M.left - M.right, height: H }))),
-      nodes,
-      reference && s("g", { class: "reference" },
-        s("line", { x1: M.left, x2: W - M.right, y1: y(reference.y), y2: y(reference.y) }),
-        s("text", { x: M.left + 8, y: y(reference.y) - 6 }, reference.label)),
-      s("g", { "clip-path": `url(#clip-${testid})` }, shown.map((one) => s("g", { class: one.colour, testid: single ? null : "overlay-series" },
-        single && !view.smooth && s("path", { class: "area", d: `${pathOf(one.data, x, y)}L${x(one.data.at(-1).x).toFixed(1)},${y(0)}L${x(one.data[0].x).toFixed(1)},${y(0)}Z` }),
-        view.smooth && s("path", { class: "line-raw", d: pathOf(one.raw, x, y) }),
-        s("path", { class: "line", d: pathOf(one.data, x, y) }),
-        markers && one.data.map((p) => s("circle", { class: "marker", cx: x(p.x), cy: y(p.y), r: single ? 3.5 : 3 },
-          s("title", {}, `${single ? "" : `${one.label}, `}episode ${p.x}: ${format(p.y)}`)))))),
-      single && lastLabel(shown[0], x, y, format),
-      cursor, band, hit);
-    const tip = h("div", { class: "plot-tip", testid: "plot-tip", hidden: true });
-    interact({ svg, hit, cursor, band, tip, curves: shown, xMin, xMax, x, format, single });
-    const tools = h("div", { class: "chart-tools" },
-      h("label", { title: "draw a moving average over the raw curve" },
-        h("input", { type: "checkbox", testid: "plot-smooth", checked: view.smooth,
-          onchange: (e) => { view.smooth = e.currentTarget.checked; redraw(); } }), " Smooth"),
-      view.zoom
-        ? h("button", { class: "btn btn-small btn-ghost", type: "button", testid: "plot-unzoom",
-          onclick: () => { view.zoom = null; redraw(); } }, `Reset zoom (episodes ${Math.round(xMin)}–${Math.round(xMax)})`)
-        : h("span", { class: "muted" }, "drag across to zoom"));
-    function interact(o) {
-      let dragFrom = null;
-      const dataX = (event) => {
-        const box = o.svg.getBoundingClientRect();
-        const px = Math.min(Math.max(((event.clientX - box.left) * W) / box.width, M.left), W - M.right);
-        return { px, v: o.xMin + ((px - M.left) / (W - M.left - M.right)) * (o.xMax - o.xMin) };
-      };
-      o.hit.addEventListener("mousemove", (event) => {
-        const { px, v } = dataX(event);
-        if (dragFrom !== null) {
-          o.band.setAttribute("x", Math.min(px, dragFrom));
-          o.band.setAttribute("width", Math.abs(px - dragFrom));
-          o.band.setAttribute("visibility", "visible");
-        }
-        const near = o.curves.filter((one) => one.data.length).map((one) => ({ one, p: nearest(one.data, v) }));
-        if (!near.length) return;
-        const at = near.reduce((best, n) => (Math.abs(n.p.x - v) < Math.abs(best.p.x - v) ? n : best)).p.x;
-        o.cursor.setAttribute("x1", o.x(at));
-        o.cursor.setAttribute("x2", o.x(at));
-        o.cursor.setAttribute("visibility", "visible");
-        o.tip.replaceChildren(h("strong", {}, `episode ${at}`),
-          ...near.map(({ one, p }) => h("div", { class: one.colour }, h("span", { class: "swatch" }),
-            `${o.single ? "" : `${one.label}: `}${p.x === at ? o.format(p.y) : `${o.format(p.y)} (episode ${p.x})`}`)));
-        const box = figure.getBoundingClientRect();
-        o.tip.style.left = `${Math.min(event.clientX - box.left + 12, box.width - 180)}px`;
-        o.tip.style.top = `${event.clientY - box.top + 12}px`;
-        o.tip.hidden = false;
-      });
-      o.hit.addEventListener("mouseleave", () => {
-        o.cursor.setAttribute("visibility", "hidden");
-        o.band.setAttribute("visibility", "hidden");
-        o.tip.hidden = true;
-        dragFrom = null;
-      });
-      o.hit.addEventListener("mousedown", (event) => {
-        event.preventDefault();
-        dragFrom = dataX(event).px;
-      });
-      o.hit.addEventListener("mouseup", (event) => {
-        if (dragFrom === null) return;
-        const { px } = dataX(event);
-        const from = dragFrom;
-        dragFrom = null;
-        o.band.setAttribute("visibility", "hidden");
-        if (Math.abs(px - from) < DRAG_PX) return;
-        const toX = (p) => o.xMin + ((p - M.left) / (W - M.left - M.right)) * (o.xMax - o.xMin);
-        view.zoom = [toX(Math.min(px, from)), toX(Math.max(px, from))];
-        redraw();
-      });
-      o.hit.addEventListener("dblclick", () => {
-        view.zoom = null;
-        redraw();
-      });
-    }
-    return [svg, tip, tools, !single && h("figcaption", { class: "legend" }, series.map((one, i) => h("span", { class: `lg series-${i}` },
-      one.points.length ? one.label : `${one.label} (no data yet)`)))].filter(Boolean);
-  }
+  useLayoutEffect(() => {
+    if (!hasData) return undefined;
+    let programmatic = false;
+    let u = null;
+    // the page's own scale changes, committed at once (uPlot's batch) so that the setScale hook knows them
+    const mine = (fn) => { programmatic = true; try { u.batch(fn); } finally { programmatic = false; } };
+    const user = (fn) => fn(); // scale changes the operator made: recorded by the setScale hook
+    const fitX = (u) => {
+      u.fullX = extent(u.data);
+      mine(() => u.setScale("x", view.zoom ? { min: view.zoom[0], max: view.zoom[1] } : { min: u.fullX[0], max: u.fullX[1] }));
+    };
+    const showTip = (u) => {
+      const el = tip.current;
+      const idx = u.cursor.idx;
+      if (idx === null || idx === undefined || u.cursor.left < 0) {
+        el.hidden = true;
+        return;
+      }
+      const { format: fmt, curves: named, single: one } = latest.current;
+      const x = u.data[0][idx];
+      const rows = named.map((c, i) => {
+        const ys = u.data[i + 1];
+        let j = idx;
+        while (j >= 0 && (ys[j] === null || ys[j] === undefined)) j--;
+        if (j < 0) return null;
+        const text = `${one ? "" : `${c.label}: `}${fmt(ys[j])}${u.data[0][j] === x ? "" : ` (episode ${u.data[0][j]})`}`;
+        return [COLOURS[i % 6], text];
+      }).filter(Boolean);
+      const strong = document.createElement("strong");
+      strong.textContent = `episode ${x}`;
+      el.replaceChildren(strong, ...rows.map(([colour, text]) => {
+        const row = document.createElement("div");
+        const swatch = document.createElement("span");
+        swatch.className = "swatch";
+        swatch.style.background = colour;
+        row.append(swatch, text);
+        return row;
+      }));
+      el.hidden = false;
+      const box = u.over.getBoundingClientRect();
+      const outer = el.parentElement.getBoundingClientRect();
+      const left = box.left - outer.left + u.cursor.left + 12;
+      el.style.left = `${Math.max(0, Math.min(left, outer.width - el.offsetWidth - 4))}px`;
+      el.style.top = `${box.top - outer.top + u.cursor.top + 12}px`;
+    };
+    const width = Math.max(200, host.current.clientWidth);
+    const opts = {
+      width, height: HEIGHT,
+      series: seriesOf(curves.map((c) => c.label), view.smooth, markers, single, format),
+      scales: { x: { time: false, auto: false }, y: { auto: false, range: () => [0, latest.current.yMax] } },
+      axes: [
+        { stroke: css("--muted", "#667085"), grid: { show: false }, incrs: EPISODE_STEPS, ticks: { stroke: css("--border", "#e2e5ea") }, label: xLabel, labelSize: 18, size: 36, font: "11px system-ui, sans-serif", labelFont: "11px system-ui, sans-serif" },
+        { stroke: css("--muted", "#667085"), grid: { stroke: css("--border", "#e2e5ea"), width: 1 }, ticks: { show: false }, size: 46,
+          font: "11px system-ui, sans-serif", values: (u, vals) => vals.map((v) => latest.current.format(v)) },
+      ],
+      legend: { show: false },
+      cursor: { drag: { x: true, y: false, setScale: true }, points: { size: 8 } },
+      plugins: [wheelAndPan(user), overlays(reference, single, format)],
+      hooks: {
+        setCursor: [showTip],
+        setData: [(u) => showTip(u)],
+        setScale: [(u, key) => {
+          if (key !== "x" || programmatic || !u.fullX) return;
+          const { min, max } = u.scales.x;
+          const full = min <= u.fullX[0] + 1e-9 && max >= u.fullX[1] - 1e-9;
+          view.zoom = full ? null : [min, max];
+          redraw((n) => n + 1);
+        }],
+      },
+    };
+    u = new uPlot(opts, latest.current.data, host.current);
+    u.over.dataset.testid = "plot-hit";
+    host.current.uplot = u; // what the canvas shows (scales, series) for a browser test to read
+    u.over.addEventListener("dblclick", () => { view.zoom = null; fitX(u); redraw((n) => n + 1); });
+    u.over.addEventListener("mouseleave", () => { tip.current.hidden = true; });
+    fitX(u);
+    plot.current = { u, fitX, mine };
+    const resize = new ResizeObserver(() => {
+      const w = Math.max(200, host.current?.clientWidth ?? width);
+      if (Math.abs(w - u.width) > 1) u.setSize({ width: w, height: HEIGHT });
+    });
+    resize.observe(host.current);
+    return () => {
+      resize.disconnect();
+      u.destroy();
+      plot.current = null;
+    };
+  }, [shape, hasData]);
 
-  redraw();
-  return figure;
-}
+  // live data: appended in place, the operator's zoom (or the whole range, grown) kept
+  const serial = JSON.stringify([data, yMax]);
+  useLayoutEffect(() => {
+    const p = plot.current;
+    if (!p) return;
+    p.mine(() => {
+      p.u.setData(latest.current.data, false);
+      p.u.setScale("y", { min: 0, max: yMax });
+    });
+    p.fitX(p.u);
+  }, [serial]);
 
-function lastLabel(one, x, y, format) {
-  const last = one?.data.at(-1);
-  if (!last) return null;
-  return [s("circle", { class: "last", cx: x(last.x), cy: y(last.y), r: 5 }),
-    s("text", { class: "last-label", x: Math.min(x(last.x), W - M.right - 4), y: y(last.y) - 10,
-      "text-anchor": x(last.x) > W - 80 ? "end" : "middle" }, format(last.y))];
+  if (!hasData) return html`<div class="plot-empty" testid=${testid}>${empty}</div>`;
+  const unzoom = () => { view.zoom = null; plot.current?.fitX(plot.current.u); redraw((n) => n + 1); };
+  const zoom = view.zoom;
+  return html`<figure class=${`chart ${single ? "" : "overlay"}`} testid=${testid}
+      data-curves=${drawn.length} data-raw=${view.smooth ? curves.length : 0} data-markers=${markers ? data[0].length : 0}>
+    <div class="plot-host" ref=${host}></div>
+    <div class="plot-tip" testid="plot-tip" ref=${tip} hidden></div>
+    <div class="chart-tools">
+      <label title="draw a moving average over the raw curve">
+        <input type="checkbox" testid="plot-smooth" checked=${view.smooth}
+          onChange=${(e) => { view.smooth = e.currentTarget.checked; redraw((n) => n + 1); }} /> Smooth</label>
+      ${zoom
+        ? html`<button class="btn btn-small btn-ghost" type="button" testid="plot-unzoom" onClick=${unzoom}>Reset zoom (episodes ${Math.round(zoom[0])}–${Math.round(zoom[1])})</button>`
+        : html`<span class="muted">drag to zoom · wheel zooms · shift-drag pans</span>`}
+    </div>
+    ${!single && html`<figcaption class="legend">${series.map((one, i) => html`<span key=${one.label}
+        class=${`lg series-${i}`} testid=${one.points.length ? "overlay-series" : "series-empty"} data-dash=${DASHES[i % 6].join(" ") || "none"}>
+        ${one.points.length ? one.label : `${one.label} (no data yet)`}</span>`)}</figcaption>`}
+  </figure>`;
 }
 
 /**
@@ -197,13 +315,12 @@ function lastLabel(one, x, y, format) {
  * @param {{y: number, label: string}} [o.reference]  a dashed horizontal line
  * @param {(y: number) => string} o.format  y values as text
  */
-export function lineChart({ points, yMax, reference, format, xLabel, testid, empty, markers = false }) {
-  return chart({ series: [{ label: xLabel, points }], yMax, reference, format, xLabel, testid, empty, markers, single: true });
+export function LineChart({ points, ...rest }) {
+  return html`<${Chart} series=${[{ label: rest.xLabel, points }]} single=${true} ...${rest} />`;
 }
 
-/** Several runs' curves on one pair of axes, each in its own colour and dash (series-0 … series-5
- *  in style.css, so equal curves stay visible), with a legend naming them; a series without points
- *  is named and left out. */
-export function overlayChart({ series, yMax, format, xLabel, testid, empty, markers = false }) {
-  return chart({ series, yMax, format, xLabel, testid, empty, markers });
+/** Several runs' curves on one pair of axes, each in its own colour and dash, with a legend naming
+ *  them; a series without points is named and left out. */
+export function OverlayChart(props) {
+  return html`<${Chart} ...${props} />`;
 }

@@ -7,8 +7,9 @@ from fastapi import APIRouter, HTTPException, Request
 from fastapi.responses import RedirectResponse
 
 from app.api.deps import OperatorDep, RunId, SessionDep, SettingsDep, stored_run
-from app.api.schemas import Estimates, Message, Operator, PresetCost, ServerInfo
+from app.api.schemas import Estimates, Message, Operator, PresetCost, PresetFacts, ServerInfo
 from app.runs.phases import measured_costs
+from core.presets import PRESETS
 from storage import runs as run_store
 
 router = APIRouter(tags=["info"])
@@ -20,7 +21,10 @@ def info(request: Request, settings: SettingsDep) -> ServerInfo:
     viewer = request.app.state.viewer
     port = viewer.port if viewer is not None else settings.viser_port
     return ServerInfo(version=version("dbap"), viser=viewer is not None, viser_port=port,
-                      viser_url=settings.viser_address(port), max_concurrent_runs=settings.max_concurrent_runs)
+                      viser_url=settings.viser_address(port), max_concurrent_runs=settings.max_concurrent_runs,
+                      max_concurrent_runs_reason=settings.concurrency_reason,
+                      presets={name: PresetFacts(eval_every=p.eval_every, max_high_level_steps=p.max_high_level_steps)
+                               for name, p in PRESETS.items()})
 
 
 @router.get("/estimates", response_model=Estimates)

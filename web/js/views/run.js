@@ -1,16 +1,21 @@
 // One run's page: live status, controls, the entropy and success curves, the task graph, the
 // long-horizon query, a robot run's link and faults, and the episodes table (flag, note, replay in
-// viser). Every part refetches on the events that touch it; the robot's link, which comes once a
-// second, is patched in place.
+// viser). A Preact tree (ui.js): every event that touches the run refetches what it shows and the
+// tree is patched, so the head's buttons, the episodes' note fields, the name & notes form, the
+// plots' zoom and hover stay the nodes they were; the robot's link, which comes once a second, is
+// patched in place.
 import { api, query, readUrl } from "../api.js";
-import { h, swap } from "../dom.js";
 import { taskGraph } from "../graph.js";
-import { ACTIVE, counting, elapsedText, eta, goalLabel, number, percent, phaseText, plural, statusPill, when } from "../format.js";
+import { ACTIVE, goalLabel, nodesWith, number, percent, phaseText, plural } from "../format.js";
 import { throttle } from "../live.js";
-import { lineChart } from "../plots.js";
+import { LineChart } from "../plots.js";
+import { h as domH } from "../dom.js";
 import { faultsTable, robotPanel } from "../robot.js";
+import { Built, h, html, render } from "../ui.js";
 import { queryPanel } from "./query.js";
+import { presetFacts, queueNote, serverInfo } from "./queue.js";
 
+const { statusPill, when, counting, elapsedText, eta } = nodesWith(h);
 const EPISODES_PAGE = 15;
 const RESETS_PAGE = 10;
 const SMOKE_NOTE = "its networks and data are tiny and it trains for seconds, so its policy does not learn: "
@@ -32,22 +37,18 @@ const ACTION_CONFIRM = {
   stop: (id) => `Stop run #${id}? A stopped run cannot be resumed.`,
   delete: (id) => `Delete run #${id} and its whole history?`,
 };
+const PHASE_BAR = {
+  demos: "Generating demonstrations", pretraining: "Pretraining on demonstrations", evaluating: "Evaluating the long-horizon tasks",
+};
 
-let serverInfo = null; // GET /api/info, fetched once per page load
-
-async function viserUrl() {
-  serverInfo ??= await api("/info").catch(() => ({ viser: false }));
-  if (!serverInfo.viser) return null;
-  return serverInfo.viser_url;
+function Card({ title, testid, sub, children }) {
+  return html`<section class="card" testid=${testid}><h2 class="card-title">${title}</h2>
+    ${sub && html`<p class="card-sub">${sub}</p>`}${children}</section>`;
 }
 
-function card(title, testid, ...children) {
-  return h("section", { class: "card", testid }, h("h2", { class: "card-title" }, title), ...children);
-}
-
-function stat(label, value, testid, sub) {
-  return h("div", { class: "stat" }, h("div", { class: "stat-label" }, label),
-    h("div", { class: "stat-value", testid }, value), sub && h("div", { class: "stat-sub" }, sub));
+function Stat({ label, value, testid, sub }) {
+  return html`<div class="stat"><div class="stat-label">${label}</div>
+    <div class="stat-value" testid=${testid}>${value}</div>${sub && html`<div class="stat-sub">${sub}</div>`}</div>`;
 }
 
 /** When the run asks for a human reset (RunConfig.reset_policy). */
@@ -55,23 +56,19 @@ function resetSchedule(cfg) {
   return cfg.reset_policy === "on_demand" ? "resets on demand" : `reset every ${cfg.reset_every}`;
 }
 
-function configChips(cfg) {
-  return h("ul", { class: "chips", testid: "run-config" },
-    [cfg.elements.join(" · "), resetSchedule(cfg), `${cfg.episodes} episodes`, `seed ${cfg.seed}`,
-      cfg.preset, cfg.selector.replaceAll("_", " "), cfg.graph_weights === "learned" && "learned graph",
-      cfg.auto_reset ? "auto reset" : "human resets",
-      cfg.robot && `robot: ${cfg.robot}`, cfg.robot && cfg.auto_setup && "auto setup",
-      cfg.dataset && `demos: ${cfg.dataset}`].filter(Boolean).map((t) => h("li", {}, t)));
+function ConfigChips({ cfg }) {
+  const chips = [cfg.elements.join(" · "), resetSchedule(cfg), `${cfg.episodes} episodes`, `seed ${cfg.seed}`,
+    cfg.preset, cfg.selector.replaceAll("_", " "), cfg.graph_weights === "learned" && "learned graph",
+    cfg.auto_reset ? "auto reset" : "human resets",
+    cfg.robot && `robot: ${cfg.robot}`, cfg.robot && cfg.auto_setup && "auto setup",
+    cfg.dataset && `demos: ${cfg.dataset}`].filter(Boolean);
+  return html`<ul class="chips" testid="run-config">${chips.map((t) => html`<li key=${t}>${t}</li>`)}</ul>`;
 }
-
-const PHASE_BAR = {
-  demos: "Generating demonstrations", pretraining: "Pretraining on demonstrations", evaluating: "Evaluating the long-horizon tasks",
-};
 
 /** The current phase's bar (demos, pretraining, evaluation; while paused or waiting, the phase it
  *  was in), else the practice episodes'; with the run's elapsed time (standing still while paused,
  *  "took …" once ended) and the phase's estimate, both ticking. */
-function progress(run) {
+function Progress({ run }) {
   const p = run.phase_progress;
   const phase = p?.phase ?? run.phase;
   const building = Boolean(PHASE_BAR[phase] && p);
@@ -79,10 +76,12 @@ function progress(run) {
   const text = run.status === "paused" ? `Paused · ${bar}` : bar;
   const share = total ? Math.min(1, done / total) : 0;
   const time = elapsedText(run);
-  return h("div", { class: "progress-wrap", testid: "run-progress" },
-    h("div", { class: "progress-text" }, h("span", { testid: "progress-label" }, text),
-      h("span", { class: "muted" }, `${done} / ${total}`, time && [" · ", time], eta(run) && [" · ", eta(run)])),
-    h("div", { class: "progress" }, h("div", { class: `progress-bar ${building ? "building" : ""}`, style: `width:${(share * 100).toFixed(1)}%` })));
+  const left = eta(run);
+  return html`<div class="progress-wrap" testid="run-progress">
+    <div class="progress-text"><span testid="progress-label">${text}</span>
+      <span class="muted">${done} / ${total}${time && [" · ", time]}${left && [" · ", left]}</span></div>
+    <div class="progress"><div class=${`progress-bar ${building ? "building" : ""}`} style=${`width:${(share * 100).toFixed(1)}%`}></div></div>
+  </div>`;
 }
 
 /** Why a reset was asked; a setup (a robot run's evaluation) says which scene, and why it was asked again. */
@@ -91,17 +90,14 @@ function resetWhy(r) {
   return `setup: ${r.target_label ?? `state ${r.target_state}`}${r.reason ? ` (${r.reason})` : ""}`;
 }
 
-function resetRow(r) {
+function ResetRow({ r }) {
   // a pending reset's wait counts on until the operator acknowledges it
   const waited = r.waited_s === null || r.waited_s === undefined ? "—" : counting(r.waited_s, r.status === "pending");
-  return h("tr", { testid: "reset-row", "data-kind": r.kind },
-    h("td", { class: "num" }, r.number),
-    h("td", { class: "num" }, r.episode),
-    h("td", { class: "muted" }, resetWhy(r)),
-    h("td", {}, when(r.requested_at)),
-    h("td", { testid: "reset-by" }, r.status === "acknowledged" ? r.acknowledged_by : h("span", { class: `pill pill-${r.status}` }, r.status)),
-    h("td", {}, when(r.acknowledged_at)),
-    h("td", { class: "num", testid: "reset-waited" }, waited));
+  return html`<tr testid="reset-row" data-kind=${r.kind}>
+    <td class="num">${r.number}</td><td class="num">${r.episode}</td><td class="muted">${resetWhy(r)}</td>
+    <td>${when(r.requested_at)}</td>
+    <td testid="reset-by">${r.status === "acknowledged" ? r.acknowledged_by : html`<span class=${`pill pill-${r.status}`}>${r.status}</span>`}</td>
+    <td>${when(r.acknowledged_at)}</td><td class="num" testid="reset-waited">${waited}</td></tr>`;
 }
 
 /** Who may query the policy: a run that has one (practising, or paused or ended after it practised). */
@@ -109,14 +105,34 @@ function hasPolicy(run) {
   return ["practising", "evaluating", "waiting_for_reset"].includes(run.phase) || run.episodes > 0;
 }
 
-function stats(run, maxEntropy, lastEntropy) {
-  return h("div", { class: "stats" },
-    stat("Episodes", run.episodes, "stat-episodes", `of ${run.config.episodes}`),
-    stat("Human resets", run.human_resets, "stat-resets", run.config.auto_reset ? "acknowledged automatically" : run.config.reset_policy === "on_demand" ? "when practice is stuck" : `every ${run.config.reset_every} episodes`),
-    stat("Current state", goalLabel(run, run.current_state), "stat-state",
-      run.commanded_goal !== null && run.commanded_goal !== undefined ? `commanded: ${goalLabel(run, run.commanded_goal)}` : null),
-    stat("Practice entropy", lastEntropy === null ? "—" : `${number(lastEntropy)} bits`, "stat-entropy", `max ${number(maxEntropy)} bits`),
-    stat("Long-horizon success", percent(run.success_rate), "stat-success", run.path_length !== null && run.path_length !== undefined ? `mean path ${number(run.path_length, 1)}` : "no evaluation yet"));
+/** "no evaluation yet", said as the run's preset evaluates: every n episodes, or only at the end. */
+function noEvaluationYet(run, facts) {
+  const every = facts?.eval_every;
+  if (every === undefined) return "no evaluation yet";
+  return every ? `no evaluation yet (every ${every} episodes)` : "no evaluation yet (this preset evaluates once, at the end)";
+}
+
+function successEmpty(run, facts) {
+  const every = facts?.eval_every;
+  if (every === undefined) return "No evaluation yet.";
+  if (!every) return `No evaluation yet: the ${run.config.preset} preset evaluates once, after the last episode.`;
+  return `No evaluation yet: the ${run.config.preset} preset evaluates after pretraining and every ${every} episodes.`;
+}
+
+function Stats({ run, density, facts }) {
+  const maxEntropy = density.max_entropy;
+  const last = density.entropy.at(-1) ?? null;
+  const cfg = run.config;
+  return html`<div class="stats">
+    <${Stat} label="Episodes" value=${run.episodes} testid="stat-episodes" sub=${`of ${cfg.episodes}`} />
+    <${Stat} label="Human resets" value=${run.human_resets} testid="stat-resets"
+      sub=${cfg.auto_reset ? "acknowledged automatically" : cfg.reset_policy === "on_demand" ? "when practice is stuck" : `every ${cfg.reset_every} episodes`} />
+    <${Stat} label="Current state" value=${goalLabel(run, run.current_state)} testid="stat-state"
+      sub=${run.commanded_goal !== null && run.commanded_goal !== undefined ? `commanded: ${goalLabel(run, run.commanded_goal)}` : null} />
+    <${Stat} label="Practice entropy" value=${last === null ? "—" : `${number(last)} bits`} testid="stat-entropy" sub=${`max ${number(maxEntropy)} bits`} />
+    <${Stat} label="Long-horizon success" value=${percent(run.success_rate)} testid="stat-success"
+      sub=${run.path_length !== null && run.path_length !== undefined ? `mean path ${number(run.path_length, 1)}` : noEvaluationYet(run, facts)} />
+  </div>`;
 }
 
 /** The API lists episodes oldest first; page p of the newest-first table is this slice of it. */
@@ -126,263 +142,264 @@ function newestFirst(total, p) {
   return { offset, limit: Math.max(1, end - offset) };
 }
 
-/** One episode. `mark` PATCHes its flag or note; `replay` is the viser link (null: no 3D view). */
-function episodeRow(run, e, mark, replay) {
-  return h("tr", { testid: "episode-row", "data-episode": e.index },
-    h("td", {}, h("button", { class: "flag", type: "button", testid: "episode-flag", "aria-pressed": String(e.flagged),
-      title: e.flagged ? "flagged: click to unflag" : "flag this episode", onclick: () => mark(e.index, { flagged: !e.flagged }) },
-    e.flagged ? "★" : "☆")),
-    h("td", { class: "num" }, e.index),
-    h("td", {}, goalLabel(run, e.commanded_goal)),
-    h("td", { class: "muted" }, goalLabel(run, e.start_state)),
-    h("td", {}, goalLabel(run, e.end_state)),
-    h("td", {}, h("span", { class: e.reached ? "yes" : "no" }, e.reached ? "✓ reached" : "✗ missed")),
-    h("td", { class: "num" }, number(e.ret)),
-    h("td", { class: "num" }, e.steps),
-    h("td", { class: "num" }, number(e.entropy)),
-    h("td", {}, h("input", { class: "note-input", testid: "episode-note", value: e.note ?? "", placeholder: "note…",
-      "aria-label": `note on episode ${e.index}`, maxlength: 2000,
-      onchange: (event) => mark(e.index, { note: event.currentTarget.value.trim() || null }) })),
-    h("td", {}, replay && h("a", { class: "btn btn-small btn-ghost", testid: "episode-replay", target: "_blank", rel: "noopener",
-      href: replay(e.index), title: "play this episode in the 3D view" }, "Replay ↗")));
+/** One episode. `mark` PATCHes its flag or note; `replay` is the viser link (null: no 3D view). The note
+ *  field is the browser's own (defaultValue): a live update never overwrites what is being typed. */
+function EpisodeRow({ run, e, mark, replay }) {
+  return html`<tr testid="episode-row" data-episode=${e.index}>
+    <td><button class="flag" type="button" testid="episode-flag" aria-pressed=${String(e.flagged)}
+      title=${e.flagged ? "flagged: click to unflag" : "flag this episode"} onClick=${() => mark(e.index, { flagged: !e.flagged })}>${e.flagged ? "★" : "☆"}</button></td>
+    <td class="num">${e.index}</td><td>${goalLabel(run, e.commanded_goal)}</td>
+    <td class="muted">${goalLabel(run, e.start_state)}</td><td>${goalLabel(run, e.end_state)}</td>
+    <td><span class=${e.reached ? "yes" : "no"}>${e.reached ? "✓ reached" : "✗ missed"}</span></td>
+    <td class="num">${number(e.ret)}</td><td class="num">${e.steps}</td><td class="num">${number(e.entropy)}</td>
+    <td><input class="note-input" testid="episode-note" defaultValue=${e.note ?? ""} placeholder="note…"
+      aria-label=${`note on episode ${e.index}`} maxlength="2000"
+      onChange=${(event) => mark(e.index, { note: event.currentTarget.value.trim() || null })} /></td>
+    <td>${replay && html`<a class="btn btn-small btn-ghost" testid="episode-replay" target="_blank" rel="noopener"
+      href=${replay(e.index)} title="play this episode in the 3D view">Replay ↗</a>`}</td></tr>`;
+}
+
+function Pager({ text, newer, older, testid }) {
+  return html`<div class="pager" testid=${testid}><span class="muted">${text}</span>
+    <button class="btn btn-small" type="button" disabled=${!newer} onClick=${newer}>← Newer</button>
+    <button class="btn btn-small" type="button" disabled=${!older} onClick=${older}>Older →</button></div>`;
+}
+
+function Episodes({ view, ctl }) {
+  const { run, episodes: page, slice } = view;
+  const tools = html`<div class="table-tools"><label><input type="checkbox" testid="flagged-filter" checked=${view.flaggedOnly}
+      onChange=${(e) => ctl.flaggedOnly(e.currentTarget.checked)} /> Flagged only</label>
+    ${view.flaggedOnly && html`<span class="muted" testid="flagged-count">${plural(page.total, "flagged episode")}</span>`}</div>`;
+  if (!page.items.length) {
+    return html`<div>${tools}<div class="empty small" testid="episodes-empty">${view.flaggedOnly ? "No episode is flagged: ☆ in a row flags it."
+      : ACTIVE.has(run.status) ? "No episode yet — the run is preparing (demonstrations, then pretraining)." : "This run has no practice episode."}</div></div>`;
+  }
+  const first = page.total - slice.offset - page.items.length + 1; // rank of the newest shown, 1 = latest
+  const replay = view.viser ? (index) => `/api/runs/${run.id}/episodes/${index}/replay` : null; // loads it into viser, then redirects there
+  return html`<div>${tools}
+    <div class="table-scroll"><table testid="episodes-table">
+      <thead><tr>${["", "#", "Commanded goal", "Start", "End", "Outcome", "Return", "Steps", "Entropy", "Note", ""].map((t, i) => html`<th key=${i}>${t}</th>`)}</tr></thead>
+      <tbody>${[...page.items].reverse().map((e) => html`<${EpisodeRow} key=${e.index} run=${run} e=${e} mark=${ctl.mark} replay=${replay} />`)}</tbody>
+    </table></div>
+    <${Pager} text=${`${first}–${first + page.items.length - 1} of ${plural(page.total, view.flaggedOnly ? "flagged episode" : "episode")}, newest first`}
+      newer=${view.episodesPage > 0 && (() => ctl.episodesPage(view.episodesPage - 1))}
+      older=${slice.offset > 0 && (() => ctl.episodesPage(view.episodesPage + 1))} />
+  </div>`;
+}
+
+function Resets({ view, ctl }) {
+  const page = view.resets;
+  if (!page.items.length) return html`<div class="empty small" testid="resets-empty">No reset asked for yet.</div>`;
+  const last = view.resetsOffset + page.items.length;
+  return html`<div>
+    <div class="table-scroll"><table testid="resets-table">
+      <thead><tr>${["#", "After episode", "Why", "Asked", "Done by", "Done", "Waited"].map((t) => html`<th key=${t}>${t}</th>`)}</tr></thead>
+      <tbody>${page.items.map((r) => html`<${ResetRow} key=${r.id} r=${r} />`)}</tbody></table></div>
+    ${page.total > RESETS_PAGE && html`<${Pager} text=${`${view.resetsOffset + 1}–${last} of ${plural(page.total, "reset")}, newest first`}
+      newer=${view.resetsOffset > 0 && (() => ctl.resetsOffset(Math.max(0, view.resetsOffset - RESETS_PAGE)))}
+      older=${last < page.total && (() => ctl.resetsOffset(view.resetsOffset + RESETS_PAGE))} />`}
+  </div>`;
+}
+
+/** Name & notes: the browser keeps what is typed (defaultValue); Save sends both. */
+function AnnotationForm({ run, view, ctl }) {
+  const save = (event) => {
+    event.preventDefault();
+    const form = event.currentTarget;
+    ctl.annotate(form.elements.name.value, form.elements.notes.value);
+  };
+  return html`<form class="annotation" testid="annotation-form" onSubmit=${save}>
+    <input type="text" name="name" maxlength="100" defaultValue=${run.name ?? ""} testid="input-run-name" aria-label="run name" placeholder="a name for this run" />
+    <textarea name="notes" maxlength="4000" rows="3" testid="input-run-notes" aria-label="notes" placeholder="notes: what you tried, what you saw" defaultValue=${run.notes ?? ""}></textarea>
+    <p class="error-text" testid="annotation-error">${view.annotationError}</p>
+    <div class="form-actions"><button class="btn" type="button" onClick=${() => ctl.editing(false)}>Cancel</button>
+      <button class="btn btn-primary" type="submit" testid="save-annotation">Save</button></div></form>`;
+}
+
+function Head({ view, ctl }) {
+  const run = view.run;
+  const stopping = run.phase === "stopping"; // the worker ends within seconds
+  const phase = phaseText(run);
+  const exportHref = readUrl(`/runs/${run.id}/export`, view.withCheckpoint ? { checkpoint: "true" } : {});
+  return html`<div class="page-head">
+    <div class="page-head-main">
+      <a class="crumb" href="#/runs">← Runs</a>
+      <h1>Run #${run.id} ${run.name && html`<span class="run-title" testid="run-title">${run.name} </span>`}${statusPill(stopping ? "stopping" : run.status)}</h1>
+      ${phase && html`<p class="phase" testid="run-phase">${phase}</p>`}
+      <p class="subtitle">${run.started_at ? ["Started ", when(run.started_at)] : ["Created ", when(run.created_at)]}${run.finished_at && [" · ended ", when(run.finished_at)]}</p>
+      <${ConfigChips} cfg=${run.config} />
+      ${view.editing ? html`<${AnnotationForm} run=${run} view=${view} ctl=${ctl} />` : run.notes && html`<p class="run-notes" testid="run-notes">${run.notes}</p>`}
+    </div>
+    <div class="head-actions" testid="run-actions">
+      <span class="error-text" testid="action-error" role="status">${view.actionError}</span>
+      <a class="btn btn-ghost" target="_blank" rel="noopener" testid="viser-link" hidden=${!view.viser} href=${view.viser ? `/api/runs/${run.id}/view` : undefined}>3D view ↗</a>
+      <span class="export"><a class="btn btn-ghost" testid="export-link" download="" href=${exportHref}>Download ↓</a>
+        <label class="muted" title="include the latest checkpoint (policy, replay buffer): can be large">
+          <input type="checkbox" testid="export-checkpoint" checked=${view.withCheckpoint} onChange=${(e) => ctl.withCheckpoint(e.currentTarget.checked)} /> with checkpoint</label></span>
+      <button class="btn btn-ghost" type="button" testid="action-edit" hidden=${view.editing} onClick=${() => ctl.editing(true)}>Name & notes</button>
+      ${(stopping ? [] : ACTIONS[run.status] ?? []).map((action) => html`<button key=${action}
+        class=${`btn ${action === "stop" || action === "delete" ? "btn-danger" : ""}`} type="button" testid=${`action-${action}`}
+        disabled=${view.busy === action} onClick=${() => ctl.act(action)}>${ACTION_TEXT[action]}</button>`)}
+    </div></div>`;
+}
+
+function Notes({ run, queue }) {
+  return html`<div class="notes-stack">
+    ${run.status === "queued" && queue && html`<div class="info-box" testid="queue-note">${queue}</div>`}
+    ${run.config.preset === "smoke" && html`<div class="info-box" testid="smoke-note"><strong>A smoke run checks the wiring: </strong>${SMOKE_NOTE}</div>`}
+    ${run.error
+      ? html`<div class="error-box" testid="run-error"><strong>${run.status === "failed" ? "The run failed: " : "Note: "}</strong>${run.error}</div>`
+      : run.status === "interrupted" && html`<div class="info-box">The server stopped while this run was active. Resume continues it from its last checkpoint.</div>`}
+  </div>`;
+}
+
+/** A hand-built placeholder for a Built slot (dom.js builds real nodes). */
+function emptyNode(testid, text) {
+  return domH("div", { class: "empty small", testid }, text);
+}
+
+const LEGEND = [["lg-demo", "demos only"], ["lg-practice", "practised"], ["lg-planned", "planned / executed"], ["lg-off", "not planned on"], ["lg-current", "now"], ["lg-commanded", "commanded goal"]];
+
+function RunPage({ view, ctl }) {
+  if (view.missing) {
+    return html`<div class="empty" testid="run-missing"><h2>${view.missing.status === 404 ? `There is no run #${view.id}` : "Cannot load this run"}</h2>
+      <p>${view.missing.message}</p><a class="btn" href="#/runs">Back to runs</a></div>`;
+  }
+  const run = view.run;
+  if (!run) return html`<div class="loading">Loading run…</div>`;
+  const facts = presetFacts(run.config.preset);
+  const density = view.density;
+  const plannable = Boolean(run.goal_labels);
+  return html`<div class="run-page">
+    <div class="part part-head"><${Head} view=${view} ctl=${ctl} /></div>
+    <div class="part part-banner"><${Notes} run=${run} queue=${view.queue} /></div>
+    <div class="part part-progress"><${Progress} run=${run} /></div>
+    <div class="part part-stats">${density && html`<${Stats} run=${run} density=${density} facts=${facts} />`}</div>
+    ${run.config.robot && html`<${Card} title="Robot" testid="robot-card" sub="The robot this run practises on, behind its robot server: the link as the run's worker sees it, and the robot's own reading.">
+      <${Built} deps=${run.id} build=${(el) => { view.robotPanel = robotPanel(run); el.replaceChildren(view.robotPanel.node); view.robotPanel.show(view.robotLink ?? run.robot); return null; }} />
+      <h3 class="card-subtitle">Faults</h3>
+      <p class="card-sub">Each time the robot stopped answering or restarted: the episode it cost, how long the run waited.</p>
+      ${view.faults && html`<${Built} class="part part-faults" deps=${view.faults} build=${() => faultsTable(view.faults)} />`}
+    <//>`}
+    <div class="grid-2">
+      <${Card} title="Practice entropy" testid="entropy-card" sub="Entropy of the goal-state visit density ρ after each episode; the dashed line is a uniform density.">
+        <div class="part part-entropy">${density && html`<${LineChart} points=${density.episodes.map((episode, i) => ({ x: episode, y: density.entropy[i] }))}
+          yMax=${Math.max(density.max_entropy, 0.5) * 1.08} reference=${{ y: density.max_entropy, label: `max log₂ ${density.n_goals} = ${number(density.max_entropy)} bits` }}
+          format=${(v) => v.toFixed(1)} xLabel="episode" testid="entropy-plot" empty="The curve starts with the first practice episode." />`}</div>
+      <//>
+      <${Card} title="Long-horizon success" testid="success-card" sub="Success rate over all inverted-goal tasks at each evaluation.">
+        <div class="part part-success">${view.evaluations && html`<${LineChart} points=${view.evaluations.map((e) => ({ x: e.episode, y: e.success_rate }))}
+          yMax=${1.05} markers=${true} format=${(v) => `${Math.round(v * 100)}%`} xLabel="episode" testid="success-plot" empty=${successEmpty(run, facts)} />`}</div>
+      <//>
+    </div>
+    <div class="grid-graph">
+      <${Card} title="Task graph" testid="graph-card" sub="Goal states and the transitions seen between them; width grows with the count (demos · practice).">
+        <${Built} class="part part-graph" deps=${plannable ? [view.graph, view.density?.density ?? [], run.current_state, run.commanded_goal, view.path, run.goal_labels] : "unbuilt"}
+          build=${() => (plannable ? taskGraph(run, view.graph.edges, view.density?.density ?? [], view.path)
+            : emptyNode("graph-empty", "The task graph appears once the run has its demonstrations."))} />
+        <div class="legend">${LEGEND.map(([cls, text]) => html`<span key=${cls} class=${`lg ${cls}`}>${text}</span>`)}</div>
+      <//>
+      <${Card} title="Long-horizon query" testid="query-card">
+        <${Built} deps=${[run.goal_labels, run.config.elements, plannable && hasPolicy(run)]} build=${() => {
+          if (plannable) return queryPanel(() => view.run, (path) => ctl.path(path), hasPolicy(run));
+          return emptyNode("query-unavailable", "Planning needs the task graph: it is built from the demonstrations.");
+        }} />
+      <//>
+    </div>
+    <${Card} title="Human resets" testid="resets-card" sub="Every reset the run asked for: why, who did it and when, and how long the robot waited.">
+      <div class="part part-resets">${view.resets && html`<${Resets} view=${view} ctl=${ctl} />`}</div>
+    <//>
+    <${Card} title="Episodes" testid="episodes-card"><div class="part part-episodes">${view.episodes && html`<${Episodes} view=${view} ctl=${ctl} />`}</div><//>
+  </div>`;
 }
 
 export function mountRun(root, { id }) {
-  const view = { run: null, path: [], episodesPage: 0, resetsOffset: 0, graph: null, density: null, closed: false, editing: false, flaggedOnly: false, viser: false, robot: null };
-  const parts = Object.fromEntries(["head", "banner", "progress", "stats", "entropy", "success", "graph", "resets", "faults", "episodes"]
-    .map((name) => [name, h("div", { class: `part part-${name}` })]));
-  const queryHost = h("div", {});
-  root.replaceChildren(h("div", { class: "loading" }, "Loading run…"));
+  const view = {
+    id, run: null, graph: null, density: null, evaluations: null, episodes: null, resets: null, faults: null, slice: null,
+    path: [], episodesPage: 0, resetsOffset: 0, closed: false, editing: false, flaggedOnly: false, viser: false,
+    withCheckpoint: false, busy: null, actionError: "", annotationError: "", queue: null, missing: null, robotPanel: null, robotLink: null,
+  };
+  root.replaceChildren();
+  const draw = () => { if (!view.closed) render(html`<${RunPage} view=${view} ctl=${ctl} />`, root); };
 
-  /** A robot run's link (patched by robot_link events, never rebuilt) and its faults. */
-  function robotCard(run) {
-    view.robot = robotPanel(run);
-    return card("Robot", "robot-card", h("p", { class: "card-sub" }, "The robot this run practises on, behind its robot server: the link as the run's worker sees it, and the robot's own reading."),
-      view.robot.node, h("h3", { class: "card-subtitle" }, "Faults"),
-      h("p", { class: "card-sub" }, "Each time the robot stopped answering or restarted: the episode it cost, how long the run waited."), parts.faults);
-  }
-
-  function layout(run) {
-    root.replaceChildren(
-      parts.head, parts.banner, parts.progress, parts.stats, ...(run.config.robot ? [robotCard(run)] : []),
-      h("div", { class: "grid-2" },
-        card("Practice entropy", "entropy-card", h("p", { class: "card-sub" }, "Entropy of the goal-state visit density ρ after each episode; the dashed line is a uniform density."), parts.entropy),
-        card("Long-horizon success", "success-card", h("p", { class: "card-sub" }, "Success rate over all inverted-goal tasks at each evaluation."), parts.success)),
-      h("div", { class: "grid-graph" },
-        card("Task graph", "graph-card", h("p", { class: "card-sub" }, "Goal states and the transitions seen between them; width grows with the count (demos · practice)."), parts.graph,
-          h("div", { class: "legend" },
-            h("span", { class: "lg lg-demo" }, "demos only"), h("span", { class: "lg lg-practice" }, "practised"),
-            h("span", { class: "lg lg-planned" }, "planned / executed"), h("span", { class: "lg lg-off" }, "not planned on"), h("span", { class: "lg lg-current" }, "now"), h("span", { class: "lg lg-commanded" }, "commanded goal"))),
-        card("Long-horizon query", "query-card", queryHost)),
-      card("Human resets", "resets-card", h("p", { class: "card-sub" }, "Every reset the run asked for: why, who did it and when, and how long the robot waited."), parts.resets),
-      card("Episodes", "episodes-card", parts.episodes));
-  }
-
-  function drawHead(run) {
-    const stopping = run.phase === "stopping";  // the worker ends within seconds
-    const phase = phaseText(run);
-    swap(parts.head, [run.status, run.error, stopping, run.name, run.notes, phase, view.editing], () => h("div", { class: "page-head" },
-      h("div", {},
-        h("a", { class: "crumb", href: "#/runs" }, "← Runs"),
-        h("h1", {}, `Run #${run.id} `, run.name && h("span", { class: "run-title", testid: "run-title" }, run.name, " "),
-          statusPill(stopping ? "stopping" : run.status)),
-        phase && h("p", { class: "phase", testid: "run-phase" }, phase),
-        h("p", { class: "subtitle" }, run.started_at ? ["Started ", when(run.started_at)] : ["Created ", when(run.created_at)],
-          run.finished_at ? [" · ended ", when(run.finished_at)] : null),
-        configChips(run.config),
-        view.editing ? annotationForm(run) : run.notes && h("p", { class: "run-notes", testid: "run-notes" }, run.notes)),
-      h("div", { class: "head-actions", testid: "run-actions" },
-        actionError, viserLink, exportTools,
-        h("button", { class: "btn btn-ghost", type: "button", testid: "action-edit", hidden: view.editing,
-          onclick: () => { view.editing = true; drawHead(view.run); } }, "Name & notes"),
-        (stopping ? [] : ACTIONS[run.status] ?? []).map((action) => h("button", {
-          class: `btn ${action === "stop" || action === "delete" ? "btn-danger" : ""}`, type: "button", testid: `action-${action}`,
-          onclick: (e) => act(action, e.currentTarget) }, ACTION_TEXT[action])))));
-    swap(parts.banner, [run.status, run.error, run.config.preset], () => h("div", { class: "notes-stack" },
-      run.config.preset === "smoke" && h("div", { class: "info-box", testid: "smoke-note" },
-        h("strong", {}, "A smoke run checks the wiring: "), SMOKE_NOTE),
-      run.error
-        ? h("div", { class: "error-box", testid: "run-error" }, h("strong", {}, run.status === "failed" ? "The run failed: " : "Note: "), run.error)
-        : run.status === "interrupted"
-          && h("div", { class: "info-box" }, "The server stopped while this run was active. Resume continues it from its last checkpoint.")));
-  }
-
-  function annotationForm(run) {
-    const name = h("input", { type: "text", maxlength: 100, value: run.name ?? "", testid: "input-run-name", "aria-label": "run name", placeholder: "a name for this run" });
-    const notes = h("textarea", { maxlength: 4000, rows: 3, testid: "input-run-notes", "aria-label": "notes", placeholder: "notes: what you tried, what you saw" }, run.notes ?? "");
-    const error = h("p", { class: "error-text", testid: "annotation-error" });
-    const save = async (event) => {
-      event.preventDefault();
+  const ctl = {
+    async act(action) {
+      if (ACTION_CONFIRM[action] && !confirm(ACTION_CONFIRM[action](id))) return;
+      view.busy = action;
+      view.actionError = "";
+      draw();
       try {
-        view.run = await api(`/runs/${id}`, { method: "PATCH", body: { name: name.value, notes: notes.value } });
-        view.editing = false;
-        load();
-      } catch (e) {
-        error.textContent = e.message;
+        if (action === "delete") {
+          await api(`/runs/${id}`, { method: "DELETE" });
+          location.hash = "#/runs";
+          return;
+        }
+        await api(`/runs/${id}/${action}`, { method: "POST" });
+      } catch (error) {
+        view.actionError = error.message;
       }
-    };
-    return h("form", { class: "annotation", testid: "annotation-form", onsubmit: save },
-      name, notes, error,
-      h("div", { class: "form-actions" },
-        h("button", { class: "btn", type: "button", onclick: () => { view.editing = false; drawHead(view.run); } }, "Cancel"),
-        h("button", { class: "btn btn-primary", type: "submit", testid: "save-annotation" }, "Save")));
-  }
+      view.busy = null;
+      draw();
+      load();
+    },
+    async mark(index, change) {
+      view.actionError = "";
+      try {
+        await api(`/runs/${id}/episodes/${index}`, { method: "PATCH", body: change });
+      } catch (error) {
+        view.actionError = error.message;
+      }
+      load();
+    },
+    async annotate(name, notes) {
+      try {
+        view.run = { ...view.run, ...(await api(`/runs/${id}`, { method: "PATCH", body: { name, notes } })), goal_labels: view.run.goal_labels };
+        view.editing = false;
+        view.annotationError = "";
+      } catch (error) {
+        view.annotationError = error.message;
+      }
+      draw();
+      load();
+    },
+    editing(on) { view.editing = on; view.annotationError = ""; draw(); },
+    withCheckpoint(on) { view.withCheckpoint = on; draw(); },
+    flaggedOnly(on) { view.flaggedOnly = on; view.episodesPage = 0; load(); },
+    episodesPage(p) { view.episodesPage = p; load(); },
+    resetsOffset(o) { view.resetsOffset = o; load(); },
+    path(path) { view.path = path; draw(); },
+  };
 
-  const actionError = h("span", { class: "error-text", testid: "action-error", role: "status" });
-  const viserLink = h("a", { class: "btn btn-ghost", target: "_blank", rel: "noopener", testid: "viser-link", hidden: true }, "3D view ↗");
-  viserUrl().then((url) => {
-    if (url) {
-      viserLink.href = `/api/runs/${id}/view`;  // selects this run in viser's picker, then redirects to it
-      viserLink.hidden = false;
+  serverInfo().then((info) => {
+    if (info.viser) {
       view.viser = true;
-      if (view.run) load();
+      draw();
     }
   });
-  // The run's zip (app/api/run_export.py); the box adds its latest checkpoint.
-  const withCheckpoint = h("input", { type: "checkbox", testid: "export-checkpoint", onchange: () => exportHref() });
-  const exportLink = h("a", { class: "btn btn-ghost", testid: "export-link", download: "" }, "Download ↓");
-  const exportHref = () => (exportLink.href = readUrl(`/runs/${id}/export`, withCheckpoint.checked ? { checkpoint: "true" } : {}));
-  exportHref();
-  const exportTools = h("span", { class: "export" }, exportLink,
-    h("label", { class: "muted", title: "include the latest checkpoint (policy, replay buffer): can be large" }, withCheckpoint, " with checkpoint"));
-
-  async function act(action, button) {
-    if (ACTION_CONFIRM[action] && !confirm(ACTION_CONFIRM[action](id))) return;
-    button.disabled = true;
-    actionError.textContent = "";
-    try {
-      if (action === "delete") {
-        await api(`/runs/${id}`, { method: "DELETE" });
-        location.hash = "#/runs";
-        return;
-      }
-      await api(`/runs/${id}/${action}`, { method: "POST" });
-    } catch (error) {
-      actionError.textContent = error.message;
-    }
-    button.disabled = false;
-    load();
-  }
-
-  function drawGraph() {
-    const run = view.run;
-    if (!run || !view.graph) return;
-    if (!run.goal_labels) {
-      swap(parts.graph, "unbuilt", () => h("div", { class: "empty small", testid: "graph-empty" },
-        "The task graph appears once the run has its demonstrations."));
-      return;
-    }
-    const density = view.density?.density ?? [];
-    swap(parts.graph, [view.graph, density, run.current_state, run.commanded_goal, view.path, run.goal_labels],
-      () => taskGraph(run, view.graph.edges, density, view.path));
-  }
-
-  function drawPlots(evaluations) {
-    const run = view.run;
-    const { max_entropy: maxEntropy, n_goals: n, episodes, entropy } = view.density;
-    swap(parts.entropy, [episodes.length, episodes.at(-1), maxEntropy], () => lineChart({
-      points: episodes.map((episode, i) => ({ x: episode, y: entropy[i] })), yMax: Math.max(maxEntropy, 0.5) * 1.08,
-      reference: { y: maxEntropy, label: `max log₂ ${n} = ${number(maxEntropy)} bits` },
-      format: (v) => v.toFixed(1), xLabel: "episode", testid: "entropy-plot",
-      empty: "The curve starts with the first practice episode." }));
-    swap(parts.success, evaluations.map((e) => [e.episode, e.success_rate]), () => lineChart({
-      points: evaluations.map((e) => ({ x: e.episode, y: e.success_rate })), yMax: 1.05, markers: true,
-      format: (v) => `${Math.round(v * 100)}%`, xLabel: "episode", testid: "success-plot",
-      empty: "No evaluation yet: the loop evaluates every few episodes." }));
-    drawStats();
-  }
-
-  /** The counters, from the run as last fetched (with the banner's reset, which is fetched on the
-   *  same events), and the entropy as last fetched. */
-  function drawStats() {
-    const run = view.run;
-    if (!run || !view.density) return;
-    const { max_entropy: maxEntropy, entropy } = view.density;
-    swap(parts.stats, [run.episodes, run.human_resets, run.current_state, run.commanded_goal, run.success_rate, run.path_length, entropy.at(-1), run.goal_labels],
-      () => stats(run, maxEntropy, entropy.at(-1) ?? null));
-  }
-
-  async function mark(index, change) {
-    actionError.textContent = "";
-    try {
-      await api(`/runs/${id}/episodes/${index}`, { method: "PATCH", body: change });
-    } catch (error) {
-      actionError.textContent = error.message;
-    }
-    load();
-  }
-
-  const flaggedFilter = h("input", { type: "checkbox", testid: "flagged-filter",
-    onchange: () => { view.flaggedOnly = flaggedFilter.checked; view.episodesPage = 0; load(); } });
-  const replay = (index) => `/api/runs/${id}/episodes/${index}/replay`; // loads it into viser, then redirects there
-
-  function drawEpisodes(page, offset) {
-    const run = view.run;
-    if (document.activeElement?.matches(".note-input") && parts.episodes.contains(document.activeElement)) return; // a note is being typed: redraw once it is saved
-    swap(parts.episodes, [page, offset, run.goal_labels, ACTIVE.has(run.status), view.flaggedOnly, view.viser], () => {
-      const tools = h("div", { class: "table-tools" }, h("label", {}, flaggedFilter, " Flagged only"),
-        view.flaggedOnly && h("span", { class: "muted", testid: "flagged-count" }, plural(page.total, "flagged episode")));
-      if (!page.items.length) return h("div", {}, tools, h("div", { class: "empty small", testid: "episodes-empty" },
-        view.flaggedOnly ? "No episode is flagged: ☆ in a row flags it."
-          : ACTIVE.has(run.status) ? "No episode yet — the run is preparing (demonstrations, then pretraining)." : "This run has no practice episode."));
-      const first = page.total - offset - page.items.length + 1; // rank of the newest shown, 1 = latest
-      const go = (p) => () => { view.episodesPage = p; load(); };
-      return h("div", {}, tools,
-        h("div", { class: "table-scroll" }, h("table", { testid: "episodes-table" },
-          h("thead", {}, h("tr", {}, ["", "#", "Commanded goal", "Start", "End", "Outcome", "Return", "Steps", "Entropy", "Note", ""].map((t) => h("th", {}, t)))),
-          h("tbody", {}, [...page.items].reverse().map((e) => episodeRow(run, e, mark, view.viser ? replay : null))))),
-        h("div", { class: "pager" },
-          h("span", { class: "muted" }, `${first}–${first + page.items.length - 1} of ${plural(page.total, view.flaggedOnly ? "flagged episode" : "episode")}, newest first`),
-          h("button", { class: "btn btn-small", type: "button", disabled: view.episodesPage === 0, onclick: go(view.episodesPage - 1) }, "← Newer"),
-          h("button", { class: "btn btn-small", type: "button", disabled: offset === 0, onclick: go(view.episodesPage + 1) }, "Older →")));
-    });
-  }
-
-  function drawResets(page) {
-    swap(parts.resets, [page, view.resetsOffset], () => {
-      if (!page.items.length) return h("div", { class: "empty small", testid: "resets-empty" }, "No reset asked for yet.");
-      const go = (offset) => () => { view.resetsOffset = offset; load(); };
-      const last = view.resetsOffset + page.items.length;
-      return h("div", {},
-        h("div", { class: "table-scroll" }, h("table", { testid: "resets-table" },
-          h("thead", {}, h("tr", {}, ["#", "After episode", "Why", "Asked", "Done by", "Done", "Waited"].map((t) => h("th", {}, t)))),
-          h("tbody", {}, page.items.map(resetRow)))),
-        page.total > RESETS_PAGE && h("div", { class: "pager" },
-          h("span", { class: "muted" }, `${view.resetsOffset + 1}–${last} of ${plural(page.total, "reset")}, newest first`),
-          h("button", { class: "btn btn-small", type: "button", disabled: view.resetsOffset === 0, onclick: go(Math.max(0, view.resetsOffset - RESETS_PAGE)) }, "← Newer"),
-          h("button", { class: "btn btn-small", type: "button", disabled: last >= page.total, onclick: go(view.resetsOffset + RESETS_PAGE) }, "Older →")));
-    });
-  }
 
   async function load() {
     if (view.closed) return;
     let run;
     let graph;
     try {
-      [run, graph] = await Promise.all([api(`/runs/${id}`), api(`/runs/${id}/graph`)]);
+      [run, graph] = await Promise.all([api(`/runs/${id}`), api(`/runs/${id}/graph`), serverInfo()]);
     } catch (error) {
-      if (view.closed) return;  // the operator left (a deleted run's page goes back to the list)
-      root.replaceChildren(h("div", { class: "empty", testid: "run-missing" }, h("h2", {}, error.status === 404 ? `There is no run #${id}` : "Cannot load this run"),
-        h("p", {}, error.message), h("a", { class: "btn", href: "#/runs" }, "Back to runs")));
+      if (view.closed) return; // the operator left (a deleted run's page goes back to the list)
+      view.missing = error;
       view.run = null;
+      draw();
       return;
     }
     if (view.closed) return;
+    view.missing = null;
     const labels = graph.nodes.map((node) => node.label);
     run.goal_labels = labels.every(Boolean) ? labels : null;
-    const first = view.run === null;
     view.run = run;
+    view.robotLink = run.robot;
     view.graph = graph;
-    if (first) layout(run);
-    view.robot?.show(run.robot);
-    drawHead(run);
-    // The query panel once there is a task graph to plan on; "Execute" only where a policy can run it.
-    swap(queryHost, [run.goal_labels, run.config.elements, Boolean(run.goal_labels) && hasPolicy(run)], () => run.goal_labels
-      ? queryPanel(() => view.run, (path) => { view.path = path; drawGraph(); }, hasPolicy(run))
-      : h("div", { class: "empty small", testid: "query-unavailable" }, "Planning needs the task graph: it is built from the demonstrations."));
-    swap(parts.progress, [run.status, run.phase, run.episodes, run.phase_progress, run.eta_s === null], () => progress(run));
-    drawStats();
-    drawGraph();
+    view.queue = run.status === "queued" ? await queueNote(run).catch(() => null) : null;
+    draw();
+    view.robotPanel?.show(view.robotLink ?? run.robot);
     const flagged = view.flaggedOnly ? { flagged: "true" } : {};
     const total = view.flaggedOnly ? (await api(`/runs/${id}/episodes${query({ ...flagged, limit: 1 })}`).catch(() => null))?.total ?? 0 : run.episodes;
     const slice = newestFirst(total, view.episodesPage);
@@ -392,12 +409,8 @@ export function mountRun(root, { id }) {
       api(`/runs/${id}/resets${query({ offset: view.resetsOffset, limit: RESETS_PAGE })}`),
       run.config.robot ? api(`/runs/${id}/faults?limit=20`) : null]).catch(() => []);
     if (!episodes || view.closed) return;
-    view.density = density;
-    drawPlots(evaluations.items);
-    drawGraph();
-    drawResets(resets);
-    if (faults) swap(parts.faults, faults, () => faultsTable(faults));
-    drawEpisodes(episodes, slice.offset);
+    Object.assign(view, { episodes, slice, density, evaluations: evaluations.items, resets, faults });
+    draw();
   }
 
   load();
@@ -406,8 +419,10 @@ export function mountRun(root, { id }) {
   const concerns = (event) => event.type === "poll" || (event.type === "run_status" ? event.id : event.run_id) === id;
   const onEvent = (event) => {
     if (!concerns(event)) return;
-    if (event.type === "robot_link") view.robot?.show(event.robot); // once a second: the panel alone, in place
-    else soon();
+    if (event.type === "robot_link") { // once a second: the panel alone, in place
+      view.robotLink = event.robot;
+      view.robotPanel?.show(event.robot);
+    } else soon();
   };
-  return { onEvent, close: () => { view.closed = true; } };
+  return { onEvent, close: () => { view.closed = true; render(null, root); } };
 }
