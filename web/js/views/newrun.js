@@ -4,6 +4,7 @@ import { api } from "../api.js";
 import { h } from "../dom.js";
 import { duration, plural } from "../format.js";
 import { offerNotifications } from "../resets.js";
+import { behindText, waitingBehind } from "./queue.js";
 
 const ELEMENTS = ["slider", "cabinet", "knob", "microwave", "light"];
 const PRESETS = {
@@ -123,6 +124,7 @@ export function mountNewRun(root) {
       h("span", {}, h("strong", {}, "Acknowledge resets automatically"),
         h("span", { class: "hint" }, " — for unattended simulation runs; each one is still recorded."))),
     h("p", { class: "summary", testid: "resets-estimate" }),
+    h("p", { class: "info-box queue-note", testid: "form-queue-note", hidden: true }),
     h("div", { class: "form-actions" },
       h("a", { class: "btn", href: "#/runs" }, "Cancel"),
       h("button", { class: "btn btn-primary", type: "submit", testid: "start-run" }, "Start run")));
@@ -162,6 +164,13 @@ export function mountNewRun(root) {
     event.preventDefault();
     submit(form);
   });
+  const queueNote = form.querySelector('[data-testid="form-queue-note"]');
+  const showQueue = async () => {
+    const text = behindText(await waitingBehind(), "A new run");
+    queueNote.textContent = text ?? "";
+    queueNote.hidden = !text;
+  };
+  showQueue().catch(() => {});
 
   root.replaceChildren(
     h("div", { class: "page-head" },
@@ -169,7 +178,13 @@ export function mountNewRun(root) {
         h("p", { class: "subtitle" }, "Pretrain on demonstrations, then practise autonomously, asking for a human reset every few episodes."))),
     form);
   form.querySelector('input[name="reset_every"]').focus();
-  return {};
+  // whether a run started now waits: refreshed as runs start and end, never touching the fields
+  const QUEUE_EVENTS = new Set(["run_status", "run_deleted", "poll"]);
+  let timer = null;
+  return { onEvent: (event) => {
+    if (!QUEUE_EVENTS.has(event.type) || timer) return;
+    timer = setTimeout(() => { timer = null; showQueue().catch(() => {}); }, 1000);
+  } };
 }
 
 /** Choosing resets on demand picks "Arm home: after a failed episode" with it, unless the operator chose
