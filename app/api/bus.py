@@ -57,6 +57,12 @@ class EventBus:
         self._listeners: list[Callable[[Message], None]] = []
         self._next_id = 1
 
+    @property
+    def version(self) -> int:
+        """How many messages have been published: a cached read (app/api/read_cache.py) built at
+        another count may be stale. It moves on before any subscriber or listener gets the message."""
+        return self._next_id - 1
+
     def listen(self, listener: Callable[[Message], None]) -> None:
         """Call `listener` with every message, in the publishing thread: it must only queue it
         (app/api/notify.py's Notifier does)."""

@@ -3,12 +3,13 @@ from __future__ import annotations
 
 import math
 
-from fastapi import APIRouter, HTTPException, Response, status
+from fastapi import APIRouter, HTTPException, Request, Response, status
 from sqlalchemy.orm import Session
 
 from app.api import dataset_folder
 from app.api.deps import Limit, Offset, OperatorDep, RunId, RunnerDep, SessionDep, SettingsDep, stored_run
 from app.api.public import run_public
+from app.api.read_cache import CONDITIONAL, cached
 from app.api.schemas import (DensityPublic, EvaluationPublic, GraphEdgePublic, GraphNode, GraphPublic,
                              Message, Page, RunAnnotation, RunPublic, RunStatus)
 from core.config import RunConfig
@@ -43,17 +44,25 @@ def _now(session: Session, run_id: int) -> RunPublic:
     return run_public(session, stored_run(session, run_id))
 
 
-@router.get("", response_model=Page[RunPublic])
-def list_runs(session: SessionDep, offset: Offset = 0, limit: Limit = 50,
-              status: RunStatus | None = None) -> Page[RunPublic]:
-    """Run history, newest first."""
+def _runs_page(session: Session, offset: int, limit: int, status: str | None) -> Page[RunPublic]:
     rows, total = run_store.list_runs(session, offset=offset, limit=limit, status=status)
     return Page(items=[run_public(session, run) for run in rows], total=total)
 
 
-@router.get("/{run_id}", response_model=RunPublic)
-def get_run(run_id: RunId, session: SessionDep) -> RunPublic:
-    return run_public(session, stored_run(session, run_id))
+@router.get("", response_model=Page[RunPublic], responses=CONDITIONAL)
+async def list_runs(request: Request, offset: Offset = 0, limit: Limit = 50,
+                    status: RunStatus | None = None) -> Response:
+    """Run history, newest first. With an `ETag` (`If-None-Match` gets 304 while it holds), as
+    `GET /api/runs/{id}` has."""
+    return await cached(request, ("runs", offset, limit, status), lambda s: _runs_page(s, offset, limit, status))
+
+
+@router.get("/{run_id}", response_model=RunPublic, responses=CONDITIONAL)
+async def get_run(run_id: RunId, request: Request) -> Response:
+    """The run now. The answer carries an `ETag`; a request whose `If-None-Match` names it gets 304
+    with no body until the run changes (and, for a run under way, at least every half second:
+    `elapsed_s` and `eta_s` move on). Answers are shared by every client (app/api/read_cache.py)."""
+    return await cached(request, ("run", run_id), lambda s: run_public(s, stored_run(s, run_id)))
 
 
 @router.patch("/{run_id}", response_model=RunPublic, responses={422: {"description": "a field too long, or unknown"}})
