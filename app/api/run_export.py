@@ -1,7 +1,7 @@
 """A run's export: one zip an operator downloads (GET /api/runs/{id}/export) with everything the
 server recorded about the run, as the API shows it, and on request its latest checkpoint.
 
-    README.md           what each file holds, and its units (app/api/export_review.py)
+    README.md           what each file holds, field by field, and its units (app/api/export_review.py)
     config.json         the RunConfig as submitted (its dataset relative to the datasets folder)
     resolved_config.json  the configuration with the preset's values filled in
     summary.json        the run (status, figures, pending reset) with its pretraining and final summary
@@ -32,7 +32,7 @@ from typing import IO, Any
 from pydantic import BaseModel
 from sqlalchemy.orm import Session
 
-from app.api.export_review import write_review_files
+from app.api.export_review import readme, write_review_files
 from app.api.public import config_public, reset_public, run_public
 from app.api.schemas import DensityPublic, EpisodePublic, EvaluationPublic, GraphPublic, RobotFaultPublic
 from storage import faults, records, resets
@@ -80,6 +80,7 @@ def write_records(session: Session, run: Run, graph: GraphPublic, density: Densi
             lambda offset, limit: faults.list_faults(session, run.id, offset=offset, limit=limit))]))
         _write_json(archive, "graph.json", graph.model_dump(mode="json"))
         _write_json(archive, "density.json", density.model_dump(mode="json"))
+        archive.writestr("README.md", readme(run, archive.namelist()))  # what was written, field by field
 
 
 def add_checkpoint(zip_path: Path, checkpoint: Path) -> None:

@@ -12,7 +12,7 @@ from typing import TYPE_CHECKING, Annotated
 import typer
 from pydantic import ValidationError
 
-from app.config import Settings
+from app.config import Settings, usable_cores
 from app.robot.target import RobotTarget
 from core.config import RunConfig
 
@@ -85,6 +85,10 @@ def practice(
                                                       "demos alone, evaluated at the episode equivalents (the "
                                                       "offline-RL control)")] = 0,
     device: Annotated[str, typer.Option(help="auto (CUDA when torch sees a GPU) | cpu | cuda")] = "auto",
+    cores: Annotated[int | None, typer.Option(help="cores the run may use: play on that many processes, "
+                                              "pretraining on that many threads, practice's actor beside its "
+                                              "learner; 1: every phase on one core, the paper's serial loop "
+                                              "(default: every core this process may use)")] = None,
     robot: Annotated[str | None, typer.Option(help="practise on this robot, declared by name in DBAP_ROBOTS "
                                               "(docs/robot.md); default: the simulated kitchen in process")] = None,
     auto_setup: Annotated[bool, typer.Option("--auto-setup", help="with a simulated --robot: it sets each "
@@ -112,6 +116,8 @@ def practice(
                      goal_encoding=goal_encoding, dataset=str(dataset) if dataset else None, auto_reset=True,
                      practice=not no_practice, offline_updates=offline_updates, device=device, robot=robot,
                      auto_setup=auto_setup)
+    if cores is not None and cores < 1:
+        raise typer.BadParameter(f"must be >= 1, got {cores}", param_hint="--cores")
     settings = Settings()
     target = _robot_target(settings, robot)
     out.mkdir(parents=True, exist_ok=True)
@@ -119,11 +125,11 @@ def practice(
     # the server's cache (DBAP_CACHE_DIR), so a CLI run and a server run of one seed share demos and pretraining
     setups = TerminalSetupGate(auto_setup)
     loop = build_loop(config, out, ImmediateResetGate(), cache_dir=settings.cache_dir, on_progress=_progress_printer(),
-                      robot=target, setup_gate=setups)
+                      robot=target, setup_gate=setups, cores=cores or usable_cores())
     setups.env = loop.env
     bar = tqdm(total=config.episodes, desc="practice", unit="ep")
     human = sys.stderr if json_out else sys.stdout  # with --json, stdout holds the JSON alone (it pipes into jq)
-    success = float("nan")
+    postfix: dict[str, str | int] = {}  # success only once an evaluation has measured it
     with open(out / "metrics.jsonl", "w") as metrics, open(out / "evaluations.jsonl", "w") as evaluations:
         for event in loop.run():
             if isinstance(event, Pretrained):
@@ -132,13 +138,16 @@ def practice(
                 metrics.write(json.dumps(_episode_row(event)) + "\n")
                 metrics.flush()
                 bar.update(1)
-                bar.set_postfix(success=f"{success:.2f}", entropy=f"{event.entropy:.2f}", resets=event.human_resets)
+                postfix.update(entropy=f"{event.entropy:.2f}", resets=event.human_resets)
+                bar.set_postfix(postfix)
             elif isinstance(event, Evaluated):
-                success = event.success_rate
                 evaluations.write(json.dumps(event.to_dict()) + "\n")
                 evaluations.flush()
                 tqdm.write(f"episode {event.episode}: long-horizon success {event.success_rate:.2f}, "
                            f"path length {event.path_length:.2f}", file=human)
+                postfix.pop("success", None)
+                postfix = {"success": f"{event.success_rate:.2f}", **postfix}  # first, as before
+                bar.set_postfix(postfix)
             elif isinstance(event, Finished):
                 (out / "summary.json").write_text(json.dumps(event.summary, indent=2))
                 bar.close()

@@ -51,9 +51,14 @@ class StorageFailed(RuntimeError):
 
 
 def store_built(session: Session, run_id: int, built: Built) -> None:
-    """What is known once the loop exists: goal-state labels, the demonstrated task graph, the state."""
+    """What is known once the loop exists: goal-state labels, the demonstrated task graph, the state.
+    The phase the loop was built in (demos) stays shown, done, until the next begins: phases only
+    move forward, never back to "starting"."""
     run = run_store.get_run(session, run_id)
-    kept = progress_kept(with_took(run.progress, utcnow())) if run else {}  # play done before the loop was built
+    progress = run.progress if run else None
+    kept = progress_kept(with_took(progress, utcnow())) if run else {}  # play done before the loop was built
+    if progress and progress.get("phase"):  # without its start: it has no pace, and its time is taken
+        kept = {"phase": progress["phase"], "done": progress["done"], "total": progress["total"], **kept}
     run_store.update_run(session, run_id, progress=kept or None,
                          current_state=built.state.current_state, goal_labels=built.goal_labels)
     records.set_graph_edges(session, run_id, built.state.edges)
