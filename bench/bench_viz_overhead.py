@@ -2,8 +2,11 @@
 PracticeViewer watching the env at 15 Hz and 30 Hz while a websocket client drains everything it
 sends (the server-side cost of a connected browser, without a browser's rendering competing for
 the CPU). Conditions are interleaved and repeated; the median steps/s of each is reported.
+With --tabs 1,2,4,8, the cost per extra tab instead: that many clients connected at 15 Hz, the
+frames the viewer drew per second over all of them and the CPU of its threads.
 
     .venv/bin/python bench/bench_viz_overhead.py [--seconds 6] [--repeats 3]
+    .venv/bin/python bench/bench_viz_overhead.py --tabs 1,2,4,8 [--seconds 6] [--repeats 3]
 """
 from __future__ import annotations
 
@@ -15,6 +18,7 @@ from types import SimpleNamespace
 
 import numpy as np
 from app.viz import PracticeViewer
+from app.viz.viewer import DRAWS_PER_S
 from app.viz.headless import drain, open_client
 from core.graph import TaskGraph
 from sim.env import make_env
@@ -42,16 +46,53 @@ def step_for(env, seconds: float, rng: np.random.Generator) -> tuple[float, floa
     return steps / wall, 1000.0 * others / wall
 
 
+def per_tab(loop, env, counts: list[int], seconds: float, repeats: int, rng: np.random.Generator,
+            draws_per_s: float) -> None:
+    """The viewer's draws and CPU with `counts` tabs connected (at 15 Hz each), interleaved."""
+    fps: dict[int, list[float]] = {n: [] for n in counts}
+    cpu: dict[int, list[float]] = {n: [] for n in counts}
+    for _ in range(repeats):
+        for n in counts:
+            viewer = PracticeViewer(port=0, rate_hz=15.0, draws_per_s=draws_per_s, max_tabs=max(counts))
+            viewer.start()
+            viewer.watch("bench", loop)
+            ready, stop = [mp.Event() for _ in range(n)], mp.Event()
+            tabs = [mp.Process(target=tab, args=(f"ws://127.0.0.1:{viewer.port}", r, stop)) for r in ready]
+            for t in tabs:
+                t.start()
+            for r in ready:
+                r.wait(30)
+            time.sleep(2.0)  # every tab's scene sent and drawn
+            drawn, frame_cpu = viewer.draws, viewer.frame_cpu_s
+            _, others = step_for(env, seconds, rng)
+            fps[n].append((viewer.draws - drawn) / seconds)
+            cpu[n].append(others)
+            stop.set()
+            for t in tabs:
+                t.join(10)
+            viewer.stop()
+    print(f"{'tabs':>4} {'tab frames/s (all tabs)':>24} {'view CPU ms/s':>14} {'per tab ms/s':>13}")
+    for n in counts:
+        ms = statistics.median(cpu[n])
+        print(f"{n:>4} {statistics.median(fps[n]):>24.1f} {ms:>14.1f} {ms / n:>13.1f}")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--seconds", type=float, default=6.0, help="stepping time per condition and repeat")
     parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--tabs", default=None, help="comma-separated tab counts: measure the cost per tab")
+    parser.add_argument("--draws-per-s", type=float, default=DRAWS_PER_S,
+                        help="--tabs: the viewer's frames a second over all tabs (1e9: unbounded)")
     args = parser.parse_args()
 
     env = make_env("slider,cabinet")
     loop = SimpleNamespace(env=env, graph=TaskGraph.from_goal_sequence([0, 1, 3, 2, 0], 4),
                            task_space=env.task_space, current_state=0, commanded_goal=1)
     rng = np.random.default_rng(0)
+    if args.tabs:
+        per_tab(loop, env, [int(n) for n in args.tabs.split(",")], args.seconds, args.repeats, rng, args.draws_per_s)
+        return
     results: dict[str, list[float]] = {"no viewer": [], "15 Hz": [], "30 Hz": []}
     others_ms: dict[str, list[float]] = {name: [] for name in results}
     frames_per_s: dict[str, list[float]] = {"15 Hz": [], "30 Hz": []}

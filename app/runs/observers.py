@@ -1,6 +1,6 @@
 """What watches live runs beside the database, e.g. the viser 3D view (app/viz): told when a run's
 kitchen can be drawn, each of its events, its name, a long-horizon path to show, a robot run's link and
-the setup it waits for, and when it is gone."""
+the setup it waits for, when its worker has ended (and how), and when it is gone."""
 from __future__ import annotations
 
 import logging
@@ -30,6 +30,8 @@ class RunObserver(Protocol):
     def robot_link(self, run_id: str, report: dict[str, Any]) -> None: ...
 
     def setup(self, run_id: str, request: SetupDue | None) -> None: ...
+
+    def ended(self, run_id: str, outcome: str) -> None: ...
 
 
 class Observers:

@@ -207,4 +207,5 @@ class WorkerLink:
         except StorageFailed:  # the database is gone: the next start-up shows the run interrupted
             log.exception("run %s ended %s, but that could not be stored", self.run_id, outcome)
         self.queries.close(f"run {self.run_id} ended before the query was answered")
+        self._observers.notify("ended", self.run_id, outcome)  # the 3D view lists it after the live runs
         self._on_gone(self)

@@ -26,6 +26,7 @@ from sim.elements import ELEMENTS
 
 NO_RUN = "(no run yet)"
 RATE_HZ = (1.0, 60.0)  # the update rates a tab may ask for
+ENDED = ("finished", "stopped", "failed", "interrupted")  # a watched run's status once its worker is gone
 
 
 @dataclass
@@ -45,6 +46,12 @@ class ShownRun:
     robot: dict[str, Any] | None = None  # a robot run's link, as last reported (app/robot/remote_env.py)
     setup: dict[str, Any] | None = None  # the setup it waits for: goal_state, label, reason, attempt
     robot_version: int = 0  # bumped by each report and setup; only the robot line and marks redraw
+    watched: int = 0  # the viewer's count when it (last) began watching the run: larger is newer
+
+    @property
+    def live(self) -> bool:
+        """Its worker practises now (not ended, not a replay)."""
+        return self.status not in ENDED and self.status != "replay"
 
     @classmethod
     def of(cls, run_id: str, loop: Any, curves: CurveData | None = None) -> ShownRun:
@@ -60,6 +67,18 @@ class ShownRun:
         return f"run {self.run_id}" + (f" · {self.name}" if self.name else "")
 
 
+def newest_live(runs: dict[str, ShownRun]) -> str | None:
+    """The run a tab opened on the plain address shows: the newest live run, else the newest run."""
+    ranked = sorted(runs.values(), key=lambda run: (run.live, run.watched))
+    return ranked[-1].run_id if ranked else None
+
+
+def picker_order(runs: dict[str, ShownRun]) -> list[ShownRun]:
+    """How a picker lists the runs: the tab's replay, then the live runs, then the ended ones (each
+    group in the order they were watched)."""
+    return sorted(runs.values(), key=lambda run: (run.status != "replay", not run.live, run.watched))
+
+
 def target_elements(elements: Sequence[str], current: int | None, goal: int | None) -> list[str]:
     """The elements the commanded goal changes relative to the current goal state (what the robot
     is asked to move; the reward's set M in sim/task_space.py)."""
@@ -72,7 +91,8 @@ class ClientView:
     """What one connected client sees. `runs()` lists the viewer's watched runs (shared, read-only
     here); the view adds its own replay, if it opened one. `wanted` is the run its address asked
     for (`/runs/<id>`): until that run is watched the status line says it has no scene yet, and the
-    view shows it as soon as it is."""
+    view shows it as soon as it is. A tab opened on the plain address `follows` the newest live run
+    (`newest_live`): it moves on from an ended run to one that starts, until its operator picks a run."""
 
     def __init__(self, client: viser.ClientHandle, runs: Callable[[], dict[str, ShownRun]], rate_hz: float,
                  ghost: bool, wanted: str | None = None, replay: OfferedReplay | None = None) -> None:
@@ -101,6 +121,7 @@ class ClientView:
         self._ghost_box.on_update(self._toggle_ghost)
         self.curves = PracticeCurves(gui, replay.curves if replay is not None else None)
         self.shown: str | None = None
+        self.follow = replay is None and wanted is None
         self._picker_lock, self._refreshing = threading.RLock(), False
         if replay is not None:
             self.replay = ShownRun.of(replay.key, replay.replay, replay.curves)
@@ -110,7 +131,7 @@ class ClientView:
             self.shown = replay.key
         else:
             watched = runs()
-            self.shown = wanted if wanted in watched else None if wanted is not None else next(iter(watched), None)
+            self.shown = wanted if wanted in watched else None if wanted is not None else newest_live(watched)
         self.refresh_picker()
         self.picker.on_update(lambda _: self._picked(self.picker.value))
 
@@ -131,7 +152,10 @@ class ClientView:
             choices = self._choices()
             if self.wanted is not None and self.shown is None and self.wanted in choices:
                 self.shown = self.wanted
-            labels = tuple(run.label for run in choices.values())
+            if self.follow and (best := newest_live(choices)) is not None and (
+                    self.shown not in choices or (choices[best].live and not choices[self.shown].live)):
+                self.shown = best  # a run started while this tab showed an ended one, or none
+            labels = tuple(run.label for run in picker_order(choices))
             shown = choices[self.shown].label if self.shown in choices else NO_RUN
             if shown == NO_RUN:
                 labels = (NO_RUN, *labels)  # nothing is shown until the operator picks a run
@@ -153,7 +177,7 @@ class ClientView:
                 self.controls.remove()
             self.replay, self.controls = None, None
         if self.shown == run_id or self.shown is None:
-            self.shown = next(iter(self._choices()), None)
+            self.shown = newest_live(self._choices())
         if self.wanted == run_id:
             self.wanted = None
         self.refresh_picker()
@@ -165,7 +189,7 @@ class ClientView:
                 return
             key = next((run.run_id for run in self._choices().values() if run.label == label), None)
             if key is not None and key != self.shown:
-                self.shown, self.wanted = key, None
+                self.shown, self.wanted, self.follow = key, None, False
                 self.refresh_picker()
 
     # -- drawing (the viewer's update thread only) ----------------------------------------------

@@ -5,10 +5,15 @@ Each client gets a `ClientView` (app/viz/client_view.py) built with viser's per-
 GUI handles, so what one tab picks, replays or scrubs changes nothing in another. A client's
 address says what it opens with: the web UI's links connect viser's client to
 `ws://<viser>/runs/<id>` (a run) or `ws://<viser>/replays/<run>/<episode>` (an episode's replay),
-through viser's own `?websocket=` parameter; a plain address shows the first watched run. A
+through viser's own `?websocket=` parameter; a plain address shows the newest live run (else the
+newest run) and follows the next one that starts, and every picker lists the live runs first. A
 replay is built for the tab that asks for it, when it connects, from the `replays` source (the
 server's: the episode as stored, app/api/replays.py): the API's replay link is a GET that only
 redirects, so following it, or an `<img>` flood of it from another site, changes no viewer's state.
+
+Cost: every tab frame is server CPU (about 3 ms), so all tabs together get at most `draws_per_s`
+frames a second (60: four tabs at 15 Hz; eight at 7.5 Hz each), and at most `max_tabs` (8) tabs
+get a view at all; a tab past them is told so.
 
 Threads: the practice loop steps MjData in its worker thread and calls `on_event` there; the
 viewer's own update thread wakes when a view is due (each at its own rate), copies the MjData pose
@@ -33,6 +38,13 @@ from app.viz.client_view import ClientView, ShownRun
 from app.viz.replay import OfferedReplay
 
 log = logging.getLogger(__name__)
+# What the 3D view may cost, however many tabs are open (docs/viz.md "Per-tab cost"): each tab frame
+# costs the server about 3 ms of CPU, so DRAWS_PER_S frames a second over all tabs bound the view to
+# about a fifth of a core; with more tabs than DRAWS_PER_S / 15 each is drawn less often. A tab past
+# MAX_TABS gets no scene, only a line that says so.
+DRAWS_PER_S = 60.0
+MAX_TABS = 8
+FULL = ("**{n} tabs have the 3D view open**, the most it serves at once: close one and reload this tab.")
 # The replay of episode `index` of run `run_id` as a tab opens it, or None (no such episode, no trajectory).
 ReplaySource = Callable[[str, int], OfferedReplay | None]
 REPLAY_PATH = re.compile(r"^/replays/([^/]+)/([1-9][0-9]{0,17})$")
@@ -43,15 +55,20 @@ class PracticeViewer:
     registers a run, `on_event()` feeds it events; every client's own run picker chooses what it shows."""
 
     def __init__(self, port: int = 8080, host: str = "127.0.0.1", rate_hz: float = 15.0,
-                 ghost: bool = True, replays: ReplaySource | None = None) -> None:
+                 ghost: bool = True, replays: ReplaySource | None = None, draws_per_s: float = DRAWS_PER_S,
+                 max_tabs: int = MAX_TABS) -> None:
         if not 0.5 <= rate_hz <= 60.0:
             raise ValueError(f"rate_hz must be within [0.5, 60], got {rate_hz}")
         self.host, self.requested_port, self.rate_hz, self.ghost = host, port, float(rate_hz), ghost
         self._replays = replays
+        self.draws_per_s, self.max_tabs = float(draws_per_s), int(max_tabs)
+        self.turned_away: dict[int, viser.ClientHandle] = {}  # tabs past max_tabs: a line, no view
         self.server: viser.ViserServer | None = None
         self.frames = 0  # update-thread passes (tests wait on it)
         self.frame_cpu_s = 0.0  # CPU time the update thread spent drawing (bench/bench_viz_overhead.py)
+        self.draws = 0  # tab frames drawn, over all tabs (bench/bench_viz_overhead.py --tabs)
         self._runs: dict[str, ShownRun] = {}
+        self._watch_count = 0  # ShownRun.watched: which run the viewer began watching last
         self._views: dict[int, ClientView] = {}
         self._lock = threading.RLock()
         self._stop = threading.Event()
@@ -99,7 +116,16 @@ class PracticeViewer:
 
     # -- clients --------------------------------------------------------------------------------
     def _connected(self, client: viser.ClientHandle) -> None:
-        """A tab connected (or reconnected): give it its own view of what its address asks for."""
+        """A tab connected (or reconnected): give it its own view of what its address asks for
+        (past `max_tabs`, only a line that says the view is full)."""
+        with self._lock:
+            full = len(self._views) >= self.max_tabs
+            if full:
+                self.turned_away[client.client_id] = client
+        if full:
+            client.gui.add_markdown(FULL.format(n=self.max_tabs))
+            log.warning("viser tab %s turned away: %d tabs have the 3D view open", client.client_id, self.max_tabs)
+            return
         path = _socket_path(self.server, client)
         replay = self._replay_at(path)
         wanted = path[len("/runs/"):] if path.startswith("/runs/") and len(path) > len("/runs/") else None
@@ -122,6 +148,7 @@ class PracticeViewer:
     def _disconnected(self, client: viser.ClientHandle) -> None:
         with self._lock:
             self._views.pop(client.client_id, None)
+            self.turned_away.pop(client.client_id, None)
 
     def _watched(self) -> dict[str, ShownRun]:
         with self._lock:
@@ -139,7 +166,21 @@ class PracticeViewer:
         """Register a run (anything with .env.model/.env.data/.graph/.task_space); it joins every
         tab's run picker, and a tab opened for this run (`/runs/<id>`) shows it at once."""
         with self._lock:
-            self._runs[str(run_id)] = ShownRun.of(str(run_id), loop_like)
+            self._watch_count += 1
+            shown = ShownRun.of(str(run_id), loop_like)
+            shown.watched = self._watch_count
+            self._runs.pop(str(run_id), None)  # a resumed run is watched anew: the newest
+            self._runs[str(run_id)] = shown
+        self._refresh_views()
+
+    def ended(self, run_id: str, outcome: str) -> None:
+        """A run's worker is gone (finished, stopped, failed or interrupted): the run stays in the
+        pickers, after the live ones, and tabs that follow the newest live run move on."""
+        run = self._run(run_id)
+        if run is None or run.status == "replay":
+            return
+        run.status = outcome
+        run.version += 1
         self._refresh_views()
 
     def forget(self, run_id: str) -> None:
@@ -210,6 +251,8 @@ class PracticeViewer:
         elif kind == "Finished":
             run.status = "finished"
         run.version += 1
+        if kind == "Finished":
+            self._refresh_views()  # listed after the live runs now; a following tab moves on
 
     def robot_link(self, run_id: str, report: dict[str, Any]) -> None:
         """A robot run's link as its worker reports it, about once a second (app/robot/remote_env.py
@@ -258,6 +301,7 @@ class PracticeViewer:
         """One frame of one view, and when its next is due. A torn read, a run torn down or a tab
         gone mid-frame must not stop the thread: the failure is logged the first time it happens
         to this view, and the view is drawn again at its next time."""
+        self.draws += 1
         try:
             view.frame(now)
         except Exception as e:
@@ -265,7 +309,9 @@ class PracticeViewer:
             if kind not in view.failures:
                 view.failures.add(kind)
                 log.exception("viser frame failed (logged once for this tab)")
-        view.next_at = max(view.next_at + view.period_s, now)
+        # each tab at its own rate, all of them together at most draws_per_s frames a second
+        period = max(view.period_s, len(self._views) / self.draws_per_s)
+        view.next_at = max(view.next_at + period, now)
 
 
 def _socket_path(server: viser.ViserServer | None, client: viser.ClientHandle) -> str:

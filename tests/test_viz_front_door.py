@@ -1,0 +1,93 @@
+"""viser's front door: the plain address (http://127.0.0.1:8080/, what the README gives) opens the
+live run, or the newest run when none is live, and follows the next run that starts; every picker
+lists the live runs first. Real viser server, real websocket clients (app/viz/headless.py)."""
+from __future__ import annotations
+
+import pytest
+
+from app.viz import PracticeViewer
+from app.viz.headless import viser_client
+from core.events import Finished
+from tests.test_viz import _loop_like, _wait
+
+pytestmark = pytest.mark.timeout(120)
+
+
+@pytest.fixture
+def viewer():
+    v = PracticeViewer(port=0, rate_hz=30)
+    v.start()
+    yield v
+    v.stop()
+
+
+def _newest_view(viewer: PracticeViewer, count: int):
+    _wait(viewer, lambda: len(viewer.views) == count and viewer.views[-1].kitchen is not None)
+    return viewer.views[-1]
+
+
+def test_the_plain_address_opens_the_live_run_not_the_oldest_finished(viewer):
+    viewer.watch("1", _loop_like("slider,cabinet"))  # the oldest: finished
+    viewer.on_event("1", Finished(summary={}))
+    viewer.watch("2", _loop_like("slider,cabinet,knob"))  # trains now
+    viewer.watch("3", _loop_like("slider,cabinet"))  # stopped since
+    viewer.ended("3", "stopped")
+    with viser_client(viewer.port):
+        view = _newest_view(viewer, 1)
+        assert view.shown == "2" and len(view.graph.nodes) == 8
+        assert view.picker.options == ("run 2", "run 1", "run 3")  # live first, then the ended ones
+        assert view.picker.value == "run 2" and "**Run 2** — practising" in view.status.content
+
+
+def test_with_no_live_run_the_newest_opens_and_the_next_run_to_start_follows(viewer):
+    viewer.watch("1", _loop_like("slider,cabinet"))
+    viewer.watch("2", _loop_like("slider,cabinet"))
+    for run in ("1", "2"):
+        viewer.ended(run, "finished")
+    with viser_client(viewer.port), viser_client(viewer.port):
+        _wait(viewer, lambda: len(viewer.views) == 2 and all(v.kitchen is not None for v in viewer.views))
+        following, picking = viewer.views
+        assert following.shown == picking.shown == "2"  # the newest, none being live
+        picking.picker.value = "run 1"  # its operator picks: this tab no longer follows
+        _wait(viewer, lambda: picking.shown == "1")
+        viewer.watch("3", _loop_like("slider,cabinet,knob"))  # a new run's worker starts
+        _wait(viewer, lambda: following.graph is not None and len(following.graph.nodes) == 8)
+        assert following.shown == "3" and picking.shown == "1"
+        assert following.picker.options == ("run 3", "run 1", "run 2")
+        viewer.watch("4", _loop_like("slider,cabinet"))  # a second live run: the tab stays on its live one
+        _wait(viewer, lambda: len(following.picker.options) == 4)
+        assert following.shown == "3"
+
+
+def test_a_tab_opened_on_a_run_stays_on_it_when_another_starts(viewer):
+    viewer.watch("1", _loop_like("slider,cabinet"))
+    viewer.ended("1", "failed")
+    with viser_client(viewer.port, viewer.run_path("1")):
+        view = _newest_view(viewer, 1)
+        viewer.watch("2", _loop_like("slider,cabinet"))
+        _wait(viewer, lambda: len(view.picker.options) == 2)
+        assert view.shown == "1" and view.picker.options == ("run 2", "run 1")
+        assert "**Run 1** — failed" in view.status.content
+
+
+def test_the_tabs_together_are_drawn_at_most_draws_per_s_and_a_tab_past_max_tabs_gets_no_view():
+    """The view's cost is bounded however many tabs open: 2 tabs asking 30 Hz each share 20 frames
+    a second; a third tab past max_tabs=2 gets a line that says so, no scene, no frames."""
+    import time
+
+    viewer = PracticeViewer(port=0, rate_hz=30, draws_per_s=20, max_tabs=2)
+    viewer.start()
+    try:
+        viewer.watch("1", _loop_like("slider,cabinet"))
+        with viser_client(viewer.port), viser_client(viewer.port):
+            _wait(viewer, lambda: len(viewer.views) == 2 and all(v.kitchen is not None for v in viewer.views))
+            with viser_client(viewer.port):
+                _wait(viewer, lambda: len(viewer.turned_away) == 1)
+                assert len(viewer.views) == 2
+                drawn, started = viewer.draws, time.monotonic()
+                time.sleep(3.0)
+                per_s = (viewer.draws - drawn) / (time.monotonic() - started)
+                assert 2 < per_s <= 22, per_s  # not 2 × 30
+            _wait(viewer, lambda: not viewer.turned_away)
+    finally:
+        viewer.stop()
