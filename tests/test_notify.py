@@ -243,3 +243,31 @@ def test_an_auto_reset_run_sends_nothing_and_a_human_reset_sends_one(tmp_path, t
         due = [b for b in hook.requests if b["event"] == "reset_due"]
         assert len(hook.requests) == len(due) == len({b["event_id"] for b in due})  # one per reset, no acknowledgement
         assert len(apprised.requests) == len(due)
+
+
+def _run_status(run_id: int, status: str, **fields) -> dict:
+    """A run_status message's data as the recorder publishes it (the run as the API shows it), in brief."""
+    return {"id": run_id, "status": status, "phase": fields.pop("phase", status), "episodes": 3, "name": None,
+            "error": None, "finished_at": None, "config": {"auto_reset": True}, **fields}
+
+
+def test_a_failed_run_and_a_stuck_one_are_sent_once(tmp_path, tmp_path_factory, receivers):
+    hook = receivers()
+    with _server(tmp_path, tmp_path_factory, notify_url=hook.url, notify_stuck_s=1.0) as client:
+        bus = client.app.state.bus
+        bus.publish("run_status", _run_status(41, "running", phase="practising"))
+        bus.publish("run_status", _run_status(41, "failed", error="RuntimeError: boom", finished_at="2026-12-24T10:00:00"))
+        bus.publish("run_status", _run_status(41, "failed", error="RuntimeError: boom", name="renamed"))  # no news
+        bus.publish("run_status", _run_status(42, "failed"))  # first seen failed (a restart): no news
+        bus.publish("run_status", _run_status(43, "running", phase="practising"))  # then silent
+        wait_for(lambda: len(hook.requests) >= 2, "the failure and the stuck run", 10)
+        time.sleep(1.5)  # a second stuck notice would come by now
+        events = sorted((b["event"], b["run_id"]) for b in hook.requests)
+        assert events == [("run_failed", 41), ("run_stuck", 43)], hook.requests
+        failed = next(b for b in hook.requests if b["event"] == "run_failed")
+        assert failed["text"].startswith("Run #41 failed: RuntimeError: boom.") and failed["event_id"] == (
+            "run_failed:41:2026-12-24T10:00:00")
+        stuck = next(b for b in hook.requests if b["event"] == "run_stuck")
+        assert "looks stuck" in stuck["text"] and stuck["phase"] == "practising"
+        bus.publish("episode_ended", {"run_id": 43, "index": 4})  # it moves again: a later silence is told again
+        wait_for(lambda: len(hook.requests) == 3, "the second silence", 10)

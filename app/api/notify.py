@@ -211,8 +211,8 @@ class Events:
         run.auto_reset, run.auto_setup = bool(config.get("auto_reset")), bool(config.get("auto_setup"))
         run.status, run.phase, run.name = data.get("status"), data.get("phase"), data.get("name")
         run.episodes = int(data.get("episodes") or 0)
-        if run.status == before or run.status not in ("failed", "finished"):
-            return None
+        if before is None or before in ("failed", "finished") or run.status not in ("failed", "finished"):
+            return None  # not a change seen here (a failed run renamed after a restart is no news)
         event = f"run_{run.status}"
         item = {"run_id": run_id, "status": run.status, "phase": run.phase, "episodes": run.episodes,
                 "error": data.get("error"), "name": run.name}
