@@ -206,7 +206,7 @@ def test_the_wheel_zooms_and_a_drag_pans(browser: Browser, server, training: int
     page.keyboard.up("Shift")
     panned = plotted(plot)["x"]
     assert panned[0] < zoomed[0] and panned[1] - panned[0] == pytest.approx(span)
-    expect(page.locator(".u-select")).to_have_css("width", "0px")  # no zoom band was drawn by the pan
+    expect(plot.locator(".u-select")).to_have_css("width", "0px")  # no zoom band was drawn by the pan
 
     page.mouse.move(*centre)  # the middle button drags to the left: later episodes
     page.mouse.down(button="middle")
@@ -239,6 +239,11 @@ def test_a_second_run_waits_and_says_behind_what(browser: Browser, server, train
         f"Queued: This server trains 1 run at a time (set by DBAP_MAX_CONCURRENT_RUNS), so this run waits behind "
         f"run #{training} running; it starts by itself when a slot frees.")
     assert status(url, queued) == "queued"
+    third = httpx.post(f"{url}/api/runs", json={**LONG_RUN, "episodes": 3}, headers={"Authorization": f"Bearer {token}"},
+                       timeout=30).json()["id"]
+    page.goto(f"{url}/#/runs/{third}")
+    expect(page.get_by_test_id("queue-note")).to_contain_text(
+        f"waits behind run #{training} running, and after #{queued}, queued before it;")
 
     # Labels as the smoke preset runs: it evaluates once, after the last episode.
     page.goto(f"{url}/#/runs/{training}")
@@ -248,9 +253,9 @@ def test_a_second_run_waits_and_says_behind_what(browser: Browser, server, train
     page.goto(f"{url}/#/compare?runs={training},{queued}")
     expect(page.get_by_test_id("path-budget")).to_have_text("a failed task counts the budget, 3")
 
-    # the queued run goes: stopped, so the module's run keeps the machine
-    stopped = httpx.post(f"{url}/api/runs/{queued}/stop", headers={"Authorization": f"Bearer {token}"}, timeout=30)
-    assert stopped.status_code == 200, stopped.text
+    for waiting in (queued, third):  # the queued runs go: stopped, so the module's run keeps the machine
+        stopped = httpx.post(f"{url}/api/runs/{waiting}/stop", headers={"Authorization": f"Bearer {token}"}, timeout=30)
+        assert stopped.status_code == 200, stopped.text
     page.context.close()
 
 

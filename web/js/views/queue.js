@@ -49,7 +49,7 @@ export function behindText({ slots, reason, holding, ahead }, subject = "This ru
   const rate = `This server trains ${slots === 1 ? "1 run" : `${slots} runs`} at a time${reason ? ` (${reason})` : ""}`;
   if (holding.length < slots && !ahead.length) return null; // a slot is free: it starts at once
   const behind = [holding.length && `behind ${holding.length === 1 ? "run" : "runs"} ${list(holding, true)}`,
-    ahead.length && `after ${list(ahead, false)}, queued before it`].filter(Boolean).join(", and ");
+    ahead.length && `after ${list(ahead, false)}, ${subject === "This run" ? "queued before it" : "already queued"}`].filter(Boolean).join(", and ");
   return `${rate}, so ${subject.toLowerCase()} waits ${behind}; it starts by itself when a slot frees.`;
 }
 
