@@ -59,6 +59,7 @@ class Speedometer:
         self._http = httpx.Client(base_url=url, headers=headers, timeout=30)
         self._path = f"/api/runs/{run_id}"
         self.changes: list[tuple[float, str, int]] = []
+        self.status, self.error = "queued", None
         self._done = threading.Event()
         self._thread = threading.Thread(target=self._poll, daemon=True)
 
@@ -74,6 +75,7 @@ class Speedometer:
     def _poll(self) -> None:
         while not self._done.wait(0.1):
             run = self._http.get(self._path).raise_for_status().json()
+            self.status, self.error = run["status"], run["error"]
             progress = run["phase_progress"] or {}
             now = ("pretrain", progress["done"]) if run["phase"] == "pretraining" else ("practice", run["episodes"])
             if not self.changes or self.changes[-1][1:] != now:
@@ -326,9 +328,14 @@ def main() -> None:
                    "seconds": args.seconds, "conditional": not args.plain, "client": args.client}
         phases: dict[str, dict] = {}
         with Speedometer(server.url, server.headers, run_id) as meter:
-            wait_until(lambda: (c := meter.latest) and (c[1] == "practice" and c[2] >= 2 or
-                                                         not args.practice and c[1] == "pretrain" and c[2] > 0),
-                       "the run to train (practice, or with no --practice pretraining)", 3600, every_s=1.0)
+            def training() -> bool:
+                if meter.status in ("failed", "stopped", "finished"):
+                    raise SystemExit(f"the run ended {meter.status} before it trained: {meter.error}")
+                c = meter.latest
+                return bool(c) and (c[1] == "practice" and c[2] >= 2 or
+                                    not args.practice and c[1] == "pretrain" and c[2] > 0)
+
+            wait_until(training, "the run to train (practice, or with no --practice pretraining)", 3600, every_s=1.0)
             cpu = CpuMeter()
             c0 = cpu.snapshot()
             t0 = time.monotonic()
