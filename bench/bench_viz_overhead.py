@@ -62,7 +62,11 @@ def per_tab(loop, env, counts: list[int], seconds: float, repeats: int, rng: np.
                 t.start()
             for r in ready:
                 r.wait(30)
-            time.sleep(2.0)  # every tab's scene sent and drawn
+            built_by = time.monotonic() + 120  # every tab's scene built and sent (a kitchen per tab)
+            while time.monotonic() < built_by and not (
+                    len(viewer.views) == n and all(v.kitchen is not None for v in viewer.views)):
+                time.sleep(0.1)
+            time.sleep(1.0)
             drawn, frame_cpu = viewer.draws, viewer.frame_cpu_s
             _, others = step_for(env, seconds, rng)
             fps[n].append((viewer.draws - drawn) / seconds)

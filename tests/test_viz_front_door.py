@@ -10,7 +10,7 @@ from app.viz.headless import viser_client
 from core.events import Finished
 from tests.test_viz import _loop_like, _wait
 
-pytestmark = pytest.mark.timeout(120)
+pytestmark = pytest.mark.timeout(600)
 
 
 @pytest.fixture
@@ -91,3 +91,33 @@ def test_the_tabs_together_are_drawn_at_most_draws_per_s_and_a_tab_past_max_tabs
             _wait(viewer, lambda: not viewer.turned_away)
     finally:
         viewer.stop()
+
+
+def test_the_servers_plain_viser_address_shows_the_run_that_trains(tmp_path, tmp_path_factory, monkeypatch):
+    """`dbap serve`'s 3D view, real runs: one finished, then another training: a tab on the plain
+    address shows the one that trains, and lists it first."""
+    import websockets.asyncio.server as ws_server
+    from fastapi.testclient import TestClient
+
+    from app.api.application import create_app
+    from tests.api_support import SMOKE_RUN, demo_cache_dir, free_port, operator_headers, settings_for, wait_for
+
+    monkeypatch.setattr(ws_server, "serve", ws_server.serve)  # the app's viser guard, undone after the test
+    settings = settings_for(tmp_path, demo_cache_dir(tmp_path_factory)).model_copy(
+        update={"viser": True, "viser_port": free_port()})
+    with TestClient(create_app(settings), headers=operator_headers(settings)) as client:
+        viewer = client.app.state.viewer
+        done = client.post("/api/runs", json={**SMOKE_RUN, "auto_reset": True}).json()["id"]
+        wait_for(lambda: client.get(f"/api/runs/{done}").json()["status"] == "finished", "the first run to finish", 240)
+        training = client.post("/api/runs", json={**SMOKE_RUN, "episodes": 400, "auto_reset": True}).json()["id"]
+        wait_for(lambda: str(training) in viewer._watched(), "the second run's kitchen in the view", 240)
+        try:
+            with viser_client(viewer.port):
+                _wait(viewer, lambda: len(viewer.views) == 1 and viewer.views[0].kitchen is not None, 60)
+                view = viewer.views[0]
+                assert view.shown == str(training)
+                assert view.picker.options[0] == f"run {training}" and f"run {done}" in view.picker.options
+                assert f"**Run {training}** — practising" in view.status.content
+        finally:
+            client.post(f"/api/runs/{training}/stop")
+            wait_for(lambda: client.get(f"/api/runs/{training}").json()["status"] == "stopped", "the stop", 60)

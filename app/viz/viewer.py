@@ -11,7 +11,7 @@ replay is built for the tab that asks for it, when it connects, from the `replay
 server's: the episode as stored, app/api/replays.py): the API's replay link is a GET that only
 redirects, so following it, or an `<img>` flood of it from another site, changes no viewer's state.
 
-Cost: every tab frame is server CPU (about 3 ms), so all tabs together get at most `draws_per_s`
+Cost: every tab frame is server CPU (1.5-2.5 ms), so all tabs together get at most `draws_per_s`
 frames a second (60: four tabs at 15 Hz; eight at 7.5 Hz each), and at most `max_tabs` (8) tabs
 get a view at all; a tab past them is told so.
 
@@ -38,13 +38,13 @@ from app.viz.client_view import ClientView, ShownRun
 from app.viz.replay import OfferedReplay
 
 log = logging.getLogger(__name__)
-# What the 3D view may cost, however many tabs are open (docs/viz.md "Per-tab cost"): each tab frame
-# costs the server about 3 ms of CPU, so DRAWS_PER_S frames a second over all tabs bound the view to
-# about a fifth of a core; with more tabs than DRAWS_PER_S / 15 each is drawn less often. A tab past
-# MAX_TABS gets no scene, only a line that says so.
+# What the 3D view may cost, however many tabs are open (docs/viz.md "Cost per extra tab"): each tab
+# at 15 Hz costs the server about 20 ms of CPU a second, so DRAWS_PER_S frames a second over all tabs
+# bound the view to about 110 ms/s (measured with 8 tabs); with more tabs than DRAWS_PER_S / 15 each
+# is drawn less often. A tab past MAX_TABS gets no scene, only a line that says so.
 DRAWS_PER_S = 60.0
 MAX_TABS = 8
-FULL = ("**{n} tabs have the 3D view open**, the most it serves at once: close one and reload this tab.")
+FULL = "**{n} tabs have the 3D view open**, the most it serves at once: close one and reload this tab."
 # The replay of episode `index` of run `run_id` as a tab opens it, or None (no such episode, no trajectory).
 ReplaySource = Callable[[str, int], OfferedReplay | None]
 REPLAY_PATH = re.compile(r"^/replays/([^/]+)/([1-9][0-9]{0,17})$")

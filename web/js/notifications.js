@@ -31,10 +31,10 @@ function channelList(shown) {
       h("pre", {}, "DBAP_NOTIFY=ntfy://YOUR-TOPIC dbap serve"),
       h("p", { class: "muted" }, "Any apprise URL works (tgram://, slack://, discord://, mailto://, matrix://, json://, ...); several, separated by spaces. DBAP_NOTIFY_URL posts JSON to a webhook of your own."));
   }
-  return h("table", { class: "table", testid: "notify-channels" },
+  return h("div", { class: "table-scroll" }, h("table", { class: "table", testid: "notify-channels" },
     h("thead", {}, h("tr", {}, h("th", {}, "Service"), h("th", {}, "URL (masked)"), h("th", {}, "Set by"), h("th", {}, "Latest"))),
     h("tbody", {}, shown.channels.map((c) => h("tr", { testid: "notify-channel" },
-      h("td", {}, c.service), h("td", {}, h("code", {}, c.url)), h("td", {}, c.source), h("td", {}, lastDelivery(c.last))))));
+      h("td", {}, c.service), h("td", {}, h("code", {}, c.url)), h("td", {}, c.source), h("td", {}, lastDelivery(c.last)))))));
 }
 
 /** Mount the settings page into `root`; returns {close}. */
