@@ -30,7 +30,7 @@ from core.relay import relabel_relay
 from core.replay import ReplayBuffer
 from core.selection import make_planner, make_selector
 from sim.dataset import Demonstrations
-from sim.demos import DEMONSTRATOR_VERSION, generate_demos, load_demonstrations
+from sim.demos import DEMONSTRATOR_VERSION, generate_play, load_demonstrations
 from sim.env import make_env
 from sim.task_space import KitchenTaskSpace
 
@@ -53,14 +53,16 @@ def demo_source(config: RunConfig, preset: Preset) -> str:
     if config.dataset:
         return config.dataset
     mode = "" if config.action_mode == "joint" else f"-{config.action_mode}"
-    return (f"demos-{'-'.join(config.elements)}-seed{config.seed}-n{preset.demo_toggles}"
+    shards = f"-s{preset.play_shards}" if preset.play_shards > 1 else ""
+    return (f"demos-{'-'.join(config.elements)}-seed{config.seed}-n{preset.demo_toggles}{shards}"
             f"-v{DEMONSTRATOR_VERSION}{mode}.npz")
 
 
 def demonstrations(config: RunConfig, preset: Preset, cache_dir: Path | None = None,
-                   on_progress: Progress | None = None) -> Demonstrations:
+                   on_progress: Progress | None = None, cores: int = 1) -> Demonstrations:
     """The run's demos: the user's file when `dataset` is set, else the scripted demonstrator's
-    play, generated once per (elements, seed, size, demonstrator version, action mode) and cached."""
+    play, generated once per (elements, seed, size, shards, demonstrator version, action mode) on
+    `cores` processes and cached."""
     if config.dataset:
         demos = load_demonstrations(config.dataset, elements=tuple(config.elements))
         if tuple(demos.elements) != tuple(config.elements):
@@ -72,14 +74,14 @@ def demonstrations(config: RunConfig, preset: Preset, cache_dir: Path | None = N
         return Demonstrations.load(cache)
     done = 0
 
-    def progress(n: int) -> None:  # generate_demos reports toggles one at a time, tqdm-style
+    def progress(n: int) -> None:  # generate_play reports toggles as its shards make them, tqdm-style
         nonlocal done
         done += n
         if on_progress:
             on_progress("demos", done, preset.demo_toggles)
 
-    demos = generate_demos(tuple(config.elements), preset.demo_toggles, config.seed, progress=progress,
-                           action_mode=config.action_mode)
+    demos = generate_play(tuple(config.elements), preset.demo_toggles, config.seed, shards=preset.play_shards,
+                          workers=cores, progress=progress, action_mode=config.action_mode)
     demos.save(cache)
     return demos
 
@@ -90,10 +92,11 @@ def _pretraining_fields(config: ActorCriticConfig | BCConfig) -> dict:
     return config.pretraining_fields() if isinstance(config, ActorCriticConfig) else asdict(config)
 
 
-def pretrained_cache(config: RunConfig, preset: Preset, cache_dir: Path | None = None) -> Path | None:
+def pretrained_cache(config: RunConfig, preset: Preset, cache_dir: Path | None = None,
+                     threads: int = 1) -> Path | None:
     """Where the run's policy right after pretraining is cached (core.practice.PracticeLoop), named
     by a hash of all the pretraining depends on: the agent's config, updates, batch, demonstrations
-    (a dataset also by size and mtime), goal encoding, relabelling and seed. Baselines that keep
+    (a dataset also by size and mtime), goal encoding, relabelling, seed and torch `threads`. Baselines that keep
     DBAP's pretrained low level (random, BC task selection, reset controller, other reset
     frequencies) thus load it instead of training for minutes. None without pretraining."""
     settings = preset.practice_settings(config)
@@ -112,8 +115,16 @@ def pretrained_cache(config: RunConfig, preset: Preset, cache_dir: Path | None =
     device = resolve_device(config.device).type
     if device != "cpu":  # another device sums in another order: its policy is not the CPU's (whose keys stay)
         key["device"] = device
-    digest = hashlib.sha256(json.dumps(key, sort_keys=True).encode()).hexdigest()[:16]
-    return (cache_dir or DEFAULT_CACHE) / "pretrained" / f"{name}-seed{config.seed}-{digest}.pt"
+    folder = (cache_dir or DEFAULT_CACHE) / "pretrained"
+
+    def path(key: dict) -> Path:
+        digest = hashlib.sha256(json.dumps(key, sort_keys=True).encode()).hexdigest()[:16]
+        return folder / f"{name}-seed{config.seed}-{digest}.pt"
+
+    one_thread = path(key)
+    # Several threads sum in another order too: their policy is cached apart, so the one-thread policy
+    # (the suites') stays its own, and is what a run on more threads loads when it is there.
+    return one_thread if threads == 1 or one_thread.exists() else path({**key, "threads": threads})
 
 
 def robot_env(config: RunConfig, robot: RobotTarget):
@@ -133,18 +144,24 @@ def robot_env(config: RunConfig, robot: RobotTarget):
 
 def build_loop(config: RunConfig, work_dir: Path, reset_gate, cache_dir: Path | None = None,
                on_progress: Progress | None = None, resume_from: Path | None = None,
-               robot: RobotTarget | None = None, setup_gate: SetupGate | None = None) -> PracticeLoop:
+               robot: RobotTarget | None = None, setup_gate: SetupGate | None = None, cores: int = 1) -> PracticeLoop:
     """Everything a run needs, wired: env, demos → task graph and relabelled replay, agent,
     selector and planner for the config's method, and the reset gate. With `robot`, the env is that
     robot (config.robot, resolved by the caller) and `setup_gate` asks a human for each evaluation
     task's start state; practice and evaluation share the one robot. With `resume_from`, the loop
-    continues from that checkpoint (core.checkpoint.CheckpointError if it is unreadable)."""
+    continues from that checkpoint (core.checkpoint.CheckpointError if it is unreadable).
+
+    `cores`: what the run may use while nothing else runs (a first run on a machine of its own).
+    With more than one, play is made on that many processes, pretraining on that many torch threads
+    and practice splits into an actor and a learner (core/learner.py); with one, every phase runs on
+    one core as the paper's loop does, bit for bit reproducible (the suites' units). A robot's practice
+    is always split: it must never stand still while a gradient step runs."""
     preset = PRESETS[config.preset]
     env = (robot_env(config, robot) if robot is not None else
            make_env(config.elements, goal_encoding=config.goal_encoding, seed=config.seed,
                     action_mode=config.action_mode))
     task_space = env.task_space
-    demos = demonstrations(config, preset, cache_dir, on_progress)
+    demos = demonstrations(config, preset, cache_dir, on_progress, cores)
     graph = TaskGraph.from_demos(demos, task_space.n_goals, weights=config.graph_weights)
     goal_sequence = demos.goal_sequence
     # On demand, a human is asked once every first step has failed stuck_after times in a row; graph
@@ -178,13 +195,14 @@ def build_loop(config: RunConfig, work_dir: Path, reset_gate, cache_dir: Path | 
         replay.add(**data, offline=True)
 
     # offline_updates is the run's, not the preset's: the offline-RL control (RunConfig.offline_updates)
-    settings = replace(preset.practice_settings(config), offline_updates=config.offline_updates)
+    settings = replace(preset.practice_settings(config), offline_updates=config.offline_updates,
+                       actor_learner=robot is not None or cores > 1, pretrain_threads=cores)
     loop = PracticeLoop(env, agent, replay, graph, selector, planner, reset_gate, settings,
                         work_dir=Path(work_dir),
                         eval_env_factory=(lambda: env) if robot is not None else (
                             lambda: make_env(config.elements, goal_encoding=config.goal_encoding,
                                              seed=config.seed + 1, action_mode=config.action_mode)),
-                        on_progress=on_progress, pretrained_cache=pretrained_cache(config, preset, cache_dir),
+                        on_progress=on_progress, pretrained_cache=pretrained_cache(config, preset, cache_dir, cores),
                         setup_gate=setup_gate)
     if resume_from is not None:
         loop.restore(resume_from)

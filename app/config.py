@@ -117,6 +117,10 @@ class Settings(BaseSettings):
     ray_address: str | None = Field(None, max_length=2048, description="the Ray cluster for `executor=ray` "
                                     "(DBAP_RAY_ADDRESS, e.g. ray://head:10001 or auto); unset: a local Ray")
     torch_threads: int = Field(1, ge=1, le=256, description="torch intra-op threads, so training leaves CPU to the API")
+    run_cores: int | None = Field(None, ge=1, le=256, description="cores one run may use: its play on that many "
+                                  "processes, its pretraining on that many threads, its practice as an actor beside "
+                                  "a learner (DBAP_RUN_CORES; 1: every phase on one core, the paper's serial loop; "
+                                  "unset: the usable cores shared by max_concurrent_runs)")
     auth_reads: bool = Field(False, description="require the operator token for reads too (DBAP_AUTH_READS); "
                              "state changes always need it")
     max_body_bytes: int = Field(64 * 1024, ge=1024, le=16 * 1024 * 1024, description="larger request bodies get 413")
@@ -174,6 +178,11 @@ class Settings(BaseSettings):
             # not marked as set (model_fields_set): `concurrency_reason` tells a chosen default from a setting
             object.__setattr__(self, "max_concurrent_runs", default_concurrency(self.torch_threads))
         return self
+
+    @property
+    def cores_per_run(self) -> int:
+        """What a run's worker is given (app.assembly.build_loop's `cores`)."""
+        return self.run_cores or max(1, usable_cores() // self.max_concurrent_runs)
 
     @property
     def concurrency_reason(self) -> str:

@@ -30,6 +30,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import torch
 
 from core.checkpoint import CheckpointError, load_agent, read_checkpoint, save_agent, save_checkpoint
 from core.config import ArmHome
@@ -38,6 +39,7 @@ from core.evaluation import evaluate_long_horizon, homes_after, rollout, run_tas
 from core.events import (Checkpointed, EpisodeAborted, EpisodeEnded, Evaluated, Event, Finished, Pretrained,
                          ResetDone, ResetDue, RobotBack, RobotLost, SetupDue, TaskResult)
 from core.graph import TaskGraph
+from core.learner import BackgroundLearner, PublishedPolicy
 from core.interfaces import (RECONNECT, RESET_TO, EnvFault, GoalSelector, Planner, PracticeEnv, Reconnected, ResetGate,
                              SetupGate)
 from core.replay import ReplayBuffer, n_step_returns
@@ -90,6 +92,10 @@ class PracticeSettings:
     checkpoint_every: int = 50  # episodes between checkpoints (0: only at the end)
     max_high_level_steps: int = 6  # appendix "Max High Level Steps"
     seed: int = 0
+    # Practice's updates on a learner thread beside the actor that steps the env (core/learner.py), the
+    # same updates per step, the policy at most an episode old; False: the serial loop, the paper's.
+    actor_learner: bool = False
+    pretrain_threads: int = 1  # torch threads while pretraining (the app gives more when nothing else runs)
 
     @property
     def max_updates_per_episode(self) -> int:
@@ -131,6 +137,10 @@ class PracticeLoop:
         self._eval_env: PracticeEnv | None = None
         self._eval_lock = threading.Lock()
         self._agent_lock = threading.Lock()
+        self._replay_lock = threading.Lock()  # the actor adds episodes while the learner samples
+        self._learner: BackgroundLearner | None = None
+        self.actor_waited_s = 0.0  # how long the actor waited on the learner thread, over the run
+        self._published: PublishedPolicy | None = None
         self._stop = threading.Event()
         self.rng = np.random.default_rng(settings.seed)
         self.density = np.zeros(self.task_space.n_goals, dtype=np.int64)
@@ -154,12 +164,25 @@ class PracticeLoop:
 
     # -- the loop -------------------------------------------------------------------------------
     def run(self) -> Iterator[Event]:
+        try:
+            yield from self._run()
+        finally:
+            if self._learner is not None:
+                self._learner.close()
+                self.actor_waited_s += self._learner.waited_s
+                self._learner = None
+
+    def _run(self) -> Iterator[Event]:
         s = self.settings
         if not self.pretrained:
             yield self.pretrain()
             if s.eval_every:  # the "after pretraining" point of the learning curve
                 yield from self._evaluation()
         yield from self._offline_training()
+        if s.actor_learner and s.practice_updates and self.episode < s.episodes:
+            self._published = PublishedPolicy(self.agent, seed=s.seed + 2)
+            self._learner = BackgroundLearner(lambda: self._update(online=True), self._published,
+                                              max_lag=s.max_updates_per_episode)
         while self.episode < s.episodes and not self._stop.is_set():
             call = self.resets.due(self.episodes_since_reset, self.current_state,
                                    self.graph.successors(self.current_state),
@@ -207,10 +230,15 @@ class PracticeLoop:
             self.updates += total
         else:
             every = max(1, total // 1000)  # progress is where a worker pauses or stops: every 0.1 %
-            for i in range(1, total + 1):
-                losses = self._update()
-                if self._on_progress and (i % every == 0 or i == total):
-                    self._on_progress("pretrain", i, total)
+            threads = torch.get_num_threads()
+            torch.set_num_threads(self.settings.pretrain_threads)
+            try:
+                for i in range(1, total + 1):
+                    losses = self._update()
+                    if self._on_progress and (i % every == 0 or i == total):
+                        self._on_progress("pretrain", i, total)
+            finally:
+                torch.set_num_threads(threads)
             if self.pretrained_cache is not None:
                 save_agent(self.pretrained_cache, {"agent": self.agent.state_dict(), "losses": losses})
         # Practice draws from streams of its own from here on, so it goes the same way whether the
@@ -253,17 +281,22 @@ class PracticeLoop:
         s = self.settings
         start = self.current_state
         self.commanded_goal = goal
-        ep = rollout(self.env, self._obs, goal, self._explore, s.max_episode_steps, s.stop_on_reach)
+        act = self._published.act if self._published is not None else self._explore
+        ep = rollout(self.env, self._obs, goal, act, s.max_episode_steps, s.stop_on_reach)
         obs, state, home_ticks = ep.last_obs, ep.end_state, 0
         if homes_after(s.arm_home, ep.reached):
             obs, home_ticks = self.env.home_arm()
             state = self.task_space.discretize(obs["observation"])  # the arm may drag an element
-        self.replay.add(ep.observations, ep.actions, **n_step_returns(ep.rewards, ep.next_observations, ep.dones,
-                                                                      s.gamma, s.n_step))
+        transitions = n_step_returns(ep.rewards, ep.next_observations, ep.dones, s.gamma, s.n_step)
+        with self._replay_lock:
+            self.replay.add(ep.observations, ep.actions, **transitions)
         learning_steps = min(ep.steps, max(0, self.env_steps + ep.steps - s.warmup_steps))  # after the warm-up
         self.env_steps += ep.steps + home_ticks
-        if s.practice_updates:
-            for _ in range(int(round(learning_steps * s.updates_per_step))):
+        owed = int(round(learning_steps * s.updates_per_step)) if s.practice_updates else 0
+        if self._learner is not None:
+            self._learner.owe(owed)
+        else:
+            for _ in range(owed):
                 self._update(online=True)
         self._obs, self.current_state = obs, state
         self.density[ep.end_state] += 1
@@ -339,7 +372,9 @@ class PracticeLoop:
 
     def _update(self, online: bool = False) -> dict[str, float]:
         """One learner update; `online`: a practice update, on a batch with `demo_fraction` demos."""
-        batch = self.replay.sample(self.settings.batch_size, self.rng, self.settings.demo_fraction if online else 0.0)
+        with self._replay_lock:
+            batch = self.replay.sample(self.settings.batch_size, self.rng,
+                                       self.settings.demo_fraction if online else 0.0)
         with self._agent_lock:
             losses = self.agent.update(batch, online=online)
         self.updates += 1
@@ -401,6 +436,7 @@ class PracticeLoop:
         """The paper's long-horizon protocol over all 2^k inverted-goal tasks, `eval_trials` times, on a
         separate env; reported at `episode` (default: the practice episodes so far; the offline control
         passes its episode equivalents)."""
+        self._catch_up()
         act = self.policy()
         s = self.settings
         tasks: list[TaskResult] = []
@@ -451,12 +487,19 @@ class PracticeLoop:
         return {"success_rate": success, "path_length": path_length, "human_resets": self.human_resets,
                 "episodes": self.episode, "env_steps": self.env_steps, "updates": self.updates,
                 "final_entropy": self.entropy, "practice_tasks": self.practice_tasks(), "wall_s": self.wall_s,
+                "actor_waited_s": self.actor_waited_s + (self._learner.waited_s if self._learner else 0.0),
                 "settings": asdict(self.settings)}
 
     _COUNTERS = ("episode", "human_resets", "episodes_since_reset", "env_steps", "updates", "pretrained",
                  "current_state", "commanded_goal")
 
+    def _catch_up(self) -> None:
+        """The learner makes every update owed so far (an evaluation or checkpoint sees them all)."""
+        if self._learner is not None:
+            self._learner.drain()
+
     def checkpoint(self) -> Checkpointed:
+        self._catch_up()
         state = {k: getattr(self, k) for k in self._COUNTERS}
         state.update(density=self.density.tolist(), graph=self.graph.to_dict(), reset_policy=self.resets.state_dict(),
                      last_evaluation=self.last_evaluation, rng=self.rng.bit_generator.state)

@@ -27,6 +27,9 @@ class Preset:
     sac: SACConfig = field(default_factory=SACConfig)
     bc: BCConfig = field(default_factory=BCConfig)
     demo_toggles: int = 500  # scripted play demonstrations (the paper: ~500)
+    # independent streams the play is made as, one per core at most (sim.demos.generate_play): the same
+    # play on any number of cores; 1: one continuous stream
+    play_shards: int = 8
     pretrain_steps: int = 30_000  # offline AWAC updates (appendix)
     bc_steps: int = 30_000  # behaviour-cloning steps (appendix)
     batch_size: int = 1024  # appendix "RL Batch Size"
@@ -110,7 +113,7 @@ QUICK = replace(PAPER, name="quick", learner="iql",
 _TINY = dict(actor_hidden=(32, 32), critic_hidden=(32, 32), proximity_scale=PROXIMITY_SCALE)
 SMOKE = replace(PAPER, name="smoke", learner="iql", awac=AWACConfig(**_TINY),
                 iql=IQLConfig(**_TINY, online_temperature=10.0), sac=SACConfig(**_TINY),
-                bc=BCConfig(hidden=(32, 32), proximity_scale=PROXIMITY_SCALE), demo_toggles=8, pretrain_steps=50, bc_steps=50, batch_size=64,
+                bc=BCConfig(hidden=(32, 32), proximity_scale=PROXIMITY_SCALE), demo_toggles=8, play_shards=1, pretrain_steps=50, bc_steps=50, batch_size=64,
                 updates_per_step=0.05, n_step=3, eval_every=0, checkpoint_every=0, max_episode_steps=60,
                 max_high_level_steps=3, replay_capacity=50_000)
 PRESETS: dict[str, Preset] = {p.name: p for p in (SMOKE, QUICK, PAPER)}

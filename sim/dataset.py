@@ -15,8 +15,8 @@ Changepoints (C): changepoint_step (C,) int64 and changepoint_state (C,) int64 â
 the demonstrator marked a goal state as reached and which one; the first entry (step -1) is the
 start state. Failed toggles have no changepoint.
 Episodes (E): episode_start (E,) int64 â€” the first step of each episode of a recorded dataset (its
-start state is a changepoint at that step - 1); scripted play is one episode, [0], and files
-without the array are read so.
+start state is a changepoint at that step - 1); scripted play is one episode per shard (one, [0],
+unless it was made on several cores: sim.demos.generate_play), and files without the array are read so.
 Metadata: elements (k,) str, goal_encoding str, source str ("scripted" | "minari" | "d4rl").
 """
 from __future__ import annotations
@@ -74,6 +74,31 @@ class Demonstrations:
                 sequences.append([])
             sequences[-1].append(labels[k])
         return sequences
+
+    @classmethod
+    def concatenate(cls, parts: "list[Demonstrations]") -> "Demonstrations":
+        """`parts` one after another as the episodes of one dataset: step, segment and changepoint
+        indices moved by what comes before each part."""
+        if not parts:
+            raise ValueError("nothing to concatenate")
+        if len({p.elements for p in parts}) > 1:
+            raise ValueError("the parts hold different elements")
+        steps = np.cumsum([0] + [len(p) for p in parts[:-1]])
+        segments = np.cumsum([0] + [len(p.seg_start) for p in parts[:-1]])
+        joined = {}
+        for f in fields(cls):
+            if f.name in ("elements", "source"):
+                continue
+            moved = []
+            for p, step0, seg0 in zip(parts, steps, segments):
+                a = getattr(p, f.name)
+                if f.name in ("seg_start", "seg_end", "changepoint_step", "episode_start"):
+                    a = a + step0
+                elif f.name == "segment":
+                    a = a + seg0
+                moved.append(a)
+            joined[f.name] = np.concatenate(moved)
+        return cls(**joined, elements=parts[0].elements, source=parts[0].source)
 
     def save(self, path: str | Path) -> Path:
         path = Path(path)

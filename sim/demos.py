@@ -9,6 +9,10 @@ demonstrator's hand-off (letting go, backing off) after a changepoint opens the 
 """
 from __future__ import annotations
 
+import multiprocessing
+import os
+import threading
+import time
 from collections.abc import Callable
 from pathlib import Path
 
@@ -98,6 +102,91 @@ def generate_demos(
         if progress is not None:
             progress(1)
     return rec.finish(source="scripted", action_dim=env.action_space.shape[0])
+
+
+# --- play on every core -----------------------------------------------------------------------------
+def shard_seed(seed: int, shard: int) -> int:
+    """The seed of shard `shard` of the play of `seed`: its own stream, whichever process makes it."""
+    return int(np.random.SeedSequence([seed, shard]).generate_state(1)[0])
+
+
+def shard_toggles(toggles: int, shards: int) -> list[int]:
+    """`toggles` split as evenly as it goes, the first shards one longer."""
+    return [toggles // shards + (k < toggles % shards) for k in range(shards)]
+
+
+def generate_play(
+    elements: str | tuple[str, ...] | list[str],
+    toggles: int,
+    seed: int = 0,
+    shards: int = 1,
+    workers: int = 1,
+    progress: Callable[[int], None] | None = None,
+    action_mode: str = "joint",
+) -> Demonstrations:
+    """`toggles` attempted toggles of scripted play made as `shards` independent streams, each from a
+    human reset with a seed of its own (shard_seed), in `workers` processes; the shards are joined in
+    order as episodes of one dataset, so the same (seed, shards) gives the same play on any number of
+    workers. One shard is generate_demos itself: one continuous stream, the paper's play. `progress(n)`
+    counts the toggles of all shards as they finish.
+
+    The toggles of one stream depend on all before them (the walk goes on from where the last toggle
+    left the scene), so play spreads over cores only as separate streams; a reset every few hundred
+    toggles changes the data little (each shard starts at home, all closed)."""
+    if shards < 1 or workers < 1:
+        raise ValueError(f"shards and workers must be >= 1, not {shards} and {workers}")
+    if shards == 1:
+        return generate_demos(elements, toggles, seed, progress=progress, action_mode=action_mode)
+    sizes = shard_toggles(toggles, shards)
+    if min(sizes) < 1:
+        raise ValueError(f"{toggles} toggles cannot make {shards} shards")
+    jobs = [(elements, n, shard_seed(seed, k), action_mode) for k, n in enumerate(sizes)]
+    if workers == 1:
+        return Demonstrations.concatenate([_play_shard(job, progress) for job in jobs])
+    # spawn, not fork: the parent may hold torch's thread pool, which a forked child can deadlock on
+    context = multiprocessing.get_context("spawn")
+    counts = context.SimpleQueue()
+    with context.Pool(min(workers, shards), initializer=_shard_worker_init, initargs=(counts,)) as pool:
+        pending = pool.map_async(_play_shard_in_worker, jobs)
+        while not (pending.ready() and counts.empty()):
+            _drain(counts, progress)
+            pending.wait(0.2)
+        parts = pending.get()  # re-raises a shard's error; leaving the block terminates the workers
+    return Demonstrations.concatenate(parts)
+
+
+def _play_shard(job: tuple, progress: Callable[[int], None] | None) -> Demonstrations:
+    elements, toggles, seed, action_mode = job
+    return generate_demos(elements, toggles, seed, progress=progress, action_mode=action_mode)
+
+
+_counts = None  # in a play worker process: the queue its toggle counts go back to the parent on
+
+
+def _shard_worker_init(counts) -> None:
+    """A play worker: counts go back on `counts`, and it ends when the process that started it is gone
+    (a run's worker killed mid-play leaves no shard playing on)."""
+    global _counts
+    _counts = counts
+    parent = os.getppid()
+
+    def watch() -> None:
+        while os.getppid() == parent:
+            time.sleep(1.0)
+        os._exit(1)
+
+    threading.Thread(target=watch, name="parent-watch", daemon=True).start()
+
+
+def _play_shard_in_worker(job: tuple) -> Demonstrations:
+    return _play_shard(job, _counts.put)
+
+
+def _drain(counts, progress: Callable[[int], None] | None) -> None:
+    while not counts.empty():
+        n = counts.get()
+        if progress is not None:
+            progress(n)
 
 
 class _Recorder:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import shutil
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -14,7 +15,7 @@ from app.assembly import build_loop, pretrained_cache
 from app.commands.cli import app
 from core.checkpoint import CheckpointError, latest_checkpoint, load_agent
 from core.config import RunConfig
-from core.events import EpisodeEnded, Evaluated, Finished, Pretrained, ResetDone, ResetDue
+from core.events import Checkpointed, EpisodeEnded, Evaluated, Finished, Pretrained, ResetDone, ResetDue
 from core.practice import ImmediateResetGate
 from core.presets import PRESETS
 
@@ -353,3 +354,38 @@ def test_a_sac_run_warms_up_then_fine_tunes_on_half_demo_batches(cache_dir, tmp_
     iql = build_loop(smoke_config(episodes=1, learner="iql"), tmp_path / "iql", ImmediateResetGate(), cache_dir=cache_dir)
     assert type(iql.agent).__name__ == "IQL" and iql.settings.demo_fraction == 0.0
     assert [e for e in iql.run() if isinstance(e, Finished)][0].summary["episodes"] == 1
+
+
+def test_actor_beside_its_learner_makes_the_serial_loops_updates(tmp_path, cache_dir):
+    """With more than one core practice splits into an actor and a learner thread (core/learner.py):
+    the learner makes exactly the updates the serial loop makes, every evaluation and checkpoint
+    after all of them, and a run resumed from its checkpoint goes on split."""
+    config = smoke_config(episodes=6)
+    serial = build_loop(config, tmp_path / "serial", ImmediateResetGate(), cache_dir=cache_dir)
+    split = build_loop(config, tmp_path / "split", ImmediateResetGate(), cache_dir=cache_dir, cores=2)
+    assert not serial.settings.actor_learner and split.settings.actor_learner
+    s_events, p_events = list(serial.run()), list(split.run())
+    assert split._learner is None  # the thread ends with the run
+    s_sum, p_sum = s_events[-1].summary, p_events[-1].summary
+    assert p_sum["episodes"] == s_sum["episodes"] == 6
+    owed = sum(round(e.steps * split.settings.updates_per_step) for e in p_events if isinstance(e, EpisodeEnded))
+    assert p_sum["updates"] == split.settings.pretrain_steps + owed
+    checkpoints = [e for e in p_events if isinstance(e, Checkpointed)]
+    assert checkpoints and isinstance(p_events[-2], Checkpointed)
+    resumed = build_loop(config.model_copy(update={"episodes": 8}), tmp_path / "split", ImmediateResetGate(),
+                         cache_dir=cache_dir, resume_from=Path(checkpoints[-1].path), cores=2)
+    assert resumed.updates == p_sum["updates"]
+    more = list(resumed.run())
+    assert more[-1].summary["episodes"] == 8 and more[-1].summary["updates"] > p_sum["updates"]
+
+
+def test_a_split_run_stops_within_an_episode(tmp_path, cache_dir):
+    """Stop during practice with the learner thread: the run ends after the episode under way."""
+    loop = build_loop(smoke_config(episodes=50), tmp_path, ImmediateResetGate(), cache_dir=cache_dir, cores=2)
+    seen = []
+    for event in loop.run():
+        seen.append(event)
+        if isinstance(event, EpisodeEnded) and event.episode == 2:
+            loop.request_stop()
+    assert max(e.episode for e in seen if isinstance(e, EpisodeEnded)) == 2
+    assert isinstance(seen[-1], Finished) and loop._learner is None

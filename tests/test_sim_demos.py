@@ -188,3 +188,37 @@ def test_recorded_episodes_survive_the_npz_and_old_files_read_as_one(tmp_path):
     with np.load(tmp_path / "k.npz") as z:  # a file written before episodes were recorded
         np.savez(tmp_path / "old.npz", **{k: z[k] for k in z.files if k != "episode_start"})
     assert list(Demonstrations.load(tmp_path / "old.npz").episode_start) == [0]
+
+
+def test_sharded_play_is_the_same_on_one_and_two_workers():
+    """Play made as shards (sim.demos.generate_play) does not depend on how many processes made it:
+    each shard has a seed of its own and they are joined in order, as episodes of one dataset."""
+    from dataclasses import fields
+
+    from sim.demos import generate_play
+
+    counted = []
+    one = generate_play("slider", 5, seed=3, shards=2, workers=1)
+    two = generate_play("slider", 5, seed=3, shards=2, workers=2, progress=counted.append)
+    for f in fields(one):
+        a, b = getattr(one, f.name), getattr(two, f.name)
+        assert (np.array_equal(a, b) if isinstance(a, np.ndarray) else a == b), f.name
+    assert sum(counted) == 5  # progress is the sum of the shards'
+    assert len(one.seg_start) == 5 and one.episode_start.tolist() == [0, int(one.seg_end[2])]
+    # each shard starts from the human reset: its first changepoint is the closed state, at the step before it
+    assert one.changepoint_step[np.searchsorted(one.changepoint_step, one.episode_start[1] - 1)] == one.episode_start[1] - 1
+    assert one.goal_sequences[0][0] == 0 and all(seq for seq in one.goal_sequences)
+    # one shard is one continuous stream, the play of before
+    from sim.demos import generate_demos
+
+    assert np.array_equal(generate_play("slider", 2, seed=3).actions, generate_demos("slider", 2, seed=3).actions)
+
+
+def test_demos_command_shards(tmp_path):
+    out = tmp_path / "d.npz"
+    result = runner.invoke(app, ["demos", "--elements", "slider", "--episodes", "2", "--shards", "2", "--workers", "1",
+                                 "--out", str(out)])
+    assert result.exit_code == 0, result.output
+    assert load_demonstrations(out).episode_start.tolist()[0] == 0 and len(load_demonstrations(out).episode_start) == 2
+    bad = runner.invoke(app, ["demos", "--episodes", "2", "--shards", "3", "--out", str(out)])
+    assert bad.exit_code == 2 and "--shards" in bad.output

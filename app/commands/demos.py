@@ -27,6 +27,11 @@ def demos(
     seed: int = typer.Option(0, "--seed", help="Seed of the random walk, the noise and the human reset."),
     action_mode: str = typer.Option("joint", "--action-mode", help="joint | ee: the action space the play is "
                                     "recorded in (ee: end-effector displacement and gripper, sim/arm.py)."),
+    shards: int = typer.Option(1, "--shards", help="Independent streams of play, each from a human reset with a seed "
+                               "of its own (1: one continuous stream); the same --seed and --shards give the same "
+                               "play on any number of --workers."),
+    workers: int | None = typer.Option(None, "--workers", help="Processes the shards are made in (default: every usable "
+                                "core, at most --shards)."),
     out: Path = typer.Option(Path("data/demos-2.npz"), "--out", help="Where to write the .npz."),
     as_json: bool = typer.Option(False, "--json", help="Print a JSON summary, alone on stdout (the human lines go "
                                  "to stderr)."),
@@ -34,11 +39,16 @@ def demos(
     """Scripted play: a random walk over goal states toggling one element at a time (paper §IV-A)."""
     from tqdm import tqdm
 
-    from sim.demos import format_success_table, generate_demos, success_table, transition_counts
+    from app.config import usable_cores
+    from sim.demos import format_success_table, generate_play, success_table, transition_counts
     from sim.env import ACTION_MODES
 
     if episodes < 1:
         raise typer.BadParameter(f"must be >= 1, got {episodes}", param_hint="--episodes")
+    if not 1 <= shards <= episodes:
+        raise typer.BadParameter(f"must be between 1 and --episodes ({episodes}), got {shards}", param_hint="--shards")
+    if workers is not None and workers < 1:
+        raise typer.BadParameter(f"must be >= 1, got {workers}", param_hint="--workers")
     if action_mode not in ACTION_MODES:
         raise typer.BadParameter(f"must be one of {', '.join(ACTION_MODES)}, got {action_mode!r}",
                                  param_hint="--action-mode")
@@ -47,7 +57,8 @@ def demos(
     start = time.perf_counter()
     with tqdm(total=episodes, desc="toggles", unit="toggle") as bar:
         try:
-            data = generate_demos(elements, episodes, seed=seed, progress=bar.update, action_mode=action_mode)
+            data = generate_play(elements, episodes, seed=seed, shards=shards, workers=workers or usable_cores(),
+                                 progress=bar.update, action_mode=action_mode)
         except ValueError as err:
             raise typer.BadParameter(str(err), param_hint="--elements") from None
     wall = time.perf_counter() - start

@@ -38,8 +38,11 @@ class LocalWorker:
         self._conn, child = context.Pipe()
         self._send_lock = threading.Lock()
         self._child = child
+        # Not daemonic, so it may start processes of its own (play on every core, sim.demos.generate_play);
+        # it ends with the server all the same: the server ends it at shutdown, and its watchdog when the
+        # server dies (app.runs.worker.main).
         self._process = context.Process(target=worker.main, args=(child, spec, os.getpid()),
-                                        name=f"dbap-run-{spec.run_id}", daemon=True)
+                                        name=f"dbap-run-{spec.run_id}", daemon=False)
         self._reader = threading.Thread(target=self._read, name=f"run-{spec.run_id}-reader", daemon=True)
 
     def start(self) -> None:

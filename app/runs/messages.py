@@ -54,6 +54,7 @@ class RunSpec:
     view_rate_hz: float | None  # send poses this often for the 3D view; None: no view is open
     history: PracticeHistory | None = None  # no checkpoint to resume from: go on after these episodes
     robot: RobotTarget | None = None  # practise on this robot (RunConfig.robot, resolved by the server)
+    cores: int = 1  # what the run may use while nothing else runs (app.assembly.build_loop)
 
 
 # -- worker → server ---------------------------------------------------------------------------

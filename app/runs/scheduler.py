@@ -142,7 +142,7 @@ class JobRunner:
         return RunSpec(run_id, run.config, Path(run.work_dir), self.settings.cache_dir.resolve(),
                        Path(checkpoint.path) if checkpoint else None, self.settings.torch_threads,
                        self.observers.rate_hz, _history(session, run) if checkpoint is None and run.episodes else None,
-                       robot)
+                       robot, self.settings.cores_per_run)
 
     def _robot(self, name: str | None) -> RobotTarget | None:
         """The robot a run names, from this server's settings (a request never gives an address)."""

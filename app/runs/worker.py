@@ -230,7 +230,7 @@ def _train(controls: _Controls, spec: RunSpec) -> Ended:
     torch.set_num_threads(spec.torch_threads)
     loop = build_loop(RunConfig.model_validate(spec.config), spec.work_dir, _PipeResetGate(controls),
                       cache_dir=spec.cache_dir, on_progress=_progress_sender(controls), resume_from=spec.resume_from,
-                      robot=spec.robot, setup_gate=_PipeSetupGate(controls))
+                      robot=spec.robot, setup_gate=_PipeSetupGate(controls), cores=spec.cores)
     try:
         return _practise(controls, spec, loop)
     finally:

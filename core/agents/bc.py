@@ -64,6 +64,11 @@ class BC(Seeded):
         """As AWAC.set_obs_normalization: the policy input normalized by the statistics of `obs`."""
         self.actor.normalizer.set(*obs_statistics(obs))
 
+    @property
+    def acting_actor(self) -> GaussianActor:
+        """The network that acts (an RL learner's may be its actor's weight average)."""
+        return self.actor
+
     def act(self, obs: np.ndarray, deterministic: bool = False) -> np.ndarray:
         """Actions in [-1, 1] for one observation (obs_dim,) or a batch (N, obs_dim)."""
         return act_with(self.actor, obs, deterministic, self.generator)
