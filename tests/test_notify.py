@@ -170,10 +170,10 @@ def test_an_apprise_json_url_delivers(tmp_path, tmp_path_factory, receivers):
 def test_an_apprise_url_at_a_late_receiver_is_cut_and_not_sent_again(tmp_path, tmp_path_factory, receivers):
     late = receivers("late", late_s=30)
     with _server(tmp_path, tmp_path_factory, notify=f"json://127.0.0.1:{late.server_port}/hook",
-                 notify_deadline_s=3) as client:
+                 notify_deadline_s=5) as client:  # room for the child's start on loaded cores
         result = _test_notice(client)
-        assert result["channels"][0]["last"]["reason"] == "deadline 3 s exceeded"
-        assert result["took_s"] < 5
+        assert result["channels"][0]["last"]["reason"] == "deadline 5 s exceeded"
+        assert result["took_s"] < 7
         time.sleep(1)
         assert len(late.requests) == 1
 
@@ -196,17 +196,16 @@ def test_a_slow_channel_holds_back_no_other(tmp_path, tmp_path_factory, receiver
     """Notices reach a quick receiver at once while another channel's receiver holds every one."""
     late, quick = receivers("late", late_s=30), receivers()
     with _server(tmp_path, tmp_path_factory, notify_url=late.url, notify=f"json://127.0.0.1:{quick.server_port}/q",
-                 notify_deadline_s=3, notify_events="reset_due,run_finished") as client:
+                 notify_deadline_s=8, notify_events="reset_due,run_finished") as client:
         notifier = client.app.state.notifier
         started = time.monotonic()
         for reset_id in range(1, 4):  # three resets fall due at once, as the bus hands them over
             client.app.state.bus.publish("reset_due", {"id": reset_id, "run_id": 1, "episode": reset_id, "kind": "reset",
                                                        "reason": None, "acknowledged_by": None})
         assert time.monotonic() - started < 0.2  # offering never waits
-        wait_for(lambda: len(quick.requests) == 3, "the quick receiver to get all three", 10)
-        assert time.monotonic() - started < 3
-        wait_for(lambda: len(late.requests) == 3, "the late receiver to be sent all three at once", 2)
-        wait_for(lambda: notifier.sent == 3, "the quick channel's three deliveries", 5)
+        wait_for(lambda: notifier.sent == 3, "the quick channel's three deliveries", 8)
+        assert len(quick.requests) == 3 and time.monotonic() - started < 7.5  # before the late one's deadline
+        assert len(late.requests) == 3  # sent all three at once, not one after another's deadline
 
 
 def test_an_auto_reset_run_sends_nothing_and_a_human_reset_sends_one(tmp_path, tmp_path_factory, receivers):
