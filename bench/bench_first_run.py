@@ -42,8 +42,10 @@ UNITS = ROOT / "results" / "adoption" / "units"
 RUN = dict(preset="quick", elements=["slider", "cabinet"], reset_every=10, episodes=200, eval_trials=4)
 
 
-def one_run(cores: int, seed: int, cache: Path) -> dict[str, Any]:
-    """A first run in this process (the `one` mode): its phases' wall times, work and outcome."""
+def one_run(cores: int, seed: int, cache: Path, pretrain_threads: int | None = None) -> dict[str, Any]:
+    """A first run in this process (the `one` mode): its phases' wall times, work and outcome.
+    `pretrain_threads` other than `cores`: the learning runs on a busy machine, where two threads
+    pretrain slower than one (their float sums differ, nothing else)."""
     import torch
 
     from app.assembly import build_loop
@@ -64,6 +66,7 @@ def one_run(cores: int, seed: int, cache: Path) -> dict[str, Any]:
     with tempfile.TemporaryDirectory(prefix="dbap-first-run-") as work:
         loop = build_loop(RunConfig(**RUN, seed=seed), Path(work), ImmediateResetGate(), cache_dir=cache,
                           on_progress=progress, cores=cores)
+        loop.settings = replace(loop.settings, pretrain_threads=pretrain_threads or cores)
         play_s = time.monotonic() - start
         play_steps = int(loop.replay.offline[:len(loop.replay)].sum())
         for event in loop.run():
@@ -74,7 +77,8 @@ def one_run(cores: int, seed: int, cache: Path) -> dict[str, Any]:
             elif isinstance(event, Finished):
                 summary = event.summary
     total_s = time.monotonic() - start
-    return {"cores": cores, "seed": seed, "total_s": round(total_s, 1),
+    return {"cores": cores, "pretrain_threads": loop.settings.pretrain_threads, "seed": seed,
+            "total_s": round(total_s, 1),
             "phases_s": {"play": round(play_s, 1), "pretrain": round(pretrain_s, 1),
                          "practice": round(total_s - play_s - pretrain_s - evaluate_s[0], 1),
                          "evaluate": round(evaluate_s[0], 1)},
@@ -85,10 +89,12 @@ def one_run(cores: int, seed: int, cache: Path) -> dict[str, Any]:
                          "per_task": [int(t.success) for t in last.tasks]}}
 
 
-def run_in_process_of_its_own(cores: int, seed: int, cache: Path) -> dict[str, Any]:
+def run_in_process_of_its_own(cores: int, seed: int, cache: Path, pretrain_threads: int | None = None) -> dict[str, Any]:
     env = {**os.environ, "OMP_NUM_THREADS": str(cores), "PYTHONPATH": str(ROOT)}
+    threads = ["--pretrain-threads", str(pretrain_threads)] if pretrain_threads else []
     out = subprocess.run([sys.executable, __file__, "one", "--cores", str(cores), "--seed", str(seed),
-                          "--cache", str(cache)], cwd=ROOT, env=env, check=True, capture_output=True, text=True)
+                          "--cache", str(cache), *threads], cwd=ROOT, env=env, check=True, capture_output=True,
+                         text=True)
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
@@ -165,10 +171,10 @@ def learning(args: argparse.Namespace, document: dict[str, Any]) -> dict[str, An
     if "timing" in document:
         timed = document["timing"]["runs"]["parallel"]
         parallel.setdefault(timed["seed"], timed)
-    for seed in (int(s) for s in args.seeds.split(",")):
+    for seed in (int(s) for s in args.seeds.split(",") if s.strip()):
         with tempfile.TemporaryDirectory(prefix="dbap-first-cache-") as cache:
             print(f"parallel first run, seed {seed} ...", flush=True)
-            parallel[seed] = run_in_process_of_its_own(2, seed, Path(cache))
+            parallel[seed] = run_in_process_of_its_own(2, seed, Path(cache), args.pretrain_threads)
     rows = [parallel[s] for s in sorted(parallel)]
     serial = []
     for row in rows:
@@ -225,15 +231,17 @@ def main() -> None:
     one.add_argument("--cores", type=int, required=True)
     one.add_argument("--seed", type=int, default=0)
     one.add_argument("--cache", type=Path, required=True)
+    one.add_argument("--pretrain-threads", type=int, default=None)
     sub.add_parser("timing", help="serial and parallel first runs, one after the other").add_argument(
         "--seed", type=int, default=0)
-    sub.add_parser("learning", help="parallel first runs of more seeds, paired with the adoption units").add_argument(
-        "--seeds", default="1,2")
+    learn = sub.add_parser("learning", help="parallel first runs of more seeds, paired with the adoption units")
+    learn.add_argument("--seeds", default="1,2")
+    learn.add_argument("--pretrain-threads", type=int, default=None, help="default: as the run's cores")
     sub.add_parser("actor-rate", help="the paced robot's steps/s, serial, split, learning off").add_argument(
         "--episodes", type=int, default=6)
     args = parser.parse_args()
     if args.mode == "one":
-        print(json.dumps(one_run(args.cores, args.seed, args.cache)))
+        print(json.dumps(one_run(args.cores, args.seed, args.cache, args.pretrain_threads)))
         return
     from app.reproduce.provenance import code_commit, made_at
 
