@@ -1,7 +1,8 @@
 """Load: concurrent clients against a real `dbap serve` while a run trains, and against the idle server.
 
-    .venv/bin/python bench/bench_load.py [--seconds 60] [--readers 40] [--sse 10] [--rate 4] \\
-        [--light-readers 20] [--preset quick] [--elements slider,cabinet] [--dataset FILE] [--practice]
+    .venv/bin/python bench/bench_load.py [--seconds 30] [--readers 50] [--sse 0] [--rate 4] \\
+        [--light-readers 20] [--plain] [--client lean|httpx] [--preset quick] [--elements slider,cabinet] \\
+        [--dataset FILE] [--practice] [--out results/load.json]
 
 One server process (loopback, temp SQLite file, an operator token) trains one run with auto resets in
 its worker process. Once the run trains (pretraining, or practice), four phases of --seconds
@@ -15,15 +16,24 @@ its worker process. Once the run trains (pretraining, or practice), four phases 
 3. **light, training**: --light-readers readers at --rate requests/s, no listeners.
 4. **light, idle**: the run is stopped; the same light clients on the server with nothing to train.
 
-Reported per phase: p50/p99/max latency of the reads, errors (non-2xx answers, transport errors, SSE
-streams that broke: must be 0), the run's speed (pretraining updates/s or practice episodes/s,
-whichever phase the run is in; a 10 Hz poll of the run, one more reader in every phase, times each
-step it reports) and the load average when the phase ended;
+Each reader is one keep-alive connection that behaves as the dashboard's fetch does: once it holds
+an answer with an ETag it asks with If-None-Match and takes a 304 as its kept copy (`--plain`:
+every GET unconditional). `--client lean` (the default) writes and parses HTTP/1.1 itself, at about
+0.15 ms of CPU a request; `--client httpx` is httpx's AsyncClient, about 3 ms a request, more than
+the server spends answering, on the same cores as the server and the run.
+
+Reported per phase: p50/p99/max latency of the reads, the answers by status, errors (answers other
+than 200/304, transport errors, SSE streams that broke: must be 0), the run's speed (pretraining
+updates/s or practice episodes/s, whichever phase the run is in; a 10 Hz poll of the run, one more
+reader in every phase, times each step it reports), the load average when the phase ended, and the
+cores' worth of CPU the bench's own process (clients), the server, the run's worker and the rest of
+the machine took (/proc; `rest_of_machine_cores` is what else ran meanwhile);
 then the ratios: speed under heavy load / alone, and light p99 training / idle. The speed phases must
 stay in one training phase: a run that leaves pretraining meanwhile is an error (use fewer --seconds).
 `--dataset` uploads a demonstrations file (POST /api/datasets) for the run, so a cold cache does not
 spend its first ten minutes on scripted play; `--practice` waits for the run's first practice
-episodes, so the speed is practice episodes/s. Clients and server share this machine's CPUs.
+episodes, so the speed is practice episodes/s. The report goes to --out (results/load.json), stamped
+with the code's commit and the time, as the other results are.
 """
 from __future__ import annotations
 
