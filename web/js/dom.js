@@ -1,5 +1,6 @@
 // Tiny DOM helpers: build elements from data without innerHTML, so run names, labels and server
-// messages can never inject markup.
+// messages can never inject markup. The live views are Preact trees (ui.js); these build what does
+// not change under the operator's hand (the task graph, the form, the banners).
 
 const SVG_NS = "http://www.w3.org/2000/svg";
 
@@ -31,16 +32,6 @@ export function h(tag, props, ...children) {
 /** An SVG element, same call shape as h(). */
 export function s(tag, props, ...children) {
   return append(assign(document.createElementNS(SVG_NS, tag), props), children);
-}
-
-/** Replace a container's content only when it changed, so live refreshes do not flicker or
- *  lose focus and scroll position. `key` is any JSON-able summary of what the content shows. */
-const shown = new WeakMap();
-export function swap(container, key, build) {
-  const serial = JSON.stringify(key);
-  if (shown.get(container) === serial) return;
-  shown.set(container, serial);
-  container.replaceChildren(build());
 }
 
 /** Keyed children: `container` shows one child per item, in order. A child whose `key(item)` was shown

@@ -409,7 +409,10 @@ export function mountRun(root, { id }) {
       api(`/runs/${id}/resets${query({ offset: view.resetsOffset, limit: RESETS_PAGE })}`),
       run.config.robot ? api(`/runs/${id}/faults?limit=20`) : null]).catch(() => []);
     if (!episodes || view.closed) return;
-    Object.assign(view, { episodes, slice, density, evaluations: evaluations.items, resets, faults });
+    // while a note is being typed its row stays on the page (a new episode would push the page's last row off)
+    const typing = document.activeElement?.matches?.(".note-input") && root.contains(document.activeElement);
+    if (!typing) Object.assign(view, { episodes, slice });
+    Object.assign(view, { density, evaluations: evaluations.items, resets, faults });
     draw();
   }
 
