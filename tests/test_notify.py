@@ -172,8 +172,10 @@ def test_an_apprise_url_at_a_late_receiver_is_cut_and_not_sent_again(tmp_path, t
     with _server(tmp_path, tmp_path_factory, notify=f"json://127.0.0.1:{late.server_port}/hook",
                  notify_deadline_s=5) as client:  # room for the child's start on loaded cores
         result = _test_notice(client)
-        assert result["channels"][0]["last"]["reason"] == "deadline 5 s exceeded"
-        assert result["took_s"] < 7
+        last = result["channels"][0]["last"]
+        # apprise's own read timeout (4 s) or the deadline, whichever comes first: the request was sent
+        assert last["reason"] in ("deadline 5 s exceeded", "no answer (read timeout after the request was sent)")
+        assert not last["delivered"] and last["tries"] == 1 and result["took_s"] < 7
         time.sleep(1)
         assert len(late.requests) == 1
 

@@ -360,6 +360,7 @@ class Notifier:
         self._thread: threading.Thread | None = None
         self._ready = threading.Event()
         self._tasks: set[asyncio.Task[Any]] = set()
+        self._testing = threading.Lock()  # one test at a time (each spawns a delivery per channel)
 
     # -- the bus's side: decide and queue, never wait ---------------------------------------------
     def offer(self, message: Message) -> None:
@@ -480,7 +481,8 @@ class Notifier:
         async def all_channels() -> list[Outcome]:
             return list(await asyncio.gather(*(self.deliver(c, notice) for c in self.channels)))
 
-        return asyncio.run_coroutine_threadsafe(all_channels(), self._loop).result(self.deadline_s + 5)
+        with self._testing:
+            return asyncio.run_coroutine_threadsafe(all_channels(), self._loop).result(self.deadline_s + 5)
 
     def stop(self, timeout_s: float = 2.0) -> None:
         """Stop now: deliveries under way are cut, those still queued are dropped (at shutdown)."""
