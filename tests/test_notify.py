@@ -148,6 +148,19 @@ def test_a_drip_feeding_receiver_is_cut_at_the_deadline(tmp_path, tmp_path_facto
         assert len(drip.requests) == 1
 
 
+def test_a_drip_feeding_receiver_of_an_apprise_url_is_cut_at_the_deadline(tmp_path, tmp_path_factory, receivers):
+    """apprise's own timeouts are per read, so a byte a second would hold it for a minute: the
+    delivery's child process is killed at the deadline, and its connection with it."""
+    drip = receivers("drip")
+    with _server(tmp_path, tmp_path_factory, notify=f"json://127.0.0.1:{drip.server_port}/hook",
+                 notify_deadline_s=4) as client:
+        result = _test_notice(client)
+        assert result["channels"][0]["last"]["reason"] == "deadline 4 s exceeded"
+        assert result["took_s"] < 6
+        hung_up = wait_for(lambda: drip.hung_up, "the receiver to see the connection closed", 5)
+        assert hung_up[0] < 6 and len(drip.requests) == 1
+
+
 def test_a_5xx_is_tried_again_and_arrives_once(tmp_path, tmp_path_factory, receivers):
     flaky = receivers("fail", fails=1)
     with _server(tmp_path, tmp_path_factory, notify_url=flaky.url, notify_deadline_s=5) as client:
