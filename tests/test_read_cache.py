@@ -150,3 +150,23 @@ def test_a_build_under_way_when_the_bus_publishes_is_not_kept():
 
     builds, bodies = asyncio.run(scenario())
     assert builds == 2 and bodies == [b'{"v": "fresh"}']
+
+
+def test_the_run_pages_other_reads_change_with_a_stored_episode(served):
+    """The task graph, the density curve and the evaluations the run page reads with the run: 304
+    while nothing was stored, the new episode's figures once it was."""
+    client, app, run_id = served
+    paths = [f"/api/runs/{run_id}/graph", f"/api/runs/{run_id}/density", f"/api/runs/{run_id}/evaluations"]
+    tags = {}
+    for path in paths:
+        first = client.get(path)
+        assert first.status_code == 200, first.text
+        tags[path] = first.headers["etag"]
+        assert client.get(path, headers={"If-None-Match": tags[path]}).status_code == 304
+    assert client.get(paths[1]).json()["episodes"] == [1, 2, 3]
+    assert client.get("/api/runs/999/graph").status_code == 404
+
+    _store_episode(app, run_id, 4)
+    density = client.get(paths[1], headers={"If-None-Match": tags[paths[1]]})
+    assert density.status_code == 200 and density.json()["episodes"] == [1, 2, 3, 4]
+    assert density.json()["density"] == [4, 1]

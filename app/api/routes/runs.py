@@ -103,9 +103,14 @@ def delete_run(run_id: RunId, runner: RunnerDep, _: OperatorDep) -> Response:
     return Response(status_code=status.HTTP_204_NO_CONTENT)
 
 
-@router.get("/{run_id}/graph", response_model=GraphPublic)
-def get_graph(run_id: RunId, session: SessionDep) -> GraphPublic:
-    """The task graph: one node per goal state, every counted transition with its counts."""
+@router.get("/{run_id}/graph", response_model=GraphPublic, responses=CONDITIONAL)
+async def get_graph(run_id: RunId, request: Request) -> Response:
+    """The task graph: one node per goal state, every counted transition with its counts (an ETag, as
+    `GET /api/runs/{id}` has)."""
+    return await cached(request, ("graph", run_id), lambda s: _graph(s, run_id))
+
+
+def _graph(session: Session, run_id: int) -> GraphPublic:
     run = stored_run(session, run_id)
     n_goals = RunConfig.model_validate(run.config).n_goals
     labels = run.goal_labels or [None] * n_goals
@@ -114,9 +119,14 @@ def get_graph(run_id: RunId, session: SessionDep) -> GraphPublic:
                        current_state=run.current_state, commanded_goal=run.commanded_goal)
 
 
-@router.get("/{run_id}/density", response_model=DensityPublic)
-def get_density(run_id: RunId, session: SessionDep) -> DensityPublic:
-    """The practice goal density's entropy after every episode, its maximum, and the latest density."""
+@router.get("/{run_id}/density", response_model=DensityPublic, responses=CONDITIONAL)
+async def get_density(run_id: RunId, request: Request) -> Response:
+    """The practice goal density's entropy after every episode, its maximum, and the latest density
+    (an ETag, as `GET /api/runs/{id}` has)."""
+    return await cached(request, ("density", run_id), lambda s: _density(s, run_id))
+
+
+def _density(session: Session, run_id: int) -> DensityPublic:
     run = stored_run(session, run_id)
     n_goals = RunConfig.model_validate(run.config).n_goals
     curve = records.episode_series(session, run_id)
@@ -124,10 +134,15 @@ def get_density(run_id: RunId, session: SessionDep) -> DensityPublic:
                          entropy=[h for _, h, _ in curve], density=records.latest_density(session, run_id))
 
 
-@router.get("/{run_id}/evaluations", response_model=Page[EvaluationPublic])
-def list_evaluations(run_id: RunId, session: SessionDep, offset: Offset = 0,
-                     limit: Limit = 100) -> Page[EvaluationPublic]:
-    """Long-horizon evaluations over all inverted-goal tasks, in practice order."""
+@router.get("/{run_id}/evaluations", response_model=Page[EvaluationPublic], responses=CONDITIONAL)
+async def list_evaluations(run_id: RunId, request: Request, offset: Offset = 0, limit: Limit = 100) -> Response:
+    """Long-horizon evaluations over all inverted-goal tasks, in practice order (an ETag, as
+    `GET /api/runs/{id}` has)."""
+    return await cached(request, ("evaluations", run_id, offset, limit),
+                        lambda s: _evaluations(s, run_id, offset, limit))
+
+
+def _evaluations(session: Session, run_id: int, offset: int, limit: int) -> Page[EvaluationPublic]:
     stored_run(session, run_id)
     rows, total = records.list_evaluations(session, run_id, offset=offset, limit=limit)
     return Page(items=[EvaluationPublic.model_validate(e) for e in rows], total=total)
