@@ -170,3 +170,20 @@ def test_the_run_pages_other_reads_change_with_a_stored_episode(served):
     density = client.get(paths[1], headers={"If-None-Match": tags[paths[1]]})
     assert density.status_code == 200 and density.json()["episodes"] == [1, 2, 3, 4]
     assert density.json()["density"] == [4, 1]
+
+
+def test_the_export_writes_the_graph_and_density_the_routes_show(served):
+    """The export builds the same graph and density as the (cached) routes, from its own session."""
+    import io
+    import json
+    import zipfile
+
+    client, _, run_id = served
+    exported = client.get(f"/api/runs/{run_id}/export")
+    assert exported.status_code == 200, exported.text
+    with zipfile.ZipFile(io.BytesIO(exported.content)) as archive:
+        names = {n.rsplit("/", 1)[-1]: n for n in archive.namelist()}
+        density = json.loads(archive.read(names["density.json"]))
+        graph = json.loads(archive.read(names["graph.json"]))
+    assert density == client.get(f"/api/runs/{run_id}/density").json()
+    assert graph == client.get(f"/api/runs/{run_id}/graph").json()

@@ -9,7 +9,7 @@ from fastapi.responses import FileResponse
 from app.api.deps import ExportDep, RunId, SessionsDep, SettingsDep, stored_run
 from app.api.export_review import export_name
 from app.api.limits import StallingFileResponse
-from app.api.routes.runs import get_density, get_graph
+from app.api.routes.runs import density_public, graph_public
 from app.api.run_export import add_checkpoint, export_file, write_records
 from app.api.schemas import Message
 from storage import runs as run_store
@@ -39,7 +39,7 @@ def export_run(run_id: RunId, sessions: SessionsDep, settings: SettingsDep, file
             if row is None:
                 raise HTTPException(404, f"run {run_id} has no checkpoint on disk")
             latest = Path(row.path)
-        graph, density = get_graph(run_id, session), get_density(run_id, session)
+        graph, density = graph_public(session, run_id), density_public(session, run_id)
         path = export_file(lambda out: write_records(session, run, graph, density, out), settings.data_dir / "exports")
     files.append(path)  # deleted once the response has been sent, or its client left (app/api/deps.py)
     if latest is not None:

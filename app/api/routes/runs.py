@@ -107,10 +107,10 @@ def delete_run(run_id: RunId, runner: RunnerDep, _: OperatorDep) -> Response:
 async def get_graph(run_id: RunId, request: Request) -> Response:
     """The task graph: one node per goal state, every counted transition with its counts (an ETag, as
     `GET /api/runs/{id}` has)."""
-    return await cached(request, ("graph", run_id), lambda s: _graph(s, run_id))
+    return await cached(request, ("graph", run_id), lambda s: graph_public(s, run_id))
 
 
-def _graph(session: Session, run_id: int) -> GraphPublic:
+def graph_public(session: Session, run_id: int) -> GraphPublic:
     run = stored_run(session, run_id)
     n_goals = RunConfig.model_validate(run.config).n_goals
     labels = run.goal_labels or [None] * n_goals
@@ -123,10 +123,10 @@ def _graph(session: Session, run_id: int) -> GraphPublic:
 async def get_density(run_id: RunId, request: Request) -> Response:
     """The practice goal density's entropy after every episode, its maximum, and the latest density
     (an ETag, as `GET /api/runs/{id}` has)."""
-    return await cached(request, ("density", run_id), lambda s: _density(s, run_id))
+    return await cached(request, ("density", run_id), lambda s: density_public(s, run_id))
 
 
-def _density(session: Session, run_id: int) -> DensityPublic:
+def density_public(session: Session, run_id: int) -> DensityPublic:
     run = stored_run(session, run_id)
     n_goals = RunConfig.model_validate(run.config).n_goals
     curve = records.episode_series(session, run_id)
