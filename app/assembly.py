@@ -92,11 +92,10 @@ def _pretraining_fields(config: ActorCriticConfig | BCConfig) -> dict:
     return config.pretraining_fields() if isinstance(config, ActorCriticConfig) else asdict(config)
 
 
-def pretrained_cache(config: RunConfig, preset: Preset, cache_dir: Path | None = None,
-                     threads: int = 1) -> Path | None:
+def pretrained_cache(config: RunConfig, preset: Preset, cache_dir: Path | None = None) -> Path | None:
     """Where the run's policy right after pretraining is cached (core.practice.PracticeLoop), named
     by a hash of all the pretraining depends on: the agent's config, updates, batch, demonstrations
-    (a dataset also by size and mtime), goal encoding, relabelling, seed and torch `threads`. Baselines that keep
+    (a dataset also by size and mtime), goal encoding, relabelling and seed. Baselines that keep
     DBAP's pretrained low level (random, BC task selection, reset controller, other reset
     frequencies) thus load it instead of training for minutes. None without pretraining."""
     settings = preset.practice_settings(config)
@@ -115,16 +114,8 @@ def pretrained_cache(config: RunConfig, preset: Preset, cache_dir: Path | None =
     device = resolve_device(config.device).type
     if device != "cpu":  # another device sums in another order: its policy is not the CPU's (whose keys stay)
         key["device"] = device
-    folder = (cache_dir or DEFAULT_CACHE) / "pretrained"
-
-    def path(key: dict) -> Path:
-        digest = hashlib.sha256(json.dumps(key, sort_keys=True).encode()).hexdigest()[:16]
-        return folder / f"{name}-seed{config.seed}-{digest}.pt"
-
-    one_thread = path(key)
-    # Several threads sum in another order too: their policy is cached apart, so the one-thread policy
-    # (the suites') stays its own, and is what a run on more threads loads when it is there.
-    return one_thread if threads == 1 or one_thread.exists() else path({**key, "threads": threads})
+    digest = hashlib.sha256(json.dumps(key, sort_keys=True).encode()).hexdigest()[:16]
+    return (cache_dir or DEFAULT_CACHE) / "pretrained" / f"{name}-seed{config.seed}-{digest}.pt"
 
 
 def robot_env(config: RunConfig, robot: RobotTarget):
@@ -152,10 +143,11 @@ def build_loop(config: RunConfig, work_dir: Path, reset_gate, cache_dir: Path | 
     continues from that checkpoint (core.checkpoint.CheckpointError if it is unreadable).
 
     `cores`: what the run may use while nothing else runs (a first run on a machine of its own).
-    With more than one, play is made on that many processes, pretraining on that many torch threads
-    and practice splits into an actor and a learner (core/learner.py); with one, every phase runs on
-    one core as the paper's loop does, bit for bit reproducible (the suites' units). A robot's practice
-    is always split: it must never stand still while a gradient step runs."""
+    With more than one, play is made on that many processes and practice splits into an actor and a
+    learner (core/learner.py); with one, every phase runs on one core as the paper's loop does, bit for
+    bit reproducible (the suites' units). Pretraining stays on one torch thread: for the quick preset's
+    networks two threads made fewer updates a second, not more (docs/design.md, "A first run on every
+    core"). A robot's practice is always split: it must never stand still while a gradient step runs."""
     preset = PRESETS[config.preset]
     env = (robot_env(config, robot) if robot is not None else
            make_env(config.elements, goal_encoding=config.goal_encoding, seed=config.seed,
@@ -196,13 +188,13 @@ def build_loop(config: RunConfig, work_dir: Path, reset_gate, cache_dir: Path | 
 
     # offline_updates is the run's, not the preset's: the offline-RL control (RunConfig.offline_updates)
     settings = replace(preset.practice_settings(config), offline_updates=config.offline_updates,
-                       actor_learner=robot is not None or cores > 1, pretrain_threads=cores)
+                       actor_learner=robot is not None or cores > 1)
     loop = PracticeLoop(env, agent, replay, graph, selector, planner, reset_gate, settings,
                         work_dir=Path(work_dir),
                         eval_env_factory=(lambda: env) if robot is not None else (
                             lambda: make_env(config.elements, goal_encoding=config.goal_encoding,
                                              seed=config.seed + 1, action_mode=config.action_mode)),
-                        on_progress=on_progress, pretrained_cache=pretrained_cache(config, preset, cache_dir, cores),
+                        on_progress=on_progress, pretrained_cache=pretrained_cache(config, preset, cache_dir),
                         setup_gate=setup_gate)
     if resume_from is not None:
         loop.restore(resume_from)

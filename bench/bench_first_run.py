@@ -9,12 +9,12 @@ Each run is the adoption suite's two-element `iql_practice` unit (quick, slider 
 10, 200 episodes, 4 evaluation passes) made as a new operator's first run makes it: in a process of its
 own with an empty cache, so it plays, pretrains, practises and evaluates. Serial is `cores=1` (every phase
 on one core, the paper's loop); parallel is `cores=2` (app.assembly.build_loop: play on two processes,
-pretraining on two threads, practice as an actor beside its learner). Both play the preset's 8 shards,
+practice as an actor beside its learner; pretraining on one thread in both). Both play the preset's 8 shards,
 so they learn from the same demonstrations (tests/test_sim_demos.py).
 
 Beside each phase its limit on this machine, measured in the same invocation: play and practice by
 their `mj_step`s (40 a control step) at the raw rate over the cores they had, pretraining by its updates
-at the update rate of one thread alone (and of two: the 1-vs-2 measurement).
+at the update rate of one thread alone; and that rate on two threads, the 1-vs-2 measurement.
 
 `learning` pairs each seed's parallel run, task by task, with that seed's serial unit of the adoption
 suite (results/adoption/units, one continuous stream of play): the speed may cost no learning.
@@ -42,10 +42,8 @@ UNITS = ROOT / "results" / "adoption" / "units"
 RUN = dict(preset="quick", elements=["slider", "cabinet"], reset_every=10, episodes=200, eval_trials=4)
 
 
-def one_run(cores: int, seed: int, cache: Path, pretrain_threads: int | None = None) -> dict[str, Any]:
-    """A first run in this process (the `one` mode): its phases' wall times, work and outcome.
-    `pretrain_threads` other than `cores`: the learning runs on a busy machine, where two threads
-    pretrain slower than one (their float sums differ, nothing else)."""
+def one_run(cores: int, seed: int, cache: Path) -> dict[str, Any]:
+    """A first run in this process (the `one` mode): its phases' wall times, work and outcome."""
     import torch
 
     from app.assembly import build_loop
@@ -66,7 +64,6 @@ def one_run(cores: int, seed: int, cache: Path, pretrain_threads: int | None = N
     with tempfile.TemporaryDirectory(prefix="dbap-first-run-") as work:
         loop = build_loop(RunConfig(**RUN, seed=seed), Path(work), ImmediateResetGate(), cache_dir=cache,
                           on_progress=progress, cores=cores)
-        loop.settings = replace(loop.settings, pretrain_threads=pretrain_threads or cores)
         play_s = time.monotonic() - start
         play_steps = int(loop.replay.offline[:len(loop.replay)].sum())
         for event in loop.run():
@@ -77,8 +74,7 @@ def one_run(cores: int, seed: int, cache: Path, pretrain_threads: int | None = N
             elif isinstance(event, Finished):
                 summary = event.summary
     total_s = time.monotonic() - start
-    return {"cores": cores, "pretrain_threads": loop.settings.pretrain_threads, "seed": seed,
-            "total_s": round(total_s, 1),
+    return {"cores": cores, "seed": seed, "total_s": round(total_s, 1),
             "phases_s": {"play": round(play_s, 1), "pretrain": round(pretrain_s, 1),
                          "practice": round(total_s - play_s - pretrain_s - evaluate_s[0], 1),
                          "evaluate": round(evaluate_s[0], 1)},
@@ -89,12 +85,10 @@ def one_run(cores: int, seed: int, cache: Path, pretrain_threads: int | None = N
                          "per_task": [int(t.success) for t in last.tasks]}}
 
 
-def run_in_process_of_its_own(cores: int, seed: int, cache: Path, pretrain_threads: int | None = None) -> dict[str, Any]:
-    env = {**os.environ, "OMP_NUM_THREADS": str(cores), "PYTHONPATH": str(ROOT)}
-    threads = ["--pretrain-threads", str(pretrain_threads)] if pretrain_threads else []
+def run_in_process_of_its_own(cores: int, seed: int, cache: Path) -> dict[str, Any]:
+    env = {**os.environ, "OMP_NUM_THREADS": "1", "PYTHONPATH": str(ROOT)}
     out = subprocess.run([sys.executable, __file__, "one", "--cores", str(cores), "--seed", str(seed),
-                          "--cache", str(cache), *threads], cwd=ROOT, env=env, check=True, capture_output=True,
-                         text=True)
+                          "--cache", str(cache)], cwd=ROOT, env=env, check=True, capture_output=True, text=True)
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
@@ -174,7 +168,7 @@ def learning(args: argparse.Namespace, document: dict[str, Any]) -> dict[str, An
     for seed in (int(s) for s in args.seeds.split(",") if s.strip()):
         with tempfile.TemporaryDirectory(prefix="dbap-first-cache-") as cache:
             print(f"parallel first run, seed {seed} ...", flush=True)
-            parallel[seed] = run_in_process_of_its_own(2, seed, Path(cache), args.pretrain_threads)
+            parallel[seed] = run_in_process_of_its_own(2, seed, Path(cache))
     rows = [parallel[s] for s in sorted(parallel)]
     serial = []
     for row in rows:
@@ -231,17 +225,15 @@ def main() -> None:
     one.add_argument("--cores", type=int, required=True)
     one.add_argument("--seed", type=int, default=0)
     one.add_argument("--cache", type=Path, required=True)
-    one.add_argument("--pretrain-threads", type=int, default=None)
     sub.add_parser("timing", help="serial and parallel first runs, one after the other").add_argument(
         "--seed", type=int, default=0)
     learn = sub.add_parser("learning", help="parallel first runs of more seeds, paired with the adoption units")
     learn.add_argument("--seeds", default="1,2")
-    learn.add_argument("--pretrain-threads", type=int, default=None, help="default: as the run's cores")
     sub.add_parser("actor-rate", help="the paced robot's steps/s, serial, split, learning off").add_argument(
         "--episodes", type=int, default=6)
     args = parser.parse_args()
     if args.mode == "one":
-        print(json.dumps(one_run(args.cores, args.seed, args.cache, args.pretrain_threads)))
+        print(json.dumps(one_run(args.cores, args.seed, args.cache)))
         return
     from app.reproduce.provenance import code_commit, made_at
 
@@ -250,6 +242,10 @@ def main() -> None:
             "actor-rate": lambda: actor_rate(args)}[args.mode]()
     document[args.mode.replace("-", "_")] = {**part, "commit": code_commit(), "made_at": made_at(),
                                             "command": " ".join(["python bench/bench_first_run.py", *sys.argv[1:]])}
+    # the file's age for `dbap reproduce --check`: every part's commit
+    parts = [v for v in document.values() if isinstance(v, dict) and "commit" in v]
+    document["commit"], document["made_at"] = code_commit(), made_at()
+    document["unit_commits"] = {c: sum(v["commit"] == c for v in parts) for c in {v["commit"] for v in parts}}
     OUT.write_text(json.dumps(document, indent=2) + "\n")
     print(json.dumps(part, indent=2))
     print(f"wrote {OUT.relative_to(ROOT)}")

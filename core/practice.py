@@ -30,7 +30,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import torch
 
 from core.checkpoint import CheckpointError, load_agent, read_checkpoint, save_agent, save_checkpoint
 from core.config import ArmHome
@@ -95,7 +94,6 @@ class PracticeSettings:
     # Practice's updates on a learner thread beside the actor that steps the env (core/learner.py), the
     # same updates per step, the policy at most an episode old; False: the serial loop, the paper's.
     actor_learner: bool = False
-    pretrain_threads: int = 1  # torch threads while pretraining (the app gives more when nothing else runs)
 
     @property
     def max_updates_per_episode(self) -> int:
@@ -230,15 +228,10 @@ class PracticeLoop:
             self.updates += total
         else:
             every = max(1, total // 1000)  # progress is where a worker pauses or stops: every 0.1 %
-            threads = torch.get_num_threads()
-            torch.set_num_threads(self.settings.pretrain_threads)
-            try:
-                for i in range(1, total + 1):
-                    losses = self._update()
-                    if self._on_progress and (i % every == 0 or i == total):
-                        self._on_progress("pretrain", i, total)
-            finally:
-                torch.set_num_threads(threads)
+            for i in range(1, total + 1):
+                losses = self._update()
+                if self._on_progress and (i % every == 0 or i == total):
+                    self._on_progress("pretrain", i, total)
             if self.pretrained_cache is not None:
                 save_agent(self.pretrained_cache, {"agent": self.agent.state_dict(), "losses": losses})
         # Practice draws from streams of its own from here on, so it goes the same way whether the
