@@ -325,7 +325,8 @@ def main() -> None:
     add_run_flags(parser)
     args = parser.parse_args()
     report = {"commit": code_commit(), "made_at": made_at(), "command": "python " + " ".join(sys.argv),
-              "machine": f"{os.cpu_count()} cores", "load_1min_start": load_average()}
+              "machine": f"{os.cpu_count()} cores", "load_1min_start": load_average(),
+              "environment": {k: v for k, v in sorted(os.environ.items()) if k.startswith("DBAP_") or k == "OMP_NUM_THREADS"}}
 
     with served(args.cache_dir) as server, httpx.Client(base_url=server.url, headers=server.headers,
                                                         timeout=30) as http:
