@@ -66,12 +66,16 @@ def _episodes(loop) -> list[EpisodeEnded]:
 
 
 def test_the_served_kitchen_practises_bit_for_bit_as_the_kitchen_in_process(served, tmp_path):
+    """The serial loop on both sides: a robot's practice is split by default (its actor beside a learner
+    thread, core/learner.py), whose policy at each step depends on the learner's timing."""
     robot, target = served
     cache = tmp_path / "cache"
     local = build_loop(CONFIG, tmp_path / "local", ImmediateResetGate(), cache_dir=cache)
     setups = AutoSetups()
     remote = build_loop(CONFIG, tmp_path / "remote", ImmediateResetGate(), cache_dir=cache, robot=target,
                         setup_gate=setups)
+    assert remote.settings.actor_learner
+    remote.settings = replace(remote.settings, actor_learner=False)
     setups.env = remote.env
     assert RESET_TO not in remote.env.capabilities and RECONNECT in remote.env.capabilities
     ours, theirs = _episodes(local), _episodes(remote)
