@@ -135,3 +135,15 @@ def test_a_rate_counts_each_client_and_all_and_forgets_idle_ones(monkeypatch):
     overall.take("x")
     with pytest.raises(HTTPException, match="4 a minute in all"):
         overall.take("y")
+
+
+def test_an_api_path_with_the_wrong_method_is_405_not_the_web_uis_404(client):
+    """The browser UI is mounted at /, but not over /api/: a GET on a POST-only route names the
+    methods it takes (405 with Allow), an unknown API path is a JSON 404, and the UI is still served."""
+    wrong = client.get("/api/notifications/test")
+    assert wrong.status_code == 405 and "POST" in wrong.headers["allow"]
+    missing = client.get("/api/no-such-thing")
+    assert missing.status_code == 404 and missing.json() == {"detail": "Not Found"}
+    page = client.get("/")
+    assert page.status_code == 200 and "<html" in page.text.lower()
+    assert client.get("/app.js").status_code == 200

@@ -18,6 +18,8 @@ from fastapi.staticfiles import StaticFiles
 from fastapi_offline import FastAPIOffline
 from sqlalchemy.orm import Session, sessionmaker
 from starlette.middleware.trustedhost import TrustedHostMiddleware
+from starlette.routing import Match, Mount
+from starlette.types import Scope
 
 from app.api.auth import require_reader
 from app.api.body_limit import BodyLimit
@@ -115,6 +117,16 @@ def _start_viewer(settings: Settings, sessions: sessionmaker[Session]) -> Practi
     return viewer
 
 
+class WebMount(Mount):
+    """The browser UI at /, for every path but the API's: an API path with the wrong method is then
+    answered 405 by its route (GET on a POST-only route), not 404 by the static files."""
+
+    def matches(self, scope: Scope) -> tuple[Match, Scope]:
+        if scope["type"] == "http" and scope["path"].startswith("/api/"):
+            return Match.NONE, {}
+        return super().matches(scope)
+
+
 def create_app(settings: Settings | None = None) -> FastAPI:
     settings = settings or Settings()
 
@@ -167,7 +179,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     _install_error_handlers(app)
     _document_validation_errors(app)
     if settings.web_dir.is_dir():
-        app.mount("/", StaticFiles(directory=settings.web_dir, html=True), name="web")
+        app.router.routes.append(WebMount("/", StaticFiles(directory=settings.web_dir, html=True), name="web"))
     else:
         log.warning("no web UI at %s: serving the API only", settings.web_dir)
     return app
