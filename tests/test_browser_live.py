@@ -179,6 +179,14 @@ def test_a_hover_tip_and_a_zoom_survive_live_updates(browser: Browser, server, t
     page.context.close()
 
 
+def _drag(page, start: tuple[float, float], dx: float, button: str) -> None:
+    """A horizontal drag of `dx` pixels from `start` with one mouse button."""
+    page.mouse.move(*start)
+    page.mouse.down(button=button)
+    page.mouse.move(start[0] + dx, start[1], steps=5)
+    page.mouse.up(button=button)
+
+
 def test_the_wheel_zooms_and_a_drag_pans(browser: Browser, server, training: int) -> None:
     url, token = server
     page = tab(browser, token)
@@ -199,19 +207,13 @@ def test_the_wheel_zooms_and_a_drag_pans(browser: Browser, server, training: int
     assert zoomed[0] > before[0]  # around the pointer, not from the start
 
     page.keyboard.down("Shift")  # shift-drag to the right: earlier episodes come into view
-    page.mouse.move(*centre)
-    page.mouse.down()
-    page.mouse.move(centre[0] + box["width"] * 0.15, centre[1], steps=5)
-    page.mouse.up()
+    _drag(page, centre, box["width"] * 0.15, "left")
     page.keyboard.up("Shift")
     panned = plotted(plot)["x"]
     assert panned[0] < zoomed[0] and panned[1] - panned[0] == pytest.approx(span)
     expect(plot.locator(".u-select")).to_have_css("width", "0px")  # no zoom band was drawn by the pan
 
-    page.mouse.move(*centre)  # the middle button drags to the left: later episodes
-    page.mouse.down(button="middle")
-    page.mouse.move(centre[0] - box["width"] * 0.1, centre[1], steps=5)
-    page.mouse.up(button="middle")
+    _drag(page, centre, -box["width"] * 0.1, "middle")  # the middle button to the left: later episodes
     again = plotted(plot)["x"]
     assert again[0] > panned[0] and again[1] - again[0] == pytest.approx(span)
 

@@ -8,17 +8,9 @@ import pytest
 from app.viz import PracticeViewer
 from app.viz.headless import viser_client
 from core.events import Finished
-from tests.test_viz import _loop_like, _wait
+from tests.test_viz import _loop_like, _wait, viewer  # noqa: F401 - viewer: the fixture, shared
 
 pytestmark = pytest.mark.timeout(600)
-
-
-@pytest.fixture
-def viewer():
-    v = PracticeViewer(port=0, rate_hz=30)
-    v.start()
-    yield v
-    v.stop()
 
 
 def _newest_view(viewer: PracticeViewer, count: int):
