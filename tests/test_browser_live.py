@@ -174,7 +174,8 @@ def test_a_hover_tip_and_a_zoom_survive_live_updates(browser: Browser, server, t
     assert plotted(plot)["episodes"] >= full + 10  # the data grew under the kept zoom
     plot.get_by_test_id("plot-unzoom").click()
     expect(plot.get_by_test_id("plot-unzoom")).to_have_count(0)
-    assert plotted(plot)["x"][1] >= plotted(plot)["episodes"] - 1  # the whole run again
+    whole = plotted(plot)  # one read: the run goes on growing between two
+    assert whole["x"][1] >= whole["episodes"] - 1  # the whole run again
     assert errors == []
     page.context.close()
 
