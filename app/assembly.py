@@ -143,11 +143,14 @@ def build_loop(config: RunConfig, work_dir: Path, reset_gate, cache_dir: Path | 
     continues from that checkpoint (core.checkpoint.CheckpointError if it is unreadable).
 
     `cores`: what the run may use while nothing else runs (a first run on a machine of its own).
-    With more than one, play is made on that many processes and practice splits into an actor and a
-    learner (core/learner.py); with one, every phase runs on one core as the paper's loop does, bit for
-    bit reproducible (the suites' units). Pretraining stays on one torch thread: for the quick preset's
-    networks two threads made fewer updates a second, not more (docs/design.md, "A first run on every
-    core"). A robot's practice is always split: it must never stand still while a gradient step runs."""
+    With more than one, play is made on that many processes and every update on two, where the
+    learner's update splits in two halves (IQL, core/split_update.py) and the preset asks
+    (Preset.split_updates): the same arithmetic, so the run is the one-core run bit for bit, only
+    sooner. Each process runs one torch thread: for the quick preset's networks two threads made fewer
+    updates a second, not more (docs/design.md, "A first run on every core"). A robot's practice is an
+    actor beside its learner (core/learner.py) on any number of cores: it must never stand still while a
+    gradient step runs; in simulation the serial loop with split updates was faster than the actor and
+    learner threads, which share one interpreter lock."""
     preset = PRESETS[config.preset]
     env = (robot_env(config, robot) if robot is not None else
            make_env(config.elements, goal_encoding=config.goal_encoding, seed=config.seed,
@@ -188,7 +191,7 @@ def build_loop(config: RunConfig, work_dir: Path, reset_gate, cache_dir: Path | 
 
     # offline_updates is the run's, not the preset's: the offline-RL control (RunConfig.offline_updates)
     settings = replace(preset.practice_settings(config), offline_updates=config.offline_updates,
-                       actor_learner=robot is not None or cores > 1)
+                       actor_learner=robot is not None, split_updates=cores > 1 and preset.split_updates)
     loop = PracticeLoop(env, agent, replay, graph, selector, planner, reset_gate, settings,
                         work_dir=Path(work_dir),
                         eval_env_factory=(lambda: env) if robot is not None else (

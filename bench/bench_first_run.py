@@ -1,23 +1,27 @@
 """A first `quick` run on two elements from an empty cache, serial against parallel, phase by phase →
 results/first_run.json.
 
-    .venv/bin/python bench/bench_first_run.py timing [--seed 0]         # both runs, one after the other
-    .venv/bin/python bench/bench_first_run.py learning --seeds 1,2      # parallel runs' success, more seeds
+    .venv/bin/python bench/bench_first_run.py timing [--seed 0] [--order SPPS]   # serial and parallel runs
+    .venv/bin/python bench/bench_first_run.py learning --seeds 1,2      # parallel against serial, per seed
     .venv/bin/python bench/bench_first_run.py actor-rate                # the paced robot with and without learning
 
 Each run is the adoption suite's two-element `iql_practice` unit (quick, slider and cabinet, a reset every
 10, 200 episodes, 4 evaluation passes) made as a new operator's first run makes it: in a process of its
 own with an empty cache, so it plays, pretrains, practises and evaluates. Serial is `cores=1` (every phase
-on one core, the paper's loop); parallel is `cores=2` (app.assembly.build_loop: play on two processes,
-practice as an actor beside its learner; pretraining on one thread in both). Both play the preset's 8 shards,
-so they learn from the same demonstrations (tests/test_sim_demos.py).
+on one core, the paper's loop); parallel is `cores=2` (app.assembly.build_loop: play on two processes, every
+update split over two, core/split_update.py; one torch thread a process in both). Both play the preset's 8
+shards, so they learn from the same demonstrations (tests/test_sim_demos.py), and the split updates are the
+serial ones bit for bit (tests/test_split_update.py): the two runs' outcomes are compared task by task.
+The runs go in the order given (SPPS by default: serial, parallel, parallel, serial), so that a machine
+whose speed drifts during the invocation weighs on both alike; the ratio is of their summed times.
 
 Beside each phase its limit on this machine, measured in the same invocation: play and practice by
 their `mj_step`s (40 a control step) at the raw rate over the cores they had, pretraining by its updates
-at the update rate of one thread alone; and that rate on two threads, the 1-vs-2 measurement.
+at the update rate of one thread alone; and that rate on two threads (the 1-vs-2 measurement) and split
+over two processes.
 
-`learning` pairs each seed's parallel run, task by task, with that seed's serial unit of the adoption
-suite (results/adoption/units, one continuous stream of play): the speed may cost no learning.
+`learning` pairs each seed's parallel run, task by task, with a serial run of the same seed from the
+parallel run's cached play and pretraining: the speed may cost no learning.
 `actor-rate` serves the kitchen paced at its control rate (12.5 Hz, as a robot) and practises it for a
 few episodes serially, split, and with learning off: a robot must not wait on the learner.
 """
@@ -38,7 +42,6 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from served import ROBOT_TOKEN, ROOT, served_robot  # noqa: E402
 
 OUT = ROOT / "results" / "first_run.json"
-UNITS = ROOT / "results" / "adoption" / "units"
 RUN = dict(preset="quick", elements=["slider", "cabinet"], reset_every=10, episodes=200, eval_trials=4)
 
 
@@ -108,7 +111,8 @@ def mj_step_s() -> float:
 
 
 def update_rates(cache: Path) -> dict[str, float]:
-    """Pretraining updates a second on 1 and on 2 torch threads, on the run's demonstrations alone."""
+    """Pretraining updates a second on 1 and on 2 torch threads and split over two processes of one
+    thread, on the run's demonstrations alone, each the best of two."""
     import torch
 
     from app.assembly import build_loop
@@ -118,14 +122,16 @@ def update_rates(cache: Path) -> dict[str, float]:
     with tempfile.TemporaryDirectory() as work:
         loop = build_loop(RunConfig(**RUN, seed=0), Path(work), ImmediateResetGate(), cache_dir=cache)
         rates = {}
-        for threads in (1, 2, 1, 2):
+        for name, threads in (("1_thread", 1), ("2_threads", 2), ("split", 1)) * 2:
             torch.set_num_threads(threads)
-            for _ in range(20):
+            loop.settings = replace(loop.settings, split_updates=name == "split")
+            for _ in range(20):  # and the split's helper started
                 loop._update()
             start = time.perf_counter()
-            for _ in range(300):
+            for _ in range(500):
                 loop._update()
-            rates[f"{threads}_thread"] = max(rates.get(f"{threads}_thread", 0.0), 300 / (time.perf_counter() - start))
+            rates[name] = max(rates.get(name, 0.0), 500 / (time.perf_counter() - start))
+            loop._end_split(failed=False)
         torch.set_num_threads(1)
     return {k: round(v, 1) for k, v in rates.items()}
 
@@ -142,41 +148,53 @@ def limits(run: dict[str, Any], step_s: float, updates_per_s: float) -> dict[str
 
 
 def timing(args: argparse.Namespace) -> dict[str, Any]:
-    runs = {}
-    for name, cores in (("serial", 1), ("parallel", 2)):
+    runs: dict[str, list[dict[str, Any]]] = {"serial": [], "parallel": []}
+    for letter in args.order:
+        name, cores = {"S": ("serial", 1), "P": ("parallel", 2)}[letter]
         with tempfile.TemporaryDirectory(prefix="dbap-first-cache-") as cache:
             print(f"{name}: a first run on {cores} core(s) from an empty cache ...", flush=True)
-            runs[name] = run_in_process_of_its_own(cores, args.seed, Path(cache))
-            if name == "parallel":
+            run = run_in_process_of_its_own(cores, args.seed, Path(cache))
+            runs[name].append(run)
+            if "rates" not in locals():
                 rates = update_rates(Path(cache))
-        print(json.dumps(runs[name]["phases_s"]), runs[name]["total_s"], "s", flush=True)
+        print(json.dumps(run["phases_s"]), run["total_s"], "s", flush=True)
     step_s = mj_step_s()
-    for run in runs.values():
+    for run in (*runs["serial"], *runs["parallel"]):
         run["limits_s"] = limits(run, step_s, rates["1_thread"])
-    return {"runs": runs, "parallel_over_serial": round(runs["parallel"]["total_s"] / runs["serial"]["total_s"], 3),
+    total = {name: sum(r["total_s"] for r in rows) for name, rows in runs.items()}
+    phases = {name: {p: round(sum(r["phases_s"][p] for r in rows) / len(rows), 1) for p in rows[0]["phases_s"]}
+              for name, rows in runs.items()}
+    outcomes = {run["outcomes"]["per_task"] == runs["serial"][0]["outcomes"]["per_task"]
+                for run in (*runs["serial"], *runs["parallel"])}
+    return {"order": args.order, "runs": runs, "mean_phases_s": phases,
+            "parallel_over_serial": round(total["parallel"] / total["serial"] * len(runs["serial"]) / len(runs["parallel"]), 3),
+            "same_outcomes_task_by_task": outcomes == {True},
             "mj_step_ms": round(step_s * 1e3, 4), "pretrain_updates_per_s": rates,
             "load_average_after": [round(x, 2) for x in os.getloadavg()]}
 
 
 def learning(args: argparse.Namespace, document: dict[str, Any]) -> dict[str, Any]:
+    """Per seed, a parallel first run from an empty cache, then a serial run from the play and the
+    pretrained policy it cached (both the serial ones bit for bit: tests/test_sim_demos.py,
+    tests/test_split_update.py), so the serial run's own part is practice and evaluation; paired task by
+    task, with the timing's first serial and parallel runs where its seed is not among `--seeds`."""
     from app.reproduce.report import paired_difference, pooled_success
 
-    parallel = {r["seed"]: r for r in document.get("learning", {}).get("parallel", [])}
-    if "timing" in document:
-        timed = document["timing"]["runs"]["parallel"]
-        parallel.setdefault(timed["seed"], timed)
+    parallel, serial = [], []
+    timed = document.get("timing", {}).get("runs")
+    if timed and timed["serial"][0]["seed"] not in {int(s) for s in args.seeds.split(",") if s.strip()}:
+        parallel.append(timed["parallel"][0])
+        serial.append(timed["serial"][0])
     for seed in (int(s) for s in args.seeds.split(",") if s.strip()):
         with tempfile.TemporaryDirectory(prefix="dbap-first-cache-") as cache:
-            print(f"parallel first run, seed {seed} ...", flush=True)
-            parallel[seed] = run_in_process_of_its_own(2, seed, Path(cache))
-    rows = [parallel[s] for s in sorted(parallel)]
-    serial = []
-    for row in rows:
-        unit = json.loads((UNITS / f"quick-iql_practice-seed{row['seed']}.json").read_text())
-        serial.append({"seed": row["seed"], "commit": unit["commit"], "success_rate": unit["metrics"]["success_rate"],
-                       "path_length": unit["metrics"]["path_length"], "outcomes": unit["outcomes"]})
-    return {"parallel": rows, "serial_units": serial, "parallel_pooled": pooled_success(rows),
-            "serial_pooled": pooled_success(serial), "parallel_minus_serial": paired_difference(rows, serial)}
+            print(f"seed {seed}: a parallel first run, then a serial one from its cache ...", flush=True)
+            parallel.append(run_in_process_of_its_own(2, seed, Path(cache)))
+            serial.append(run_in_process_of_its_own(1, seed, Path(cache)))
+        print(seed, parallel[-1]["success_rate"], serial[-1]["success_rate"], flush=True)
+    return {"parallel": parallel, "serial": serial, "parallel_pooled": pooled_success(parallel),
+            "serial_pooled": pooled_success(serial), "parallel_minus_serial": paired_difference(parallel, serial),
+            "same_outcomes_task_by_task": all(p["outcomes"]["per_task"] == s["outcomes"]["per_task"]
+                                              for p, s in zip(parallel, serial))}
 
 
 def actor_rate(args: argparse.Namespace) -> dict[str, Any]:
@@ -225,9 +243,10 @@ def main() -> None:
     one.add_argument("--cores", type=int, required=True)
     one.add_argument("--seed", type=int, default=0)
     one.add_argument("--cache", type=Path, required=True)
-    sub.add_parser("timing", help="serial and parallel first runs, one after the other").add_argument(
-        "--seed", type=int, default=0)
-    learn = sub.add_parser("learning", help="parallel first runs of more seeds, paired with the adoption units")
+    timed = sub.add_parser("timing", help="serial and parallel first runs, in the order given")
+    timed.add_argument("--seed", type=int, default=0)
+    timed.add_argument("--order", default="SPPS", help="S: a serial run, P: a parallel one, in this order")
+    learn = sub.add_parser("learning", help="parallel first runs and serial runs from their caches, paired")
     learn.add_argument("--seeds", default="1,2")
     sub.add_parser("actor-rate", help="the paced robot's steps/s, serial, split, learning off").add_argument(
         "--episodes", type=int, default=6)

@@ -20,6 +20,7 @@ class Pretrained(Event):
     losses: dict[str, float]
     wall_s: float
     cached: bool = False  # the policy was loaded from the pretrained cache, not trained again
+    processes: int = 1  # the processes its updates ran on (2: split, core/split_update.py)
 
 
 @dataclass(frozen=True)

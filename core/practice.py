@@ -30,6 +30,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import torch
 
 from core.checkpoint import CheckpointError, load_agent, read_checkpoint, save_agent, save_checkpoint
 from core.config import ArmHome
@@ -44,6 +45,7 @@ from core.interfaces import (RECONNECT, RESET_TO, EnvFault, GoalSelector, Planne
 from core.replay import ReplayBuffer, n_step_returns
 from core.resets import make_reset_policy
 from core.selection import NoReachableGoal
+from core.split_update import SplitUpdate
 
 
 @dataclass
@@ -94,6 +96,10 @@ class PracticeSettings:
     # Practice's updates on a learner thread beside the actor that steps the env (core/learner.py), the
     # same updates per step, the policy at most an episode old; False: the serial loop, the paper's.
     actor_learner: bool = False
+    # Every update (pretraining, practice, the offline control) made on two processes, the learner's
+    # update split in two halves (core/split_update.py), the same arithmetic bit for bit; learners whose
+    # update does not split (AWAC, SAC, BC) update on one, as with False.
+    split_updates: bool = False
 
     @property
     def max_updates_per_episode(self) -> int:
@@ -137,6 +143,7 @@ class PracticeLoop:
         self._agent_lock = threading.Lock()
         self._replay_lock = threading.Lock()  # the actor adds episodes while the learner samples
         self._learner: BackgroundLearner | None = None
+        self._split: SplitUpdate | None = None  # the updates' helper process (split_updates)
         self.actor_waited_s = 0.0  # how long the actor waited on the learner thread, over the run
         self._published: PublishedPolicy | None = None
         self._stop = threading.Event()
@@ -162,13 +169,16 @@ class PracticeLoop:
 
     # -- the loop -------------------------------------------------------------------------------
     def run(self) -> Iterator[Event]:
+        failed = True
         try:
             yield from self._run()
+            failed = False
         finally:
             if self._learner is not None:
                 self._learner.close()
                 self.actor_waited_s += self._learner.waited_s
                 self._learner = None
+            self._end_split(failed)
 
     def _run(self) -> Iterator[Event]:
         s = self.settings
@@ -228,18 +238,23 @@ class PracticeLoop:
             self.updates += total
         else:
             every = max(1, total // 1000)  # progress is where a worker pauses or stops: every 0.1 %
-            for i in range(1, total + 1):
-                losses = self._update()
-                if self._on_progress and (i % every == 0 or i == total):
-                    self._on_progress("pretrain", i, total)
+            try:
+                for i in range(1, total + 1):
+                    losses = self._update()
+                    if self._on_progress and (i % every == 0 or i == total):
+                        self._on_progress("pretrain", i, total)
+            except BaseException:
+                self._end_split(failed=True)
+                raise
             if self.pretrained_cache is not None:
-                save_agent(self.pretrained_cache, {"agent": self.agent.state_dict(), "losses": losses})
+                save_agent(self.pretrained_cache, {"agent": self._agent_state(), "losses": losses})
         # Practice draws from streams of its own from here on, so it goes the same way whether the
         # pretraining ran or came from the cache.
         self.rng = np.random.default_rng([self.settings.seed, 1])
         self.agent.reseed(self.settings.seed + 1)
         self.pretrained = True
-        return Pretrained(updates=total, losses=losses, wall_s=time.monotonic() - t0, cached=saved is not None)
+        return Pretrained(updates=total, losses=losses, wall_s=time.monotonic() - t0, cached=saved is not None,
+                          processes=2 if self._split is not None else 1)
 
     def _offline_training(self) -> Iterator[Event]:
         """The offline-RL control: `offline_updates` more updates on the buffer, one episode's worth
@@ -369,9 +384,37 @@ class PracticeLoop:
             batch = self.replay.sample(self.settings.batch_size, self.rng,
                                        self.settings.demo_fraction if online else 0.0)
         with self._agent_lock:
-            losses = self.agent.update(batch, online=online)
+            split = self._splitter(online, batch)
+            losses = split.update(batch) if split is not None else self.agent.update(batch, online=online)
         self.updates += 1
         return losses
+
+    def _splitter(self, online: bool, batch: dict) -> SplitUpdate | None:
+        """The updates' two processes (`split_updates`, core/split_update.py), started at the first update
+        (its batch gives the shared batch's shapes) and again when updates turn from offline to practice
+        ones; None where the settings do not ask, the learner's update does not split (AWAC, SAC, BC) or
+        this process runs more than one torch thread (two processes of two threads on two cores made a
+        pretraining 20x slower)."""
+        if not (self.settings.split_updates and hasattr(self.agent, "update_halves") and torch.get_num_threads() == 1):
+            return None
+        if self._split is not None and self._split.online != online:
+            self._end_split(failed=False)
+        if self._split is None:
+            self._split = SplitUpdate(self.agent, batch, online)
+        return self._split
+
+    def _agent_state(self) -> dict:
+        """The agent's state_dict, whole: with the optimizer moments a split update's helper made."""
+        with self._agent_lock:
+            if self._split is not None:
+                self._split.sync()
+            return self.agent.state_dict()
+
+    def _end_split(self, failed: bool) -> None:
+        """End the helper process: with its optimizer state brought back, or after a failure without."""
+        split, self._split = self._split, None
+        if split is not None:
+            split.abort() if failed else split.close()
 
     def _explore(self, x: np.ndarray) -> np.ndarray:
         with self._agent_lock:
@@ -496,8 +539,7 @@ class PracticeLoop:
         state = {k: getattr(self, k) for k in self._COUNTERS}
         state.update(density=self.density.tolist(), graph=self.graph.to_dict(), reset_policy=self.resets.state_dict(),
                      last_evaluation=self.last_evaluation, rng=self.rng.bit_generator.state)
-        with self._agent_lock:
-            agent_state = self.agent.state_dict()
+        agent_state = self._agent_state()
         path = save_checkpoint(self.work_dir / "checkpoints", f"ep_{self.episode:06d}", agent_state, self.replay, state)
         return Checkpointed(episode=self.episode, path=str(path))
 

@@ -41,6 +41,11 @@ class Preset:
     max_episode_steps: int = 200  # T, appendix "Path Length"
     max_high_level_steps: int = 6  # appendix
     replay_capacity: int = 500_000  # appendix
+    # With more than one core, its updates split over two processes (PracticeSettings.split_updates):
+    # worth it for networks of 256 and more (the quick preset's pretraining 1.67x the updates a second),
+    # not for the smoke preset's 32-wide ones, whose two halves cost less than handing them over
+    # (3.6 against 1.75 ms an update).
+    split_updates: bool = True
 
     def learner_name(self, config: RunConfig) -> LearnerName:
         return self.learner if config.learner is None else config.learner
@@ -115,5 +120,5 @@ SMOKE = replace(PAPER, name="smoke", learner="iql", awac=AWACConfig(**_TINY),
                 iql=IQLConfig(**_TINY, online_temperature=10.0), sac=SACConfig(**_TINY),
                 bc=BCConfig(hidden=(32, 32), proximity_scale=PROXIMITY_SCALE), demo_toggles=8, play_shards=1, pretrain_steps=50, bc_steps=50, batch_size=64,
                 updates_per_step=0.05, n_step=3, eval_every=0, checkpoint_every=0, max_episode_steps=60,
-                max_high_level_steps=3, replay_capacity=50_000)
+                max_high_level_steps=3, replay_capacity=50_000, split_updates=False)
 PRESETS: dict[str, Preset] = {p.name: p for p in (SMOKE, QUICK, PAPER)}

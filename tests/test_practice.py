@@ -356,14 +356,21 @@ def test_a_sac_run_warms_up_then_fine_tunes_on_half_demo_batches(cache_dir, tmp_
     assert [e for e in iql.run() if isinstance(e, Finished)][0].summary["episodes"] == 1
 
 
+def actor_learner_loop(config: RunConfig, work: Path, cache_dir: Path, **kw):
+    """A loop whose practice is an actor beside its learner thread, as a robot's is (build_loop)."""
+    loop = build_loop(config, work, ImmediateResetGate(), cache_dir=cache_dir, **kw)
+    loop.settings = replace(loop.settings, actor_learner=True)
+    return loop
+
+
 def test_actor_beside_its_learner_makes_the_serial_loops_updates(tmp_path, cache_dir):
-    """With more than one core practice splits into an actor and a learner thread (core/learner.py):
-    the learner makes exactly the updates the serial loop makes, every evaluation and checkpoint
-    after all of them, and a run resumed from its checkpoint goes on split."""
+    """Practice split into an actor and a learner thread (core/learner.py), as on a robot: the learner
+    makes exactly the updates the serial loop makes, every evaluation and checkpoint after all of them,
+    and a run resumed from its checkpoint goes on split."""
     config = smoke_config(episodes=6)
-    serial = build_loop(config, tmp_path / "serial", ImmediateResetGate(), cache_dir=cache_dir)
-    split = build_loop(config, tmp_path / "split", ImmediateResetGate(), cache_dir=cache_dir, cores=2)
-    assert not serial.settings.actor_learner and split.settings.actor_learner
+    serial = build_loop(config, tmp_path / "serial", ImmediateResetGate(), cache_dir=cache_dir, cores=2)
+    split = actor_learner_loop(config, tmp_path / "split", cache_dir)
+    assert not serial.settings.actor_learner  # in simulation on any number of cores: the serial loop
     s_events, p_events = list(serial.run()), list(split.run())
     assert split._learner is None  # the thread ends with the run
     s_sum, p_sum = s_events[-1].summary, p_events[-1].summary
@@ -372,8 +379,8 @@ def test_actor_beside_its_learner_makes_the_serial_loops_updates(tmp_path, cache
     assert p_sum["updates"] == split.settings.pretrain_steps + owed
     checkpoints = [e for e in p_events if isinstance(e, Checkpointed)]
     assert checkpoints and isinstance(p_events[-2], Checkpointed)
-    resumed = build_loop(config.model_copy(update={"episodes": 8}), tmp_path / "split", ImmediateResetGate(),
-                         cache_dir=cache_dir, resume_from=Path(checkpoints[-1].path), cores=2)
+    resumed = actor_learner_loop(config.model_copy(update={"episodes": 8}), tmp_path / "split", cache_dir,
+                                 resume_from=Path(checkpoints[-1].path))
     assert resumed.updates == p_sum["updates"]
     more = list(resumed.run())
     assert more[-1].summary["episodes"] == 8 and more[-1].summary["updates"] > p_sum["updates"]
@@ -381,7 +388,7 @@ def test_actor_beside_its_learner_makes_the_serial_loops_updates(tmp_path, cache
 
 def test_a_split_run_stops_within_an_episode(tmp_path, cache_dir):
     """Stop during practice with the learner thread: the run ends after the episode under way."""
-    loop = build_loop(smoke_config(episodes=50), tmp_path, ImmediateResetGate(), cache_dir=cache_dir, cores=2)
+    loop = actor_learner_loop(smoke_config(episodes=50), tmp_path, cache_dir)
     seen = []
     for event in loop.run():
         seen.append(event)

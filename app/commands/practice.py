@@ -99,6 +99,7 @@ def practice(
 ) -> None:
     """Pretrain on demonstrations, then practice autonomously with a human reset every N episodes or
     only when practice is stuck."""
+    import torch
     from tqdm import tqdm
 
     from app.assembly import build_loop
@@ -123,6 +124,9 @@ def practice(
     (out / "config.json").write_text(config.model_dump_json(indent=2))
     # the server's cache (DBAP_CACHE_DIR), so a CLI run and a server run of one seed share demos and pretraining
     setups = TerminalSetupGate(auto_setup)
+    # one torch thread a process, as the server's runs (DBAP_TORCH_THREADS): for these networks two made
+    # fewer updates a second, and more cores go to processes of their own (build_loop's `cores`)
+    torch.set_num_threads(1)
     loop = build_loop(config, out, ImmediateResetGate(), cache_dir=settings.cache_dir, on_progress=_progress_printer(),
                       robot=target, setup_gate=setups, cores=cores or usable_cores())
     setups.env = loop.env

@@ -8,6 +8,7 @@ with another rule than it pretrained with (SAC pretrains with AWAC's rule, core/
 from __future__ import annotations
 
 import copy
+from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from typing import ClassVar
 
@@ -18,6 +19,11 @@ from torch import nn
 from core.agents.common import (Seeded, act_with, adam, check_shape, obs_statistics, proximity_of, require,
                                 resolve_device)
 from core.agents.networks import EnsembleQ, GaussianActor
+
+
+# One half of an update split in two (IQL.update_halves): from a batch, the losses' gradients and the
+# writes to make once both halves have read the networks, with the half's statistics.
+Half = Callable[[dict[str, torch.Tensor]], tuple[Callable[[], None], dict[str, torch.Tensor]]]
 
 
 @dataclass
@@ -108,16 +114,29 @@ class ActorCritic(Seeded):
         return self.config.gamma ** batch["horizon"] if "horizon" in batch else self.config.gamma
 
     @staticmethod
-    def step(optim: torch.optim.Optimizer, loss: torch.Tensor) -> None:
+    def backward(optim: torch.optim.Optimizer, loss: torch.Tensor) -> None:
+        """The gradients of `loss` for `optim`'s parameters, none left from before."""
         optim.zero_grad(set_to_none=True)
         loss.backward()
+
+    @classmethod
+    def step(cls, optim: torch.optim.Optimizer, loss: torch.Tensor) -> None:
+        cls.backward(optim, loss)
         optim.step()
+
+    def follow_critic(self) -> None:
+        """The target critic follows the critic (Polyak)."""
+        soft_update(self.critic_target, self.critic, self.config.tau)
+
+    def follow_actor(self) -> None:
+        """The acting weight average follows the actor, where there is one."""
+        if self.acting_actor is not self.actor:
+            soft_update(self.acting_actor, self.actor, 1.0 - self.config.actor_ema)
 
     def finish_update(self) -> None:
         """After every update: the target critic and the acting average follow, the count goes up."""
-        soft_update(self.critic_target, self.critic, self.config.tau)
-        if self.acting_actor is not self.actor:
-            soft_update(self.acting_actor, self.actor, 1.0 - self.config.actor_ema)
+        self.follow_critic()
+        self.follow_actor()
         self.updates += 1
 
     @staticmethod

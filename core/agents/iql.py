@@ -20,12 +20,13 @@ meant there; w_max = 100 is the paper code's clip.
 """
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import torch
 import torch.nn.functional as F
 
-from core.agents.actor_critic import ActorCritic, ActorCriticConfig
+from core.agents.actor_critic import ActorCritic, ActorCriticConfig, Half
 from core.agents.common import adam
 from core.agents.networks import ValueNet
 
@@ -67,29 +68,56 @@ class IQL(ActorCritic):
         self.value_optim = adam(self.value.parameters(), self.config.value_lr)
 
     def update(self, batch: dict[str, torch.Tensor], online: bool = False) -> dict[str, float]:
+        halves = [half(batch) for half in self.update_halves(online)]
+        for write, _ in halves:
+            write()
+        self.updates += 1
+        return self.stats({k: v for _, stats in halves for k, v in stats.items()})
+
+    def update_halves(self, online: bool = False) -> tuple[Half, Half]:
+        """The update as two halves that write disjoint networks (core/split_update.py runs them on
+        two processes): the critic's, which reads the value, and the value's with the actor's, which read
+        the target critic. Each half makes its losses and their gradients from the networks as they were
+        before this update and returns the writes (optimizer steps, target and weight average) to make
+        once both have read, so split or in one process the update is the same arithmetic."""
+        return self._critic_half, lambda batch: self._value_actor_half(batch, online)
+
+    def _critic_half(self, batch: dict[str, torch.Tensor]) -> tuple[Callable[[], None], dict[str, torch.Tensor]]:
+        c = self.config
+        with torch.no_grad():
+            next_v = self.value(batch["next_obs"])
+            y = c.reward_scale * batch["reward"] + self.discount(batch) * (1.0 - batch["done"]) * next_v
+        q = self.critic(batch["obs"], batch["action"])
+        critic_loss = F.mse_loss(q, y.expand_as(q), reduction="none").mean(1).sum()
+        self.backward(self.critic_optim, critic_loss)
+
+        def write() -> None:
+            self.critic_optim.step()
+            self.follow_critic()
+        return write, {"critic_loss": critic_loss, "q_mean": q.mean()}
+
+    def _value_actor_half(self, batch: dict[str, torch.Tensor],
+                          online: bool) -> tuple[Callable[[], None], dict[str, torch.Tensor]]:
         c = self.config
         obs, action = batch["obs"], batch["action"]
         with torch.no_grad():
             q_target = self.critic_target(obs, action).min(0).values
-            next_v = self.value(batch["next_obs"])
-            y = c.reward_scale * batch["reward"] + self.discount(batch) * (1.0 - batch["done"]) * next_v
         v = self.value(obs)
         adv = q_target - v
         value_loss = expectile_loss(adv, c.expectile)
-        q = self.critic(obs, action)
-        critic_loss = F.mse_loss(q, y.expand_as(q), reduction="none").mean(1).sum()
         beta = c.online_temperature if online and c.online_temperature is not None else c.temperature
         weights = torch.exp(beta * adv.detach()).clamp(max=c.weight_max)
         log_prob = self.actor.log_prob(obs, action)
         actor_loss = -(weights * log_prob).mean()
+        self.backward(self.value_optim, value_loss)
+        self.backward(self.actor_optim, actor_loss)
 
-        self.step(self.value_optim, value_loss)
-        self.step(self.critic_optim, critic_loss)
-        self.step(self.actor_optim, actor_loss)
-        self.finish_update()
-        return self.stats({"critic_loss": critic_loss, "value_loss": value_loss, "actor_loss": actor_loss,
-                           "q_mean": q.mean(), "v_mean": v.mean(), "adv_mean": adv.mean(),
-                           "weight_max": weights.max(), "log_prob": log_prob.mean()})
+        def write() -> None:
+            self.value_optim.step()
+            self.actor_optim.step()
+            self.follow_actor()
+        return write, {"value_loss": value_loss, "actor_loss": actor_loss, "v_mean": v.mean(), "adv_mean": adv.mean(),
+                       "weight_max": weights.max(), "log_prob": log_prob.mean()}
 
     def networks(self) -> list[torch.nn.Module]:
         return [*super().networks(), self.value]
