@@ -118,7 +118,7 @@ class Settings(BaseSettings):
                                     "(DBAP_RAY_ADDRESS, e.g. ray://head:10001 or auto); unset: a local Ray")
     torch_threads: int = Field(1, ge=1, le=256, description="torch intra-op threads, so training leaves CPU to the API")
     run_cores: int | None = Field(None, ge=1, le=256, description="cores one run may use: its play on that many "
-                                  "processes, its practice as an actor beside a learner (DBAP_RUN_CORES; 1: every phase on one core, the paper's serial loop; "
+                                  "processes, every update split over two (DBAP_RUN_CORES; 1: every phase on one core, the paper's serial loop; "
                                   "unset: the usable cores shared by max_concurrent_runs)")
     auth_reads: bool = Field(False, description="require the operator token for reads too (DBAP_AUTH_READS); "
                              "state changes always need it")

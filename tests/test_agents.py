@@ -13,13 +13,7 @@ from core.agents.awac import advantage_weights
 OBS, ACT = 6, 3
 
 
-@pytest.fixture(autouse=True)
-def one_thread():
-    """Tiny networks run fastest single-threaded, and the CI box is shared."""
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
+pytestmark = pytest.mark.usefixtures("one_thread")  # tests/conftest.py
 
 
 TINY = AWACConfig(actor_hidden=(32, 32), critic_hidden=(32, 32))

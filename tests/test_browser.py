@@ -201,7 +201,7 @@ def test_operator_starts_a_run_and_acknowledges_its_reset(server: tuple[str, str
     options = page.get_by_test_id("dataset-options").locator("option")
     expect(options).to_have_count(1)  # the dataset field suggests the server's datasets
     assert options.get_attribute("value") == "play.npz"
-    expect(page.get_by_test_id("preset-cost")).to_contain_text("14-19 minutes on 2 idle cores")  # quick, the default
+    expect(page.get_by_test_id("preset-cost")).to_contain_text("9-10 minutes on 2 idle cores")  # quick, the default
     page.get_by_test_id("input-episodes").fill("15")
     page.get_by_test_id("input-reset_every").fill("5")
     expect(page.get_by_test_id("resets-estimate")).to_contain_text("2 human resets for you to do over 15 episodes")

@@ -14,7 +14,9 @@ from core.agents import IQL, SAC, AWAC, AWACConfig, IQLConfig, SACConfig, agent_
 from core.agents.iql import expectile_loss
 from core.agents.networks import EnsembleQ
 from core.replay import ReplayBuffer
-from tests.test_agents import ACT, OBS, fixed_batch, one_thread  # noqa: F401 (one_thread: autouse fixture)
+from tests.test_agents import ACT, OBS, fixed_batch
+
+pytestmark = pytest.mark.usefixtures("one_thread")  # tests/conftest.py
 
 SMALL = dict(actor_hidden=(32, 32), critic_hidden=(32, 32))
 

@@ -11,7 +11,8 @@ import torch
 from core.agents import BC, AWACConfig, BCConfig, IQLConfig, SACConfig, agent_from_state_dict, make_learner
 from core.agents.networks import HandleProximity, Proximity
 from sim.env import make_env
-from tests.test_agents import one_thread  # noqa: F401 (autouse fixture)
+
+pytestmark = pytest.mark.usefixtures("one_thread")  # tests/conftest.py
 
 # A toy observation: hand xyz, two handles' xyz, then a goal bit.
 HAND_HANDLES = tuple(range(9))

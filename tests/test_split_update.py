@@ -25,13 +25,7 @@ OBS, ACT = 20, 4
 UPDATES = 300
 
 
-@pytest.fixture(autouse=True)
-def one_thread():
-    """One torch thread, as a run's process has (DBAP_TORCH_THREADS, `dbap practice`)."""
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
+pytestmark = pytest.mark.usefixtures("one_thread")  # tests/conftest.py
 
 
 def batch(generator: torch.Generator, size: int = 32) -> dict[str, torch.Tensor]:

@@ -86,7 +86,8 @@ def practice(
                                                       "offline-RL control)")] = 0,
     device: Annotated[str, typer.Option(help="auto (CUDA when torch sees a GPU) | cpu | cuda")] = "auto",
     cores: Annotated[int | None, typer.Option(help="cores the run may use: play on that many processes, "
-                                              "practice's actor beside its learner; 1: every phase on one core, the paper's serial loop "
+                                              "every update split over two (the same run bit for bit, sooner); "
+                                              "1: every phase on one core, the paper's serial loop "
                                               "(default: every core this process may use)")] = None,
     robot: Annotated[str | None, typer.Option(help="practise on this robot, declared by name in DBAP_ROBOTS "
                                               "(docs/robot.md); default: the simulated kitchen in process")] = None,

@@ -9,7 +9,7 @@ import { behindText, waitingBehind } from "./queue.js";
 const ELEMENTS = ["slider", "cabinet", "knob", "microwave", "light"];
 const PRESETS = {
   smoke: "smoke — seconds, a wiring check",
-  quick: "quick — learns, 14-19 min",
+  quick: "quick — learns, 9-10 min",
   paper: "paper — the appendix's sizes, hours",
 };
 // What each preset costs, measured on this project's 2-core machine (README, "An operator's first ten
@@ -17,7 +17,7 @@ const PRESETS = {
 const PRESET_COST = {
   smoke: "Finishes in seconds. Tiny networks, a few demonstrations and updates: it checks that demos, pretraining, "
     + "practice, resets and evaluation are wired together. Its policy does not learn (episodes miss, the entropy stays flat).",
-  quick: "14-19 minutes on 2 idle cores for a first run (4-5 min of scripted play, 8-13 min of pretraining); a few minutes "
+  quick: "9-10 minutes on 2 idle cores for a first run (2.5-3 min of scripted play, 5 min of pretraining; 17 on one core); a few minutes "
     + "once the play and the pretrained policy of these elements and this seed are cached.",
   paper: "The paper appendix's network and batch sizes: hours on a CPU (about an hour of pretraining alone); "
     + "a GPU server runs it much faster.",
