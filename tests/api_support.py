@@ -128,6 +128,29 @@ def demo_cache_dir(tmp_path_factory: Any) -> Path:
     return path
 
 
+@contextmanager
+def local_ray(attempts: int = 3) -> Iterator[None]:
+    """A local Ray with room for two workers, shut down after. Its start is retried: on the 2-core CI box
+    under the suite's load one start timed out waiting for its GCS even at a 120 s wait (RuntimeError:
+    "Timed out waiting for file .../gcs_server_port_...") while the next start in the same process works.
+    What is under test is what runs on Ray, not how fast Ray starts."""
+    import ray
+
+    os.environ.setdefault("RAY_gcs_server_port_wait_time_s", "60")  # 30 s by default
+    for attempt in range(1, attempts + 1):
+        try:
+            ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+            break
+        except RuntimeError:
+            ray.shutdown()  # what the failed start left running
+            if attempt == attempts:
+                raise
+    try:
+        yield
+    finally:
+        ray.shutdown()
+
+
 class ServerProcess:
     """`dbap serve` as its own process (as an operator runs it) on a free loopback port, its SQLite file
     and run data under `data_dir`: what a kill -9 or a SIGTERM can really hit."""

@@ -14,8 +14,8 @@ from typer.testing import CliRunner
 
 from app.api.application import create_app
 from app.commands.cli import app
-from tests.api_support import (SMOKE_RUN, answered_query, demo_cache_dir, operator_headers, settings_for,
-                               wait_for)
+from tests.api_support import (SMOKE_RUN, answered_query, demo_cache_dir, local_ray, operator_headers,
+                               settings_for, wait_for)
 
 ray = pytest.importorskip("ray")  # the optional extra `ray`
 pytestmark = pytest.mark.timeout(600)
@@ -29,17 +29,11 @@ def client(tmp_path_factory: pytest.TempPathFactory):
 
     with pytest.MonkeyPatch.context() as env:
         env.setenv(*LOCAL_NICENESS)
-        # Ray waits 30 s by default for its GCS to bind a port; beside the suite's browser tests on 2
-        # loaded cores it once took longer (RuntimeError: "Timed out waiting for file .../gcs_server_port").
-        env.setenv("RAY_gcs_server_port_wait_time_s", "120")
-        ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
-    try:
-        settings = settings_for(tmp_path_factory.mktemp("ray-server"), demo_cache_dir(tmp_path_factory),
-                                executor="ray", max_concurrent_runs=2)
-        with TestClient(create_app(settings), headers=operator_headers(settings)) as client:
-            yield client
-    finally:
-        ray.shutdown()
+        with local_ray():
+            settings = settings_for(tmp_path_factory.mktemp("ray-server"), demo_cache_dir(tmp_path_factory),
+                                    executor="ray", max_concurrent_runs=2)
+            with TestClient(create_app(settings), headers=operator_headers(settings)) as client:
+                yield client
 
 
 def _run(client: TestClient, run_id: int) -> dict:

@@ -19,6 +19,7 @@ from app.reproduce import SUITES, ReproduceError, UnitContext, run_suite
 from app.reproduce.provenance import code_commit
 from app.reproduce.suites import paired_keys, units
 from core.density import max_entropy_bits
+from tests.api_support import local_ray
 
 METRICS = {"success_rate", "path_length", "human_resets", "final_entropy"}
 
@@ -147,14 +148,11 @@ def test_two_worker_processes_give_the_same_json_as_one(tmp_path, ctx):
 
 
 def test_ray_tasks_give_the_same_json(tmp_path, ctx):
-    ray = pytest.importorskip("ray")  # the optional extra `ray`
+    pytest.importorskip("ray")  # the optional extra `ray`
     serial = run_suite("ideal", seeds=[0, 1], preset="smoke", out=tmp_path / "serial", ctx=ctx, progress=False)
-    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
-    try:
+    with local_ray():
         remote = run_suite("ideal", seeds=[0, 1], preset="smoke", out=tmp_path / "ray", ctx=ctx, ray_address="auto",
                            progress=False)
-    finally:
-        ray.shutdown()
     assert seeded_part(remote.json_path) == seeded_part(serial.json_path)
 
 
