@@ -11,6 +11,16 @@ evaluation and the per-task practice counts.
 `--offline-updates N` runs the offline-RL control instead of practice: the same pretrained policy, N
 more updates on the play alone (150 episodes × T × updates per step = 15,000 for the line above).
 
+A lever screen (the first-try levers of docs/design.md) adds `--layer-norm` (LayerNorm in the learner's
+critics), `--skills` (every toggle from home and every hand-off, app.reproduce.units.skill_check, after
+pretraining and at the end) and `--final-passes N`: the final policy evaluated N passes with the mean action
+on every retry and N passes with a sampled one (RunConfig.retry_action), each with its first-try success
+(core.evaluation.first_tries) and its outcomes task by task, to pair. `--play-shards 1` plays one stream
+(the cache of the suites' earlier play):
+
+    OMP_NUM_THREADS=1 python bench/real3_levers.py --seed 2 --episodes 200 --arm-home after_failure \
+        --play-shards 1 --eval-trials 4 --skills --final-passes 12 [--layer-norm] --out var/exp/ln-s2
+
 It goes through `app.assembly.build_loop` like `dbap practice`; the variant preset is registered under
 the name `quick`, so its play and pretrained policy are cached under their own keys (toggles and
 updates are part of them) and a later run of the same variant reuses them.
@@ -28,7 +38,8 @@ import torch
 import core.presets as presets
 from app.assembly import build_loop
 from core.config import RunConfig
-from core.evaluation import evaluate_edges
+from app.reproduce.units import skill_check
+from core.evaluation import evaluate_edges, first_tries
 from core.events import EpisodeEnded, Evaluated, Pretrained
 
 
@@ -45,6 +56,22 @@ def failed_tasks(event: Evaluated) -> dict[str, int]:
         if not task.success:
             fails[f"{task.start}->{task.goal}"] = fails.get(f"{task.start}->{task.goal}", 0) + 1
     return fails
+
+
+def evaluation_record(event: Evaluated) -> dict:
+    made, tries = first_tries(event.tasks)
+    return {"success": event.success_rate, "path": event.path_length, "first_try": round(made / max(tries, 1), 4),
+            "first_tries": tries, "fails": failed_tasks(event)}
+
+
+def final_passes(loop, passes: int) -> dict:
+    """The final policy, `passes` passes with each retry action, its outcomes in task order to pair."""
+    records = {}
+    for retry in ("mean", "sampled"):
+        loop.settings = replace(loop.settings, eval_trials=passes, retry_action=retry)
+        event = loop.evaluate()
+        records[retry] = {**evaluation_record(event), "outcomes": [int(t.success) for t in event.tasks]}
+    return records
 
 
 def edge_check(loop, trials: int) -> dict[str, float]:
@@ -70,11 +97,22 @@ def main() -> None:
     parser.add_argument("--offline-updates", type=int, default=0, help="the offline-RL control instead of practice")
     parser.add_argument("--edge-trials", type=int, default=0, help="check every demonstrated toggle from a reset "
                                                                    "this many times after pretraining")
+    parser.add_argument("--play-shards", type=int, default=presets.QUICK.play_shards, help="play streams (1: one)")
+    parser.add_argument("--layer-norm", action="store_true", help="LayerNorm in the learner's critics")
+    parser.add_argument("--eval-trials", type=int, default=3, help="passes over the 8 tasks per evaluation")
+    parser.add_argument("--skills", action="store_true", help="toggles from home and hand-offs after pretraining "
+                                                              "and at the end")
+    parser.add_argument("--final-passes", type=int, default=0, help="evaluate the final policy this many passes "
+                                                                    "with a mean and with a sampled retry")
     parser.add_argument("--out", type=Path, required=True)
     args = parser.parse_args()
     torch.set_num_threads(1)
+    learner = presets.QUICK.learner
     presets.PRESETS["quick"] = replace(presets.QUICK, demo_toggles=args.toggles, pretrain_steps=args.pretrain,
-                                       eval_every=args.eval_every, checkpoint_every=0, replay_capacity=args.capacity)
+                                       eval_every=args.eval_every, checkpoint_every=0, replay_capacity=args.capacity,
+                                       play_shards=args.play_shards,
+                                       **{learner: replace(getattr(presets.QUICK, learner),
+                                                           critic_layer_norm=args.layer_norm)})
     args.out.mkdir(parents=True, exist_ok=True)
     started = time.monotonic()
     with (args.out / "log.jsonl").open("a") as log:
@@ -85,7 +123,7 @@ def main() -> None:
             print(record, flush=True)
 
         config = RunConfig(elements=["slider", "cabinet", "knob"], reset_every=50, episodes=args.episodes,
-                           seed=args.seed, preset="quick", eval_trials=3, checkpoint_every=0,
+                           seed=args.seed, preset="quick", eval_trials=args.eval_trials, checkpoint_every=0,
                            arm_home=args.arm_home, practice=not args.offline_updates,
                            offline_updates=args.offline_updates)
         def progress(phase: str, done: int, total: int) -> None:  # every 5 % of play and pretraining
@@ -96,15 +134,21 @@ def main() -> None:
         emit({"demos_transitions": len(loop.replay), "edges": int((loop.graph.adjacency > 0).sum())})
         reached = 0
         for event in loop.run():
-            if isinstance(event, Pretrained) and args.edge_trials:
-                emit({"edges_from_reset": edge_check(loop, args.edge_trials)})
+            if isinstance(event, Pretrained):
+                if args.edge_trials:
+                    emit({"edges_from_reset": edge_check(loop, args.edge_trials)})
+                if args.skills:
+                    emit({"skills": "pretrained", **skill_check(loop, config)})
             elif isinstance(event, EpisodeEnded):
                 reached += event.reached
                 if event.episode % 25 == 0:
                     emit({"episode": event.episode, "reached": reached, "entropy": event.entropy})
             elif isinstance(event, Evaluated):
-                emit({"eval": event.episode, "success": event.success_rate, "path": event.path_length,
-                      "fails": failed_tasks(event)})
+                emit({"eval": event.episode, **evaluation_record(event)})
+        if args.skills:
+            emit({"skills": "final", **skill_check(loop, config)})
+        if args.final_passes:
+            emit({"final": final_passes(loop, args.final_passes)})
         emit({"done": True, "practice_tasks": loop.practice_tasks()})
 
 

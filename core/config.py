@@ -17,6 +17,9 @@ LearnerName = Literal["awac", "iql", "sac"]
 
 # After which episodes the robot drives its arm home by itself (core.evaluation.homes_after).
 ArmHome = Literal["never", "after_failure", "always"]
+# How the low level acts on a test-time retry (core.evaluation.run_task): its mean action, as on every first
+# try, or an action sampled from the policy, as practice acts.
+RetryAction = Literal["mean", "sampled"]
 
 
 class RunConfig(BaseModel):
@@ -58,6 +61,10 @@ class RunConfig(BaseModel):
     arm_home: ArmHome | None = Field(
         None, description="after which practice episodes the robot drives its arm home by itself (no human, the "
         "scene stays as it is): never (the paper), after_failure, always; null = the preset's")
+    retry_action: RetryAction = Field(
+        "mean", description="how the low level acts when a test-time sub-goal is commanded again from the goal "
+        "state where it just failed: mean (its mean action, as on every first try; the paper) or sampled (from "
+        "the policy, as practice acts, so the retry is not the same miss again)")
     eval_trials: int = Field(1, ge=1, le=20, description="passes over the 2^k long-horizon tasks per evaluation, "
                              "each with its own reset noise (1 = the paper's protocol; more = a steadier curve)")
     auto_reset: bool = Field(False, description="acknowledge resets automatically (unattended simulation)")

@@ -107,11 +107,19 @@ def inverted(goal: int, n_goals: int) -> int:
     return goal ^ (n_goals - 1)
 
 
+def is_retry(path: list[int], subgoals: list[int], k: int) -> bool:
+    """Whether sub-goal command k of a task repeats command k - 1 from the goal state where that one
+    failed (the scene unchanged; the arm perhaps driven home)."""
+    return k > 0 and subgoals[k] == subgoals[k - 1] and path[k] == path[k - 1]
+
+
 def run_task(env: PracticeEnv, act: Act, planner: Planner, start: int, goal: int, max_steps: int,
-             max_high_level_steps: int, arm_home: ArmHome = "never", place: Place | None = None) -> TaskResult:
+             max_high_level_steps: int, arm_home: ArmHome = "never", place: Place | None = None,
+             retry_act: Act | None = None) -> TaskResult:
     """Reach `goal` from the goal state `start` by chaining sub-goals, re-planning after each; with
     `arm_home` the arm goes home between sub-goals as it does between practice episodes. `place` puts
-    the scene in `start` (default: the env's reset_to)."""
+    the scene in `start` (default: the env's reset_to). `retry_act` acts instead of `act` on a retry
+    (`is_retry`): a deterministic policy commanded again from the same posture repeats its miss."""
     obs = (place or placed_by_env(env))(start)
     state, path, subgoals = start, [start], []
     while state != goal and len(subgoals) < max_high_level_steps:
@@ -120,7 +128,8 @@ def run_task(env: PracticeEnv, act: Act, planner: Planner, start: int, goal: int
         except Unreachable:
             break
         subgoals.append(sub)
-        ep = rollout(env, obs, sub, act, max_steps, stop_on_reach=True)
+        retrying = retry_act is not None and is_retry([*path, state], subgoals, len(subgoals) - 1)
+        ep = rollout(env, obs, sub, retry_act if retrying else act, max_steps, stop_on_reach=True)
         obs, state = ep.last_obs, ep.end_state
         if homes_after(arm_home, ep.reached):
             obs, _ = env.home_arm()
@@ -133,11 +142,11 @@ def run_task(env: PracticeEnv, act: Act, planner: Planner, start: int, goal: int
 
 def evaluate_long_horizon(env: PracticeEnv, act: Act, planner: Planner, max_steps: int,
                           max_high_level_steps: int, arm_home: ArmHome = "never",
-                          place: Place | None = None) -> list[TaskResult]:
+                          place: Place | None = None, retry_act: Act | None = None) -> list[TaskResult]:
     """Every goal state → its inverted goal: the paper's 2^k long-horizon tasks."""
     n = env.task_space.n_goals
-    return [run_task(env, act, planner, s, inverted(s, n), max_steps, max_high_level_steps, arm_home, place)
-            for s in range(n)]
+    return [run_task(env, act, planner, s, inverted(s, n), max_steps, max_high_level_steps, arm_home, place,
+                     retry_act) for s in range(n)]
 
 
 def summarize(tasks: list[TaskResult]) -> tuple[float, float]:
@@ -145,6 +154,19 @@ def summarize(tasks: list[TaskResult]) -> tuple[float, float]:
     if not tasks:
         return 0.0, 0.0
     return (float(np.mean([t.success for t in tasks])), float(np.mean([t.path_length for t in tasks])))
+
+
+def first_tries(tasks: list[TaskResult]) -> tuple[int, int]:
+    """(first commands of a sub-goal that reached it, first commands): every sub-goal command but the
+    retries (`is_retry`). A task's path exceeds its shortest by the retries and detours it took, so the
+    path length follows first-try success."""
+    made = total = 0
+    for task in tasks:
+        for k, sub in enumerate(task.subgoals):
+            if not is_retry(task.path, task.subgoals, k):
+                total += 1
+                made += task.path[k + 1] == sub
+    return made, total
 
 
 def evaluate_edges(env: PracticeEnv, act: Act, edges: list[tuple[int, int]], max_steps: int) -> dict[tuple[int, int], bool]:

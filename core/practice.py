@@ -33,9 +33,9 @@ import numpy as np
 import torch
 
 from core.checkpoint import CheckpointError, load_agent, read_checkpoint, save_agent, save_checkpoint
-from core.config import ArmHome
+from core.config import ArmHome, RetryAction
 from core.density import entropy_bits
-from core.evaluation import evaluate_long_horizon, homes_after, rollout, run_task, summarize
+from core.evaluation import Act, evaluate_long_horizon, homes_after, rollout, run_task, summarize
 from core.events import (Checkpointed, EpisodeAborted, EpisodeEnded, Evaluated, Event, Finished, Pretrained,
                          ResetDone, ResetDue, RobotBack, RobotLost, SetupDue, TaskResult)
 from core.graph import TaskGraph
@@ -86,6 +86,9 @@ class PracticeSettings:
     # demonstrations alone), made in chunks of `max_updates_per_episode` and evaluated where practice
     # would be, so its curve has the same x axis as a practising run's.
     offline_updates: int = 0
+    # How a test-time retry acts (core.evaluation.run_task's retry_act): "mean" as every first try (the
+    # paper), or "sampled" from the policy.
+    retry_action: RetryAction = "mean"
     eval_every: int = 50  # episodes between long-horizon evaluations (0: only at the end)
     # Each evaluation runs the 2^k tasks this many times, each with its own reset noise: one pass
     # moves in steps of 1/2^k and gave 0.50 and 0.25 for one policy (docs/design.md).
@@ -424,9 +427,15 @@ class PracticeLoop:
     def policy(self) -> Callable[[np.ndarray], np.ndarray]:
         """A frozen copy of the current policy, acting with its mean action (as evaluations do), so
         evaluation can run beside practice."""
+        return self.test_policy()[0]
+
+    def test_policy(self) -> tuple[Act, Act | None]:
+        """A frozen copy of the current policy, as the test-time protocol acts: (its mean action, how a
+        retry acts where that differs: an action sampled from the copy, with the copy's generator)."""
         with self._agent_lock:
             agent = copy.deepcopy(self.agent)
-        return lambda x: agent.act(x, deterministic=True)
+        retry = (lambda x: agent.act(x, deterministic=False)) if self.settings.retry_action == "sampled" else None
+        return (lambda x: agent.act(x, deterministic=True)), retry
 
     def _evaluation_env(self) -> PracticeEnv:
         if self._eval_env is None:
@@ -473,7 +482,7 @@ class PracticeLoop:
         separate env; reported at `episode` (default: the practice episodes so far; the offline control
         passes its episode equivalents)."""
         self._catch_up()
-        act = self.policy()
+        act, retry_act = self.test_policy()
         s = self.settings
         tasks: list[TaskResult] = []
         with self._eval_lock:
@@ -482,7 +491,8 @@ class PracticeLoop:
                     self._on_progress("evaluate", trial, s.eval_trials)
                 env = self._evaluation_env()
                 tasks += evaluate_long_horizon(env, act, self.planner, s.max_episode_steps, s.max_high_level_steps,
-                                               s.arm_home, place=lambda g, env=env: self.place(env, g))
+                                               s.arm_home, place=lambda g, env=env: self.place(env, g),
+                                               retry_act=retry_act)
         if self._on_progress:
             self._on_progress("evaluate", s.eval_trials, s.eval_trials)
         self.last_evaluation = summarize(tasks)
@@ -497,10 +507,10 @@ class PracticeLoop:
         if RESET_TO not in self.env.capabilities:
             raise ValueError("this run practises on a robot: a query would move it under practice (ask once the run "
                              "has ended, on the simulator)")
-        act = self.policy()
+        act, retry_act = self.test_policy()
         with self._eval_lock:
             return run_task(self._evaluation_env(), act, self.planner, start, goal, self.settings.max_episode_steps,
-                            self.settings.max_high_level_steps, self.settings.arm_home)
+                            self.settings.max_high_level_steps, self.settings.arm_home, retry_act=retry_act)
 
     # -- control and state ----------------------------------------------------------------------
     def request_stop(self) -> None:

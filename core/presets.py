@@ -75,7 +75,7 @@ class Preset:
             gamma=getattr(self, learner).gamma, warmup_steps=config.warmup_steps,
             demo_fraction=DEMO_FRACTION[learner] if config.demo_fraction is None else config.demo_fraction,
             arm_home=self.arm_home if config.arm_home is None else config.arm_home,
-            eval_every=self.eval_every, eval_trials=config.eval_trials,
+            eval_every=self.eval_every, eval_trials=config.eval_trials, retry_action=config.retry_action,
             checkpoint_every=self.checkpoint_every if config.checkpoint_every is None else config.checkpoint_every,
             max_high_level_steps=self.max_high_level_steps, seed=config.seed)
 

@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from core.evaluation import run_task
+from core.evaluation import first_tries, run_task
 from core.graph import TaskGraph
 from sim.demonstrator import ScriptedDemonstrator
 from sim.env import make_env
@@ -97,3 +97,16 @@ def test_arm_home_between_sub_goals(kitchen, arm_home, home_at_end):
     result = run_task(env, fling, graph, start=0, goal=3, max_steps=8, max_high_level_steps=2, arm_home=arm_home)
     assert not result.success and result.subgoals == [1, 1]
     assert (np.abs(env.data.qpos[:7] - HOME_ARM[:7]).max() < 0.03) == home_at_end
+
+
+def test_a_retry_acts_with_its_own_policy_and_first_tries_count_the_rest(kitchen):
+    """A first try that stands still and a retry that plays the toggle: the sub-goal is missed once, then
+    made by the retry from the goal state where it was missed; first_tries counts 0 of the 1 first command."""
+    env, graph = kitchen
+    result = run_task(env, still, graph, start=0, goal=1, max_steps=T, max_high_level_steps=6,
+                      retry_act=demonstrator_act(env))
+    assert result.success and result.subgoals == [1, 1] and result.path == [0, 0, 1]
+    assert first_tries([result]) == (0, 1)
+    made = run_task(env, demonstrator_act(env), graph, start=0, goal=3, max_steps=T, max_high_level_steps=6,
+                    retry_act=still)  # never a retry: the retry policy is never asked
+    assert made.path == [0, 1, 3] and first_tries([made, result]) == (2, 3)

@@ -173,7 +173,8 @@ def test_dbap_practice_goal_encoding_vector_feeds_the_goal_observation(tmp_path,
                                                 ("--graph-weights", "heavy", "--graph-weights"),
                                                 ("--learner", "ppo", "--learner"),
                                                 ("--warmup-steps", "-1", "--warmup-steps"),
-                                                ("--demo-fraction", "1.5", "--demo-fraction")])
+                                                ("--demo-fraction", "1.5", "--demo-fraction"),
+                                                ("--retry-action", "random", "--retry-action")])
 def test_dbap_practice_bad_flag_names_it(tmp_path, flag, value, named):
     result = CliRunner().invoke(app, ["practice", flag, value, "--out", str(tmp_path)])
     assert result.exit_code != 0
@@ -241,6 +242,26 @@ def test_eval_trials_repeat_every_long_horizon_task(cache_dir, tmp_path):
     evaluation = [e for e in loop.run() if isinstance(e, Evaluated)][-1]
     assert [(t.start, t.goal) for t in evaluation.tasks] == [(0, 1), (1, 0)] * 3
     assert evaluation.success_rate == np.mean([t.success for t in evaluation.tasks])
+
+
+@pytest.mark.parametrize("retry_action", ["mean", "sampled"])
+def test_a_sampled_retry_samples_on_retries_only(cache_dir, tmp_path, monkeypatch, retry_action):
+    """RunConfig.retry_action reaches the evaluation: with "sampled" the policy samples exactly while a
+    sub-goal is commanded again from where it failed, with "mean" never."""
+    from core.evaluation import is_retry
+
+    loop = build_loop(smoke_config(episodes=1, retry_action=retry_action), tmp_path, ImmediateResetGate(),
+                      cache_dir=cache_dir)
+    list(loop.run())
+    calls: list[bool] = []
+    act = type(loop.agent).act
+    monkeypatch.setattr(type(loop.agent), "act", lambda agent, x, deterministic=False:
+                        calls.append(deterministic) or act(agent, x, deterministic))
+    tasks = loop.evaluate().tasks
+    retries = sum(is_retry(t.path, t.subgoals, k) for t in tasks for k in range(len(t.subgoals)))
+    assert retries, "the smoke policy makes no task on its first try"
+    assert (calls.count(False) > 0) == (retry_action == "sampled")
+    assert calls.count(True) > 0
 
 
 def test_an_end_effector_run_learns_from_end_effector_play(cache_dir, tmp_path):

@@ -107,9 +107,12 @@ def test_a_tab_that_sends_any_update_rate_stops_no_view(viewer):
         wait_for(lambda: len(viewer.views) == 2, "both tabs to connect", 30)
         bystander, attacker = viewer.views
         for value, taken in ((0, 1.0), (-1, 1.0), (1e9, 60.0), (float("nan"), 60.0), (7, 7.0), (float("inf"), 7.0)):
+            sent_after = attacker._rate.update_timestamp  # the server stamps each value it receives
             set_gui_value(hostile, uuid, value)
-            wait_for(lambda: attacker._rate.value == taken, f"the rate {value} to be taken as {taken}", 30)
-            assert attacker.rate_hz == taken and 1.0 / attacker.period_s == taken
+            # received, and the view's callback (on viser's thread pool) has taken or refused it
+            wait_for(lambda: attacker._rate.update_timestamp > sent_after and attacker._rate.value == taken
+                     and attacker.rate_hz == taken, f"the rate {value} to be taken as {taken}", 30)
+            assert 1.0 / attacker.period_s == taken
             frames, drawn = viewer.frames, bystander.next_at
             wait_for(lambda: viewer.frames > frames + 3 and bystander.next_at > drawn, "the view to draw on", 30)
         assert viewer._thread.is_alive()

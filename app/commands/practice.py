@@ -64,6 +64,9 @@ def practice(
     arm_home: Annotated[str | None, typer.Option(help="never | after_failure | always: after which practice episodes "
                                                       "the robot drives its arm home by itself (no human; "
                                                       "default: the preset's)")] = None,
+    retry_action: Annotated[str, typer.Option(help="mean (the paper) | sampled: how the low level acts when a "
+                                                   "test-time sub-goal is commanded again from where it just "
+                                                   "failed")] = "mean",
     learner: Annotated[str | None, typer.Option(help="awac (the paper) | iql | sac: the RL low level's learner, "
                                                      "pretraining and practice (default: the preset's: quick iql, "
                                                      "paper awac)")] = None,
@@ -111,7 +114,8 @@ def practice(
                      reset_policy=reset_policy, stuck_after=stuck_after,
                      max_episodes_without_reset=max_episodes_without_reset, graph_weights=graph_weights,
                      episodes=episodes, seed=seed, preset=preset, selector=selector, patience=patience,
-                     actor_ema=actor_ema, n_step=n_step, arm_home=arm_home, eval_trials=eval_trials,
+                     actor_ema=actor_ema, n_step=n_step, arm_home=arm_home, retry_action=retry_action,
+                     eval_trials=eval_trials,
                      learner=learner, warmup_steps=warmup_steps, demo_fraction=demo_fraction,
                      action_mode=action_mode,
                      goal_encoding=goal_encoding, dataset=str(dataset) if dataset else None, auto_reset=True,
