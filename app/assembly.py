@@ -146,8 +146,9 @@ def build_loop(config: RunConfig, work_dir: Path, reset_gate, cache_dir: Path | 
     With more than one, play is made on that many processes and every update on two, where the
     learner's update splits in two halves (IQL, core/split_update.py) and the preset asks
     (Preset.split_updates): the same arithmetic, so the run is the one-core run bit for bit, only
-    sooner. Each process runs one torch thread: for the quick preset's networks two threads made fewer
-    updates a second, not more (docs/design.md, "A first run on every core"). A robot's practice is an
+    sooner. Each process runs one torch thread: two threads in one process are about as fast as the split
+    (149 against 156 quick updates a second) but sum in another order, and two processes of two threads
+    on two cores oversubscribe them (a tiny pretraining 20x slower). A robot's practice is an
     actor beside its learner (core/learner.py) on any number of cores: it must never stand still while a
     gradient step runs; in simulation the serial loop with split updates was faster than the actor and
     learner threads, which share one interpreter lock."""

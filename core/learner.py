@@ -4,14 +4,15 @@ a published copy of the policy while the updates it owes are made on a thread of
 In the serial loop (the paper's) the robot stands still while an episode's updates run: 100 updates of
 the quick preset after a 200-step episode, 1.3 s at 75 updates/s on one core. Split, as SERL's actor
 and learner nodes are, the actor goes on to its next episode at once and acts with the weights the
-learner last published (SERL publishes after every update, we after every `publish_every`), and the
-learner makes exactly the updates the serial loop would (`updates_per_step` of every learning step),
-waiting when it has made them all. The actor waits only where the learner is more than `max_lag`
+learner last published (SERL's learner publishes every `steps_per_update` updates, we every
+`publish_every`), and the learner makes exactly the updates the serial loop would (`updates_per_step`
+of every learning step), waiting when it has made them all. The actor waits only where the learner is more than `max_lag`
 updates behind (about one episode's worth), so the policy that acts is at most an episode old and the
 results stay comparable with the serial loop's; before an evaluation, a checkpoint or the end the
 learner catches up (`drain`), so those see every update the serial loop would have made.
 
-Threads, not processes: torch releases the GIL inside its kernels and MuJoCo inside mj_step, and the
+Threads, not processes: torch releases the GIL inside its kernels and MuJoCo inside mj_step (a Python
+loop ran on through a 1.7 s mj_step call in another thread), and the
 actor's part on a robot is a few ms of a 80 ms control period. In simulation the two share the GIL
 for their Python (measured on 2 cores: the actor alone 478 steps/s, beside a learner 132; the
 learner 75 updates/s either way).

@@ -2,8 +2,10 @@
 the networks' memory, the same arithmetic as the update in one process, bit for bit.
 
 Pretraining is the longest phase of a first run (60,000 updates of the quick preset, 495 s of 863 s on
-one core) and its updates are matrix products that one core runs near its limit, and that two torch
-threads ran slower, not faster (docs/design.md, "A first run on every core"). IQL's update is three
+one core) and its updates are matrix products that one core runs near its limit. Two torch threads in one
+process also use a second core (149 quick updates a second against 88 on one thread, split 156;
+results/first_run.json), but they sum in another order, so their run is not the one-core run and cannot
+share its pretrained cache; a split is that run bit for bit. IQL's update is three
 losses made from the networks as they were before it: the critic's, which reads the value, and the
 value's and the actor's, which read the target critic. So this process makes the critic's half and a
 helper process the value's and the actor's, each from the same batch, with every network's weights in

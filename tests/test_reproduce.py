@@ -472,10 +472,13 @@ def test_check_lists_results_older_than_the_learning_code(tmp_path):
     (tmp_path / "old.json").write_text(json.dumps({"suite": "x", "commit": before}))
     (tmp_path / "resumed.json").write_text(json.dumps({"commit": learning, "unit_commits": {before: 2, learning: 1}}))
     (tmp_path / "ancient.json").write_text(json.dumps({"suite": "x", "preset": "quick"}))
+    (tmp_path / "screens").mkdir()  # a lever screen's file, beside the suites' tables
+    (tmp_path / "screens" / "screen.json").write_text(json.dumps({"experiment": "x", "commit": before}))
     result = CliRunner().invoke(app, ["reproduce", "--check", "--out", str(tmp_path)])
     assert result.exit_code == 1
     status = {name: s for s, name in re.findall(r"^(\w+) +\S*/(\w+)\.json", result.output, re.M)}
-    assert status == {"fresh": "current", "old": "stale", "resumed": "stale", "ancient": "unknown"}, result.output
+    assert status == {"fresh": "current", "old": "stale", "resumed": "stale", "ancient": "unknown",
+                      "screen": "stale"}, result.output
 
 
 def test_relay_low_level_is_trained_on_fully_relabelled_goals(tmp_path, ctx):

@@ -108,7 +108,11 @@ def check_result(path: Path, learning: str, root: Path = REPO_ROOT) -> ResultAge
     return ResultAge(path, "current", commits, "made at or after the learning code's last commit")
 
 
+SCREENS = "screens"  # results/screens: one-off lever screens and probes, beside the suites' tables
+
+
 def check_results(out: Path, root: Path = REPO_ROOT) -> list[ResultAge]:
-    """The age of every out/*.json against the learning code's last commit."""
+    """The age of every out/*.json and out/screens/*.json against the learning code's last commit."""
     learning = learning_code_commit(root)
-    return [check_result(p, learning, root) for p in sorted(Path(out).glob("*.json"))]
+    files = sorted(Path(out).glob("*.json")) + sorted((Path(out) / SCREENS).glob("*.json"))
+    return [check_result(p, learning, root) for p in files]

@@ -23,7 +23,8 @@ from core.agents.networks import EnsembleQ, GaussianActor
 
 # One half of an update split in two (IQL.update_halves): from a batch, the losses' gradients and the
 # writes to make once both halves have read the networks, with the half's statistics.
-Half = Callable[[dict[str, torch.Tensor]], tuple[Callable[[], None], dict[str, torch.Tensor]]]
+HalfResult = tuple[Callable[[], None], dict[str, torch.Tensor]]
+Half = Callable[[dict[str, torch.Tensor]], HalfResult]
 
 
 @dataclass

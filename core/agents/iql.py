@@ -20,13 +20,12 @@ meant there; w_max = 100 is the paper code's clip.
 """
 from __future__ import annotations
 
-from collections.abc import Callable
 from dataclasses import dataclass
 
 import torch
 import torch.nn.functional as F
 
-from core.agents.actor_critic import ActorCritic, ActorCriticConfig, Half
+from core.agents.actor_critic import ActorCritic, ActorCriticConfig, Half, HalfResult
 from core.agents.common import adam
 from core.agents.networks import ValueNet
 
@@ -82,7 +81,7 @@ class IQL(ActorCritic):
         once both have read, so split or in one process the update is the same arithmetic."""
         return self._critic_half, lambda batch: self._value_actor_half(batch, online)
 
-    def _critic_half(self, batch: dict[str, torch.Tensor]) -> tuple[Callable[[], None], dict[str, torch.Tensor]]:
+    def _critic_half(self, batch: dict[str, torch.Tensor]) -> HalfResult:
         c = self.config
         with torch.no_grad():
             next_v = self.value(batch["next_obs"])
@@ -96,8 +95,7 @@ class IQL(ActorCritic):
             self.follow_critic()
         return write, {"critic_loss": critic_loss, "q_mean": q.mean()}
 
-    def _value_actor_half(self, batch: dict[str, torch.Tensor],
-                          online: bool) -> tuple[Callable[[], None], dict[str, torch.Tensor]]:
+    def _value_actor_half(self, batch: dict[str, torch.Tensor], online: bool) -> HalfResult:
         c = self.config
         obs, action = batch["obs"], batch["action"]
         with torch.no_grad():
