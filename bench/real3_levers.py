@@ -1,6 +1,6 @@
 """One lever of the three-element kitchen, measured: the `quick` preset with other play or pretraining
-sizes, on slider, cabinet and knob with a human reset every 50 episodes, 3 passes over the 8 tasks per
-evaluation. Prints and appends one JSON line per phase to OUT/log.jsonl: the play's size, the
+sizes, on slider, cabinet and knob (`--elements`) with a human reset every 50 episodes, 3 passes over the
+8 tasks per evaluation. Prints and appends one JSON line per phase to OUT/log.jsonl: the play's size, the
 evaluation after pretraining (with the tasks that failed and how often), optionally every single
 demonstrated toggle from a reset (`--edge-trials`), practice progress every 25 episodes, every
 evaluation and the per-task practice counts.
@@ -97,6 +97,9 @@ def main() -> None:
     parser.add_argument("--offline-updates", type=int, default=0, help="the offline-RL control instead of practice")
     parser.add_argument("--edge-trials", type=int, default=0, help="check every demonstrated toggle from a reset "
                                                                    "this many times after pretraining")
+    parser.add_argument("--elements", default="slider,cabinet,knob", help="the kitchen's elements, in bit order")
+    parser.add_argument("--cores", type=int, default=1, help="play on this many processes, updates split over two "
+                                                             "(app.assembly.build_loop)")
     parser.add_argument("--play-shards", type=int, default=presets.QUICK.play_shards, help="play streams (1: one)")
     parser.add_argument("--layer-norm", action="store_true", help="LayerNorm in the learner's critics")
     parser.add_argument("--eval-trials", type=int, default=3, help="passes over the 8 tasks per evaluation")
@@ -122,7 +125,7 @@ def main() -> None:
             log.flush()
             print(record, flush=True)
 
-        config = RunConfig(elements=["slider", "cabinet", "knob"], reset_every=50, episodes=args.episodes,
+        config = RunConfig(elements=args.elements.split(","), reset_every=50, episodes=args.episodes,
                            seed=args.seed, preset="quick", eval_trials=args.eval_trials, checkpoint_every=0,
                            arm_home=args.arm_home, practice=not args.offline_updates,
                            offline_updates=args.offline_updates)
@@ -130,7 +133,7 @@ def main() -> None:
             if done % max(1, total // 20) == 0:
                 emit({"phase": phase, "done": done, "total": total})
 
-        loop = build_loop(config, args.out / "work", AutoReset(), on_progress=progress)
+        loop = build_loop(config, args.out / "work", AutoReset(), on_progress=progress, cores=args.cores)
         emit({"demos_transitions": len(loop.replay), "edges": int((loop.graph.adjacency > 0).sum())})
         reached = 0
         for event in loop.run():

@@ -33,6 +33,7 @@ import mujoco
 import numpy as np
 
 from sim.arm import ARM_STILL, ArmKinematics, arrived, dls_step, home_step, joint_action
+from sim.elements import joint_range
 from sim.env import KitchenPracticeEnv
 from sim.scene import HOME_ARM
 from sim.task_space import KitchenTaskSpace
@@ -68,6 +69,10 @@ class Grasp:
     depth: float = 0.015  # m the end-effector site stays out from the handle axis when grasping
     sweep: float = 0.0  # m the hand also moves along the handle's last x-travel while backing off
     overshoot: float = 0.0  # θ units driven past the open value (the knob's coupled burner springs back)
+    close_overshoot: float = 0.0  # θ units driven past the closed value (the light switch's last push)
+    # The fingers open where the hand pushed the handle to (its target, past the joint's stop), not where
+    # the handle is: opened at the light lever itself, they sprang it back 0.1 rad, out of ε.
+    let_go_past: bool = False
 
 
 # The cabinet bar is taken deep, against the finger roots, so the last push that shuts the door
@@ -77,10 +82,14 @@ class Grasp:
 # The slider is opened 4 cm past its open value (0.37 of a 0.44 range; still within ε): letting go
 # lets it slide back ≈ 3.5 cm and the swinging cabinet door knocks it ≈ 4 cm more, which left it short of
 # "open" in 7 % of the cabinet toggles that followed (v2: 1→3 and 3→1 at 92.7 %, 1500 toggles).
+# The light switch (frictional, coupled to its lamp) follows the hand only well behind it, so it is driven
+# with a long lead, the hand on the lever's axis, and past both of its ends: without the pushes past
+# them it stalled at 0.54 of its 0.69 open travel and at 0.13 short of closed (ε is 0.10).
 GRASPS: dict[str, Grasp] = {
     "slider": Grasp(rate=0.25, overshoot=0.04),
     "cabinet": Grasp(rate=0.9, depth=-0.008, sweep=0.06),
     "knob": Grasp(rate=0.8, turn=True, overshoot=0.06),
+    "light": Grasp(rate=8.0, depth=0.0, sweep=0.1, overshoot=0.1, close_overshoot=0.25, let_go_past=True),
 }
 
 
@@ -97,11 +106,16 @@ def repair_toggles(task_space: KitchenTaskSpace, state: np.ndarray) -> list[int]
 
 
 def allowed_toggles(elements: tuple[str, ...], state: int) -> list[int]:
-    """Indices of the elements the demonstrator toggles from goal state `state`: all, except the
-    slider while the cabinet door is open (the door blocks the slide handle)."""
+    """Indices of the elements the demonstrator toggles from goal state `state`: all, except, while the
+    cabinet door is open, the slider (the door blocks the slide handle) and switching the light off
+    (measured: 37 of 55 such toggles in T against 100 % with the door shut; after the open door's
+    hand-off the lever's slow last push, about 50 steps from −0.3 to 0, ran out of the 200 steps)."""
     allowed = list(range(len(elements)))
-    if "slider" in elements and "cabinet" in elements and (state >> elements.index("cabinet")) & 1:
-        allowed.remove(elements.index("slider"))
+    if "cabinet" in elements and (state >> elements.index("cabinet")) & 1:
+        if "slider" in elements:
+            allowed.remove(elements.index("slider"))
+        if "light" in elements and (state >> elements.index("light")) & 1:
+            allowed.remove(elements.index("light"))
     return allowed
 
 
@@ -212,14 +226,17 @@ class ScriptedDemonstrator:
         """Let go of the held handle, back off in front of it and return to the home posture."""
         if self.holding is None:
             return
-        i = self.env.task_space.elements.index(self.holding)
-        spec = self.env.task_space.element_specs[i]
-        theta = float(self.env.data.qpos[spec.qpos])
+        ts = self.env.task_space
+        i = ts.elements.index(self.holding)
+        spec = ts.element_specs[i]
+        theta, near = float(self.env.data.qpos[spec.qpos]), 0.015
+        if GRASPS[spec.name].let_go_past:  # a pose past the stop, which the hand gets within 5 cm of
+            theta, near = self._target(i, ts.bit(ts.discretize(self.env.state), i)), 0.05
         grasp = lambda: self.grasp_pose(i, theta, GRASPS[spec.name].depth)  # noqa: E731
         # Open the fingers and centre them on the handle before backing off: the inward-curved
         # fingertips hook a handle that sits off-centre and drag it back (measured on the cabinet bar).
         # Within 1.5 cm: the cabinet bar stops the hand ≈ 1 cm off centre.
-        yield from self._fingers(grasp, 1.0, lambda q, v, dist: q.min() >= FINGER_OPEN and dist < 0.015)
+        yield from self._fingers(grasp, 1.0, lambda q, v, dist: q.min() >= FINGER_OPEN and dist < near)
         self.holding = None
         pos, rot = self.grasp_pose(i, theta, self.cfg.retreat)
         pos = pos + np.array([GRASPS[spec.name].sweep * self._travel_x, 0.0, 0.0])
@@ -263,17 +280,23 @@ class ScriptedDemonstrator:
 
     def _target(self, element: int, bit: int) -> float:
         spec = self.env.task_space.element_specs[element]
-        return spec.value(bit) + bit * GRASPS[spec.name].overshoot * np.sign(spec.open - spec.closed)
+        grasp = GRASPS[spec.name]
+        past = grasp.overshoot if bit else -grasp.close_overshoot
+        return spec.value(bit) + past * np.sign(spec.open - spec.closed)
 
     def _drive(self, element: int, target: float) -> Iterator[np.ndarray]:
-        """Push the grasped handle along its own path until θ is within 2% of the span of `target`."""
+        """Push the grasped handle along its own path until θ is within 2% of the span of `target`, or of
+        the joint's stop where `target` lies past it (the light's pushes past its ends: ending there, not
+        80 ticks later, since the next toggle's hand-off drives the held element again, in its T)."""
         spec = self.env.task_space.element_specs[element]
-        depth = GRASPS[spec.name].depth
-        lead = GRASPS[spec.name].rate * self.env.dt
+        grasp = GRASPS[spec.name]
+        depth, lead = grasp.depth, grasp.rate * self.env.dt
+        low, high = joint_range(spec)
+        stop = min(max(target, low), high)
         for _ in range(80):
             theta = float(self.env.data.qpos[spec.qpos])
             gap = target - theta
-            if abs(gap) < 0.02 * spec.span:
+            if abs(stop - theta) < 0.02 * spec.span:
                 return
             pose = self.grasp_pose(element, theta + np.clip(gap, -lead, lead), depth)
             self._travel_x = float(np.sign(pose[0][0] - self.env.data.site_xpos[self.ee][0]))

@@ -39,10 +39,23 @@ def test_knob_turn_and_back():
     assert run_toggle(env, demonstrator, 2, 0b010)
 
 
-def test_slider_not_toggled_while_cabinet_open():
+@pytest.mark.parametrize("start", [0b0000, 0b0111])
+def test_light_on_and_off(start):
+    """The light switch, from all closed and from the other three open (the cabinet door beside it)."""
+    env = make_env("slider,cabinet,knob,light", seed=start)
+    env.reset_to(start)
+    demonstrator = ScriptedDemonstrator(env, np.random.default_rng(start))
+    assert run_toggle(env, demonstrator, 3, start | 0b1000)
+    assert run_toggle(env, demonstrator, 3, start)
+
+
+def test_the_open_cabinet_rules_out_the_slider_and_switching_the_light_off():
     assert allowed_toggles(("slider", "cabinet"), 0b10) == [1]
     assert allowed_toggles(("slider", "cabinet", "knob"), 0b011) == [1, 2]
     assert allowed_toggles(("slider", "cabinet"), 0b01) == [0, 1]
+    four = ("slider", "cabinet", "knob", "light")
+    assert allowed_toggles(four, 0b1010) == [1, 2] and allowed_toggles(four, 0b0010) == [1, 2, 3]
+    assert allowed_toggles(four, 0b1001) == [0, 1, 2, 3]
 
 
 def test_actions_depend_on_the_scene_not_on_the_demonstrator_history():
