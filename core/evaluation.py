@@ -128,7 +128,7 @@ def run_task(env: PracticeEnv, act: Act, planner: Planner, start: int, goal: int
         except Unreachable:
             break
         subgoals.append(sub)
-        retrying = retry_act is not None and is_retry([*path, state], subgoals, len(subgoals) - 1)
+        retrying = retry_act is not None and is_retry(path, subgoals, len(subgoals) - 1)  # path[-1] is state
         ep = rollout(env, obs, sub, retry_act if retrying else act, max_steps, stop_on_reach=True)
         obs, state = ep.last_obs, ep.end_state
         if homes_after(arm_home, ep.reached):
