@@ -80,6 +80,40 @@ def test_iql_online_temperature_sets_beta_in_practice_updates_only() -> None:
         IQLConfig(online_temperature=0.0)
 
 
+def test_iqls_anchor_holds_the_practice_actor_near_the_policy_it_started_from() -> None:
+    """With `anchor_weight` a practice update also pulls the actor toward a frozen copy of the acting
+    policy taken at the first practice update, so data that now favours another action (the two-action
+    batch with its rewards swapped) moves the actor less; offline updates never take or use the anchor."""
+    drift = {}
+    for weight in (0.0, 1.0):
+        torch.manual_seed(0)
+        agent, batch = IQL(OBS, ACT, IQLConfig(**SMALL, reward_scale=1.0, temperature=3.0,
+                                                anchor_weight=weight)), two_action_batch()
+        for _ in range(400):  # offline: the actor learns the better action, +0.5
+            agent.update(batch)
+        assert agent.anchor is None
+        x = batch["obs"][:128]
+        with torch.no_grad():
+            before = agent.actor.mode(x)
+        swapped = {**batch, "reward": batch["reward"].flip(0), "done": batch["done"].flip(0)}
+        stats = agent.update(swapped, online=True)
+        assert ("anchor_kl" in stats) is (weight > 0)
+        if weight:
+            assert "anchor" in agent.state_dict()
+            with torch.no_grad():  # the copy was taken before the update's step
+                assert torch.equal(agent.anchor(x).loc, before)
+        for _ in range(300):
+            agent.update(swapped, online=True)
+        with torch.no_grad():
+            drift[weight] = (agent.actor.mode(x) - before).abs().mean().item()
+    # λ = 1: about halfway between the anchor and where the advantages lead (measured: 0.35 against 0.71)
+    assert drift[0.0] > 0.5 and 0.3 < drift[1.0] / drift[0.0] < 0.7, drift
+    assert (IQL(OBS, ACT, IQLConfig(**SMALL, anchor_weight=1.0)).update(fixed_batch(), online=False).keys()
+            == IQL(OBS, ACT, IQLConfig(**SMALL)).update(fixed_batch(), online=False).keys())
+    with pytest.raises(ValueError, match="anchor_weight"):
+        IQLConfig(anchor_weight=-1.0)
+
+
 def test_sac_pretrains_with_awacs_update() -> None:
     """Offline, SAC is AWAC (same weights after the same steps, LayerNorm off to compare the networks)."""
     torch.manual_seed(0)
@@ -157,9 +191,11 @@ def test_layer_norm_bounds_the_critic_far_from_the_data() -> None:
     assert len(list(EnsembleQ(OBS, ACT, (32, 32), 2, layer_norm=True).norms)) == 2  # one per hidden layer
 
 
-@pytest.mark.parametrize("kind", ["iql", "sac"])
+@pytest.mark.parametrize("kind", ["iql", "iql-anchor", "sac"])
 def test_checkpoint_roundtrip_resumes_training_exactly(kind: str) -> None:
-    config = IQLConfig(**SMALL, actor_ema=0.9) if kind == "iql" else SACConfig(**SMALL, actor_ema=0.9)
+    config = {"iql": IQLConfig(**SMALL, actor_ema=0.9), "iql-anchor": IQLConfig(**SMALL, actor_ema=0.9, anchor_weight=1.0),
+              "sac": SACConfig(**SMALL, actor_ema=0.9)}[kind]
+    kind = kind.split("-")[0]
     torch.manual_seed(0)
     agent, batch = make_learner(kind, OBS, ACT, config), fixed_batch()
     for i in range(5):

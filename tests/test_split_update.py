@@ -44,16 +44,18 @@ def same_state(a: dict, b: dict) -> bool:
     return a == b
 
 
-def test_a_split_update_is_the_update_bit_for_bit() -> None:
+@pytest.mark.parametrize("online", [False, True])
+def test_a_split_update_is_the_update_bit_for_bit(online: bool) -> None:
+    """Offline, and in practice with the anchor (IQLConfig.anchor_weight), which both processes hold."""
     torch.manual_seed(0)
-    config = IQLConfig(actor_hidden=(32, 32), critic_hidden=(32, 32), actor_ema=0.99)
+    config = IQLConfig(actor_hidden=(32, 32), critic_hidden=(32, 32), actor_ema=0.99, anchor_weight=1.0)
     serial, split_agent = IQL(OBS, ACT, config), IQL(OBS, ACT, config)
     split_agent.load_state_dict(serial.state_dict())
     g = torch.Generator().manual_seed(1)
-    split = SplitUpdate(split_agent, batch(g))
+    split = SplitUpdate(split_agent, batch(g), online)
     for i in range(40):
         b = batch(g)
-        assert split.update(b) == serial.update(b)  # both halves' statistics, in the update's order
+        assert split.update(b) == serial.update(b, online)  # both halves' statistics, in the update's order
         if i == 20:
             split.sync()  # a checkpoint midway: the helper's optimizer moments in the agent
             assert same_state(split_agent.state_dict(), serial.state_dict())

@@ -13,6 +13,18 @@ makes off-policy fine-tuning from demonstrations collapse. The same update runs 
 practice, as in the IQL paper's fine-tuning; only the actor's β may differ in practice
 (`online_temperature`).
 
+An anchor against forgetting (`anchor_weight` λ > 0, practice only, not in the IQL paper):
+
+    L_π += λ · w̄ · mean KL(π_0(· | s, g) ‖ π(· | s, g)),   w̄ = mean of the actor's weights (no gradient)
+
+π_0 is the acting policy as practice found it (the pretrained one), kept frozen. Why: practice on four
+elements lost what pretraining had (0.81 → 0.53 in 200 episodes, results/screens/fourel_seed0.json) and the
+three-element seed 2 fell 0.94 → 0.75, while the offline control, on the demonstrations alone, kept it;
+the weights exp(β · A) at β = 10 put the actor's step on few transitions of a critic that practice is
+still moving. For a Gaussian actor the KL's gradient in μ is (μ − μ_0)/σ², the weighted likelihood's
+w (μ − a)/σ², so scaled by w̄ the anchor is λ times the pull of one transition of mean weight: λ = 1 holds
+the actor about halfway between π_0 and where the advantages lead, whatever β and the advantages' spread.
+
 Settings: the IQL paper's kitchen ones are τ = 0.7 and β = 0.5 (its antmaze fine-tuning 0.9 and 10),
 with rewards of 0-4 per step. The kitchen reward here is −20 × (hand distance + angle error) per step
 (sim/task_space.py), so `reward_scale` 1/20 brings it to about one unit per step, where β means what it
@@ -20,6 +32,7 @@ meant there; w_max = 100 is the paper code's clip.
 """
 from __future__ import annotations
 
+import copy
 from dataclasses import dataclass
 
 import torch
@@ -40,12 +53,14 @@ class IQLConfig(ActorCriticConfig):
     # β of practice updates (None: `temperature`); the offline-RL control keeps `temperature`, as it
     # trains on as it pretrained
     online_temperature: float | None = None
-    ONLINE_FIELDS = ("online_temperature",)
+    anchor_weight: float = 0.0  # λ of the practice actor's KL to the policy practice started from (0: off)
+    ONLINE_FIELDS = ("online_temperature", "anchor_weight")
 
     def checks(self) -> dict[str, bool]:
         return {**super().checks(), "expectile": 0 < self.expectile < 1, "temperature": self.temperature > 0,
                 "weight_max": self.weight_max > 0, "value_lr": self.value_lr > 0,
-                "online_temperature": self.online_temperature is None or self.online_temperature > 0}
+                "online_temperature": self.online_temperature is None or self.online_temperature > 0,
+                "anchor_weight": self.anchor_weight >= 0}
 
 
 def expectile_loss(diff: torch.Tensor, expectile: float) -> torch.Tensor:
@@ -65,6 +80,7 @@ class IQL(ActorCritic):
         super().__init__(obs_dim, act_dim, config, device, hand_handles)
         self.value = ValueNet(obs_dim, self.config.critic_hidden, self.proximity).to(self.device)
         self.value_optim = adam(self.value.parameters(), self.config.value_lr)
+        self.anchor: torch.nn.Module | None = None  # π_0 of the anchor, made at the first practice update
 
     def update(self, batch: dict[str, torch.Tensor], online: bool = False) -> dict[str, float]:
         halves = [half(batch) for half in self.update_halves(online)]
@@ -78,7 +94,10 @@ class IQL(ActorCritic):
         two processes): the critic's, which reads the value, and the value's with the actor's, which read
         the target critic. Each half makes its losses and their gradients from the networks as they were
         before this update and returns the writes (optimizer steps, target and weight average) to make
-        once both have read, so split or in one process the update is the same arithmetic."""
+        once both have read, so split or in one process the update is the same arithmetic. The anchor is
+        taken here, before a split sends the agent to its helper, so both processes hold the same π_0."""
+        if online and self.config.anchor_weight and self.anchor is None:
+            self.anchor = copy.deepcopy(self.acting_actor).requires_grad_(False)
         return self._critic_half, lambda batch: self._value_actor_half(batch, online)
 
     def _critic_half(self, batch: dict[str, torch.Tensor]) -> HalfResult:
@@ -105,8 +124,16 @@ class IQL(ActorCritic):
         value_loss = expectile_loss(adv, c.expectile)
         beta = c.online_temperature if online and c.online_temperature is not None else c.temperature
         weights = torch.exp(beta * adv.detach()).clamp(max=c.weight_max)
-        log_prob = self.actor.log_prob(obs, action)
+        dist = self.actor(obs)
+        log_prob = dist.log_prob(action).sum(-1)
         actor_loss = -(weights * log_prob).mean()
+        anchor = {}
+        if online and self.anchor is not None:
+            with torch.no_grad():
+                start = self.anchor(obs)
+            kl = torch.distributions.kl_divergence(start, dist).sum(-1).mean()
+            actor_loss = actor_loss + c.anchor_weight * weights.mean() * kl
+            anchor = {"anchor_kl": kl}
         self.backward(self.value_optim, value_loss)
         self.backward(self.actor_optim, actor_loss)
 
@@ -115,10 +142,16 @@ class IQL(ActorCritic):
             self.actor_optim.step()
             self.follow_actor()
         return write, {"value_loss": value_loss, "actor_loss": actor_loss, "v_mean": v.mean(), "adv_mean": adv.mean(),
-                       "weight_max": weights.max(), "log_prob": log_prob.mean()}
+                       "weight_max": weights.max(), "log_prob": log_prob.mean(), **anchor}
 
     def networks(self) -> list[torch.nn.Module]:
         return [*super().networks(), self.value]
 
     def parts(self) -> dict:
-        return {**super().parts(), "value": self.value, "value_optim": self.value_optim}
+        anchor = {} if self.anchor is None else {"anchor": self.anchor}
+        return {**super().parts(), "value": self.value, "value_optim": self.value_optim, **anchor}
+
+    def load_state_dict(self, state: dict) -> None:
+        """A checkpoint made in practice holds the anchor; one made before it (pretraining) does not."""
+        self.anchor = copy.deepcopy(self.actor).requires_grad_(False) if "anchor" in state else None
+        super().load_state_dict(state)
