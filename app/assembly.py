@@ -54,7 +54,7 @@ def demo_source(config: RunConfig, preset: Preset) -> str:
         return config.dataset
     mode = "" if config.action_mode == "joint" else f"-{config.action_mode}"
     shards = f"-s{preset.play_shards}" if preset.play_shards > 1 else ""
-    return (f"demos-{'-'.join(config.elements)}-seed{config.seed}-n{preset.demo_toggles}{shards}"
+    return (f"demos-{'-'.join(config.elements)}-seed{config.seed}-n{preset.play_toggles(len(config.elements))}{shards}"
             f"-v{DEMONSTRATOR_VERSION}{mode}.npz")
 
 
@@ -72,15 +72,15 @@ def demonstrations(config: RunConfig, preset: Preset, cache_dir: Path | None = N
     cache = (cache_dir or DEFAULT_CACHE) / demo_source(config, preset)
     if cache.exists():
         return Demonstrations.load(cache)
-    done = 0
+    done, toggles = 0, preset.play_toggles(len(config.elements))
 
     def progress(n: int) -> None:  # generate_play reports toggles as its shards make them, tqdm-style
         nonlocal done
         done += n
         if on_progress:
-            on_progress("demos", done, preset.demo_toggles)
+            on_progress("demos", done, toggles)
 
-    demos = generate_play(tuple(config.elements), preset.demo_toggles, config.seed, shards=preset.play_shards,
+    demos = generate_play(tuple(config.elements), toggles, config.seed, shards=preset.play_shards,
                           workers=cores, progress=progress, action_mode=config.action_mode)
     demos.save(cache)
     return demos

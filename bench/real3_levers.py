@@ -87,7 +87,8 @@ def edge_check(loop, trials: int) -> dict[str, float]:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--toggles", type=int, default=presets.QUICK.demo_toggles, help="scripted play toggles")
+    parser.add_argument("--toggles", type=int, default=None, help="scripted play toggles (default: the preset's for "
+                                                                   "the elements, Preset.play_toggles)")
     parser.add_argument("--pretrain", type=int, default=presets.QUICK.pretrain_steps, help="AWAC pretraining updates")
     parser.add_argument("--episodes", type=int, default=150, help="practice episodes (a reset every 50)")
     parser.add_argument("--eval-every", type=int, default=50)
@@ -113,7 +114,12 @@ def main() -> None:
     args = parser.parse_args()
     torch.set_num_threads(1)
     learner = presets.QUICK.learner
-    presets.PRESETS["quick"] = replace(presets.QUICK, demo_toggles=args.toggles, pretrain_steps=args.pretrain,
+    elements = args.elements.split(",")
+    scale = presets.QUICK.play_toggles(len(elements)) // presets.QUICK.demo_toggles
+    if args.toggles is not None and args.toggles % scale:
+        parser.error(f"--toggles: {len(elements)} elements play a multiple of {scale} toggles (Preset.play_toggles)")
+    toggles = presets.QUICK.demo_toggles if args.toggles is None else args.toggles // scale
+    presets.PRESETS["quick"] = replace(presets.QUICK, demo_toggles=toggles, pretrain_steps=args.pretrain,
                                        eval_every=args.eval_every, checkpoint_every=0, replay_capacity=args.capacity,
                                        play_shards=args.play_shards,
                                        **{learner: replace(getattr(presets.QUICK, learner),
@@ -128,7 +134,7 @@ def main() -> None:
             log.flush()
             print(record, flush=True)
 
-        config = RunConfig(elements=args.elements.split(","), reset_every=50, episodes=args.episodes,
+        config = RunConfig(elements=elements, reset_every=50, episodes=args.episodes,
                            seed=args.seed, preset="quick", eval_trials=args.eval_trials, checkpoint_every=0,
                            arm_home=args.arm_home, practice=not args.offline_updates,
                            offline_updates=args.offline_updates)

@@ -26,7 +26,7 @@ class Preset:
     iql: IQLConfig = field(default_factory=IQLConfig)
     sac: SACConfig = field(default_factory=SACConfig)
     bc: BCConfig = field(default_factory=BCConfig)
-    demo_toggles: int = 500  # scripted play demonstrations (the paper: ~500)
+    demo_toggles: int = 500  # scripted play demonstrations up to three elements (the paper: ~500); play_toggles
     # independent streams the play is made as, one per core at most (sim.demos.generate_play): the same
     # play on any number of cores; 1: one continuous stream
     play_shards: int = 8
@@ -46,6 +46,13 @@ class Preset:
     # not for the smoke preset's 32-wide ones, whose two halves cost less than handing them over
     # (3.6 against 1.75 ms an update).
     split_updates: bool = True
+
+    def play_toggles(self, n_elements: int) -> int:
+        """Scripted play toggles for a kitchen of `n_elements`: `demo_toggles` up to three, doubled for each
+        element beyond, as the goal states double. Measured on seed 0: quick's 1,500 toggles on three elements
+        demonstrate each of the 20 edges 60 to 93 times; on four elements 3,000 demonstrate all 52, 14 to
+        113 times (the scripted play's rules make some rarer, sim/demonstrator.py)."""
+        return self.demo_toggles * 2 ** max(0, n_elements - 3)
 
     def learner_name(self, config: RunConfig) -> LearnerName:
         return self.learner if config.learner is None else config.learner

@@ -220,10 +220,10 @@ def stored_runs(ctx: UnitContext) -> list:
 # budget the smoke preset's learner (IQL) for its longer budget.
 SMOKE_METHODS = {"sim2": ["no_pretrain", "imitation", "relay", "offline_rl"], "real3": ["offline_rl"], "resets": None,
                  "ondemand": ["on_demand_learned"], "finetune": ["sac_practice", "sac_offline"],
-                 "budget": ["iql_practice"]}
+                 "budget": ["iql_practice"], "fourel": ["on_demand_home"]}
 
 
-@pytest.mark.parametrize("suite", ["sim2", "real3", "resets", "ondemand", "finetune", "budget"])
+@pytest.mark.parametrize("suite", ["sim2", "real3", "resets", "ondemand", "finetune", "budget", "fourel"])
 def test_practice_suite_smoke_runs_through_the_loop_and_storage(tmp_path, ctx, suite):
     before = len(stored_runs(ctx))
     from core.presets import PRESETS
@@ -268,6 +268,11 @@ def test_practice_suite_smoke_runs_through_the_loop_and_storage(tmp_path, ctx, s
     if suite == "budget":  # finetune's setting for its own, longer budget
         assert [(r.config["learner"], r.config["episodes"], r.config["reset_every"], r.config["arm_home"])
                 for r in runs] == [("iql", 3, 50, "after_failure")]
+    if suite == "fourel":  # four elements, on twice the play (Preset.play_toggles), resets on demand, the arm home
+        assert [(tuple(r.config["elements"]), r.config["reset_policy"], r.config["arm_home"]) for r in runs] == [
+            (("slider", "cabinet", "knob", "light"), "on_demand", "after_failure")]
+        assert f"-n{2 * PRESETS['smoke'].demo_toggles}-" in runs[0].summary["demos"]
+        assert f"{2 * PRESETS['smoke'].demo_toggles} scripted play toggles" in outcome.markdown_path.read_text()
     if suite == "ondemand":  # every run resets on demand and plans on learned weights, as its method says
         assert "human resets to first reach 0.9" in outcome.markdown_path.read_text()
         assert all((r.config["reset_policy"], r.config["graph_weights"]) == ("on_demand", "learned") for r in runs)

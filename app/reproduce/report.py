@@ -141,7 +141,9 @@ def sizes_text(suite: Suite, preset: str) -> str:
     from core.presets import PRESETS
 
     p = PRESETS[preset]
-    text = f"{p.demo_toggles} scripted play toggles per seed"
+    sizes_of = {len(s.params["elements"]) if "elements" in s.params else s.params.get("n_elements", 3)
+                for s in suite.settings}
+    text = f"{' or '.join(str(p.play_toggles(n)) for n in sorted(sizes_of))} scripted play toggles per seed"
     if suite.kind == "practice":
         text += (f"; actor {p.awac.actor_hidden}, critics {p.awac.critic_hidden}, {p.pretrain_steps} pretraining "
                  f"updates (BC {p.bc.hidden}, {p.bc_steps} steps), batch {p.batch_size}, {p.updates_per_step} updates "

@@ -26,13 +26,14 @@ class SuiteSizes:
 
 
 SIZES: dict[str, SuiteSizes] = {
-    "smoke": SuiteSizes({"sim2": 2, "real3": 2, "resets": 2, "ondemand": 2, "finetune": 2, "adoption": 2, "budget": 3},
+    "smoke": SuiteSizes({"sim2": 2, "real3": 2, "resets": 2, "ondemand": 2, "finetune": 2, "adoption": 2, "budget": 3,
+                          "fourel": 2},
                          chain_steps=200, ideal_toggles=60, ideal_repeats=3,
                          eval_trials=1),
     "quick": SuiteSizes({"sim2": 200, "real3": 200, "resets": 200, "ondemand": 200, "finetune": 200, "adoption": 200,
-                          "budget": 600}, chain_steps=1000,
+                          "budget": 600, "fourel": 600}, chain_steps=1000,
                          ideal_toggles=200, ideal_repeats=20),
     "paper": SuiteSizes({"sim2": 1000, "real3": 1250, "resets": 1000, "ondemand": 1000, "finetune": 1250, "adoption": 1000,
-                          "budget": 1250}, chain_steps=1000,
+                          "budget": 1250, "fourel": 1250}, chain_steps=1000,
                         ideal_toggles=200, ideal_repeats=20),
 }

@@ -14,6 +14,9 @@ from typing import Any, Literal
 
 SIM2_ELEMENTS = ("slider", "cabinet")
 REAL3_ELEMENTS = ("slider", "cabinet", "knob")
+# The four the demonstrator plays: the microwave's handle is out of the arm's reach in its home
+# orientation (docs/sim.md), the light switch is scripted
+FOUREL_ELEMENTS = ("slider", "cabinet", "knob", "light")
 DEMO_ELEMENTS = {2: SIM2_ELEMENTS, 3: REAL3_ELEMENTS}
 RELAY_WINDOW = 6  # changepoints: the BC high level's window (core.highlevel_bc.DEFAULT_WINDOW)
 
@@ -136,6 +139,14 @@ SUITES: dict[str, Suite] = {s.name: s for s in (
               {"dbap": "0.95 ± 0.05 / 3.37 ± 0.3", "offline_rl": "0.83 ± 0.058 / 3.5 ± 0.17",
                "imitation": "0.62 ± 0.0 / 4.3 ± 0.15", "no_pretrain": "0.0 ± 0.0 / 6.0 ± 0.0"},
               "Paper column: success rate / path length on the real robot (8 inverted-goal tasks; optimum 3).",
+              PRACTICE_AGAINST_CONTROL, switches={"arm_home": "after_failure"}),
+    _practice("fourel", ("dbap", "offline_rl", "on_demand_home"), FOUREL_ELEMENTS, (50,),
+              "4-element kitchen (slider, cabinet, knob, light: 16 goal states), a human reset every 50 episodes "
+              "or on demand, the arm driven home after a failure",
+              {},
+              "Beyond the paper, which reports three elements at most: 16 long-horizon tasks (each goal state to "
+              "its inverse, optimum 4 sub-goals). paired = DBAP − its offline control, task by task on the same "
+              "seeds.",
               PRACTICE_AGAINST_CONTROL, switches={"arm_home": "after_failure"}),
     _practice("resets", ("dbap",), SIM2_ELEMENTS, (10, 20, 50), "DBAP on sim2 with a human reset every 10, 20, 50 episodes",
               {"dbap_reset50": "0.96 success (appendix)"},
