@@ -1,9 +1,8 @@
 """One lever of the three-element kitchen, measured: the `quick` preset with other play or pretraining
 sizes, on slider, cabinet and knob (`--elements`) with a human reset every 50 episodes, 3 passes over the
 8 tasks per evaluation. Prints and appends one JSON line per phase to OUT/log.jsonl: the play's size, the
-evaluation after pretraining (with the tasks that failed and how often), optionally every single
-demonstrated toggle from a reset (`--edge-trials`), practice progress every 25 episodes, every
-evaluation and the per-task practice counts.
+evaluation after pretraining (with the tasks that failed and how often), practice progress every 25
+episodes, every evaluation and the per-task practice counts.
 
     OMP_NUM_THREADS=1 python bench/real3_levers.py --seed 0 --toggles 4500 --pretrain 60000 \\
         --episodes 150 --arm-home after_failure --out var/exp/r3-s0
@@ -39,7 +38,7 @@ import core.presets as presets
 from app.assembly import build_loop
 from core.config import RunConfig
 from app.reproduce.units import skill_check
-from core.evaluation import evaluate_edges, first_tries
+from core.evaluation import first_tries
 from core.events import EpisodeEnded, Evaluated, Pretrained
 
 
@@ -74,16 +73,6 @@ def final_passes(loop, passes: int) -> dict:
     return records
 
 
-def edge_check(loop, trials: int) -> dict[str, float]:
-    """Success rate of every demonstrated toggle i → j, the sim put in i with the arm at home."""
-    edges = [(i, j) for i in range(loop.task_space.n_goals) for j in loop.graph.successors(i)]
-    act, env, hits = loop.policy(), loop._evaluation_env(), dict.fromkeys(edges, 0)
-    for _ in range(trials):
-        for edge, reached in evaluate_edges(env, act, edges, loop.settings.max_episode_steps).items():
-            hits[edge] += reached
-    return {f"{i}->{j}": n / trials for (i, j), n in hits.items()}
-
-
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--seed", type=int, default=0)
@@ -96,8 +85,6 @@ def main() -> None:
     parser.add_argument("--arm-home", choices=["never", "after_failure", "always"], default="never",
                         help="RunConfig.arm_home: after which episodes and sub-goals the arm is driven home")
     parser.add_argument("--offline-updates", type=int, default=0, help="the offline-RL control instead of practice")
-    parser.add_argument("--edge-trials", type=int, default=0, help="check every demonstrated toggle from a reset "
-                                                                   "this many times after pretraining")
     parser.add_argument("--elements", default="slider,cabinet,knob", help="the kitchen's elements, in bit order")
     parser.add_argument("--cores", type=int, default=1, help="play on this many processes, updates split over two "
                                                              "(app.assembly.build_loop)")
@@ -147,8 +134,6 @@ def main() -> None:
         reached = 0
         for event in loop.run():
             if isinstance(event, Pretrained):
-                if args.edge_trials:
-                    emit({"edges_from_reset": edge_check(loop, args.edge_trials)})
                 if args.skills:
                     emit({"skills": "pretrained", **skill_check(loop, config)})
             elif isinstance(event, EpisodeEnded):
