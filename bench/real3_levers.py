@@ -11,7 +11,8 @@ episodes, every evaluation and the per-task practice counts.
 more updates on the play alone (150 episodes × T × updates per step = 15,000 for the line above).
 
 A lever screen (the first-try levers of docs/design.md) adds `--layer-norm` (LayerNorm in the learner's
-critics), `--anchor λ` (IQL's pull toward the pretrained policy in practice, IQLConfig.anchor_weight), `--skills` (every toggle from home and every hand-off, app.reproduce.units.skill_check, after
+critics), `--anchor λ` (IQL's pull toward the pretrained policy in practice, IQLConfig.anchor_weight),
+`--practice-beta β` (IQL's β in practice, IQLConfig.online_temperature), `--skills` (every toggle from home and every hand-off, app.reproduce.units.skill_check, after
 pretraining and at the end) and `--final-passes N`: the final policy evaluated N passes with the mean action
 on every retry and N passes with a sampled one (RunConfig.retry_action), each with its first-try success
 (core.evaluation.first_tries) and its outcomes task by task, to pair. `--play-shards 1` plays one stream
@@ -92,6 +93,8 @@ def main() -> None:
     parser.add_argument("--layer-norm", action="store_true", help="LayerNorm in the learner's critics")
     parser.add_argument("--anchor", type=float, default=0.0, help="IQLConfig.anchor_weight: the practice actor's "
                                                                      "pull toward the pretrained policy")
+    parser.add_argument("--practice-beta", type=float, default=None, help="IQLConfig.online_temperature: β of "
+                                                                           "practice updates (0.5: pretraining's)")
     parser.add_argument("--eval-trials", type=int, default=3, help="passes over the 8 tasks per evaluation")
     parser.add_argument("--skills", action="store_true", help="toggles from home and hand-offs after pretraining "
                                                               "and at the end")
@@ -111,7 +114,9 @@ def main() -> None:
                                        play_shards=args.play_shards,
                                        **{learner: replace(getattr(presets.QUICK, learner),
                                                            critic_layer_norm=args.layer_norm,
-                                                           **({"anchor_weight": args.anchor} if args.anchor else {}))})
+                                                           **({"anchor_weight": args.anchor} if args.anchor else {}),
+                                                           **({"online_temperature": args.practice_beta}
+                                                              if args.practice_beta is not None else {}))})
     args.out.mkdir(parents=True, exist_ok=True)
     started = time.monotonic()
     with (args.out / "log.jsonl").open("a") as log:
