@@ -12,8 +12,8 @@ more updates on the play alone (150 episodes × T × updates per step = 15,000 f
 
 A lever screen (the first-try levers of docs/design.md) adds `--layer-norm` (LayerNorm in the learner's
 critics), `--anchor λ` (IQL's pull toward the pretrained policy in practice, IQLConfig.anchor_weight),
-`--practice-beta β` (IQL's β in practice, IQLConfig.online_temperature), `--skills` (every toggle from home and every hand-off, app.reproduce.units.skill_check, after
-pretraining and at the end) and `--final-passes N`: the final policy evaluated N passes with the mean action
+`--practice-beta β` (IQL's β in practice, IQLConfig.online_temperature), `--skills` (every toggle from
+home and every hand-off, app.reproduce.units.skill_check, after pretraining and at the end) and `--final-passes N`: the final policy evaluated N passes with the mean action
 on every retry and N passes with a sampled one (RunConfig.retry_action), each with its first-try success
 (core.evaluation.first_tries) and its outcomes task by task, to pair. `--play-shards 1` plays one stream
 (the cache of the suites' earlier play):
