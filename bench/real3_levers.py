@@ -1,6 +1,6 @@
 """One lever of the three-element kitchen, measured: the `quick` preset with other play or pretraining
-sizes, on slider, cabinet and knob (`--elements`) with a human reset every 50 episodes, 3 passes over the
-8 tasks per evaluation. Prints and appends one JSON line per phase to OUT/log.jsonl: the play's size, the
+sizes, on slider, cabinet and knob (`--elements`) with a human reset every 50 episodes (`--reset-every`),
+3 passes over the 8 tasks per evaluation. Prints and appends one JSON line per phase to OUT/log.jsonl: the play's size, the
 evaluation after pretraining (with the tasks that failed and how often), practice progress every 25
 episodes, every evaluation and the per-task practice counts.
 
@@ -80,7 +80,8 @@ def main() -> None:
     parser.add_argument("--toggles", type=int, default=None, help="scripted play toggles (default: the preset's for "
                                                                    "the elements, Preset.play_toggles)")
     parser.add_argument("--pretrain", type=int, default=presets.QUICK.pretrain_steps, help="AWAC pretraining updates")
-    parser.add_argument("--episodes", type=int, default=150, help="practice episodes (a reset every 50)")
+    parser.add_argument("--episodes", type=int, default=150, help="practice episodes")
+    parser.add_argument("--reset-every", type=int, default=50, help="episodes between human resets")
     parser.add_argument("--eval-every", type=int, default=50)
     parser.add_argument("--capacity", type=int, default=1_000_000, help="replay capacity (4,500 toggles are ≈ 510k steps)")
     parser.add_argument("--arm-home", choices=["never", "after_failure", "always"], default="never",
@@ -126,7 +127,7 @@ def main() -> None:
             log.flush()
             print(record, flush=True)
 
-        config = RunConfig(elements=elements, reset_every=50, episodes=args.episodes,
+        config = RunConfig(elements=elements, reset_every=args.reset_every, episodes=args.episodes,
                            seed=args.seed, preset="quick", eval_trials=args.eval_trials, checkpoint_every=0,
                            arm_home=args.arm_home, practice=not args.offline_updates,
                            offline_updates=args.offline_updates)
