@@ -1,8 +1,8 @@
 """One lever of the three-element kitchen, measured: the `quick` preset with other play or pretraining
 sizes, on slider, cabinet and knob (`--elements`) with a human reset every 50 episodes (`--reset-every`),
 3 passes over the 8 tasks per evaluation. Prints and appends one JSON line per phase to OUT/log.jsonl:
-the play's size, the evaluation after pretraining (with the tasks that failed and how often), practice progress every 25
-episodes, every evaluation and the per-task practice counts.
+the play's size, the evaluation after pretraining (with the tasks that failed and how often), practice
+progress every 25 episodes, every evaluation and the per-task practice counts.
 
     OMP_NUM_THREADS=1 python bench/real3_levers.py --seed 0 --toggles 4500 --pretrain 60000 \\
         --episodes 150 --arm-home after_failure --out var/exp/r3-s0
