@@ -4,10 +4,13 @@ from their log.jsonl and written as one results/screens JSON, stamped with the c
 Per arm: the evaluation after pretraining and at each practice evaluation (success, path, first-try
 success), the skill checks before and after, and the final policy's N passes with a mean and with a
 sampled retry. Paired (app.reproduce.report.paired_difference over the N × 2^k outcomes in task order):
-sampled − mean retry within each arm, and each arm − the first arm (the same tasks, another policy).
+sampled − mean retry within each arm, and each arm − its reference (the same tasks, another policy): the
+first arm, or the arm named after `@` (arms of several seeds in one file, each against its own seed's).
 
     python bench/lever_table.py --commit SHA --out results/screens/levers_seed2.json \\
         iql=var/exp/base-s2 iql_layer_norm=var/exp/ln-s2
+    python bench/lever_table.py --commit SHA --out results/screens/anchor_seeds01.json \\
+        iql_s0=var/exp/base-s0 anchor1_s0=var/exp/anc1-s0@iql_s0 iql_s1=var/exp/base-s1 anchor1_s1=var/exp/anc1-s1@iql_s1
 """
 from __future__ import annotations
 
@@ -41,20 +44,28 @@ def outcomes(arm: dict[str, Any], retry: str) -> list[dict[str, Any]]:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("arms", nargs="+", help="NAME=FOLDER, the first the reference arm")
+    parser.add_argument("arms", nargs="+", help="NAME=FOLDER[@REFERENCE]; without @, the first arm is the reference")
     parser.add_argument("--commit", required=True, help="the commit the arms ran on")
     parser.add_argument("--command", default="", help="the command that made each arm")
     parser.add_argument("--out", type=Path, required=True)
     args = parser.parse_args()
-    arms = {name: read_arm(Path(folder)) for name, folder in (a.split("=", 1) for a in args.arms)}
-    reference = next(iter(arms))
+    specs = [a.split("=", 1) for a in args.arms]
+    if any(len(spec) != 2 for spec in specs):
+        parser.error("arms: each is NAME=FOLDER[@REFERENCE]")
+    first = specs[0][0]
+    references = {name: (folder.split("@", 1) + [first])[1] for name, folder in specs}
+    arms = {name: read_arm(Path(folder.split("@", 1)[0])) for name, folder in specs}
+    if unknown := {ref for ref in references.values() if ref not in arms}:
+        parser.error(f"arms: no arm named {', '.join(sorted(unknown))} to compare with")
     for name, arm in arms.items():
         arm["sampled_minus_mean_retry"] = paired_difference(outcomes(arm, "sampled"), outcomes(arm, "mean"))
+        reference = references[name]
         if name != reference:
+            arm["reference"] = reference
             arm["minus_reference"] = {retry: paired_difference(outcomes(arm, retry), outcomes(arms[reference], retry))
                                       for retry in ("mean", "sampled")}
     document = {"experiment": "lever screen: " + ", ".join(arms), "command": args.command, "commit": args.commit,
-                "made_at": datetime.now(timezone.utc).isoformat(timespec="seconds"), "reference": reference,
+                "made_at": datetime.now(timezone.utc).isoformat(timespec="seconds"), "reference": first,
                 "arms": arms}
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(document, indent=1) + "\n")
