@@ -55,6 +55,9 @@ class RunConfig(BaseModel):
     actor_ema: float | None = Field(None, ge=0.0, lt=1.0, description="the RL learner acts with an exponential "
                                     "moving average of its actor's weights with this decay; 0 = the last iterate (the "
                                     "paper); null = the preset's (quick 0.999, paper 0)")
+    anchor_weight: float | None = Field(None, ge=0.0, le=100.0, description="iql: practice pulls the actor toward "
+                                        "the policy practice started from with this weight (IQLConfig.anchor_weight; "
+                                        "1 = about halfway; 0 = off, the paper); null = the preset's (0)")
     n_step: int | None = Field(None, ge=1, le=100, description="the RL learner learns from practice episodes through "
                                "n-step returns (1 = one-step targets, the paper); null = the preset's (quick 20, "
                                "paper 1); the demonstrations stay one-step")
@@ -139,6 +142,16 @@ class RunConfig(BaseModel):
             raise ValueError("offline_updates trains on the demonstrations instead of practising: it needs "
                              "practice false and pretrain true (the demonstrations are in the buffer only then)")
         return v
+
+    @model_validator(mode="after")
+    def _anchor_is_iqls(self) -> "RunConfig":
+        from core.presets import PRESETS  # here: core.presets imports this module
+
+        learner = self.learner or PRESETS[self.preset].learner
+        if self.anchor_weight and (learner != "iql" or self.low_level != "awac"):
+            raise ValueError(f"anchor_weight is the iql learner's (this run's low level: "
+                             f"{learner if self.low_level == 'awac' else 'bc'}); leave it unset or use learner 'iql'")
+        return self
 
     @model_validator(mode="after")
     def _dataset_actions(self) -> "RunConfig":

@@ -58,9 +58,11 @@ class Preset:
         return self.learner if config.learner is None else config.learner
 
     def learner_config(self, config: RunConfig) -> ActorCriticConfig:
-        """The run's learner's config: the preset's, with the run's actor average (`RunConfig.actor_ema`)."""
+        """The run's learner's config: the preset's, with the run's actor average (`RunConfig.actor_ema`)
+        and anchor (`RunConfig.anchor_weight`, IQL's; RunConfig refuses it for another learner)."""
         base = getattr(self, self.learner_name(config))
-        return base if config.actor_ema is None else replace(base, actor_ema=config.actor_ema)
+        base = base if config.actor_ema is None else replace(base, actor_ema=config.actor_ema)
+        return base if config.anchor_weight is None else replace(base, anchor_weight=config.anchor_weight)
 
     def low_level_config(self, config: RunConfig) -> ActorCriticConfig | BCConfig:
         """The config of the low level the run trains: BC's for imitation, else its learner's. With the

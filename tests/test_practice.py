@@ -174,7 +174,8 @@ def test_dbap_practice_goal_encoding_vector_feeds_the_goal_observation(tmp_path,
                                                 ("--learner", "ppo", "--learner"),
                                                 ("--warmup-steps", "-1", "--warmup-steps"),
                                                 ("--demo-fraction", "1.5", "--demo-fraction"),
-                                                ("--retry-action", "random", "--retry-action")])
+                                                ("--retry-action", "random", "--retry-action"),
+                                                ("--anchor-weight", "-1", "anchor_weight")])
 def test_dbap_practice_bad_flag_names_it(tmp_path, flag, value, named):
     result = CliRunner().invoke(app, ["practice", flag, value, "--out", str(tmp_path)])
     assert result.exit_code != 0
@@ -262,6 +263,31 @@ def test_a_sampled_retry_samples_on_retries_only(cache_dir, tmp_path, monkeypatc
     assert retries, "the smoke policy makes no task on its first try"
     assert (calls.count(False) > 0) == (retry_action == "sampled")
     assert calls.count(True) > 0
+
+
+def test_an_anchored_run_holds_its_anchor_through_practice_and_its_checkpoints(cache_dir, tmp_path):
+    """RunConfig.anchor_weight reaches IQL's practice updates: the anchor is the pretrained acting policy,
+    taken at the first practice update, and a practice checkpoint holds it; the pretrained policy is the
+    unanchored run's (the cache key leaves practice-only fields out); another learner refuses it."""
+    from pydantic import ValidationError
+
+    from app.assembly import pretrained_cache
+    from core.checkpoint import load_agent
+
+    loop = build_loop(smoke_config(episodes=2, anchor_weight=1.0, checkpoint_every=2), tmp_path, ImmediateResetGate(),
+                      cache_dir=cache_dir)
+    events = list(loop.run())
+    assert loop.agent.config.anchor_weight == 1.0 and loop.agent.anchor is not None
+    assert any(isinstance(e, Pretrained) for e in events)
+    assert pretrained_cache(smoke_config(anchor_weight=1.0), PRESETS["smoke"], cache_dir) == pretrained_cache(
+        smoke_config(), PRESETS["smoke"], cache_dir)  # the unanchored runs' policy
+    saved = load_agent(tmp_path / "checkpoints" / "ep_000002" / "agent.pt")
+    assert "anchor" in saved and saved["config"]["anchor_weight"] == 1.0
+    with pytest.raises(ValidationError, match="anchor_weight is the iql learner's"):
+        smoke_config(anchor_weight=1.0, learner="awac")
+    with pytest.raises(ValidationError, match="anchor_weight"):
+        smoke_config(anchor_weight=1.0, preset="paper")  # the paper's learner is AWAC
+    assert smoke_config(anchor_weight=0.0, learner="awac").anchor_weight == 0.0  # off is every learner's
 
 
 def test_an_end_effector_run_learns_from_end_effector_play(cache_dir, tmp_path):

@@ -59,6 +59,9 @@ def practice(
     actor_ema: Annotated[float | None, typer.Option(help="act with a moving average of the actor's weights "
                                                          "with this decay (0 = the last iterate, the paper; "
                                                          "default: the preset's, quick 0.999)")] = None,
+    anchor_weight: Annotated[float | None, typer.Option(help="iql: pull the practising actor toward the policy "
+                                                             "practice started from with this weight (1 = about "
+                                                             "halfway; 0 = off, the default)")] = None,
     n_step: Annotated[int | None, typer.Option(help="learn from practice episodes through n-step returns (1 = "
                                                     "one-step, the paper; default: the preset's, quick 20)")] = None,
     arm_home: Annotated[str | None, typer.Option(help="never | after_failure | always: after which practice episodes "
@@ -114,7 +117,7 @@ def practice(
                      reset_policy=reset_policy, stuck_after=stuck_after,
                      max_episodes_without_reset=max_episodes_without_reset, graph_weights=graph_weights,
                      episodes=episodes, seed=seed, preset=preset, selector=selector, patience=patience,
-                     actor_ema=actor_ema, n_step=n_step, arm_home=arm_home, retry_action=retry_action,
+                     actor_ema=actor_ema, anchor_weight=anchor_weight, n_step=n_step, arm_home=arm_home, retry_action=retry_action,
                      eval_trials=eval_trials,
                      learner=learner, warmup_steps=warmup_steps, demo_fraction=demo_fraction,
                      action_mode=action_mode,
