@@ -18,12 +18,13 @@ An anchor against forgetting (`anchor_weight` λ > 0, practice only, not in the 
     L_π += λ · w̄ · mean KL(π_0(· | s, g) ‖ π(· | s, g)),   w̄ = mean of the actor's weights (no gradient)
 
 π_0 is the acting policy as practice found it (the pretrained one), kept frozen. Why: practice on four
-elements lost what pretraining had (0.81 → 0.53 in 200 episodes, results/screens/fourel_seed0.json) and the
-three-element seed 2 fell 0.94 → 0.75, while the offline control, on the demonstrations alone, kept it;
-the weights exp(β · A) at β = 10 put the actor's step on few transitions of a critic that practice is
-still moving. For a Gaussian actor the KL's gradient in μ is (μ − μ_0)/σ², the weighted likelihood's
-w (μ − a)/σ², so scaled by w̄ the anchor is λ times the pull of one transition of mean weight: λ = 1 holds
-the actor about halfway between π_0 and where the advantages lead, whatever β and the advantages' spread.
+elements lost what pretraining had (0.81 → 0.53 in 200 episodes, results/screens/fourel_seed0.json); the
+weights exp(β · A) at β = 10 put the actor's step on few transitions of a critic that practice is still
+moving. Measured (docs/design.md, "The practice actor's anchor"): four elements +0.14 at λ = 1 and +0.16
+at λ = 0.3 over 96 tasks; three elements' seed 1 −0.08 and −0.02, so it is off by default. For a
+Gaussian actor the KL's gradient in μ is (μ − μ_0)/σ², the weighted likelihood's w (μ − a)/σ², so scaled
+by w̄ the anchor is λ times the pull of one transition of mean weight: λ = 1 holds the actor about halfway
+between π_0 and where the advantages lead, whatever β and the advantages' spread.
 
 Settings: the IQL paper's kitchen ones are τ = 0.7 and β = 0.5 (its antmaze fine-tuning 0.9 and 10),
 with rewards of 0-4 per step. The kitchen reward here is −20 × (hand distance + angle error) per step
