@@ -145,12 +145,12 @@ class RunConfig(BaseModel):
 
     @model_validator(mode="after")
     def _anchor_is_iqls(self) -> "RunConfig":
-        from core.presets import PRESETS  # here: core.presets imports this module
-
-        learner = self.learner or PRESETS[self.preset].learner
-        if self.anchor_weight and (learner != "iql" or self.low_level != "awac"):
-            raise ValueError(f"anchor_weight is the iql learner's (this run's low level: "
-                             f"{learner if self.low_level == 'awac' else 'bc'}); leave it unset or use learner 'iql'")
+        """An anchor with another learner named here; a preset's own learner is checked where the preset
+        is applied (core.presets.Preset.learner_config)."""
+        if self.anchor_weight and (self.learner not in (None, "iql") or self.low_level != "awac"):
+            learner = self.learner if self.low_level == "awac" else "bc"
+            raise ValueError(f"anchor_weight is the iql learner's (this run's low level: {learner}); leave it "
+                             "unset or use learner 'iql'")
         return self
 
     @model_validator(mode="after")

@@ -59,10 +59,16 @@ class Preset:
 
     def learner_config(self, config: RunConfig) -> ActorCriticConfig:
         """The run's learner's config: the preset's, with the run's actor average (`RunConfig.actor_ema`)
-        and anchor (`RunConfig.anchor_weight`, IQL's; RunConfig refuses it for another learner)."""
-        base = getattr(self, self.learner_name(config))
+        and anchor (`RunConfig.anchor_weight`, IQL's: ValueError for a preset whose learner is another)."""
+        learner = self.learner_name(config)
+        base = getattr(self, learner)
         base = base if config.actor_ema is None else replace(base, actor_ema=config.actor_ema)
-        return base if config.anchor_weight is None else replace(base, anchor_weight=config.anchor_weight)
+        if config.anchor_weight is None or not (config.anchor_weight or hasattr(base, "anchor_weight")):
+            return base
+        if not hasattr(base, "anchor_weight"):
+            raise ValueError(f"anchor_weight is the iql learner's; the {self.name} preset's learner is {learner} "
+                             "(add learner 'iql')")
+        return replace(base, anchor_weight=config.anchor_weight)
 
     def low_level_config(self, config: RunConfig) -> ActorCriticConfig | BCConfig:
         """The config of the low level the run trains: BC's for imitation, else its learner's. With the

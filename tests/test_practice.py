@@ -285,8 +285,12 @@ def test_an_anchored_run_holds_its_anchor_through_practice_and_its_checkpoints(c
     assert "anchor" in saved and saved["config"]["anchor_weight"] == 1.0
     with pytest.raises(ValidationError, match="anchor_weight is the iql learner's"):
         smoke_config(anchor_weight=1.0, learner="awac")
-    with pytest.raises(ValidationError, match="anchor_weight"):
-        smoke_config(anchor_weight=1.0, preset="paper")  # the paper's learner is AWAC
+    paper = smoke_config(anchor_weight=1.0, preset="paper")  # the paper's learner is AWAC: its preset says so
+    with pytest.raises(ValueError, match="anchor_weight is the iql learner's; the paper preset's learner is awac"):
+        PRESETS["paper"].learner_config(paper)
+    assert PRESETS["paper"].learner_config(paper.model_copy(update={"learner": "iql"})).anchor_weight == 1.0
+    result = CliRunner().invoke(app, ["practice", "--preset", "paper", "--anchor-weight", "1", "--out", str(tmp_path)])
+    assert result.exit_code != 0 and "--anchor-weight" in result.output and "Traceback" not in result.output
     assert smoke_config(anchor_weight=0.0, learner="awac").anchor_weight == 0.0  # off is every learner's
 
 

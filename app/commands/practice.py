@@ -30,12 +30,19 @@ def _config(**fields) -> RunConfig:
     """The run's config, or a usage error naming the flag(s) whose value was refused."""
     from app.assembly import config_errors
 
+    from core.presets import PRESETS
+
     try:
-        return RunConfig(**fields)
+        config = RunConfig(**fields)
     except ValidationError as e:
         flags = {FLAGS.get(str(err["loc"][0]), "--" + str(err["loc"][0]).replace("_", "-"))
                  for err in e.errors() if err["loc"]}
         raise typer.BadParameter(config_errors(e), param_hint=", ".join(sorted(flags)) or None) from None
+    try:
+        PRESETS[config.preset].low_level_config(config)  # what only the preset can tell (its learner)
+    except ValueError as e:
+        raise typer.BadParameter(str(e), param_hint="--anchor-weight") from None
+    return config
 
 
 def practice(
