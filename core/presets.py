@@ -63,12 +63,12 @@ class Preset:
         learner = self.learner_name(config)
         base = getattr(self, learner)
         base = base if config.actor_ema is None else replace(base, actor_ema=config.actor_ema)
-        if config.anchor_weight is None or not (config.anchor_weight or hasattr(base, "anchor_weight")):
-            return base
         if not hasattr(base, "anchor_weight"):
-            raise ValueError(f"anchor_weight is the iql learner's; the {self.name} preset's learner is {learner} "
-                             "(add learner 'iql')")
-        return replace(base, anchor_weight=config.anchor_weight)
+            if config.anchor_weight:  # 0 is off, every learner's
+                raise ValueError(f"anchor_weight is the iql learner's; the {self.name} preset's learner is "
+                                 f"{learner} (add learner 'iql')")
+            return base
+        return base if config.anchor_weight is None else replace(base, anchor_weight=config.anchor_weight)
 
     def low_level_config(self, config: RunConfig) -> ActorCriticConfig | BCConfig:
         """The config of the low level the run trains: BC's for imitation, else its learner's. With the
