@@ -11,11 +11,12 @@ progress every 25 episodes, every evaluation and the per-task practice counts.
 more updates on the play alone (150 episodes × T × updates per step = 15,000 for the line above).
 
 A lever screen (the first-try levers of docs/design.md) adds `--layer-norm` (LayerNorm in the learner's
-critics), `--anchor λ` (IQL's pull toward the pretrained policy in practice, IQLConfig.anchor_weight),
+critics), `--anchor λ` (IQL's pull toward the pretrained policy in practice, RunConfig.anchor_weight),
 `--practice-beta β` (IQL's β in practice, IQLConfig.online_temperature), `--skills` (every toggle from
-home and every hand-off, app.reproduce.units.skill_check, after pretraining and at the end) and `--final-passes N`: the final policy evaluated N passes with the mean action
-on every retry and N passes with a sampled one (RunConfig.retry_action), each with its first-try success
-(core.evaluation.first_tries) and its outcomes task by task, to pair. `--play-shards 1` plays one stream
+home and every hand-off, app.reproduce.units.skill_check, after pretraining and at the end) and
+`--final-passes N`: the final policy evaluated N passes with the mean action on every retry and N passes
+with a sampled one (RunConfig.retry_action), each with its first-try success (core.evaluation.first_tries)
+and its outcomes task by task, to pair. `--play-shards 1` plays one stream
 (the cache of the suites' earlier play):
 
     OMP_NUM_THREADS=1 python bench/real3_levers.py --seed 2 --episodes 200 --arm-home after_failure \
@@ -92,7 +93,7 @@ def main() -> None:
                                                              "(app.assembly.build_loop)")
     parser.add_argument("--play-shards", type=int, default=presets.QUICK.play_shards, help="play streams (1: one)")
     parser.add_argument("--layer-norm", action="store_true", help="LayerNorm in the learner's critics")
-    parser.add_argument("--anchor", type=float, default=0.0, help="IQLConfig.anchor_weight: the practice actor's "
+    parser.add_argument("--anchor", type=float, default=0.0, help="RunConfig.anchor_weight: the practice actor's "
                                                                      "pull toward the pretrained policy")
     parser.add_argument("--practice-beta", type=float, default=None, help="IQLConfig.online_temperature: β of "
                                                                            "practice updates (0.5: pretraining's)")
@@ -115,7 +116,6 @@ def main() -> None:
                                        play_shards=args.play_shards,
                                        **{learner: replace(getattr(presets.QUICK, learner),
                                                            critic_layer_norm=args.layer_norm,
-                                                           **({"anchor_weight": args.anchor} if args.anchor else {}),
                                                            **({"online_temperature": args.practice_beta}
                                                               if args.practice_beta is not None else {}))})
     args.out.mkdir(parents=True, exist_ok=True)
@@ -130,6 +130,7 @@ def main() -> None:
         config = RunConfig(elements=elements, reset_every=args.reset_every, episodes=args.episodes,
                            seed=args.seed, preset="quick", eval_trials=args.eval_trials, checkpoint_every=0,
                            arm_home=args.arm_home, practice=not args.offline_updates,
+                           anchor_weight=args.anchor or None,
                            offline_updates=args.offline_updates)
         def progress(phase: str, done: int, total: int) -> None:  # every 5 % of play and pretraining
             if done % max(1, total // 20) == 0:

@@ -29,7 +29,6 @@ FLAGS = {"practice": "--no-practice"}
 def _config(**fields) -> RunConfig:
     """The run's config, or a usage error naming the flag(s) whose value was refused."""
     from app.assembly import config_errors
-
     from core.presets import PRESETS
 
     try:
@@ -124,7 +123,8 @@ def practice(
                      reset_policy=reset_policy, stuck_after=stuck_after,
                      max_episodes_without_reset=max_episodes_without_reset, graph_weights=graph_weights,
                      episodes=episodes, seed=seed, preset=preset, selector=selector, patience=patience,
-                     actor_ema=actor_ema, anchor_weight=anchor_weight, n_step=n_step, arm_home=arm_home, retry_action=retry_action,
+                     actor_ema=actor_ema, anchor_weight=anchor_weight, n_step=n_step, arm_home=arm_home,
+                     retry_action=retry_action,
                      eval_trials=eval_trials,
                      learner=learner, warmup_steps=warmup_steps, demo_fraction=demo_fraction,
                      action_mode=action_mode,
