@@ -179,7 +179,8 @@ def test_bad_input_and_unknown_ids(client):
                        ({**SMOKE_RUN, "dataset": "/no/such/demos.npz"}, "dataset"),
                        ({**SMOKE_RUN, "learner": "ppo"}, "learner"), ({**SMOKE_RUN, "demo_fraction": 2.0}, "demo_fraction"),
                        ({**SMOKE_RUN, "retry_action": "random"}, "retry_action"),
-                       ({**SMOKE_RUN, "learner": "awac", "anchor_weight": 1.0}, "anchor_weight")):
+                       ({**SMOKE_RUN, "learner": "awac", "anchor_weight": 1.0}, "anchor_weight"),
+                       ({**SMOKE_RUN, "preset": "paper", "anchor_weight": 1.0}, "anchor_weight")):  # paper's AWAC
         response = client.post("/api/runs", json=body)
         assert response.status_code == 422 and word in response.json()["detail"], response.text
     assert client.get("/api/runs").json() == {"items": [], "total": 0}  # nothing was started

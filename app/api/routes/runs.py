@@ -13,6 +13,7 @@ from app.api.read_cache import CONDITIONAL, cached
 from app.api.schemas import (DensityPublic, EvaluationPublic, GraphEdgePublic, GraphNode, GraphPublic,
                              Message, Page, RunAnnotation, RunPublic, RunStatus)
 from core.config import RunConfig
+from core.presets import PRESETS
 from storage import records
 from storage import runs as run_store
 
@@ -24,6 +25,10 @@ def start_run(config: RunConfig, runner: RunnerDep, settings: SettingsDep, sessi
               _: OperatorDep) -> RunPublic:
     """Queue a practice run; it starts training as soon as a training slot is free. `dataset` names a
     file of the datasets folder (GET /api/datasets); the run records its full path on the server."""
+    try:  # what the named preset refuses (an anchor on a preset whose learner is not IQL), before it is queued
+        PRESETS[config.preset].low_level_config(config)
+    except ValueError as e:
+        raise HTTPException(422, str(e)) from None
     if config.dataset is not None:
         try:
             path = dataset_folder.resolve(config.dataset, settings.datasets_folder,
