@@ -165,7 +165,7 @@ def build_loop(config: RunConfig, work_dir: Path, reset_gate, cache_dir: Path | 
     # it is patient for as long (RunConfig.stuck_after).
     patience = config.patience or (config.stuck_after if config.reset_policy == "on_demand" else 0)
     selector = make_selector(config.selector, graph, goal_sequence, task_space.n_goals, config.seed,
-                             patience=patience)
+                             patience=patience, density=config.practice_density)
     planner = make_planner(config.selector, graph, goal_sequence, task_space.n_goals, config.seed)
 
     obs_dim = task_space.dim + task_space.goal_dim

@@ -9,6 +9,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationInfo, field_validat
 ELEMENTS = ("slider", "cabinet", "knob", "microwave", "light")
 PresetName = Literal["smoke", "quick", "paper"]
 SelectorName = Literal["graph_search", "random", "bc", "reset_controller"]
+PracticeDensity = Literal["goals", "edges"]  # what graph search's density counts (core.selection)
 ResetPolicyName = Literal["every", "on_demand"]
 GraphWeights = Literal["unit", "learned"]
 # The RL low level's learner (core.agents.LEARNERS; docs/agents.md)
@@ -52,6 +53,10 @@ class RunConfig(BaseModel):
     selector: SelectorName = Field("graph_search", description="high-level practice policy")
     patience: int = Field(0, ge=0, le=1_000, description="graph_search: after this many failed commands in a row "
                           "of one first step from the same goal state, command another (0 = Algorithm 1 exactly)")
+    practice_density: PracticeDensity = Field(
+        "goals", description="graph_search: what the density it makes uniform counts: goals = the goal states "
+        "practice episodes end in (Algorithm 1); edges = the task graph's edges practice traversed as commanded, "
+        "so an edge whose command fails is commanded again until it has succeeded as often as the others")
     actor_ema: float | None = Field(None, ge=0.0, lt=1.0, description="the RL learner acts with an exponential "
                                     "moving average of its actor's weights with this decay; 0 = the last iterate (the "
                                     "paper); null = the preset's (quick 0.999, paper 0)")
@@ -152,6 +157,16 @@ class RunConfig(BaseModel):
             raise ValueError(f"anchor_weight is the iql learner's (this run's low level: {learner}); leave it "
                              "unset or use learner 'iql'")
         return self
+
+    @field_validator("practice_density")
+    @classmethod
+    def _graph_searchs(cls, v: str, info: ValidationInfo) -> str:
+        """Checked on the field (the selector is declared before it), so the error names it."""
+        selector = info.data.get("selector", "graph_search")
+        if v != "goals" and selector != "graph_search":
+            raise ValueError(f"{v!r} is the graph_search selector's density (this run's selector: {selector}); "
+                             "leave it 'goals' or use selector 'graph_search'")
+        return v
 
     @model_validator(mode="after")
     def _dataset_actions(self) -> "RunConfig":

@@ -225,6 +225,10 @@ class TaskGraph:
             return self._demo + self._practice
         raise ValueError(f"kind must be 'demo', 'practice' or 'all', got {kind!r}")
 
+    def reached_counts(self) -> np.ndarray:
+        """[start, goal]: practice episodes that commanded `goal` from `start` and reached it."""
+        return self._reached.copy()
+
     def practice_tasks(self) -> list[dict[str, int]]:
         """Every (start goal state, commanded goal) practised so far: how often, how often reached."""
         return [{"start": int(i), "goal": int(j), "commanded": int(self._commanded[i, j]),

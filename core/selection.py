@@ -12,7 +12,7 @@ from typing import TypeVar, get_args
 
 import numpy as np
 
-from core.config import SelectorName
+from core.config import PracticeDensity, SelectorName
 from core.density import check_density, entropy_bits
 from core.graph import TaskGraph
 from core.highlevel_bc import MAX_HIGH_LEVEL_STEPS, BCTaskSelector, unroll
@@ -52,12 +52,22 @@ class GraphSearchSelector:
       (the next call comes from the state the last command left from) and, once a first step has
       failed k times in a row from here, drops the candidates whose path starts with it; when every
       candidate is dropped the count starts over. `patience=0` is Algorithm 1 exactly.
+    - `density="edges"` makes uniform the practice over the graph's edges instead of its goal states: the
+      counts are the commands of each edge that reached their goal (the graph's `reached_counts`, which
+      checkpoints keep), and a candidate's path adds one to each of its edges. A state ρ counts once
+      however it was reached, so the goal density can be near uniform while one way into a state is
+      never made to work; here an edge whose command fails keeps its low count and is chosen again
+      until it has succeeded as often as the others (with patience, after k failures in a row others
+      come first). The loop's goal-state ρ is still checked and still what the entropy curves show.
     """
 
-    def __init__(self, graph: TaskGraph, seed: int = 0, *, patience: int = 0) -> None:
+    def __init__(self, graph: TaskGraph, seed: int = 0, *, patience: int = 0,
+                 density: PracticeDensity = "goals") -> None:
         if patience < 0:
             raise ValueError(f"patience must be >= 0, got {patience}")
-        self.graph, self.patience = graph, patience
+        if density not in get_args(PracticeDensity):
+            raise ValueError(f"density must be one of {list(get_args(PracticeDensity))}, got {density!r}")
+        self.graph, self.patience, self.density = graph, patience, density
         self.rng = np.random.default_rng(seed)
         self.last_target: int | None = None  # the candidate goal the last command heads for (for the UI)
         self._last: tuple[int, int] | None = None  # (state commanded from, first step commanded)
@@ -67,10 +77,24 @@ class GraphSearchSelector:
         """H(ρ') in bits for every reachable candidate goal."""
         rho = check_density(density, self.graph.n_goals)
         candidates = self.graph.reachable_from(current_state)
+        if self.density == "edges":
+            return self._edge_scores(current_state, candidates)
         visits = np.zeros((len(candidates), self.graph.n_goals))
         for row, goal in zip(visits, candidates):
             row[self.graph.path(current_state, goal)[1:]] = 1.0  # shortest paths never repeat a state
         return dict(zip(candidates, np.atleast_1d(entropy_bits(rho + visits)).tolist()))
+
+    def _edge_scores(self, current_state: int, candidates: list[int]) -> dict[int, float]:
+        """H over the graph's edges of their reached commands, plus one for each edge of the candidate's path."""
+        edge_index = -np.ones((self.graph.n_goals, self.graph.n_goals), dtype=np.int64)
+        sources, targets = np.nonzero(self.graph.adjacency)
+        edge_index[sources, targets] = np.arange(len(sources))
+        counts = self.graph.reached_counts()[sources, targets].astype(np.float64)
+        visits = np.zeros((len(candidates), len(sources)))
+        for row, goal in zip(visits, candidates):
+            path = self.graph.path(current_state, goal)
+            row[edge_index[path[:-1], path[1:]]] = 1.0
+        return dict(zip(candidates, np.atleast_1d(entropy_bits(counts + visits)).tolist()))
 
     def next_goal(self, current_state: int, density: np.ndarray) -> int:
         scores = self._patient(current_state, self.scores(current_state, density))
@@ -147,13 +171,14 @@ class ResetControllerSelector:
 
 
 def make_selector(name: str, graph: TaskGraph | None = None, demos_goal_sequence: Sequence[int] | None = None,
-                  n_goals: int | None = None, seed: int = 0, *, patience: int = 0) -> GoalSelector:
+                  n_goals: int | None = None, seed: int = 0, *, patience: int = 0,
+                  density: PracticeDensity = "goals") -> GoalSelector:
     """The practice selector called `name` (core.config.SelectorName). `graph` is needed by
-    graph_search, `demos_goal_sequence` by bc; `n_goals` defaults to the graph's; `patience` is
-    graph_search's (GraphSearchSelector)."""
+    graph_search, `demos_goal_sequence` by bc; `n_goals` defaults to the graph's; `patience` and
+    `density` are graph_search's (GraphSearchSelector)."""
     n = _n_goals(name, graph, n_goals)
     if name == "graph_search":
-        return GraphSearchSelector(_need(graph, name, "graph"), seed, patience=patience)
+        return GraphSearchSelector(_need(graph, name, "graph"), seed, patience=patience, density=density)
     if name == "random":
         return RandomSelector(n, seed)
     if name == "bc":

@@ -175,11 +175,19 @@ def test_dbap_practice_goal_encoding_vector_feeds_the_goal_observation(tmp_path,
                                                 ("--warmup-steps", "-1", "--warmup-steps"),
                                                 ("--demo-fraction", "1.5", "--demo-fraction"),
                                                 ("--retry-action", "random", "--retry-action"),
-                                                ("--anchor-weight", "-1", "anchor_weight")])
+                                                ("--anchor-weight", "-1", "anchor_weight"),
+                                                ("--practice-density", "tasks", "--practice-density")])
 def test_dbap_practice_bad_flag_names_it(tmp_path, flag, value, named):
     result = CliRunner().invoke(app, ["practice", flag, value, "--out", str(tmp_path)])
     assert result.exit_code != 0
     assert named in result.output and "Traceback" not in result.output
+
+
+def test_edge_density_is_graph_searchs(tmp_path):
+    result = CliRunner().invoke(app, ["practice", "--selector", "random", "--practice-density", "edges",
+                                      "--out", str(tmp_path)])
+    assert result.exit_code != 0 and "--practice-density" in result.output and "graph_search" in result.output
+    assert "Traceback" not in result.output
 
 
 def test_the_same_seed_gives_the_same_run(finished_run, cache_dir, tmp_path):
@@ -385,6 +393,24 @@ def test_arm_home_drives_the_arm_home_between_practice_episodes(cache_dir, tmp_p
     assert np.abs(loop.env.data.qpos[:7] - HOME_ARM[:7]).max() < 0.03
     assert episodes[-1].env_steps > sum(e.steps for e in episodes)  # the homing ticks are counted
     assert PRESETS["smoke"].practice_settings(smoke_config()).arm_home == "never"  # the paper's loop by default
+
+
+def test_an_edge_density_run_commands_what_its_selector_chooses_from_the_run_so_far(cache_dir, tmp_path):
+    """practice_density='edges' reaches the loop's selector: each command is the one a fresh edge-density
+    selector chooses from the demonstrated graph and the practice commands before it (reset states
+    included, the seed's tie rule the same)."""
+    from core.graph import TaskGraph
+    from core.selection import GraphSearchSelector
+
+    config = smoke_config(elements=["slider", "cabinet"], episodes=6, reset_every=3, practice_density="edges")
+    loop = build_loop(config, tmp_path, ImmediateResetGate(), cache_dir=cache_dir)
+    assert loop.selector.density == "edges"
+    graph = TaskGraph.from_dict(loop.graph.to_dict())  # the demonstrated graph, before any practice
+    replayed = GraphSearchSelector(graph, config.seed, density="edges")
+    for ep in [e for e in loop.run() if isinstance(e, EpisodeEnded)]:
+        assert replayed.next_goal(ep.start_state, np.zeros(4)) == ep.commanded_goal
+        graph.add_practice_command(ep.start_state, ep.commanded_goal, ep.reached)
+    assert loop.graph.reached_counts().tolist() == graph.reached_counts().tolist()
 
 
 def test_a_sac_run_warms_up_then_fine_tunes_on_half_demo_batches(cache_dir, tmp_path):

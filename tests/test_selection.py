@@ -177,3 +177,43 @@ def test_bc_selector_learns_the_demonstrated_next_goals():
     sparse = BCTaskSelector([0, 1, 3], 4, window=1)
     np.testing.assert_array_equal(sparse.q(0, 2), [0, 1, 0, 0])
     np.testing.assert_allclose(sparse.q(2, 0), [1 / 3, 1 / 3, 0, 1 / 3])
+
+
+def test_edge_density_worked_by_hand_on_the_square(square):
+    # density="edges": H over the square's 8 edges of their reached commands, plus one per edge of the path.
+    selector = GraphSearchSelector(square, seed=0, density="edges")
+    # Nothing reached yet, at 0. →1: {0→1}, H=0. →2: {0→2}, H=0. →3 via 1: {0→1, 1→3}, H=1. Goal 3; command 1.
+    assert selector.scores(0, np.zeros(4)) == {1: 0.0, 2: 0.0, 3: 1.0}
+    assert selector.next_goal(0, np.zeros(4)) == 1 and selector.last_target == 3
+    # 0→1 reached twice (and commanded a third time, in vain). →1: {0→1: 3}, H=0. →2: {0→1: 2, 0→2: 1},
+    # H=0.9183. →3: {0→1: 3, 1→3: 1}, H=0.8113. Goal 2 wins, whatever the goal-state ρ says.
+    for reached in (True, True, False):
+        square.add_practice_command(0, 1, reached)
+    scores = selector.scores(0, np.array([0, 5, 0, 0]))
+    assert scores == pytest.approx({1: 0.0, 2: 0.9183, 3: 0.8113}, abs=1e-4)
+    assert selector.next_goal(0, np.zeros(4)) == 2
+    with pytest.raises(ValueError, match="density"):
+        GraphSearchSelector(square, density="tasks")
+
+
+def commands_of_a_failing_edge(density: str, episodes: int = 120) -> int:
+    """Practice on the square where the low level never makes 0 → 1 and makes every other edge: how
+    often 0 → 1 is commanded. Goal 1 is reached the long way round (0-2-3-1), so its state count grows."""
+    graph = TaskGraph.from_goal_sequence(SQUARE_PLAY, 4)
+    selector = GraphSearchSelector(graph, seed=0, patience=2, density=density)
+    rho, state, tries = np.zeros(4), 0, 0
+    for _ in range(episodes):
+        goal = selector.next_goal(state, rho)
+        made = (state, goal) != (0, 1)
+        tries += not made
+        graph.add_practice_command(state, goal, made)
+        state = goal if made else state
+        rho[state] += 1
+    return tries
+
+
+def test_edge_density_keeps_commanding_the_edge_that_fails():
+    # The goal-state density balances once 1 is visited the long way; the edge density still counts 0 → 1
+    # at zero, so practice comes back to it (patience lets the others go first after two misses in a row).
+    goals, edges = commands_of_a_failing_edge("goals"), commands_of_a_failing_edge("edges")
+    assert edges > 1.5 * goals, (goals, edges)

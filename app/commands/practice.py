@@ -62,6 +62,8 @@ def practice(
     selector: Annotated[str, typer.Option(help="graph_search | random | bc | reset_controller")] = "graph_search",
     patience: Annotated[int, typer.Option(help="graph_search: failed commands in a row of one first step before "
                                                "another is commanded (0 = the paper's Algorithm 1)")] = 0,
+    practice_density: Annotated[str, typer.Option(help="graph_search: goals (uniform over goal states, the "
+                                                       "paper) | edges (uniform over the edges that worked)")] = "goals",
     actor_ema: Annotated[float | None, typer.Option(help="act with a moving average of the actor's weights "
                                                          "with this decay (0 = the last iterate, the paper; "
                                                          "default: the preset's, quick 0.999)")] = None,
@@ -123,6 +125,7 @@ def practice(
                      reset_policy=reset_policy, stuck_after=stuck_after,
                      max_episodes_without_reset=max_episodes_without_reset, graph_weights=graph_weights,
                      episodes=episodes, seed=seed, preset=preset, selector=selector, patience=patience,
+                     practice_density=practice_density,
                      actor_ema=actor_ema, anchor_weight=anchor_weight, n_step=n_step, arm_home=arm_home,
                      retry_action=retry_action,
                      eval_trials=eval_trials,
