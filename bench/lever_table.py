@@ -5,12 +5,14 @@ Per arm: the evaluation after pretraining and at each practice evaluation (succe
 success), the skill checks before and after, and the final policy's N passes with a mean and with a
 sampled retry. Paired (app.reproduce.report.paired_difference over the N × 2^k outcomes in task order):
 sampled − mean retry within each arm, and each arm − its reference (the same tasks, another policy): the
-first arm, or the arm named after `@` (arms of several seeds in one file, each against its own seed's).
+first arm, or the arm named after `@` (arms of several seeds in one file, each against its own seed's;
+an arm named after itself is a reference alone, not compared with the first).
 
     python bench/lever_table.py --commit SHA --out results/screens/levers_seed2.json \\
         iql=var/exp/base-s2 iql_layer_norm=var/exp/ln-s2
     python bench/lever_table.py --commit SHA --out results/screens/anchor_seeds01.json \\
-        iql_s0=var/exp/base-s0 anchor1_s0=var/exp/anc1-s0@iql_s0 iql_s1=var/exp/base-s1 anchor1_s1=var/exp/anc1-s1@iql_s1
+        iql_s0=var/exp/base-s0 anchor1_s0=var/exp/anc1-s0@iql_s0 \\
+        iql_s1=var/exp/base-s1@iql_s1 anchor1_s1=var/exp/anc1-s1@iql_s1
 """
 from __future__ import annotations
 
@@ -44,7 +46,8 @@ def outcomes(arm: dict[str, Any], retry: str) -> list[dict[str, Any]]:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("arms", nargs="+", help="NAME=FOLDER[@REFERENCE]; without @, the first arm is the reference")
+    parser.add_argument("arms", nargs="+", help="NAME=FOLDER[@REFERENCE]; without @, the first arm is the reference; "
+                                                     "@NAME itself: a reference alone")
     parser.add_argument("--commit", required=True, help="the commit the arms ran on")
     parser.add_argument("--command", default="", help="the command that made each arm")
     parser.add_argument("--out", type=Path, required=True)
