@@ -99,6 +99,8 @@ def main() -> None:
                                                                            "practice updates (0.5: pretraining's)")
     parser.add_argument("--practice-density", choices=["goals", "edges"], default="goals",
                         help="RunConfig.practice_density: what graph search makes uniform")
+    parser.add_argument("--patience", type=int, default=0, help="RunConfig.patience: failed commands in a row of "
+                                                                "one first step before graph search tries another")
     parser.add_argument("--eval-trials", type=int, default=3, help="passes over the 8 tasks per evaluation")
     parser.add_argument("--skills", action="store_true", help="toggles from home and hand-offs after pretraining "
                                                               "and at the end")
@@ -133,6 +135,7 @@ def main() -> None:
                            seed=args.seed, preset="quick", eval_trials=args.eval_trials, checkpoint_every=0,
                            arm_home=args.arm_home, practice=not args.offline_updates,
                            anchor_weight=args.anchor or None, practice_density=args.practice_density,
+                           patience=args.patience,
                            offline_updates=args.offline_updates)
         def progress(phase: str, done: int, total: int) -> None:  # every 5 % of play and pretraining
             if done % max(1, total // 20) == 0:
