@@ -59,6 +59,9 @@ class GraphSearchSelector:
       never made to work; here an edge whose command fails keeps its low count and is chosen again
       until it has succeeded as often as the others (with patience, after k failures in a row others
       come first). The loop's goal-state ρ is still checked and still what the entropy curves show.
+      Its trap (docs/design.md, "Practice over edges"): when the arm's way home finishes a failed toggle,
+      the next try starts from the other end, so patience never sees two failures from one state and the
+      pair can take most of the practice.
     """
 
     def __init__(self, graph: TaskGraph, seed: int = 0, *, patience: int = 0,
