@@ -33,12 +33,13 @@ import json
 import time
 from dataclasses import replace
 from pathlib import Path
+from typing import get_args
 
 import torch
 
 import core.presets as presets
 from app.assembly import build_loop
-from core.config import RunConfig
+from core.config import PracticeDensity, RunConfig
 from app.reproduce.units import skill_check
 from core.evaluation import first_tries
 from core.events import EpisodeEnded, Evaluated, Pretrained
@@ -97,7 +98,7 @@ def main() -> None:
                                                                      "pull toward the pretrained policy")
     parser.add_argument("--practice-beta", type=float, default=None, help="IQLConfig.online_temperature: β of "
                                                                            "practice updates (0.5: pretraining's)")
-    parser.add_argument("--practice-density", choices=["goals", "edges"], default="goals",
+    parser.add_argument("--practice-density", choices=get_args(PracticeDensity), default="goals",
                         help="RunConfig.practice_density: what graph search makes uniform")
     parser.add_argument("--patience", type=int, default=0, help="RunConfig.patience: failed commands in a row of "
                                                                 "one first step before graph search tries another")
