@@ -21,6 +21,7 @@ from core.interfaces import GoalSelector, Planner
 SELECTOR_NAMES: tuple[str, ...] = get_args(SelectorName)
 T = TypeVar("T")
 TIE_TOLERANCE = 1e-12  # entropies equal up to float rounding (the same counts summed in another order)
+FAILED_COMMAND_WEIGHT = 0.5  # density="edges": a failed command's count, so a failing edge gets at most 2x the practice
 
 
 class NoReachableGoal(Exception):
@@ -52,16 +53,16 @@ class GraphSearchSelector:
       (the next call comes from the state the last command left from) and, once a first step has
       failed k times in a row from here, drops the candidates whose path starts with it; when every
       candidate is dropped the count starts over. `patience=0` is Algorithm 1 exactly.
-    - `density="edges"` makes uniform the practice over the graph's edges instead of its goal states: the
-      counts are the commands of each edge that reached their goal (the graph's `reached_counts`, which
-      checkpoints keep), and a candidate's path adds one to each of its edges. A state ρ counts once
-      however it was reached, so the goal density can be near uniform while one way into a state is
-      never made to work; here an edge whose command fails keeps its low count and is chosen again
-      until it has succeeded as often as the others (with patience, after k failures in a row others
-      come first). The loop's goal-state ρ is still checked and still what the entropy curves show.
-      Its trap (docs/design.md, "Practice over edges"): when the arm's way home finishes a failed toggle,
-      the next try starts from the other end, so patience never sees two failures from one state and the
-      pair can take most of the practice.
+    - `density="edges"` makes uniform the practice over the graph's edges instead of its goal states. An
+      edge counts one for each command along it that reached its goal and FAILED_COMMAND_WEIGHT (1/2) for
+      each that did not (the graph's `reached_counts` and `commanded_counts`, which checkpoints keep), and
+      a candidate's path adds one to each of its edges. A state ρ counts once however it was reached, so
+      the goal density can be near uniform while one way into a state is never made to work; here an edge
+      whose command fails is commanded again, up to twice as often as one that works. The bound is what
+      keeps one pair from taking the practice: when a failed toggle is finished by the arm's way home, the
+      next try starts from the other end and patience never sees two failures from one state, and with
+      failures counted zero such a pair took 125 of 200 episodes (docs/design.md, "Practice over edges").
+      The loop's goal-state ρ is still checked and still what the entropy curves show.
     """
 
     def __init__(self, graph: TaskGraph, seed: int = 0, *, patience: int = 0,
@@ -92,7 +93,8 @@ class GraphSearchSelector:
         edge_index = -np.ones((self.graph.n_goals, self.graph.n_goals), dtype=np.int64)
         sources, targets = np.nonzero(self.graph.adjacency)
         edge_index[sources, targets] = np.arange(len(sources))
-        counts = self.graph.reached_counts()[sources, targets].astype(np.float64)
+        reached, commanded = self.graph.reached_counts(), self.graph.commanded_counts()
+        counts = (reached + FAILED_COMMAND_WEIGHT * (commanded - reached))[sources, targets].astype(np.float64)
         visits = np.zeros((len(candidates), len(sources)))
         for row, goal in zip(visits, candidates):
             path = self.graph.path(current_state, goal)

@@ -180,34 +180,37 @@ def test_bc_selector_learns_the_demonstrated_next_goals():
 
 
 def test_edge_density_worked_by_hand_on_the_square(square):
-    # density="edges": H over the square's 8 edges of their reached commands, plus one per edge of the path.
+    # density="edges": H over the square's 8 edges of their commands (1 reached, 1/2 failed), plus one per
+    # edge of the path.
     selector = GraphSearchSelector(square, seed=0, density="edges")
     # Nothing reached yet, at 0. →1: {0→1}, H=0. →2: {0→2}, H=0. →3 via 1: {0→1, 1→3}, H=1. Goal 3; command 1.
     assert selector.scores(0, np.zeros(4)) == {1: 0.0, 2: 0.0, 3: 1.0}
     assert selector.next_goal(0, np.zeros(4)) == 1 and selector.last_target == 3
-    # 0→1 reached twice (and commanded a third time, in vain). →1: {0→1: 3}, H=0. →2: {0→1: 2, 0→2: 1},
-    # H=0.9183. →3: {0→1: 3, 1→3: 1}, H=0.8113. Goal 2 wins, whatever the goal-state ρ says.
+    # 0→1 reached twice and commanded a third time in vain: 2.5. →1: {0→1: 3.5}, H=0. →2: {0→1: 2.5, 0→2: 1},
+    # H=0.8631. →3: {0→1: 3.5, 1→3: 1}, H=0.7642. Goal 2 wins, whatever the goal-state ρ says.
     for reached in (True, True, False):
         square.add_practice_command(0, 1, reached)
     scores = selector.scores(0, np.array([0, 5, 0, 0]))
-    assert scores == pytest.approx({1: 0.0, 2: 0.9183, 3: 0.8113}, abs=1e-4)
+    assert scores == pytest.approx({1: 0.0, 2: 0.8631, 3: 0.7642}, abs=1e-4)
     assert selector.next_goal(0, np.zeros(4)) == 2
     with pytest.raises(ValueError, match="density"):
         GraphSearchSelector(square, density="tasks")
 
 
-def commands_of_a_failing_edge(density: str, episodes: int = 120) -> int:
-    """Practice on the square where the low level never makes 0 → 1 and makes every other edge: how
-    often 0 → 1 is commanded. Goal 1 is reached the long way round (0-2-3-1), so its state count grows."""
+def commands_of_failing_edges(density: str, failing: set[tuple[int, int]], *, moves: bool = False,
+                              episodes: int = 120) -> int:
+    """Practice on the square where the low level never makes the `failing` edges and makes every other:
+    how often a failing edge is commanded. `moves`: a failed command still leaves the scene at its goal,
+    as when the arm's way home finishes a half-made toggle."""
     graph = TaskGraph.from_goal_sequence(SQUARE_PLAY, 4)
     selector = GraphSearchSelector(graph, seed=0, patience=2, density=density)
     rho, state, tries = np.zeros(4), 0, 0
     for _ in range(episodes):
         goal = selector.next_goal(state, rho)
-        made = (state, goal) != (0, 1)
+        made = (state, goal) not in failing
         tries += not made
         graph.add_practice_command(state, goal, made)
-        state = goal if made else state
+        state = goal if made or moves else state
         rho[state] += 1
     return tries
 
@@ -215,5 +218,14 @@ def commands_of_a_failing_edge(density: str, episodes: int = 120) -> int:
 def test_edge_density_keeps_commanding_the_edge_that_fails():
     # The goal-state density balances once 1 is visited the long way; the edge density still counts 0 → 1
     # at zero, so practice comes back to it (patience lets the others go first after two misses in a row).
-    goals, edges = commands_of_a_failing_edge("goals"), commands_of_a_failing_edge("edges")
+    goals, edges = (commands_of_failing_edges(density, {(0, 1)}) for density in ("goals", "edges"))
     assert edges > 1.5 * goals, (goals, edges)
+
+
+def test_edge_density_bounds_a_pair_whose_failures_cross_over():
+    # 0 → 1 and 1 → 0 always fail, but each failure leaves the scene at the goal: the next try starts
+    # from the other end, so patience never sees two in a row. Were failures counted zero, the pair
+    # would take nearly every episode; at 1/2 a failing edge gets about twice a working edge's share
+    # (2 of the 8 edges: 2·2/10 = 40 %).
+    tries = commands_of_failing_edges("edges", {(0, 1), (1, 0)}, moves=True)
+    assert 0.25 * 120 < tries < 0.5 * 120, tries
