@@ -35,6 +35,7 @@ from dataclasses import replace
 from pathlib import Path
 from typing import get_args
 
+import numpy as np
 import torch
 
 import core.presets as presets
@@ -43,6 +44,7 @@ from core.config import PracticeDensity, RunConfig
 from app.reproduce.units import skill_check
 from core.evaluation import first_tries
 from core.events import EpisodeEnded, Evaluated, Pretrained
+from core.practice import PracticeLoop
 
 
 class AutoReset:
@@ -76,6 +78,15 @@ def final_passes(loop, passes: int) -> dict:
     return records
 
 
+def reseed_practice(loop: PracticeLoop, seed: int, replicate: int) -> None:
+    """Give practice other random streams than the run's seed gives it (PracticeLoop.pretrain reseeds
+    them for practice alone, so the pretrained policy is the same one)."""
+    loop.rng = np.random.default_rng([seed, 1, replicate])
+    loop.agent.reseed(seed + 1 + 1_000 * replicate)
+    if hasattr(loop.selector, "rng"):
+        loop.selector.rng = np.random.default_rng([seed, replicate])
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--seed", type=int, default=0)
@@ -107,6 +118,10 @@ def main() -> None:
                                                               "and at the end")
     parser.add_argument("--final-passes", type=int, default=0, help="evaluate the final policy this many passes "
                                                                     "with a mean and with a sampled retry")
+    parser.add_argument("--practice-seed", type=int, default=0,
+                        help="K > 0: practice from the same pretrained policy with other draws (replay batches, "
+                             "sampled actions, the selector's ties), a replicate of the run K = 0 makes; the run-to-"
+                             "run spread a lever's per-seed difference has to clear")
     parser.add_argument("--out", type=Path, required=True)
     args = parser.parse_args()
     torch.set_num_threads(1)
@@ -147,6 +162,8 @@ def main() -> None:
         reached = 0
         for event in loop.run():
             if isinstance(event, Pretrained):
+                if args.practice_seed:
+                    reseed_practice(loop, args.seed, args.practice_seed)
                 if args.skills:
                     emit({"skills": "pretrained", **skill_check(loop, config)})
             elif isinstance(event, EpisodeEnded):
