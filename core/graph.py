@@ -118,6 +118,7 @@ class TaskGraph:
         shape = (self.n_goals, self.n_goals)
         self._demo, self._practice = np.zeros(shape, dtype=np.int64), np.zeros(shape, dtype=np.int64)
         self._commanded, self._reached = np.zeros(shape, dtype=np.int64), np.zeros(shape, dtype=np.int64)
+        self._made = np.zeros(shape, dtype=np.int64)
         self._planner: ShortestPaths | None = None
 
     # -- building -------------------------------------------------------------------------------
@@ -154,11 +155,14 @@ class TaskGraph:
         if had_edge != self.adjacency[i, j]:
             self._planner = None
 
-    def add_practice_command(self, start: int, goal: int, reached: bool) -> None:
-        """Count a practice episode that commanded `goal` from goal state `start`: p̂'s evidence."""
+    def add_practice_command(self, start: int, goal: int, reached: bool, *, made: bool | None = None) -> None:
+        """Count a practice episode that commanded `goal` from goal state `start`: p̂'s evidence. `made`:
+        whether the scene ended at `goal` all the same (the arm's way home finished a failed toggle);
+        unset, only when reached."""
         start, goal = self._check(start, "start"), self._check(goal, "goal")
         self._commanded[start, goal] += 1
         self._reached[start, goal] += bool(reached)
+        self._made[start, goal] += bool(reached or made)
         if self.weights == "learned":
             self._planner = None
 
@@ -229,6 +233,11 @@ class TaskGraph:
         """[start, goal]: practice episodes that commanded `goal` from `start` and reached it."""
         return self._reached.copy()
 
+    def made_counts(self) -> np.ndarray:
+        """[start, goal]: practice commands of `goal` from `start` after which the scene was at `goal`,
+        reached or finished by the arm's way home (the edge density's counts, core.selection)."""
+        return self._made.copy()
+
     def commanded_counts(self) -> np.ndarray:
         """[start, goal]: practice episodes that commanded `goal` from `start`, reached or not."""
         return self._commanded.copy()
@@ -250,7 +259,7 @@ class TaskGraph:
                 for i, j in zip(*np.nonzero(counted))]
 
     _COUNTS = (("demo_counts", "_demo"), ("practice_counts", "_practice"), ("commanded_counts", "_commanded"),
-               ("reached_counts", "_reached"))
+               ("reached_counts", "_reached"), ("made_counts", "_made"))
 
     def to_dict(self) -> dict[str, Any]:
         return {"n_goals": self.n_goals, "practice_edges": self.practice_edges, "weights": self.weights,
@@ -264,7 +273,10 @@ class TaskGraph:
 
     def load_counts(self, d: dict[str, Any]) -> None:
         """Replace the counts in place from a `to_dict()` (a resumed run keeps its graph object,
-        which the selector and planner hold); counts a dict lacks are kept."""
+        which the selector and planner hold); counts a dict lacks are kept, but for made counts, which
+        are its reached counts where it has those (it was written before they were kept)."""
+        if "made_counts" not in d and "reached_counts" in d:
+            d = {**d, "made_counts": d["reached_counts"]}
         for name, attr in self._COUNTS:
             target = getattr(self, attr)
             counts = np.asarray(d.get(name, target), dtype=np.int64)

@@ -311,7 +311,7 @@ class PracticeLoop:
                 self._update(online=True)
         self._obs, self.current_state = obs, state
         self.density[ep.end_state] += 1
-        self.graph.add_practice_command(start, goal, ep.reached)
+        self.graph.add_practice_command(start, goal, ep.reached, made=state == goal)  # state: after homing
         self.resets.observe(start, goal, ep.reached)
         if ep.end_state != start:
             self.graph.add_practice_transition(start, ep.end_state)

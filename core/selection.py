@@ -21,7 +21,7 @@ from core.interfaces import GoalSelector, Planner
 SELECTOR_NAMES: tuple[str, ...] = get_args(SelectorName)
 T = TypeVar("T")
 TIE_TOLERANCE = 1e-12  # entropies equal up to float rounding (the same counts summed in another order)
-FAILED_COMMAND_WEIGHT = 0.5  # density="edges": a failed command's count, so a failing edge gets at most 2x the practice
+FAILED_COMMAND_WEIGHT = 0.5  # density="edges": the count of a command the scene did not make (1 when it did)
 
 
 class NoReachableGoal(Exception):
@@ -54,15 +54,16 @@ class GraphSearchSelector:
       failed k times in a row from here, drops the candidates whose path starts with it; when every
       candidate is dropped the count starts over. `patience=0` is Algorithm 1 exactly.
     - `density="edges"` makes uniform the practice over the graph's edges instead of its goal states. An
-      edge counts one for each command along it that reached its goal and FAILED_COMMAND_WEIGHT (1/2) for
-      each that did not (the graph's `reached_counts` and `commanded_counts`, which checkpoints keep), and
-      a candidate's path adds one to each of its edges. A state ρ counts once however it was reached, so
-      the goal density can be near uniform while one way into a state is never made to work; here an edge
-      whose command fails is commanded again, up to twice as often as one that works. The bound is what
-      keeps one pair from taking the practice: when a failed toggle is finished by the arm's way home, the
-      next try starts from the other end and patience never sees two failures from one state, and with
-      failures counted zero such a pair took 125 of 200 episodes (docs/design.md, "Practice over edges").
-      The loop's goal-state ρ is still checked and still what the entropy curves show.
+      edge counts one for each command along it after which the scene was at its goal (reached, or a
+      failed toggle the arm's way home finished: the graph's `made_counts`) and FAILED_COMMAND_WEIGHT for
+      each other command (`commanded_counts`; checkpoints keep both), and a candidate's path adds one to
+      each of its edges. A state ρ counts once however it was reached, so the goal density can be near
+      uniform while one way into a state is never made to work; here an edge whose command fails keeps a
+      low count and is commanded again. Counting what the scene made is what keeps one pair from taking
+      the practice: when a failed toggle is finished on the way home, the next try starts from the other
+      end, patience never sees two failures from one state, and counted as failures such a pair took 125
+      of 200 episodes (docs/design.md, "Practice over edges"). The loop's goal-state ρ is still checked
+      and still what the entropy curves show.
     """
 
     def __init__(self, graph: TaskGraph, seed: int = 0, *, patience: int = 0,
@@ -93,8 +94,8 @@ class GraphSearchSelector:
         edge_index = -np.ones((self.graph.n_goals, self.graph.n_goals), dtype=np.int64)
         sources, targets = np.nonzero(self.graph.adjacency)
         edge_index[sources, targets] = np.arange(len(sources))
-        reached, commanded = self.graph.reached_counts(), self.graph.commanded_counts()
-        counts = (reached + FAILED_COMMAND_WEIGHT * (commanded - reached))[sources, targets].astype(np.float64)
+        made, commanded = self.graph.made_counts(), self.graph.commanded_counts()
+        counts = (made + FAILED_COMMAND_WEIGHT * (commanded - made))[sources, targets].astype(np.float64)
         visits = np.zeros((len(candidates), len(sources)))
         for row, goal in zip(visits, candidates):
             path = self.graph.path(current_state, goal)

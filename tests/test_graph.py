@@ -216,3 +216,19 @@ def simple_paths(adj: np.ndarray, s: int, g: int) -> list[list[int]]:
             continue
         stack.extend(p + [int(j)] for j in np.flatnonzero(adj[p[-1]]) if j not in p)
     return out
+
+
+def test_a_command_the_scene_made_counts_as_made_not_reached():
+    """made: the scene ended at the goal though the command failed (the arm's way home finished the
+    toggle). p̂ and the reached counts take it as the failure it was; the edge density's made counts do
+    not. A dict written before made counts were kept gives them its reached counts."""
+    graph = TaskGraph.from_goal_sequence([0, 1, 0], 2)
+    graph.add_practice_command(0, 1, reached=False, made=True)
+    graph.add_practice_command(0, 1, reached=True)
+    graph.add_practice_command(1, 0, reached=False)
+    assert graph.reached_counts().tolist() == [[0, 1], [0, 0]]
+    assert graph.made_counts().tolist() == [[0, 2], [0, 0]]
+    assert graph.commanded_counts().tolist() == [[0, 2], [1, 0]]
+    assert TaskGraph.from_dict(json.loads(json.dumps(graph.to_dict()))).made_counts().tolist() == [[0, 2], [0, 0]]
+    older = {k: v for k, v in graph.to_dict().items() if k != "made_counts"}
+    assert TaskGraph.from_dict(older).made_counts().tolist() == [[0, 1], [0, 0]]

@@ -201,16 +201,16 @@ def commands_of_failing_edges(density: str, failing: set[tuple[int, int]], *, mo
                               episodes: int = 120) -> int:
     """Practice on the square where the low level never makes the `failing` edges and makes every other:
     how often a failing edge is commanded. `moves`: a failed command still leaves the scene at its goal,
-    as when the arm's way home finishes a half-made toggle."""
+    as when the arm's way home finishes a half-made toggle (the loop counts it made, not reached)."""
     graph = TaskGraph.from_goal_sequence(SQUARE_PLAY, 4)
     selector = GraphSearchSelector(graph, seed=0, patience=2, density=density)
     rho, state, tries = np.zeros(4), 0, 0
     for _ in range(episodes):
         goal = selector.next_goal(state, rho)
-        made = (state, goal) not in failing
-        tries += not made
-        graph.add_practice_command(state, goal, made)
-        state = goal if made or moves else state
+        works = (state, goal) not in failing
+        tries += not works
+        graph.add_practice_command(state, goal, works, made=works or moves)
+        state = goal if works or moves else state
         rho[state] += 1
     return tries
 
@@ -222,10 +222,10 @@ def test_edge_density_keeps_commanding_the_edge_that_fails():
     assert edges > 1.5 * goals, (goals, edges)
 
 
-def test_edge_density_bounds_a_pair_whose_failures_cross_over():
-    # 0 → 1 and 1 → 0 always fail, but each failure leaves the scene at the goal: the next try starts
-    # from the other end, so patience never sees two in a row. Were failures counted zero, the pair
-    # would take nearly every episode; at 1/2 a failing edge gets about twice a working edge's share
-    # (2 of the 8 edges: 2·2/10 = 40 %).
+def test_edge_density_counts_a_toggle_the_arm_finished_as_made():
+    # 0 → 1 and 1 → 0 always fail, but each failure leaves the scene at the goal, as when the arm's way
+    # home finishes the toggle. Counted as failing, the next try would start from the other end, patience
+    # would never see two misses in a row, and the pair would take every one of the 120 episodes. Counted
+    # as made, the pair gets its share: 30 commands, against 31 with the goal density.
     tries = commands_of_failing_edges("edges", {(0, 1), (1, 0)}, moves=True)
-    assert 0.25 * 120 < tries < 0.5 * 120, tries
+    assert tries < 0.3 * 120, tries
