@@ -39,7 +39,6 @@ import numpy as np
 import torch
 
 import core.presets as presets
-import core.selection as selection
 from app.assembly import build_loop
 from core.config import PracticeDensity, RunConfig
 from app.reproduce.units import skill_check
@@ -112,9 +111,6 @@ def main() -> None:
                                                                            "practice updates (0.5: pretraining's)")
     parser.add_argument("--practice-density", choices=get_args(PracticeDensity), default="goals",
                         help="RunConfig.practice_density: what graph search makes uniform")
-    parser.add_argument("--failed-command-weight", type=float, default=None,
-                        help="with --practice-density edges: what a failed command adds to its edge's count "
-                             "(core.selection.FAILED_COMMAND_WEIGHT)")
     parser.add_argument("--patience", type=int, default=0, help="RunConfig.patience: failed commands in a row of "
                                                                 "one first step before graph search tries another")
     parser.add_argument("--eval-trials", type=int, default=3, help="passes over the 8 tasks per evaluation")
@@ -129,8 +125,6 @@ def main() -> None:
     parser.add_argument("--out", type=Path, required=True)
     args = parser.parse_args()
     torch.set_num_threads(1)
-    if args.failed_command_weight is not None:
-        selection.FAILED_COMMAND_WEIGHT = args.failed_command_weight
     learner = presets.QUICK.learner
     elements = args.elements.split(",")
     scale = presets.QUICK.play_toggles(len(elements)) // presets.QUICK.demo_toggles

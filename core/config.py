@@ -55,9 +55,9 @@ class RunConfig(BaseModel):
                           "of one first step from the same goal state, command another (0 = Algorithm 1 exactly)")
     practice_density: PracticeDensity = Field(
         "goals", description="graph_search: what the density it makes uniform counts: goals = the goal states "
-        "practice episodes end in (Algorithm 1); edges = the task graph's edges, each practice command along it "
-        "counting 1 when it reached its goal and 1/2 when not, so an edge whose command fails is commanded "
-        "up to twice as often as one that works")
+        "practice episodes end in (Algorithm 1); edges = the task graph's edges, each counting the practice "
+        "commands along it after which the scene was at their goal (reached, or a failed toggle the arm's way "
+        "home finished), so an edge whose command fails is commanded again")
     actor_ema: float | None = Field(None, ge=0.0, lt=1.0, description="the RL learner acts with an exponential "
                                     "moving average of its actor's weights with this decay; 0 = the last iterate (the "
                                     "paper); null = the preset's (quick 0.999, paper 0)")

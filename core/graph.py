@@ -238,10 +238,6 @@ class TaskGraph:
         reached or finished by the arm's way home (the edge density's counts, core.selection)."""
         return self._made.copy()
 
-    def commanded_counts(self) -> np.ndarray:
-        """[start, goal]: practice episodes that commanded `goal` from `start`, reached or not."""
-        return self._commanded.copy()
-
     def practice_tasks(self) -> list[dict[str, int]]:
         """Every (start goal state, commanded goal) practised so far: how often, how often reached."""
         return [{"start": int(i), "goal": int(j), "commanded": int(self._commanded[i, j]),

@@ -21,7 +21,6 @@ from core.interfaces import GoalSelector, Planner
 SELECTOR_NAMES: tuple[str, ...] = get_args(SelectorName)
 T = TypeVar("T")
 TIE_TOLERANCE = 1e-12  # entropies equal up to float rounding (the same counts summed in another order)
-FAILED_COMMAND_WEIGHT = 0.5  # density="edges": the count of a command the scene did not make (1 when it did)
 
 
 class NoReachableGoal(Exception):
@@ -55,11 +54,10 @@ class GraphSearchSelector:
       candidate is dropped the count starts over. `patience=0` is Algorithm 1 exactly.
     - `density="edges"` makes uniform the practice over the graph's edges instead of its goal states. An
       edge counts one for each command along it after which the scene was at its goal (reached, or a
-      failed toggle the arm's way home finished: the graph's `made_counts`) and FAILED_COMMAND_WEIGHT for
-      each other command (`commanded_counts`; checkpoints keep both), and a candidate's path adds one to
-      each of its edges. A state ρ counts once however it was reached, so the goal density can be near
-      uniform while one way into a state is never made to work; here an edge whose command fails keeps a
-      low count and is commanded again. Counting what the scene made is what keeps one pair from taking
+      failed toggle the arm's way home finished: the graph's `made_counts`, which checkpoints keep), and a
+      candidate's path adds one to each of its edges. A state ρ counts once however it was reached, so the
+      goal density can be near uniform while one way into a state is never made to work; here an edge
+      whose command fails keeps a low count and is commanded again. Counting what the scene made is what keeps one pair from taking
       the practice: when a failed toggle is finished on the way home, the next try starts from the other
       end, patience never sees two failures from one state, and counted as failures such a pair took 125
       of 200 episodes (docs/design.md, "Practice over edges"). The loop's goal-state ρ is still checked
@@ -90,12 +88,11 @@ class GraphSearchSelector:
         return dict(zip(candidates, np.atleast_1d(entropy_bits(rho + visits)).tolist()))
 
     def _edge_scores(self, current_state: int, candidates: list[int]) -> dict[int, float]:
-        """H over the graph's edges of their reached commands, plus one for each edge of the candidate's path."""
+        """H over the graph's edges of their made commands, plus one for each edge of the candidate's path."""
         edge_index = -np.ones((self.graph.n_goals, self.graph.n_goals), dtype=np.int64)
         sources, targets = np.nonzero(self.graph.adjacency)
         edge_index[sources, targets] = np.arange(len(sources))
-        made, commanded = self.graph.made_counts(), self.graph.commanded_counts()
-        counts = (made + FAILED_COMMAND_WEIGHT * (commanded - made))[sources, targets].astype(np.float64)
+        counts = self.graph.made_counts()[sources, targets].astype(np.float64)
         visits = np.zeros((len(candidates), len(sources)))
         for row, goal in zip(visits, candidates):
             path = self.graph.path(current_state, goal)

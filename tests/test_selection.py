@@ -180,18 +180,17 @@ def test_bc_selector_learns_the_demonstrated_next_goals():
 
 
 def test_edge_density_worked_by_hand_on_the_square(square):
-    # density="edges": H over the square's 8 edges of their commands (1 reached, 1/2 failed), plus one per
-    # edge of the path.
+    # density="edges": H over the square's 8 edges of their made commands, plus one per edge of the path.
     selector = GraphSearchSelector(square, seed=0, density="edges")
     # Nothing reached yet, at 0. →1: {0→1}, H=0. →2: {0→2}, H=0. →3 via 1: {0→1, 1→3}, H=1. Goal 3; command 1.
     assert selector.scores(0, np.zeros(4)) == {1: 0.0, 2: 0.0, 3: 1.0}
     assert selector.next_goal(0, np.zeros(4)) == 1 and selector.last_target == 3
-    # 0→1 reached twice and commanded a third time in vain: 2.5. →1: {0→1: 3.5}, H=0. →2: {0→1: 2.5, 0→2: 1},
-    # H=0.8631. →3: {0→1: 3.5, 1→3: 1}, H=0.7642. Goal 2 wins, whatever the goal-state ρ says.
+    # 0→1 made twice (and commanded a third time, in vain). →1: {0→1: 3}, H=0. →2: {0→1: 2, 0→2: 1},
+    # H=0.9183. →3: {0→1: 3, 1→3: 1}, H=0.8113. Goal 2 wins, whatever the goal-state ρ says.
     for reached in (True, True, False):
         square.add_practice_command(0, 1, reached)
     scores = selector.scores(0, np.array([0, 5, 0, 0]))
-    assert scores == pytest.approx({1: 0.0, 2: 0.8631, 3: 0.7642}, abs=1e-4)
+    assert scores == pytest.approx({1: 0.0, 2: 0.9183, 3: 0.8113}, abs=1e-4)
     assert selector.next_goal(0, np.zeros(4)) == 2
     with pytest.raises(ValueError, match="density"):
         GraphSearchSelector(square, density="tasks")
