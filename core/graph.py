@@ -155,10 +155,9 @@ class TaskGraph:
         if had_edge != self.adjacency[i, j]:
             self._planner = None
 
-    def add_practice_command(self, start: int, goal: int, reached: bool, *, made: bool | None = None) -> None:
+    def add_practice_command(self, start: int, goal: int, reached: bool, *, made: bool = False) -> None:
         """Count a practice episode that commanded `goal` from goal state `start`: p̂'s evidence. `made`:
-        whether the scene ended at `goal` all the same (the arm's way home finished a failed toggle);
-        unset, only when reached."""
+        the scene ended at `goal` all the same (the arm's way home finished a failed toggle)."""
         start, goal = self._check(start, "start"), self._check(goal, "goal")
         self._commanded[start, goal] += 1
         self._reached[start, goal] += bool(reached)

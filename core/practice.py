@@ -588,7 +588,7 @@ class PracticeLoop:
         for ep in episodes:
             start, goal, end = int(ep["start_state"]), int(ep["commanded_goal"]), int(ep["end_state"])
             self.density[end] += 1
-            self.graph.add_practice_command(start, goal, bool(ep["reached"]))
+            self.graph.add_practice_command(start, goal, bool(ep["reached"]))  # made: as reached (no homed state)
             if end != start:
                 self.graph.add_practice_transition(start, end)
         for ep in episodes[len(episodes) - episodes_since_reset:] if episodes_since_reset else ():

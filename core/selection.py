@@ -57,11 +57,11 @@ class GraphSearchSelector:
       failed toggle the arm's way home finished: the graph's `made_counts`, which checkpoints keep), and a
       candidate's path adds one to each of its edges. A state ρ counts once however it was reached, so the
       goal density can be near uniform while one way into a state is never made to work; here an edge
-      whose command fails keeps a low count and is commanded again. Counting what the scene made is what keeps one pair from taking
-      the practice: when a failed toggle is finished on the way home, the next try starts from the other
-      end, patience never sees two failures from one state, and counted as failures such a pair took 125
-      of 200 episodes (docs/design.md, "Practice over edges"). The loop's goal-state ρ is still checked
-      and still what the entropy curves show.
+      whose command fails keeps a low count and is commanded again. Counting what the scene made keeps
+      one pair from taking the practice: when a failed toggle is finished on the way home, the next try
+      starts from the other end, patience never sees two failures from one state, and counted as failures
+      such a pair took 125 of 200 episodes (docs/design.md, "Practice over edges"). The loop's goal-state
+      ρ is still checked and still what the entropy curves show.
     """
 
     def __init__(self, graph: TaskGraph, seed: int = 0, *, patience: int = 0,
