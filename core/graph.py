@@ -228,10 +228,6 @@ class TaskGraph:
             return self._demo + self._practice
         raise ValueError(f"kind must be 'demo', 'practice' or 'all', got {kind!r}")
 
-    def reached_counts(self) -> np.ndarray:
-        """[start, goal]: practice episodes that commanded `goal` from `start` and reached it."""
-        return self._reached.copy()
-
     def made_counts(self) -> np.ndarray:
         """[start, goal]: practice commands of `goal` from `start` after which the scene was at `goal`,
         reached or finished by the arm's way home (the edge density's counts, core.selection)."""

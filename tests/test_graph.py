@@ -226,9 +226,9 @@ def test_a_command_the_scene_made_counts_as_made_not_reached():
     graph.add_practice_command(0, 1, reached=False, made=True)
     graph.add_practice_command(0, 1, reached=True)
     graph.add_practice_command(1, 0, reached=False)
-    assert graph.reached_counts().tolist() == [[0, 1], [0, 0]]
     assert graph.made_counts().tolist() == [[0, 2], [0, 0]]
-    assert [(t["start"], t["goal"], t["commanded"]) for t in graph.practice_tasks()] == [(0, 1, 2), (1, 0, 1)]
+    assert [(t["start"], t["goal"], t["commanded"], t["reached"]) for t in graph.practice_tasks()] == [(0, 1, 2, 1),
+                                                                                                    (1, 0, 1, 0)]
     assert TaskGraph.from_dict(json.loads(json.dumps(graph.to_dict()))).made_counts().tolist() == [[0, 2], [0, 0]]
     older = {k: v for k, v in graph.to_dict().items() if k != "made_counts"}
     assert TaskGraph.from_dict(older).made_counts().tolist() == [[0, 1], [0, 0]]

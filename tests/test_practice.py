@@ -410,7 +410,7 @@ def test_an_edge_density_run_commands_what_its_selector_chooses_from_the_run_so_
     for ep in [e for e in loop.run() if isinstance(e, EpisodeEnded)]:
         assert replayed.next_goal(ep.start_state, np.zeros(4)) == ep.commanded_goal
         graph.add_practice_command(ep.start_state, ep.commanded_goal, ep.reached)
-    assert loop.graph.reached_counts().tolist() == graph.reached_counts().tolist()
+    assert loop.graph.made_counts().tolist() == graph.made_counts().tolist()  # the arm is never driven home here
 
 
 def test_a_sac_run_warms_up_then_fine_tunes_on_half_demo_batches(cache_dir, tmp_path):
